@@ -1,0 +1,39 @@
+"""fitkoch: the modified Koch curve model of hanging cloth (Uda, Tsuruoka, Kimura, Miyake),
+in JAX, with smooth relaxations for fitting it to data."""
+
+from ._params import KochParams as KochParams, ParameterError as ParameterError
+from ._spline import (
+    bernstein as bernstein,
+    bezier_blend as bezier_blend,
+    bspline_basis as bspline_basis,
+    bspline_curve as bspline_curve,
+    bspline_eval as bspline_eval,
+    clamped_knots as clamped_knots,
+    periodic_coefficients as periodic_coefficients,
+    periodic_knots as periodic_knots,
+    polyline_length as polyline_length,
+    resample_arclength as resample_arclength,
+)
+from ._koch import (
+    BucklingCurve as BucklingCurve,
+    InterferenceError as InterferenceError,
+    StandardDraws as StandardDraws,
+    buckling_curve as buckling_curve,
+    division_points as division_points,
+    draw_standard as draw_standard,
+    fold_interference as fold_interference,
+    fold_polylines as fold_polylines,
+    free_control_points as free_control_points,
+    generate_curve as generate_curve,
+    round_circle as round_circle,
+)
+from ._fourier import (
+    buckling_energy as buckling_energy,
+    fourier_curve as fourier_curve,
+    preferred_folds as preferred_folds,
+    sine_amplitude as sine_amplitude,
+    sine_curve as sine_curve,
+    sine_length as sine_length,
+)
+
+__version__ = "0.1.0"

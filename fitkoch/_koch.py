@@ -1,0 +1,365 @@
+"""The modified Koch buckling curve (MODEL.md, sections "One buckling curve").
+
+One code path for the geometry. `fold_polylines` builds the folds level by level; each level
+`j >= 2` is multiplied by a gate in [0, 1]:
+
+- free mode: two levels, both gates 1;
+- constrained mode: gate `j` is 1 while the fold is still shorter than its fabric length
+  `L_i` (the paper's "subdivide until the fold is as long as its fabric"), else 0, up to a
+  maximum depth; a gated-off level only inserts midpoints, so the polyline is unchanged;
+- relaxed (`tau > 0`): the same gates are sigmoids of the fold's relative shortfall
+  `(L_i - length) / (tau·L_i)`, a smooth surrogate whose `tau -> 0` limit is the hard rule.
+
+The random parts of the model are the standard draws `ξ ∈ [-1, 1]` (`StandardDraws`): one
+per interior division point (shift `k·ξ`) and one per apex (turn `f·ξ`). They come from a JAX
+PRNG key or are passed in, so a fit can treat them as latent parameters.
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._params import KochParams, ParameterError
+from ._spline import bspline_curve, resample_arclength
+
+__all__ = [
+    "StandardDraws",
+    "BucklingCurve",
+    "InterferenceError",
+    "draw_standard",
+    "division_points",
+    "fold_polylines",
+    "free_control_points",
+    "round_circle",
+    "fold_interference",
+    "generate_curve",
+    "buckling_curve",
+]
+
+FREE_DEPTH = 2
+
+
+class InterferenceError(RuntimeError):
+    """Folds on the same side still overlap after the allowed number of fresh draws."""
+
+
+class StandardDraws(eqx.Module):
+    """The standard random draws of one curve, all in [-1, 1].
+
+    - `div`: shape `(n - 1,)`, the interior division points' shifts in units of `k`.
+    - `turn`: shape `(n, 2**depth - 1)`, each apex's turn in units of `f`, level by level:
+      level `j` uses columns `2**(j-1) - 1` to `2**j - 2` (one per segment it subdivides).
+    """
+
+    div: jax.Array
+    turn: jax.Array
+
+    @property
+    def depth(self) -> int:
+        return int(math.log2(self.turn.shape[-1] + 1))
+
+
+def draw_standard(*, key, n: int, depth: int = FREE_DEPTH, dtype=None) -> StandardDraws:
+    """Uniform standard draws in [-1, 1] for a curve of `n` folds subdivided `depth` levels."""
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    kd, kt = jax.random.split(key)
+    div = jax.random.uniform(kd, (n - 1,), dtype, -1.0, 1.0)
+    turn = jax.random.uniform(kt, (n, 2**depth - 1), dtype, -1.0, 1.0)
+    return StandardDraws(div=div, turn=turn)
+
+
+def _zero_draws(n: int, depth: int, dtype) -> StandardDraws:
+    return StandardDraws(div=jnp.zeros((n - 1,), dtype), turn=jnp.zeros((n, 2**depth - 1), dtype))
+
+
+def division_points(params: KochParams, div):
+    """Division points (eqs. 7, 10, 11): `a_i = i·l/n + k·ξ_i`, `b_i = i·L/n + k·ξ_i`.
+
+    **Returns:** `(a, b)`, each of shape `(n + 1,)`; the curve crosses the line at `(a_i, 0)`,
+    fold `i` spans `[a_{i-1}, a_i]` and has fabric length `b_i - b_{i-1}`."""
+    n, dt = params.n, params.dtype
+    zero = jnp.zeros((1,), dt)
+    shift = jnp.concatenate([zero, params.k * div.astype(dt), zero])
+    i = jnp.arange(n + 1, dtype=dt)
+    return i * (params.chord / n) + shift, i * (params.fabric / n) + shift
+
+
+def _rotate(v, theta):
+    c, s = jnp.cos(theta), jnp.sin(theta)
+    return jnp.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
+
+
+def _lengths(pts):
+    """Length of each fold's polyline, `pts` of shape (n, P, 2); safe at zero-length pieces."""
+    d = pts[:, 1:] - pts[:, :-1]
+    sq = jnp.sum(d * d, axis=-1)
+    pos = sq > 0
+    return jnp.sum(jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1)), 0), axis=-1)
+
+
+def fold_polylines(params: KochParams, draws: StandardDraws, depth: int, *,
+                   constrained: bool = False, tau=None):
+    """Each fold's polyline after `depth` levels of the modified Koch subdivision.
+
+    Level 1 (eqs. 8, 9, 5, 6) puts an isosceles apex on the fold's base at height
+    `(1 - e1)·v0`, `v0 = ½·sqrt(L_i² - s_i²)`; level `j >= 2` (eqs. 3-6) puts one on every
+    segment, outward on the fold's side, at `(1 - e1)·h^(j-1)·s/2`. Every apex is turned away
+    from the perpendicular by `f·ξ`. Folds alternate sides, fold 1 to +y.
+
+    **Arguments:**
+
+    - `params`, `draws`: the parameters and the standard draws (`draws.turn` needs at least
+      `2**depth - 1` columns).
+    - `depth`: the number of levels (at least 1).
+    - `constrained`: gate levels `j >= 2` by the fold's length (see the module docs).
+    - `tau`: relaxation temperature of the gates; `None` or 0 gives the exact (hard) gates.
+
+    **Returns:** `(pts, gates)`: `pts` of shape `(n, 2**depth + 1, 2)` in the flat frame (x
+    along the line, y across it), each fold from its left crossing to its right; `gates` of
+    shape `(n, depth)`, the factor each level was applied with (level 1 always 1).
+    """
+    if depth < 1:
+        raise ValueError(f"depth = {depth} must be at least 1")
+    if draws.turn.shape[-1] < 2**depth - 1:
+        raise ValueError(f"draws hold turns for depth {draws.depth}, but depth {depth} was asked")
+    n, dt = params.n, params.dtype
+    turn = draws.turn.astype(dt)
+    a, b = division_points(params, draws.div)
+    base = a[1:] - a[:-1]
+    fab = b[1:] - b[:-1]
+    sigma = jnp.where(jnp.arange(n) % 2 == 0, 1, -1).astype(dt)
+    zeros = jnp.zeros((n,), dt)
+    p0 = jnp.stack([a[:-1], zeros], axis=-1)
+    p1 = jnp.stack([a[1:], zeros], axis=-1)
+    sq = fab * fab - base * base
+    v0 = 0.5 * jnp.sqrt(jnp.where(sq > 0, sq, 0))
+    nu = _rotate(jnp.stack([zeros, sigma], axis=-1), params.f * turn[:, 0])
+    apex = 0.5 * (p0 + p1) + ((1 - params.e1) * v0)[:, None] * nu
+    pts = jnp.stack([p0, apex, p1], axis=1)
+    gate = jnp.ones((n,), dt)
+    gates = [gate]
+    rtol = 64 * float(jnp.finfo(dt).eps)
+    for j in range(2, depth + 1):
+        if constrained:
+            short = fab - _lengths(pts)
+            if tau is None or (isinstance(tau, (int, float)) and tau == 0):
+                step = (short > rtol * fab).astype(dt)
+            else:
+                step = jax.nn.sigmoid(short / (tau * fab))
+            gate = gate * step
+        gates.append(gate)
+        p, q = pts[:, :-1], pts[:, 1:]
+        d = q - p
+        normal = sigma[:, None, None] * jnp.stack([-d[..., 1], d[..., 0]], axis=-1)
+        first = 2 ** (j - 1) - 1
+        theta = params.f * turn[:, first:first + 2 ** (j - 1)]
+        scale = (1 - params.e1) * params.h ** (j - 1) / 2
+        new = 0.5 * (p + q) + (gate * scale)[:, None, None] * _rotate(normal, theta)
+        pts = jnp.concatenate(
+            [jnp.stack([p, new], axis=2).reshape(n, -1, 2), pts[:, -1:]], axis=1)
+    return pts, jnp.stack(gates, axis=-1)
+
+
+def round_circle(flat, radius):
+    """Place flat-frame points round a base circle: `x -> angle x/R`, `y -> radius R + y`."""
+    ang = flat[..., 0] / radius
+    rad = radius + flat[..., 1]
+    return jnp.stack([rad * jnp.cos(ang), rad * jnp.sin(ang)], axis=-1)
+
+
+def _polyline(params: KochParams, pts):
+    """Join fold polylines (n, P, 2) into one curve in the plane; closed curves drop the end
+    point (it is the start point again)."""
+    joined = jnp.concatenate([pts[:, :-1].reshape(-1, 2), pts[-1:, -1]], axis=0)
+    if params.closed:
+        return round_circle(joined[:-1], params.radius)
+    return joined
+
+
+def free_control_points(params: KochParams, draws: StandardDraws):
+    """Free folds (section 3.3): two levels, then every crossing and vertex in order.
+
+    **Returns:** `(ctrl, hulls)`: the control points in the plane, `(4n + 1, 2)` for an open
+    curve and `(4n, 2)` for a closed one, and each fold's five hull points (two crossings, three
+    vertices) in the plane, `(n, 5, 2)`."""
+    pts, _ = fold_polylines(params, draws, FREE_DEPTH)
+    hulls = round_circle(pts, params.radius) if params.closed else pts
+    return _polyline(params, pts), hulls
+
+
+def _separated(pa, pb):
+    """True where the point sets `pa`, `pb` (..., P, 2) have disjoint convex hulls.
+
+    Separating-axis test on the normals of every pair of points of each set: a superset of the
+    hulls' edge normals, so it is exact for convex hulls."""
+    def axes(p):
+        i, j = np.triu_indices(p.shape[-2], 1)
+        e = p[..., j, :] - p[..., i, :]
+        return jnp.stack([-e[..., 1], e[..., 0]], axis=-1)
+
+    ax = jnp.concatenate([axes(pa), axes(pb)], axis=-2)          # (..., A, 2)
+    proj_a = jnp.einsum("...ad,...pd->...ap", ax, pa)
+    proj_b = jnp.einsum("...ad,...pd->...ap", ax, pb)
+    gap = (jnp.min(proj_b, -1) > jnp.max(proj_a, -1)) | (jnp.min(proj_a, -1) > jnp.max(proj_b, -1))
+    return jnp.any(gap, axis=-1)
+
+
+def fold_interference(hulls, closed: bool):
+    """Interference check (section 3.4) between same-side neighbours (folds `i` and `i + 2`).
+
+    **Returns:** a boolean array `(n,)`: fold `i` overlaps a same-side neighbour."""
+    n = hulls.shape[0]
+    if n < 3 or (closed and n < 4):
+        return jnp.zeros((n,), bool)
+    i = np.arange(n) if closed else np.arange(n - 2)
+    j = (i + 2) % n
+    hit = ~_separated(hulls[i], hulls[j])
+    bad = jnp.zeros((n,), bool)
+    return bad.at[i].max(hit).at[j].max(hit)
+
+
+def _redraw(key, draws: StandardDraws, bad, tries):
+    """Fresh draws for the folds in `bad` and for the division points at their ends."""
+    n = draws.turn.shape[0]
+    fresh = draw_standard(key=jax.random.fold_in(key, tries), n=n, depth=draws.depth,
+                          dtype=draws.turn.dtype)
+    turn = jnp.where(bad[:, None], fresh.turn, draws.turn)
+    div = jnp.where(bad[:-1] | bad[1:], fresh.div, draws.div)
+    return StandardDraws(div=div, turn=turn)
+
+
+def _regenerate(key, draws, bad_fn, max_tries: int):
+    """Redraw overlapping folds until none overlap or `max_tries` redraws were made."""
+    def cond(state):
+        tries, _, bad = state
+        return jnp.any(bad) & (tries < max_tries)
+
+    def body(state):
+        tries, d, bad = state
+        d = _redraw(key, d, bad, tries + 1)
+        return tries + 1, d, bad_fn(d)
+
+    tries, draws, bad = jax.lax.while_loop(cond, body, (jnp.asarray(0), draws, bad_fn(draws)))
+    return draws, ~jnp.any(bad), tries
+
+
+class BucklingCurve(eqx.Module):
+    """A generated buckling curve.
+
+    - `points`: the curve sampled in the plane, `(points, 2)` (cm). Open curves run from
+      `(0, 0)` to `(chord, 0)`; closed ones start at angle 0 and run counter-clockwise.
+    - `control`: the free mode's B-spline control points, or the constrained mode's polyline.
+    - `draws`: the standard draws used (after any regeneration).
+    - `ok`: no same-side folds overlap (always true in constrained mode, which does not check).
+    - `tries`: how many times overlapping folds were redrawn.
+    - `depth`: levels applied to each fold, `(n,)` (free mode: 2).
+    """
+
+    points: jax.Array
+    control: jax.Array
+    draws: StandardDraws
+    ok: jax.Array
+    tries: jax.Array
+    depth: jax.Array
+
+
+@eqx.filter_jit
+def generate_curve(params: KochParams, *, key=None, draws=None, mode: str = "free",
+                   points: int = 1000, max_depth: int = 8, max_tries: int = 100,
+                   arclength: bool = False) -> BucklingCurve:
+    """Generate one buckling curve; `jit`- and `vmap`-able (no Python-side checks).
+
+    **Arguments:**
+
+    - `params`: a `KochParams`.
+    - `key`: a JAX PRNG key for the standard draws (and for redrawing overlapping folds).
+    - `draws`: standard draws to use instead (latent parameters of a fit). With a key as well,
+      they are the first try and the key redraws overlapping folds; without one they are used
+      as they are. With neither key nor draws, all draws are 0 (regular folds).
+    - `mode`: `"free"` (two levels, interference check, B-spline) or `"constrained"`
+      (subdivide each fold until it is as long as its fabric, at most `max_depth` levels;
+      the polyline is the curve).
+    - `points`: number of samples of the curve.
+    - `max_tries`: free mode: redraws allowed before giving up (`ok` is then false).
+    - `arclength`: space the samples evenly by arc length instead of by spline parameter.
+    """
+    n, dt = params.n, params.dtype
+    if mode == "free":
+        depth = FREE_DEPTH
+    elif mode == "constrained":
+        depth = max_depth
+    else:
+        raise ValueError(f"mode = {mode!r}; valid modes: 'free', 'constrained'")
+    if draws is None:
+        draws = draw_standard(key=key, n=n, depth=depth, dtype=dt) if key is not None \
+            else _zero_draws(n, depth, dt)
+    start_key = key
+    if mode == "free":
+        def bad_fn(d):
+            return fold_interference(free_control_points(params, d)[1], params.closed)
+
+        if start_key is not None:
+            draws, ok, tries = _regenerate(start_key, draws, bad_fn, max_tries)
+        else:
+            ok, tries = ~jnp.any(bad_fn(draws)), jnp.asarray(0)
+        ctrl, _ = free_control_points(params, draws)
+        curve = bspline_curve(ctrl, points, params.closed)
+        levels = jnp.full((n,), FREE_DEPTH)
+    else:
+        pts, gates = fold_polylines(params, draws, depth, constrained=True)
+        ctrl = _polyline(params, pts)
+        curve = resample_arclength(ctrl, points, params.closed)
+        ok, tries = jnp.asarray(True), jnp.asarray(0)
+        levels = jnp.sum(gates > 0.5, axis=-1)
+    if arclength and mode == "free":
+        dense = bspline_curve(ctrl, 8 * points, params.closed)
+        curve = resample_arclength(dense, points, params.closed)
+    return BucklingCurve(points=curve, control=ctrl, draws=draws, ok=ok, tries=tries,
+                         depth=levels)
+
+
+def buckling_curve(params: KochParams, *, key=None, draws=None, mode: str = "free",
+                   points: int = 1000, max_depth: int = 8, max_tries: int = 100,
+                   arclength: bool = False) -> BucklingCurve:
+    """`generate_curve` with its checks: raises `ParameterError` for bad draws or options and
+    `InterferenceError` when the folds still overlap after `max_tries` redraws.
+
+    Arguments as for `generate_curve`."""
+    if mode not in ("free", "constrained"):
+        raise ParameterError(f"mode = {mode!r} is not valid; valid modes: free, constrained")
+    if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or points < 2:
+        raise ParameterError(f"points = {points!r} must be an integer >= 2")
+    if mode == "constrained" and not (isinstance(max_depth, (int, np.integer)) and 1 <= max_depth <= 16):
+        raise ParameterError(f"max_depth = {max_depth!r} is out of range; valid range: 1..16")
+    if key is None and draws is None and (np.any(np.asarray(params.k) != 0)
+                                          or np.any(np.asarray(params.f) != 0)):
+        raise ParameterError("k and f are jitter amplitudes: give a key (or draws) for them")
+    if draws is not None:
+        depth = FREE_DEPTH if mode == "free" else max_depth
+        want = {"div": (params.n - 1,), "turn": (params.n, 2**depth - 1)}
+        for name, shape in want.items():
+            got = getattr(draws, name)
+            if tuple(got.shape) != shape:
+                raise ParameterError(f"draws.{name} has shape {tuple(got.shape)}; expected {shape}")
+            v = np.asarray(got)
+            if not np.all(np.isfinite(v)) or np.any(np.abs(v) > 1):
+                raise ParameterError(f"draws.{name} must be finite and within [-1, 1]")
+    out = generate_curve(params, key=key, draws=draws, mode=mode, points=int(points),
+                         max_depth=int(max_depth), max_tries=int(max_tries), arclength=arclength)
+    if not bool(out.ok):
+        raise InterferenceError(
+            f"same-side folds still overlap after {max_tries} fresh draws; "
+            f"lower the jitter (k = {float(params.k):g} cm, f = {float(params.f):g} rad) or h")
+    if params.closed:
+        depth = FREE_DEPTH if mode == "free" else max_depth
+        flat, _ = fold_polylines(params, out.draws, depth, constrained=mode == "constrained")
+        if float(jnp.min(flat[..., 1])) <= -float(params.radius):
+            raise ParameterError(
+                "inward folds reach past the centre of the base circle "
+                f"(radius {float(params.radius):g} cm); raise the radius or lower fabric")
+    return out

@@ -1,0 +1,126 @@
+"""Parameter pytrees of the modified Koch curve, validated on construction.
+
+Every geometric parameter is an array leaf so that `jax.grad` and `jax.vmap` reach it;
+the fold count `n` and the `closed` flag fix array shapes and are static fields.
+Validation runs wherever the values are concrete (plain numbers, numpy or JAX arrays,
+batched arrays too); under `jit`/`vmap` tracing it is skipped, since the values are not
+known yet.
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["ParameterError", "KochParams", "validate_koch"]
+
+
+class ParameterError(ValueError):
+    """A parameter is outside its valid range, or not finite. The message names it."""
+
+
+def _concrete(*xs) -> bool:
+    return not any(isinstance(x, jax.core.Tracer) for x in xs)
+
+
+def _fmt(v: np.ndarray) -> str:
+    v = np.asarray(v)
+    if v.size == 1:
+        return f"{float(v.reshape(())):g}"
+    return f"{np.array2string(v.ravel()[:6], precision=6)}{' ...' if v.size > 6 else ''}"
+
+
+def _require(name: str, value, ok, valid: str):
+    """Raise `ParameterError` naming the parameter, its value and the valid range."""
+    v = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(v)):
+        raise ParameterError(f"{name} = {_fmt(v)} is not finite; valid range: {valid}")
+    if not np.all(ok):
+        bad = np.broadcast_to(v, np.shape(ok))[~np.asarray(ok)] if np.ndim(ok) else v
+        raise ParameterError(f"{name} = {_fmt(bad)} is out of range; valid range: {valid}")
+
+
+def validate_koch(n, chord, fabric, h, e1, k, f, closed) -> None:
+    """Check the parameters of one buckling curve (or a batch of them) and raise
+    `ParameterError` with a one-line message for the first that is invalid."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
+        raise ParameterError(f"n = {n!r} must be an integer number of folds (n >= 1)")
+    if n < 1:
+        raise ParameterError(f"n = {n} is out of range; valid range: integer n >= 1")
+    if closed and n % 2:
+        raise ParameterError(
+            f"n = {n} must be even for a closed curve, so that the folds alternate all round"
+        )
+    chord, fabric, h, e1, k, f = (np.asarray(x, dtype=float) for x in (chord, fabric, h, e1, k, f))
+    _require("chord", chord, chord > 0, "chord > 0 (cm)")
+    _require("fabric", fabric, fabric > chord, f"fabric > chord (chord = {_fmt(chord)} cm)")
+    _require("h", h, (h > 0) & (h < 1), "0 < h < 1")
+    _require("e1", e1, (e1 >= 0) & (e1 < 1), "0 <= e1 < 1")
+    kmax = chord / (2 * n)
+    _require("k", k, (k >= 0) & ((k < kmax) | (n == 1)),
+             f"0 <= k < chord/(2n) = {_fmt(kmax)} cm, so that the crossing points stay in order")
+    _require("f", f, f >= 0, "f >= 0 (radians)")
+
+
+class KochParams(eqx.Module):
+    """Parameters of one buckling curve made by the modified Koch curve (MODEL.md).
+
+    **Arguments:**
+
+    - `n`: number of folds (half-waves) between the ends; even for a closed curve.
+    - `chord`: the span `l` of the hanging line (cm); for a closed curve the base circle's
+      circumference `2πR`.
+    - `fabric`: the fabric length `L` along the curve (cm), `fabric > chord`.
+    - `h`: elasticity coefficient, `0 < h < 1`; the apex ratio decays as `h^(j-1)`.
+    - `e1`: bending-stiffness coefficient, `0 <= e1 < 1`; recovery `g = e1·v`.
+    - `k`: fold-size irregularity (cm): interior division points shift by `k·ξ`, `ξ ∈ [-1, 1]`.
+      Must stay below `chord/(2n)` so that the crossings stay in order.
+    - `f`: fold fluctuation (radians): each apex turns by `f·ξ` away from the perpendicular.
+    - `closed`: the curve runs round a base circle of radius `chord/(2π)`.
+    """
+
+    n: int = eqx.field(static=True)
+    chord: jax.Array
+    fabric: jax.Array
+    h: jax.Array
+    e1: jax.Array
+    k: jax.Array
+    f: jax.Array
+    closed: bool = eqx.field(static=True)
+
+    def __init__(self, n, chord, fabric, h, e1, k=0.0, f=0.0, closed=False):
+        # One floating dtype for all leaves (the widest given; Python numbers are weak).
+        leaves = [jnp.asarray(x) for x in (chord, fabric, h, e1, k, f)]
+        dtype = jnp.result_type(*leaves, float)
+        if not jnp.issubdtype(dtype, jnp.floating):
+            dtype = jnp.result_type(float)
+        (self.chord, self.fabric, self.h, self.e1, self.k, self.f) = (
+            x.astype(dtype) for x in leaves)
+        self.n = n if isinstance(n, bool) else (int(n) if isinstance(n, (np.integer,)) else n)
+        self.closed = bool(closed)
+
+    def __check_init__(self):
+        leaves = (self.chord, self.fabric, self.h, self.e1, self.k, self.f)
+        if _concrete(*leaves):
+            validate_koch(self.n, *leaves, self.closed)
+
+    @classmethod
+    def round_circle(cls, n: int, radius, fabric, h, e1, k=0.0, f=0.0) -> "KochParams":
+        """A closed curve round a base circle of the given `radius` (cm)."""
+        r = np.asarray(radius, dtype=float)
+        _require("radius", r, r > 0, "radius > 0 (cm)")
+        return cls(n=n, chord=2 * math.pi * jnp.asarray(radius), fabric=fabric, h=h, e1=e1, k=k, f=f,
+                   closed=True)
+
+    @property
+    def radius(self) -> jax.Array:
+        """Radius `R = chord/(2π)` of the base circle (meaningful for closed curves)."""
+        return self.chord / (2 * math.pi)
+
+    @property
+    def dtype(self):
+        return jnp.result_type(self.chord, self.fabric, self.h, self.e1, self.k, self.f)

@@ -1,0 +1,177 @@
+"""Cubic B-splines (clamped and periodic), Bernstein/Bézier blending, arc-length resampling.
+
+The B-spline basis is computed by the Cox–de Boor recursion written once against the array
+API (`xp` is `numpy` or `jax.numpy`). Knot vectors here depend only on the number of control
+points, so a curve sampled at fixed parameters is a fixed sparse matrix (4 non-zeros a row)
+times the control points: `sample_matrix` builds it once with numpy and `apply_samples`
+applies it in JAX, which keeps the generator fast under `jit` and `vmap`.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "clamped_knots",
+    "periodic_knots",
+    "periodic_coefficients",
+    "bspline_basis",
+    "bspline_eval",
+    "sample_matrix",
+    "apply_samples",
+    "bspline_curve",
+    "bernstein",
+    "bezier_blend",
+    "resample_arclength",
+    "polyline_length",
+]
+
+DEGREE = 3
+
+
+def clamped_knots(n_ctrl: int, degree: int = DEGREE) -> np.ndarray:
+    """Uniform clamped (open) knots on [0, 1]: the end knots repeat `degree + 1` times, so the
+    curve passes through its first and last control points."""
+    if n_ctrl < degree + 1:
+        raise ValueError(f"a clamped degree-{degree} B-spline needs at least {degree + 1} "
+                         f"control points, got {n_ctrl}")
+    inner = np.linspace(0.0, 1.0, n_ctrl - degree + 1)
+    return np.concatenate([np.zeros(degree), inner, np.ones(degree)])
+
+
+def periodic_knots(n_ctrl: int, degree: int = DEGREE) -> np.ndarray:
+    """Uniform knots for a closed curve on `n_ctrl` control points; the parameter domain is
+    `[degree, n_ctrl + degree]` (one unit per control point)."""
+    return np.arange(n_ctrl + 2 * degree + 1, dtype=float)
+
+
+def periodic_coefficients(ctrl, degree: int = DEGREE):
+    """Control points of a closed curve extended by wrapping the first `degree` of them."""
+    xp = jnp if isinstance(ctrl, jax.Array) else np
+    return xp.concatenate([ctrl, ctrl[:degree]], axis=0)
+
+
+def bspline_basis(u, knots, degree: int = DEGREE, xp=np):
+    """All B-spline basis functions of `degree` on `knots`, at parameters `u`.
+
+    Cox–de Boor recursion; `0/0` terms are taken as 0. The basis is right-continuous, except
+    that `u` equal to the last non-degenerate knot belongs to the last interval (so a clamped
+    curve reaches its end point).
+
+    **Returns:** an array of shape `(len(u), len(knots) - degree - 1)`.
+    """
+    u = xp.asarray(u)
+    if not xp.issubdtype(u.dtype, xp.floating):
+        u = u.astype(float)
+    u = u[:, None]
+    t = xp.asarray(knots, dtype=u.dtype)
+    tn = np.asarray(knots, dtype=float)
+    lo, hi = tn[degree], tn[len(tn) - degree - 1]
+    u = xp.clip(u, lo, hi)
+    # At u == hi only the last interval that ends there holds u (the curve reaches its end).
+    last = int(np.max(np.nonzero(tn[:-1] < hi)[0]))
+    idx = xp.arange(len(tn) - 1)
+    b = xp.where(u == hi, idx == last, (t[:-1] <= u) & (u < t[1:]))
+    b = b.astype(u.dtype)
+    for p in range(1, degree + 1):
+        left_den = t[p:-1] - t[: -p - 1]
+        right_den = t[p + 1:] - t[1:-p]
+        left = xp.where(left_den > 0, (u - t[: -p - 1]) / xp.where(left_den > 0, left_den, 1), 0)
+        right = xp.where(right_den > 0, (t[p + 1:] - u) / xp.where(right_den > 0, right_den, 1), 0)
+        b = left * b[:, :-1] + right * b[:, 1:]
+    return b
+
+
+def bspline_eval(coef, knots, u, degree: int = DEGREE):
+    """Evaluate the B-spline with coefficients `coef` (N, d) on `knots` at `u` (JAX)."""
+    basis = bspline_basis(u, knots, degree, xp=jnp).astype(coef.dtype)
+    return basis @ coef
+
+
+@functools.lru_cache(maxsize=256)
+def sample_matrix(n_ctrl: int, points: int, closed: bool, degree: int = DEGREE):
+    """The sparse sampling matrix of a uniform cubic B-spline on `n_ctrl` control points.
+
+    Open curves: clamped knots, `points` parameters spread evenly over [0, 1] from end to end.
+    Closed curves: periodic knots, `points` parameters spread evenly round the loop, the first
+    at the start of the loop (its end is not repeated).
+
+    **Returns:** `(index, weight)`, numpy arrays of shape `(points, degree + 1)`: sample `i` is
+    `sum_j weight[i, j] * ctrl[index[i, j]]` (indices into the control points, wrapped for
+    closed curves).
+    """
+    if closed:
+        knots = periodic_knots(n_ctrl, degree)
+        u = degree + n_ctrl * np.arange(points) / points
+    else:
+        knots = clamped_knots(n_ctrl, degree)
+        u = np.linspace(0.0, 1.0, points)
+    dense = bspline_basis(u, knots, degree, xp=np)
+    first = np.clip(np.argmax(dense > 0, axis=1), 0, dense.shape[1] - degree - 1)
+    index = first[:, None] + np.arange(degree + 1)
+    weight = np.take_along_axis(dense, index, axis=1)
+    if closed:
+        index = index % n_ctrl
+    return index, weight
+
+
+def apply_samples(ctrl, index, weight):
+    """Samples `sum_j weight[:, j] * ctrl[index[:, j]]` of a spline (JAX, any float dtype)."""
+    w = jnp.asarray(weight, dtype=ctrl.dtype)
+    return jnp.einsum("mj,mjd->md", w, ctrl[jnp.asarray(index)])
+
+
+def bspline_curve(ctrl, points: int, closed: bool):
+    """A uniform cubic B-spline through the control polygon `ctrl` (N, d), sampled at `points`
+    parameters (clamped for an open curve, periodic for a closed one)."""
+    index, weight = sample_matrix(int(ctrl.shape[0]), int(points), bool(closed))
+    return apply_samples(ctrl, index, weight)
+
+
+def bernstein(m: int, t):
+    """Bernstein polynomials `B_i^m(t)`, `i = 0..m`, at `t`; shape `(len(t), m + 1)`."""
+    t = jnp.asarray(t)[:, None]
+    i = np.arange(m + 1)
+    binom = np.array([math.comb(m, int(j)) for j in i], dtype=float)
+    return (jnp.asarray(binom, dtype=t.dtype) * t ** jnp.asarray(i, dtype=t.dtype)
+            * (1 - t) ** jnp.asarray(m - i, dtype=t.dtype))
+
+
+def bezier_blend(curves, t):
+    """The Bézier loft `S(u, t) = Σ_i B_i^m(t) Q_i(u)` of the stack `curves` (m+1, U, d).
+
+    **Returns:** the surface points, shape `(len(t), U, d)`."""
+    m = curves.shape[0] - 1
+    basis = bernstein(m, jnp.asarray(t, dtype=curves.dtype))
+    return jnp.einsum("ti,iud->tud", basis, curves)
+
+
+def _seg_lengths(points, closed: bool):
+    nxt = jnp.roll(points, -1, axis=0) if closed else points[1:]
+    d = nxt - points[: nxt.shape[0]]
+    sq = jnp.sum(d * d, axis=-1)
+    safe = jnp.where(sq > 0, sq, 1)
+    return jnp.where(sq > 0, jnp.sqrt(safe), 0)
+
+
+def polyline_length(points, closed: bool = False):
+    """Length of a polyline (N, d); closed adds the segment back to the start."""
+    return jnp.sum(_seg_lengths(points, closed))
+
+
+def resample_arclength(points, m: int, closed: bool = False):
+    """`m` points evenly spaced by arc length along the polyline `points` (N, d).
+
+    Open: from the first to the last point, both included. Closed: round the loop from the first
+    point, which is kept; the end is not repeated."""
+    seg = _seg_lengths(points, closed)
+    s = jnp.concatenate([jnp.zeros((1,), seg.dtype), jnp.cumsum(seg)])
+    pts = jnp.concatenate([points, points[:1]], axis=0) if closed else points
+    frac = jnp.arange(m, dtype=seg.dtype) / (m if closed else m - 1)
+    target = frac * s[-1]
+    return jnp.stack([jnp.interp(target, s, pts[:, c]) for c in range(pts.shape[1])], axis=-1)
