@@ -35,5 +35,31 @@ from ._fourier import (
     sine_curve as sine_curve,
     sine_length as sine_length,
 )
+from ._cloth import (
+    ClothMesh as ClothMesh,
+    CurtainParams as CurtainParams,
+    SkirtParams as SkirtParams,
+    curtain as curtain,
+    curtain_surface as curtain_surface,
+    dress_form as dress_form,
+    grid_faces as grid_faces,
+    skirt as skirt,
+    skirt_surface as skirt_surface,
+)
+from ._io import (
+    CurveFileError as CurveFileError,
+    read_curve as read_curve,
+    to_pyvista as to_pyvista,
+    write_curve as write_curve,
+    write_mesh as write_mesh,
+)
+from ._render import (
+    RenderError as RenderError,
+    check_texture as check_texture,
+    plot_curves as plot_curves,
+    render_curtain as render_curtain,
+    render_mesh as render_mesh,
+    render_skirt as render_skirt,
+)
 
 __version__ = "0.1.0"

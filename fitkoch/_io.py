@@ -1,0 +1,123 @@
+"""Reading and writing curves and meshes.
+
+Curves are CSV files with a header `x,y` (cm), one point per row in order along the curve;
+`.npy` (an `(N, 2)` array) and `.npz` (arrays `x` and `y`, or one `(N, 2)` array) are read
+too. Meshes go through pyvista (imported here only when a mesh is written or read) as `.vtp`,
+`.ply` or `.obj`, with their texture coordinates.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["CurveFileError", "read_curve", "write_curve", "write_mesh", "to_pyvista",
+           "MESH_FORMATS"]
+
+MESH_FORMATS = (".vtp", ".ply", ".obj")
+
+
+class CurveFileError(ValueError):
+    """A curve file cannot be read: missing, empty, malformed, or not finite."""
+
+
+def write_curve(path, points) -> Path:
+    """Write an `(N, 2)` curve as CSV with the header `x,y`; returns the path."""
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"a curve must be an (N, 2) array, got shape {pts.shape}")
+    path = Path(path)
+    if path.parent != Path("") and not path.parent.is_dir():
+        raise FileNotFoundError(f"{path.parent}: no such folder")
+    with open(path, "w", newline="") as fh:
+        fh.write("x,y\n")
+        np.savetxt(fh, pts, delimiter=",", fmt="%.17g")
+    return path
+
+
+def _from_csv(path: Path) -> np.ndarray:
+    with open(path, newline="") as fh:
+        rows = [r for r in csv.reader(fh) if r and any(c.strip() for c in r)]
+    if not rows:
+        raise CurveFileError(f"{path}: the file is empty")
+    header = [c.strip().lower() for c in rows[0]]
+    if "x" not in header or "y" not in header:
+        raise CurveFileError(f"{path}: expected a header with columns x,y, found {','.join(rows[0])}")
+    ix, iy = header.index("x"), header.index("y")
+    data = []
+    for line, r in enumerate(rows[1:], start=2):
+        try:
+            data.append((float(r[ix]), float(r[iy])))
+        except (ValueError, IndexError):
+            raise CurveFileError(f"{path}: line {line} is not two numbers x,y: {','.join(r)}") from None
+    return np.asarray(data, dtype=float).reshape(-1, 2)
+
+
+def read_curve(path) -> np.ndarray:
+    """Read a curve as an `(N, 2)` float64 array (CSV `x,y`, `.npy` or `.npz`).
+
+    **Raises:** `CurveFileError` naming the file and the problem (missing, empty, malformed,
+    fewer than 3 points, or values that are not finite)."""
+    path = Path(path)
+    if not path.is_file():
+        raise CurveFileError(f"{path}: no such file")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npy":
+            pts = np.load(path, allow_pickle=False)
+        elif suffix == ".npz":
+            with np.load(path, allow_pickle=False) as z:
+                if "x" in z and "y" in z:
+                    pts = np.stack([np.ravel(z["x"]), np.ravel(z["y"])], -1)
+                elif len(z.files) == 1:
+                    pts = z[z.files[0]]
+                else:
+                    raise CurveFileError(f"{path}: expected arrays x and y, found {z.files}")
+        else:
+            pts = _from_csv(path)
+    except CurveFileError:
+        raise
+    except (OSError, ValueError) as err:
+        raise CurveFileError(f"{path}: cannot be read ({err})") from None
+    pts = np.asarray(pts)
+    if pts.dtype.kind not in "iuf":
+        raise CurveFileError(f"{path}: expected numbers, found {pts.dtype}")
+    pts = pts.astype(float)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise CurveFileError(f"{path}: expected an (N, 2) array of x,y, got shape {pts.shape}")
+    if len(pts) < 3:
+        raise CurveFileError(f"{path}: {len(pts)} points; a curve needs at least 3")
+    if not np.all(np.isfinite(pts)):
+        raise CurveFileError(f"{path}: contains values that are not finite (NaN or inf)")
+    return pts
+
+
+def to_pyvista(mesh):
+    """A `pyvista.PolyData` of a `ClothMesh`, with its texture coordinates active."""
+    import pyvista as pv
+
+    verts = np.asarray(mesh.vertices, dtype=float)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    cells = np.concatenate([np.full((len(faces), 1), 3, np.int64), faces], 1).ravel()
+    poly = pv.PolyData(verts, cells)
+    # float32: the PLY writer accepts no other type for texture coordinates.
+    poly.active_texture_coordinates = np.asarray(mesh.uv, dtype=np.float32)
+    return poly
+
+
+def write_mesh(path, mesh) -> Path:
+    """Write a `ClothMesh` as `.vtp`, `.ply` or `.obj` (with texture coordinates)."""
+    path = Path(path)
+    if path.suffix.lower() not in MESH_FORMATS:
+        raise ValueError(f"{path}: unknown mesh format {path.suffix!r}; "
+                         f"use one of {', '.join(MESH_FORMATS)}")
+    if path.parent != Path("") and not path.parent.is_dir():
+        raise FileNotFoundError(f"{path.parent}: no such folder")
+    poly = to_pyvista(mesh)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    poly.save(tmp)
+    os.replace(tmp, path)
+    return path
