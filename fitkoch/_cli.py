@@ -1,0 +1,291 @@
+"""The `fitkoch` command line: a thin argparse layer over the library.
+
+Each subcommand is one small function; `main(argv=None)` returns the exit status, so it can be
+tested directly. Bad option values and unreadable inputs end in one line on stderr naming the
+problem, and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (`fitkoch: error: ...`) and status 2."""
+
+    def error(self, message):
+        raise _UsageError(f"{self.prog}: error: {message}")
+
+
+class _UsageError(Exception):
+    pass
+
+
+def _setup_jax():
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "fitkoch" / "jax"
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", str(cache))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    except OSError:
+        pass  # no writable cache folder: compile every time
+
+
+def _key(seed):
+    import jax
+
+    return jax.random.key(seed)
+
+
+def _out_path(path: str, suffixes) -> Path:
+    p = Path(path)
+    if p.suffix.lower() not in suffixes:
+        raise ValueError(f"{p}: the output must end in {' or '.join(suffixes)}")
+    if p.parent != Path("") and not p.parent.is_dir():
+        raise FileNotFoundError(f"{p.parent}: no such folder for the output {p.name}")
+    return p
+
+
+# ------------------------------------------------------------------ generate curve
+
+
+def _cmd_curve(args) -> int:
+    import fitkoch as fk
+
+    out = _out_path(args.output, (".csv",))
+    if args.closed:
+        if args.radius is None:
+            raise ValueError("--closed needs --radius CM (the base circle's radius)")
+        if args.chord is not None:
+            raise ValueError("give --radius for a closed curve, not --chord")
+        params = fk.KochParams.round_circle(n=args.n, radius=args.radius, fabric=args.fabric,
+                                            h=args.h, e1=args.e1, k=args.k, f=args.f)
+    else:
+        if args.chord is None:
+            raise ValueError("--chord CM is required for an open curve (or --closed --radius CM)")
+        if args.radius is not None:
+            raise ValueError("--radius goes with --closed")
+        params = fk.KochParams(n=args.n, chord=args.chord, fabric=args.fabric, h=args.h,
+                               e1=args.e1, k=args.k, f=args.f)
+    jitter = args.k > 0 or args.f > 0
+    curve = fk.buckling_curve(params, key=_key(args.seed) if jitter else None, mode=args.mode,
+                              points=args.points, max_depth=args.max_depth,
+                              arclength=args.arclength)
+    fk.write_curve(out, curve.points)
+    print(f"wrote {out} ({args.points} points, {args.mode} mode)")
+    return 0
+
+
+# --------------------------------------------------------------- generate surfaces
+
+
+def _write_cloth(mesh, args, render):
+    import fitkoch as fk
+
+    out = _out_path(args.output, fk._io.MESH_FORMATS)
+    png = _out_path(args.png, (".png",)) if args.png else None
+    fk.write_mesh(out, mesh)
+    print(f"wrote {out} ({mesh.vertices.shape[0]} vertices, {mesh.faces.shape[0]} triangles)")
+    if png is not None:
+        render(png)
+        print(f"wrote {png}")
+
+
+def _cmd_curtain(args) -> int:
+    import fitkoch as fk
+
+    p = fk.CurtainParams(n=args.n, width=args.width, drop=args.drop, fabric=args.fabric,
+                         h=args.h, e1=args.e1, k=args.k, f=args.f, curves=args.curves,
+                         rows=args.rows, cols=args.cols)
+    mesh = fk.curtain(p, key=_key(args.seed))
+    _write_cloth(mesh, args, lambda png: fk.render_curtain(mesh, png))
+    return 0
+
+
+def _cmd_skirt(args) -> int:
+    import fitkoch as fk
+
+    p = fk.SkirtParams(n=args.n, length=args.length, hem_fabric=args.hem_fabric, h=args.h,
+                       e1=args.e1, k=args.k, f=args.f, curves=args.curves, rows=args.rows,
+                       cols=args.cols)
+    mesh = fk.skirt(p, key=_key(args.seed) if (args.k > 0 or args.f > 0) else None)
+    form = fk.dress_form()
+    _write_cloth(mesh, args, lambda png: fk.render_skirt(mesh, form, png))
+    if args.form:
+        path = fk.write_mesh(_out_path(args.form, fk._io.MESH_FORMATS), form)
+        print(f"wrote {path}")
+    return 0
+
+
+# ------------------------------------------------------------------------- demo
+
+
+def _cmd_demo(args) -> int:
+    import jax
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import fitkoch as fk
+
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+
+    curtain = fk.curtain(fk.CurtainParams(), key=_key(args.seed))
+    written += [fk.write_mesh(out / "curtain.vtp", curtain), out / "curtain.png"]
+    fk.render_curtain(curtain, out / "curtain.png")
+
+    form = fk.dress_form()
+    skirt = fk.skirt(fk.SkirtParams())
+    written += [fk.write_mesh(out / "skirt.vtp", skirt), fk.write_mesh(out / "dress_form.vtp", form),
+                out / "skirt.png"]
+    fk.render_skirt(skirt, form, out / "skirt.png")
+
+    # Curves: the rounding of a constrained fold with depth, and free hems with jitter.
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6.5))
+    regular = fk.KochParams(n=4, chord=100.0, fabric=150.0, h=0.5, e1=0.15)
+    depths = [1, 2, 3, 5]
+    fk.plot_curves([fk.buckling_curve(regular, mode="constrained", max_depth=d).control
+                    for d in depths], axes[0], offset=25.0, labels=[f"depth {d}" for d in depths])
+    axes[0].set_title("Constrained folds, deeper subdivision (h = 0.5, e1 = 0.15)")
+    free = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.5, e1=0.2, k=2.5, f=0.35)
+    hems = [fk.buckling_curve(free, key=k).points for k in jax.random.split(_key(args.seed), 3)]
+    fk.plot_curves(hems, axes[1], offset=18.0, labels=[f"draw {i + 1}" for i in range(3)])
+    axes[1].set_title("Free folds with jitter: three hems (k = 2.5 cm, f = 0.35 rad)")
+    fig.tight_layout()
+    fig.savefig(out / "curves.png", dpi=110)
+    plt.close(fig)
+    written.append(out / "curves.png")
+    written.append(fk.write_curve(out / "hem.csv", hems[0]))
+
+    print(f"fitkoch demo: wrote {len(written)} files to {out.resolve()}/")
+    for p in written:
+        print(f"  {p}")
+    return 0
+
+
+# ----------------------------------------------------------------------- parser
+
+
+def _positive_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    return v
+
+
+def _number(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return v
+
+
+def _koch_options(p, *, n, fabric, h, e1, k, f):
+    p.add_argument("--n", type=_positive_int, default=n, help=f"folds, half-waves (default {n})")
+    if fabric is ...:
+        p.add_argument("--fabric", type=_number, required=True,
+                       help="fabric length along the curve, cm (> chord)")
+    elif fabric is not None:
+        p.add_argument("--fabric", type=_number, default=fabric,
+                       help=f"fabric width gathered on the rail, cm (default {fabric:g})")
+    p.add_argument("--h", type=_number, default=h, help=f"elasticity coefficient, 0 < h < 1 (default {h})")
+    p.add_argument("--e1", type=_number, default=e1, help=f"bending stiffness, 0 <= e1 < 1 (default {e1})")
+    p.add_argument("--k", type=_number, default=k, help=f"fold-size jitter, cm (default {k})")
+    p.add_argument("--f", type=_number, default=f, help=f"apex-turn jitter, radians (default {f})")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+
+
+def _grid_options(p, rows, cols):
+    p.add_argument("--curves", type=_positive_int, default=9, help="sections, top and hem included (default 9)")
+    p.add_argument("--rows", type=_positive_int, default=rows, help=f"surface rows (default {rows})")
+    p.add_argument("--cols", type=_positive_int, default=cols, help=f"surface columns (default {cols})")
+    p.add_argument("-o", "--output", required=True, help="mesh file: .vtp, .ply or .obj")
+    p.add_argument("--png", help="also render to this PNG")
+
+
+def _parser() -> argparse.ArgumentParser:
+    import fitkoch
+
+    parser = _Parser(prog="fitkoch", description="The modified Koch curve model of hanging "
+                     "cloth (Uda, Tsuruoka, Kimura, Miyake): curves, surfaces, renders.")
+    parser.add_argument("--version", action="version", version=f"fitkoch {fitkoch.__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    gen = sub.add_parser("generate", help="generate a curve, a curtain or a skirt")
+    what = gen.add_subparsers(dest="what", required=True, parser_class=_Parser)
+
+    c = what.add_parser("curve", help="one buckling curve (hem) as CSV x,y in cm")
+    c.add_argument("--chord", type=_number, help="span of the open curve, cm")
+    c.add_argument("--closed", action="store_true", help="a closed curve round a base circle")
+    c.add_argument("--radius", type=_number, help="base circle radius of a closed curve, cm")
+    _koch_options(c, n=8, fabric=..., h=0.5, e1=0.2, k=0.0, f=0.0)
+    c.add_argument("--mode", choices=("free", "constrained"), default="free",
+                   help="free: two levels + B-spline; constrained: subdivide to the fabric length")
+    c.add_argument("--points", type=_positive_int, default=1000, help="samples (default 1000)")
+    c.add_argument("--max-depth", type=_positive_int, default=8,
+                   help="constrained mode: most levels (default 8)")
+    c.add_argument("--arclength", action="store_true", help="space samples by arc length")
+    c.add_argument("-o", "--output", required=True, help="CSV file to write")
+    c.set_defaults(func=_cmd_curve)
+
+    t = what.add_parser("curtain", help="a curtain mesh (Fig. 8)")
+    t.add_argument("--width", type=_number, default=200.0, help="rail span, cm (default 200)")
+    t.add_argument("--drop", type=_number, default=200.0, help="hanging length, cm (default 200)")
+    _koch_options(t, n=10, fabric=300.0, h=0.5, e1=0.2, k=4.0, f=0.35)
+    _grid_options(t, 256, 256)
+    t.set_defaults(func=_cmd_curtain)
+
+    s = what.add_parser("skirt", help="a two-panel flared skirt on the dress form (Figs. 7, 9)")
+    s.add_argument("--length", type=_number, default=60.0, help="waist to hem, cm (default 60)")
+    s.add_argument("--hem-fabric", type=_number, default=200.0,
+                   help="fabric girth at the hem, cm (default 200)")
+    _koch_options(s, n=12, fabric=None, h=0.5, e1=0.1, k=0.0, f=0.0)
+    _grid_options(s, 128, 256)
+    s.add_argument("--form", help="also write the dress form mesh here")
+    s.set_defaults(func=_cmd_skirt)
+
+    d = sub.add_parser("demo", help="curtain, skirt, dress form, curve plots into a folder")
+    d.add_argument("-o", "--output", default="out", help="folder (default out/)")
+    d.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    d.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Run the command line with `argv` (default `sys.argv[1:]`); returns the exit status."""
+    try:
+        args = _parser().parse_args(argv)
+    except _UsageError as err:
+        print(err, file=sys.stderr)
+        return 2
+    except SystemExit as exit_:  # --help, --version
+        return int(exit_.code or 0)
+    _setup_jax()
+    from fitkoch import InterferenceError, RenderError
+
+    try:
+        return args.func(args)
+    except (ValueError, OSError, InterferenceError, RenderError) as err:
+        print(f"fitkoch: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
