@@ -17,6 +17,7 @@ PRNG key or are passed in, so a fit can treat them as latent parameters.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import equinox as eqx
@@ -67,10 +68,8 @@ class StandardDraws(eqx.Module):
 def draw_standard(*, key, n: int, depth: int = FREE_DEPTH, dtype=None) -> StandardDraws:
     """Uniform standard draws in [-1, 1] for a curve of `n` folds subdivided `depth` levels."""
     dtype = jnp.result_type(float) if dtype is None else dtype
-    kd, kt = jax.random.split(key)
-    div = jax.random.uniform(kd, (n - 1,), dtype, -1.0, 1.0)
-    turn = jax.random.uniform(kt, (n, 2**depth - 1), dtype, -1.0, 1.0)
-    return StandardDraws(div=div, turn=turn)
+    xi = jax.random.uniform(key, (n - 1 + n * (2**depth - 1),), dtype, -1.0, 1.0)
+    return StandardDraws(div=xi[: n - 1], turn=xi[n - 1:].reshape(n, 2**depth - 1))
 
 
 def _zero_draws(n: int, depth: int, dtype) -> StandardDraws:
@@ -192,21 +191,29 @@ def free_control_points(params: KochParams, draws: StandardDraws):
     return _polyline(params, pts), hulls
 
 
+def _pair_normals(p):
+    """Normals of the lines through every pair of points of `p` (..., P, 2), (..., P(P-1)/2, 2);
+    built from slices (no gathers, which are slow on CPUs under vmap)."""
+    e = jnp.concatenate([p[..., d:, :] - p[..., :-d, :] for d in range(1, p.shape[-2])], axis=-2)
+    return jnp.stack([-e[..., 1], e[..., 0]], axis=-1)
+
+
 def _separated(pa, pb):
     """True where the point sets `pa`, `pb` (..., P, 2) have disjoint convex hulls.
 
     Separating-axis test on the normals of every pair of points of each set: a superset of the
     hulls' edge normals, so it is exact for convex hulls."""
-    def axes(p):
-        i, j = np.triu_indices(p.shape[-2], 1)
-        e = p[..., j, :] - p[..., i, :]
-        return jnp.stack([-e[..., 1], e[..., 0]], axis=-1)
+    ax = jnp.concatenate([_pair_normals(pa), _pair_normals(pb)], axis=-2)   # (..., A, 2)
 
-    ax = jnp.concatenate([axes(pa), axes(pb)], axis=-2)          # (..., A, 2)
-    proj_a = jnp.einsum("...ad,...pd->...ap", ax, pa)
-    proj_b = jnp.einsum("...ad,...pd->...ap", ax, pb)
-    gap = (jnp.min(proj_b, -1) > jnp.max(proj_a, -1)) | (jnp.min(proj_a, -1) > jnp.max(proj_b, -1))
-    return jnp.any(gap, axis=-1)
+    # Projections on every axis, reduced over the few points one at a time: elementwise
+    # work that fuses and vectorises (tiny dots and minor-axis reductions do not).
+    def extent(p):
+        proj = [ax[..., 0] * p[..., k, None, 0] + ax[..., 1] * p[..., k, None, 1]
+                for k in range(p.shape[-2])]
+        return functools.reduce(jnp.minimum, proj), functools.reduce(jnp.maximum, proj)
+
+    (lo_a, hi_a), (lo_b, hi_b) = extent(pa), extent(pb)
+    return jnp.any((lo_b > hi_a) | (lo_a > hi_b), axis=-1)
 
 
 def fold_interference(hulls, closed: bool):
@@ -216,11 +223,12 @@ def fold_interference(hulls, closed: bool):
     n = hulls.shape[0]
     if n < 3 or (closed and n < 4):
         return jnp.zeros((n,), bool)
-    i = np.arange(n) if closed else np.arange(n - 2)
-    j = (i + 2) % n
-    hit = ~_separated(hulls[i], hulls[j])
-    bad = jnp.zeros((n,), bool)
-    return bad.at[i].max(hit).at[j].max(hit)
+    if closed:  # pairs (i, i + 2 mod n) for every i
+        hit = ~_separated(hulls, jnp.roll(hulls, -2, axis=0))
+        return hit | jnp.roll(hit, 2)
+    hit = ~_separated(hulls[:-2], hulls[2:])
+    false = jnp.zeros((2,), bool)
+    return jnp.concatenate([hit, false]) | jnp.concatenate([false, hit])
 
 
 def _redraw(key, draws: StandardDraws, bad, tries):

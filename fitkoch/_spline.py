@@ -120,6 +120,21 @@ def sample_matrix(n_ctrl: int, points: int, closed: bool, degree: int = DEGREE):
     return index, weight
 
 
+@functools.lru_cache(maxsize=64)
+def _dense_interleaved(n_ctrl: int, points: int, closed: bool) -> np.ndarray:
+    """The sampling matrix acting on flattened `(x0, y0, x1, y1, ...)` control points,
+    `(2·n_ctrl, 2·points)`: one matrix-vector product per curve, one GEMM per batch."""
+    index, weight = sample_matrix(n_ctrl, points, closed)
+    dense = np.zeros((points, n_ctrl))
+    np.add.at(dense, (np.arange(points)[:, None], index), weight)
+    return np.kron(dense.T, np.eye(2))
+
+
+# Up to this many entries the dense form is used: under vmap it is one GEMM, far faster on
+# CPUs than the 4-point gather it replaces; beyond it the sparse gather saves memory.
+_DENSE_LIMIT = 1 << 20
+
+
 def apply_samples(ctrl, index, weight):
     """Samples `sum_j weight[:, j] * ctrl[index[:, j]]` of a spline (JAX, any float dtype)."""
     w = jnp.asarray(weight, dtype=ctrl.dtype)
@@ -129,7 +144,11 @@ def apply_samples(ctrl, index, weight):
 def bspline_curve(ctrl, points: int, closed: bool):
     """A uniform cubic B-spline through the control polygon `ctrl` (N, d), sampled at `points`
     parameters (clamped for an open curve, periodic for a closed one)."""
-    index, weight = sample_matrix(int(ctrl.shape[0]), int(points), bool(closed))
+    n_ctrl, points, closed = int(ctrl.shape[0]), int(points), bool(closed)
+    if ctrl.shape[-1] == 2 and 4 * n_ctrl * points <= _DENSE_LIMIT:
+        mat = jnp.asarray(_dense_interleaved(n_ctrl, points, closed), dtype=ctrl.dtype)
+        return (ctrl.reshape(-1) @ mat).reshape(points, 2)
+    index, weight = sample_matrix(n_ctrl, points, closed)
     return apply_samples(ctrl, index, weight)
 
 
