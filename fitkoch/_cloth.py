@@ -314,7 +314,7 @@ class SkirtParams(eqx.Module):
     below_hip: jax.Array = eqx.field(converter=_asfloat, default=11.0)
     length: jax.Array = eqx.field(converter=_asfloat, default=60.0)
     hem_fabric: jax.Array = eqx.field(converter=_asfloat, default=200.0)
-    flare: jax.Array = eqx.field(converter=_asfloat, default=0.3)
+    flare: jax.Array = eqx.field(converter=_asfloat, default=0.15)
     clearance: jax.Array = eqx.field(converter=_asfloat, default=2.0)
     ease: jax.Array = eqx.field(converter=_asfloat, default=0.02)
     h: jax.Array = eqx.field(converter=_asfloat, default=0.5)

@@ -76,8 +76,13 @@ def _zero_draws(n: int, depth: int, dtype) -> StandardDraws:
     return StandardDraws(div=jnp.zeros((n - 1,), dtype), turn=jnp.zeros((n, 2**depth - 1), dtype))
 
 
-def division_points(params: KochParams, div):
+def division_points(params: KochParams, div, folds=None):
     """Division points (eqs. 7, 10, 11): `a_i = i·l/n + k·ξ_i`, `b_i = i·L/n + k·ξ_i`.
+
+    With `folds` (a real number `m <= n`, may be traced) the `n` folds are a padded capacity
+    of which the first `m` are used: `a_i = min(i, m)·l/m + k·ξ_i·clip(m - i, 0, 1)` (and `b_i`
+    alike), so folds past `m` have zero size and a fractional last fold grows continuously
+    from nothing as `m` passes an integer. `folds=None` means `m = n`, the exact model.
 
     **Returns:** `(a, b)`, each of shape `(n + 1,)`; the curve crosses the line at `(a_i, 0)`,
     fold `i` spans `[a_{i-1}, a_i]` and has fabric length `b_i - b_{i-1}`."""
@@ -85,7 +90,18 @@ def division_points(params: KochParams, div):
     zero = jnp.zeros((1,), dt)
     shift = jnp.concatenate([zero, params.k * div.astype(dt), zero])
     i = jnp.arange(n + 1, dtype=dt)
-    return i * (params.chord / n) + shift, i * (params.fabric / n) + shift
+    if folds is None:
+        return i * (params.chord / n) + shift, i * (params.fabric / n) + shift
+    m = jnp.asarray(folds, dt)
+    frac = jnp.minimum(i, m) / m
+    shift = shift * jnp.clip(m - i, 0, 1)
+    return frac * params.chord + shift, frac * params.fabric + shift
+
+
+def _safe_sqrt(x):
+    """sqrt with a finite gradient (0) where x <= 0."""
+    pos = x > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1)), 0)
 
 
 def _rotate(v, theta):
@@ -96,13 +112,11 @@ def _rotate(v, theta):
 def _lengths(pts):
     """Length of each fold's polyline, `pts` of shape (n, P, 2); safe at zero-length pieces."""
     d = pts[:, 1:] - pts[:, :-1]
-    sq = jnp.sum(d * d, axis=-1)
-    pos = sq > 0
-    return jnp.sum(jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1)), 0), axis=-1)
+    return jnp.sum(_safe_sqrt(jnp.sum(d * d, axis=-1)), axis=-1)
 
 
 def fold_polylines(params: KochParams, draws: StandardDraws, depth: int, *,
-                   constrained: bool = False, tau=None):
+                   constrained: bool = False, tau=None, folds=None):
     """Each fold's polyline after `depth` levels of the modified Koch subdivision.
 
     Level 1 (eqs. 8, 9, 5, 6) puts an isosceles apex on the fold's base at height
@@ -117,6 +131,8 @@ def fold_polylines(params: KochParams, draws: StandardDraws, depth: int, *,
     - `depth`: the number of levels (at least 1).
     - `constrained`: gate levels `j >= 2` by the fold's length (see the module docs).
     - `tau`: relaxation temperature of the gates; `None` or 0 gives the exact (hard) gates.
+    - `folds`: use only the first `folds` (real, `<= n`) of the `n` folds; see
+      `division_points`.
 
     **Returns:** `(pts, gates)`: `pts` of shape `(n, 2**depth + 1, 2)` in the flat frame (x
     along the line, y across it), each fold from its left crossing to its right; `gates` of
@@ -128,15 +144,14 @@ def fold_polylines(params: KochParams, draws: StandardDraws, depth: int, *,
         raise ValueError(f"draws hold turns for depth {draws.depth}, but depth {depth} was asked")
     n, dt = params.n, params.dtype
     turn = draws.turn.astype(dt)
-    a, b = division_points(params, draws.div)
+    a, b = division_points(params, draws.div, folds)
     base = a[1:] - a[:-1]
     fab = b[1:] - b[:-1]
     sigma = jnp.where(jnp.arange(n) % 2 == 0, 1, -1).astype(dt)
     zeros = jnp.zeros((n,), dt)
     p0 = jnp.stack([a[:-1], zeros], axis=-1)
     p1 = jnp.stack([a[1:], zeros], axis=-1)
-    sq = fab * fab - base * base
-    v0 = 0.5 * jnp.sqrt(jnp.where(sq > 0, sq, 0))
+    v0 = 0.5 * _safe_sqrt(fab * fab - base * base)
     nu = _rotate(jnp.stack([zeros, sigma], axis=-1), params.f * turn[:, 0])
     apex = 0.5 * (p0 + p1) + ((1 - params.e1) * v0)[:, None] * nu
     pts = jnp.stack([p0, apex, p1], axis=1)
@@ -148,8 +163,8 @@ def fold_polylines(params: KochParams, draws: StandardDraws, depth: int, *,
             short = fab - _lengths(pts)
             if tau is None or (isinstance(tau, (int, float)) and tau == 0):
                 step = (short > rtol * fab).astype(dt)
-            else:
-                step = jax.nn.sigmoid(short / (tau * fab))
+            else:  # zero-size (padded) folds: fab = 0, short = 0, gate 1/2 on nothing
+                step = jax.nn.sigmoid(short / (tau * jnp.where(fab > 0, fab, 1)))
             gate = gate * step
         gates.append(gate)
         p, q = pts[:, :-1], pts[:, 1:]
@@ -180,13 +195,15 @@ def _polyline(params: KochParams, pts):
     return joined
 
 
-def free_control_points(params: KochParams, draws: StandardDraws):
+def free_control_points(params: KochParams, draws: StandardDraws, folds=None):
     """Free folds (section 3.3): two levels, then every crossing and vertex in order.
+
+    `folds`: see `division_points` (open curves; the padded folds collapse onto the end).
 
     **Returns:** `(ctrl, hulls)`: the control points in the plane, `(4n + 1, 2)` for an open
     curve and `(4n, 2)` for a closed one, and each fold's five hull points (two crossings, three
     vertices) in the plane, `(n, 5, 2)`."""
-    pts, _ = fold_polylines(params, draws, FREE_DEPTH)
+    pts, _ = fold_polylines(params, draws, FREE_DEPTH, folds=folds)
     hulls = round_circle(pts, params.radius) if params.closed else pts
     return _polyline(params, pts), hulls
 

@@ -19,6 +19,7 @@ import numpy as np
 __all__ = [
     "clamped_knots",
     "periodic_knots",
+    "relaxed_clamped_knots",
     "periodic_coefficients",
     "bspline_basis",
     "bspline_eval",
@@ -42,6 +43,19 @@ def clamped_knots(n_ctrl: int, degree: int = DEGREE) -> np.ndarray:
                          f"control points, got {n_ctrl}")
     inner = np.linspace(0.0, 1.0, n_ctrl - degree + 1)
     return np.concatenate([np.zeros(degree), inner, np.ones(degree)])
+
+
+def relaxed_clamped_knots(capacity: int, active, degree: int = DEGREE):
+    """Clamped uniform knots for the first `active` of `capacity` control points (JAX).
+
+    `active` may be real and traced: the interior knots sit at `j / (active - degree)`,
+    clipped to [0, 1], so the control points past `active` have zero basis functions and the
+    curve moves continuously with `active`. At `active == capacity` these are exactly
+    `clamped_knots(capacity)`."""
+    active = jnp.asarray(active)
+    j = jnp.arange(capacity - degree + 1, dtype=active.dtype)
+    inner = jnp.clip(j / (active - degree), 0, 1)
+    return jnp.concatenate([jnp.zeros(degree, active.dtype), inner, jnp.ones(degree, active.dtype)])
 
 
 def periodic_knots(n_ctrl: int, degree: int = DEGREE) -> np.ndarray:
@@ -70,13 +84,14 @@ def bspline_basis(u, knots, degree: int = DEGREE, xp=np):
         u = u.astype(float)
     u = u[:, None]
     t = xp.asarray(knots, dtype=u.dtype)
-    tn = np.asarray(knots, dtype=float)
-    lo, hi = tn[degree], tn[len(tn) - degree - 1]
+    lo, hi = t[degree], t[t.shape[0] - degree - 1]
     u = xp.clip(u, lo, hi)
-    # At u == hi only the last interval that ends there holds u (the curve reaches its end).
-    last = int(np.max(np.nonzero(tn[:-1] < hi)[0]))
-    idx = xp.arange(len(tn) - 1)
-    b = xp.where(u == hi, idx == last, (t[:-1] <= u) & (u < t[1:]))
+    # Right-continuous indicators, except that at u == hi the interval that ends there holds
+    # u (so a clamped curve reaches its end point). Written without inspecting the knots'
+    # values, so that knots may be traced (the relaxed fold count moves them).
+    standard = (t[:-1] <= u) & (u < t[1:])
+    ending = (t[:-1] < t[1:]) & (t[1:] == hi)
+    b = xp.where(u == hi, ending, standard)
     b = b.astype(u.dtype)
     for p in range(1, degree + 1):
         left_den = t[p:-1] - t[: -p - 1]
