@@ -42,6 +42,7 @@ from ._cloth import (
     curtain as curtain,
     curtain_surface as curtain_surface,
     dress_form as dress_form,
+    form_gap as form_gap,
     grid_faces as grid_faces,
     skirt as skirt,
     skirt_surface as skirt_surface,

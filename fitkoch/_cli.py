@@ -119,7 +119,8 @@ def _cmd_skirt(args) -> int:
                        e1=args.e1, k=args.k, f=args.f, curves=args.curves, rows=args.rows,
                        cols=args.cols)
     mesh = fk.skirt(p, key=_key(args.seed) if (args.k > 0 or args.f > 0) else None)
-    form = fk.dress_form()
+    form = fk.dress_form(float(p.waist_girth), float(p.hip_girth), float(p.waist_to_hip),
+                         float(p.below_hip))
     _write_cloth(mesh, args, lambda png: fk.render_skirt(mesh, form, png))
     if args.form:
         path = fk.write_mesh(_out_path(args.form, fk._io.MESH_FORMATS), form)

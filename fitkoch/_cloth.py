@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 
 import equinox as eqx
 import jax
@@ -51,6 +52,7 @@ __all__ = [
     "skirt",
     "skirt_surface",
     "dress_form",
+    "form_gap",
     "grid_faces",
 ]
 
@@ -71,6 +73,8 @@ class ClothMesh(eqx.Module):
     - `curves`: the stack of buckling curves the surface was lofted from, `(m + 1, U, 3)`
       (empty for the dress form).
     - `shape`: `(rows, cols)` of the vertex grid.
+    - `draws`: the standard draws the sections share (after any regeneration), so that
+      `curtain(params, draws=mesh.draws)` rebuilds the same mesh; `None` for the dress form.
     """
 
     vertices: jax.Array
@@ -78,6 +82,7 @@ class ClothMesh(eqx.Module):
     uv: jax.Array
     curves: jax.Array
     shape: tuple = eqx.field(static=True)
+    draws: StandardDraws | None = None
 
 
 @functools.lru_cache(maxsize=32)
@@ -238,7 +243,7 @@ def curtain(params: CurtainParams | None = None, *, key=None, draws=None,
     grid, stack = curtain_surface(p, draws)
     return ClothMesh(vertices=grid.reshape(-1, 3), faces=jnp.asarray(grid_faces(p.rows, p.cols)),
                      uv=jnp.asarray(_grid_uv(p.rows, p.cols, 1.0), dtype=grid.dtype),
-                     curves=stack, shape=(p.rows, p.cols))
+                     curves=stack, shape=(p.rows, p.cols), draws=draws)
 
 
 # --------------------------------------------------------------------------- dress form
@@ -412,9 +417,15 @@ def _skirt_draws(params: SkirtParams, key, draws, max_tries: int):
         return _stack_bad(lambda dd: (_skirt_hulls(params, dd), True), d)
 
     if key is None:
-        return draws, ~jnp.any(bad(draws))
-    draws, ok, _ = _regenerate(key, draws, bad, max_tries)
-    return draws, ok
+        ok = ~jnp.any(bad(draws))
+    else:
+        draws, ok, _ = _regenerate(key, draws, bad, max_tries)
+    # The smallest radius of any section's folds (the flat frame's R + y), which must be > 0.
+    radius, fabric = _skirt_sections(params)
+    weights = jnp.arange(params.curves, dtype=radius.dtype) / (params.curves - 1)
+    low = jax.vmap(lambda r, fb, w: r + jnp.min(fold_polylines(
+        _skirt_section(params, r, fb, w), draws, FREE_DEPTH)[0][..., 1]))(radius, fabric, weights)
+    return draws, ok, jnp.min(low)
 
 
 def skirt(params: SkirtParams | None = None, *, key=None, draws=None,
@@ -428,16 +439,32 @@ def skirt(params: SkirtParams | None = None, *, key=None, draws=None,
     p = SkirtParams() if params is None else params
     if key is None and draws is None and (float(p.k) != 0 or float(p.f) != 0):
         raise ParameterError("k and f are jitter amplitudes: give a key (or draws) for them")
-    draws, ok = _skirt_draws(p, key, draws, max_tries)
+    draws, ok, low = _skirt_draws(p, key, draws, max_tries)
     if not bool(ok):
         raise InterferenceError(f"skirt folds still overlap after {max_tries} fresh draws; "
                                 "lower k, f or h")
-    radius, fabric = _skirt_sections(p)
-    for r, fb in zip(np.asarray(radius[1:]), np.asarray(fabric[1:])):
-        flat, _ = fold_polylines(_skirt_section(p, float(r), float(fb), 1.0), draws, FREE_DEPTH)
-        if float(jnp.min(flat[..., 1])) <= -float(r):
-            raise ParameterError("inward folds reach past the skirt's axis; lower hem_fabric")
+    if float(low) <= 0:
+        raise ParameterError("inward folds reach past the skirt's axis; lower hem_fabric")
     grid, stack = skirt_surface(p, draws)
-    return ClothMesh(vertices=grid.reshape(-1, 3), faces=jnp.asarray(grid_faces(p.rows, p.cols)),
+    mesh = ClothMesh(vertices=grid.reshape(-1, 3), faces=jnp.asarray(grid_faces(p.rows, p.cols)),
                      uv=jnp.asarray(_grid_uv(p.rows, p.cols, float(p.panels)), dtype=grid.dtype),
-                     curves=stack, shape=(p.rows, p.cols))
+                     curves=stack, shape=(p.rows, p.cols), draws=draws)
+    gap = form_gap(mesh, p)
+    if gap < 0:
+        warnings.warn(f"the skirt cuts into the dress form by {-gap:.2f} cm; raise clearance "
+                      "or lower hem_fabric", stacklevel=2)
+    return mesh
+
+
+def form_gap(mesh: ClothMesh, params: SkirtParams) -> float:
+    """The smallest radial gap (cm) between a skirt mesh and the dress form, over the depths
+    where the form is; negative where the skirt cuts into it."""
+    p = params
+    v = np.asarray(mesh.vertices, dtype=float)
+    z = -v[:, 2]
+    on_form = z <= float(p.waist_to_hip + p.below_hip)
+    if not np.any(on_form):
+        return float("inf")
+    wr, hr = float(p.waist_girth) / (2 * math.pi), float(p.hip_girth) / (2 * math.pi)
+    form = _form_profile(-z[on_form], wr, hr, float(p.waist_to_hip), float(p.below_hip), 1.0)
+    return float(np.min(np.hypot(v[on_form, 0], v[on_form, 1]) - form))

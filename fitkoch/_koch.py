@@ -64,6 +64,11 @@ class StandardDraws(eqx.Module):
     def depth(self) -> int:
         return int(math.log2(self.turn.shape[-1] + 1))
 
+    @classmethod
+    def zeros(cls, n: int, depth: int = 2, dtype=None) -> "StandardDraws":
+        """All-zero draws: regular folds (no shifts, no turns)."""
+        return _zero_draws(n, depth, jnp.result_type(float) if dtype is None else dtype)
+
 
 def draw_standard(*, key, n: int, depth: int = FREE_DEPTH, dtype=None) -> StandardDraws:
     """Uniform standard draws in [-1, 1] for a curve of `n` folds subdivided `depth` levels."""
@@ -283,6 +288,11 @@ class BucklingCurve(eqx.Module):
     - `ok`: no same-side folds overlap (always true in constrained mode, which does not check).
     - `tries`: how many times overlapping folds were redrawn.
     - `depth`: levels applied to each fold, `(n,)` (free mode: 2).
+    - `reached`: constrained mode: each fold's polyline reached its fabric length `L_i`
+      (false where subdivision stopped at `max_depth` short of it), `(n,)`; free mode: true
+      (the free mode does not aim at `L_i`; its B-spline is a little shorter, as the paper says).
+    - `min_radius`: closed curves: the smallest distance of a control point from the centre,
+      `R + min(y)` in the flat frame (must be > 0); open curves: `inf`.
     """
 
     points: jax.Array
@@ -291,12 +301,14 @@ class BucklingCurve(eqx.Module):
     ok: jax.Array
     tries: jax.Array
     depth: jax.Array
+    reached: jax.Array
+    min_radius: jax.Array
 
 
 @eqx.filter_jit
 def generate_curve(params: KochParams, *, key=None, draws=None, mode: str = "free",
                    points: int = 1000, max_depth: int = 8, max_tries: int = 100,
-                   arclength: bool = False) -> BucklingCurve:
+                   arclength: bool = False, tau=None) -> BucklingCurve:
     """Generate one buckling curve; `jit`- and `vmap`-able (no Python-side checks).
 
     **Arguments:**
@@ -312,6 +324,9 @@ def generate_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
     - `points`: number of samples of the curve.
     - `max_tries`: free mode: redraws allowed before giving up (`ok` is then false).
     - `arclength`: space the samples evenly by arc length instead of by spline parameter.
+    - `tau`: constrained mode: relax the stopping rule to sigmoid gates of temperature `tau`
+      (`None`: the exact rule). Smooth in every parameter; tends to the exact curve as
+      `tau -> 0`.
     """
     n, dt = params.n, params.dtype
     if mode == "free":
@@ -335,22 +350,30 @@ def generate_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
         ctrl, _ = free_control_points(params, draws)
         curve = bspline_curve(ctrl, points, params.closed)
         levels = jnp.full((n,), FREE_DEPTH)
+        reached = jnp.ones((n,), bool)
+        if params.closed:
+            pts, _ = fold_polylines(params, draws, depth)
     else:
-        pts, gates = fold_polylines(params, draws, depth, constrained=True)
+        pts, gates = fold_polylines(params, draws, depth, constrained=True, tau=tau)
         ctrl = _polyline(params, pts)
         curve = resample_arclength(ctrl, points, params.closed)
         ok, tries = jnp.asarray(True), jnp.asarray(0)
         levels = jnp.sum(gates > 0.5, axis=-1)
+        _, b = division_points(params, draws.div)
+        fab = b[1:] - b[:-1]
+        reached = _lengths(pts) >= fab * (1 - 64 * float(jnp.finfo(dt).eps))
     if arclength and mode == "free":
         dense = bspline_curve(ctrl, 8 * points, params.closed)
         curve = resample_arclength(dense, points, params.closed)
+    min_radius = params.radius + jnp.min(pts[..., 1]) if params.closed \
+        else jnp.asarray(jnp.inf, dt)
     return BucklingCurve(points=curve, control=ctrl, draws=draws, ok=ok, tries=tries,
-                         depth=levels)
+                         depth=levels, reached=reached, min_radius=min_radius)
 
 
 def buckling_curve(params: KochParams, *, key=None, draws=None, mode: str = "free",
                    points: int = 1000, max_depth: int = 8, max_tries: int = 100,
-                   arclength: bool = False) -> BucklingCurve:
+                   arclength: bool = False, tau=None) -> BucklingCurve:
     """`generate_curve` with its checks: raises `ParameterError` for bad draws or options and
     `InterferenceError` when the folds still overlap after `max_tries` redraws.
 
@@ -375,16 +398,14 @@ def buckling_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
             if not np.all(np.isfinite(v)) or np.any(np.abs(v) > 1):
                 raise ParameterError(f"draws.{name} must be finite and within [-1, 1]")
     out = generate_curve(params, key=key, draws=draws, mode=mode, points=int(points),
-                         max_depth=int(max_depth), max_tries=int(max_tries), arclength=arclength)
+                         max_depth=int(max_depth), max_tries=int(max_tries), arclength=arclength,
+                         tau=tau)
     if not bool(out.ok):
         raise InterferenceError(
             f"same-side folds still overlap after {max_tries} fresh draws; "
             f"lower the jitter (k = {float(params.k):g} cm, f = {float(params.f):g} rad) or h")
-    if params.closed:
-        depth = FREE_DEPTH if mode == "free" else max_depth
-        flat, _ = fold_polylines(params, out.draws, depth, constrained=mode == "constrained")
-        if float(jnp.min(flat[..., 1])) <= -float(params.radius):
-            raise ParameterError(
-                "inward folds reach past the centre of the base circle "
-                f"(radius {float(params.radius):g} cm); raise the radius or lower fabric")
+    if params.closed and float(out.min_radius) <= 0:
+        raise ParameterError(
+            "inward folds reach past the centre of the base circle "
+            f"(radius {float(params.radius):g} cm); raise the radius or lower fabric")
     return out

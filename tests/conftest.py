@@ -1,0 +1,61 @@
+"""Shared set-up of the fitkoch test suite.
+
+JAX is configured before anything imports fitkoch: float64 everywhere (the oracles are compared
+to 1e-10 and tighter) and strict dtype promotion, so that an implicit float32/float64 mix in the
+library is an error rather than a silent up-cast.
+
+Compiles dominate the run time, so the fixtures below fix a few shapes (fold counts, sample
+counts, surface grids) that the test modules share.
+"""
+
+import os
+
+os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_numpy_dtype_promotion", "strict")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import fitkoch as fk  # noqa: E402
+
+from _cases import GRID  # noqa: E402
+
+
+@pytest.fixture
+def key():
+    return jax.random.key(0)
+
+
+@pytest.fixture(scope="session")
+def curtain_params():
+    return fk.CurtainParams(**GRID)
+
+
+@pytest.fixture(scope="session")
+def curtain_mesh(curtain_params):
+    return fk.curtain(curtain_params, key=jax.random.key(1))
+
+
+@pytest.fixture(scope="session")
+def skirt_params():
+    return fk.SkirtParams(**GRID)
+
+
+@pytest.fixture(scope="session")
+def skirt_mesh(skirt_params):
+    return fk.skirt(skirt_params)
+
+
+@pytest.fixture(scope="session")
+def form_mesh():
+    return fk.dress_form(rows=16, cols=16)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20240601)

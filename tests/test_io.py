@@ -1,0 +1,153 @@
+"""Curve files (CSV, .npy, .npz) and mesh files (.vtp, .ply, .obj)."""
+
+import numpy as np
+import pytest
+
+import fitkoch as fk
+
+pv = pytest.importorskip("pyvista")
+
+
+# ------------------------------------------------------------------ curves
+
+
+def test_curve_csv_round_trip(tmp_path, rng):
+    pts = rng.normal(size=(57, 2)) * 30
+    path = fk.write_curve(tmp_path / "hem.csv", pts)
+    assert path == tmp_path / "hem.csv"
+    assert path.read_text().splitlines()[0] == "x,y"
+    back = fk.read_curve(path)
+    assert back.dtype == np.float64 and back.shape == (57, 2)
+    np.testing.assert_array_equal(back, pts)          # %.17g: exact
+
+
+def test_curve_csv_header_columns_in_any_order(tmp_path):
+    path = tmp_path / "c.csv"
+    path.write_text("Y, X ,note\n1,2,a\n3,4,b\n\n5,6,c\n")
+    np.testing.assert_array_equal(fk.read_curve(path), [[2, 1], [4, 3], [6, 5]])
+
+
+@pytest.mark.parametrize("kind", ["npy", "npz_xy", "npz_single"])
+def test_read_curve_numpy_files(tmp_path, rng, kind):
+    pts = rng.normal(size=(20, 2))
+    if kind == "npy":
+        path = tmp_path / "c.npy"
+        np.save(path, pts)
+    elif kind == "npz_xy":
+        path = tmp_path / "c.npz"
+        np.savez(path, x=pts[:, 0], y=pts[:, 1])
+    else:
+        path = tmp_path / "c.npz"
+        np.savez(path, curve=pts)
+    np.testing.assert_array_equal(fk.read_curve(path), pts)
+    # integer arrays are read as floats
+    ipath = tmp_path / "i.npy"
+    np.save(ipath, np.arange(10).reshape(5, 2))
+    back = fk.read_curve(ipath)
+    assert back.dtype == np.float64
+
+
+def _write(path, content):
+    if isinstance(content, str):
+        path.write_text(content)
+    elif isinstance(content, dict):
+        np.savez(path, **content)
+    else:
+        np.save(path, content)
+    return path
+
+
+BAD_FILES = [
+    ("empty.csv", "", "empty"),
+    ("blank.csv", "\n\n  \n", "empty"),
+    ("header.csv", "x,y\n", "0 points"),
+    ("noheader.csv", "1,2\n3,4\n5,6\n", "header"),
+    ("malformed.csv", "x,y\n1,2\n3,abc\n5,6\n", "line 3"),
+    ("short_row.csv", "x,y\n1,2\n3\n5,6\n", "line 3"),
+    ("nan.csv", "x,y\n1,2\nnan,4\n5,6\n", "not finite"),
+    ("inf.csv", "x,y\n1,2\n3,inf\n5,6\n", "not finite"),
+    ("two.csv", "x,y\n1,2\n3,4\n", "at least 3"),
+    ("wide.npy", np.zeros((5, 3)), "shape"),
+    ("flat.npy", np.zeros(10), "shape"),
+    ("cube.npy", np.zeros((4, 2, 2)), "shape"),
+    ("nan.npy", np.array([[0.0, 1.0], [np.nan, 2.0], [3.0, 4.0]]), "not finite"),
+    ("text.npy", np.array([["a", "b"]] * 4), "numbers"),
+    ("complex.npy", np.ones((4, 2), complex), "numbers"),
+    ("many.npz", dict(a=np.zeros((4, 2)), b=np.zeros((4, 2))), "x and y"),
+    ("ragged.npz", dict(x=np.zeros(4), y=np.zeros(5)), "cannot be read"),
+]
+
+
+@pytest.mark.parametrize("name, content, words", BAD_FILES, ids=[b[0] for b in BAD_FILES])
+def test_read_curve_bad_files(tmp_path, name, content, words):
+    path = _write(tmp_path / name, content)
+    with pytest.raises(fk.CurveFileError) as err:
+        fk.read_curve(path)
+    msg = str(err.value)
+    assert str(path) in msg and words in msg and "\n" not in msg
+
+
+def test_read_curve_missing_and_corrupt(tmp_path):
+    with pytest.raises(fk.CurveFileError, match="no such file"):
+        fk.read_curve(tmp_path / "missing.csv")
+    with pytest.raises(fk.CurveFileError, match="no such file"):
+        fk.read_curve(tmp_path)                        # a folder is not a file
+    bad = tmp_path / "corrupt.npy"
+    bad.write_bytes(b"\x93NUMPY garbage")
+    with pytest.raises(fk.CurveFileError, match="corrupt.npy"):
+        fk.read_curve(bad)
+    pickled = tmp_path / "obj.npy"
+    np.save(pickled, np.array([{"a": 1}] * 3, dtype=object), allow_pickle=True)
+    with pytest.raises(fk.CurveFileError, match="obj.npy"):
+        fk.read_curve(pickled)
+    assert issubclass(fk.CurveFileError, ValueError)
+
+
+def test_write_curve_bad(tmp_path):
+    with pytest.raises(ValueError, match="shape"):
+        fk.write_curve(tmp_path / "c.csv", np.zeros((4, 3)))
+    with pytest.raises(FileNotFoundError, match="no such folder"):
+        fk.write_curve(tmp_path / "nope" / "c.csv", np.zeros((4, 2)))
+
+
+# ------------------------------------------------------------------ meshes
+
+
+@pytest.mark.parametrize("suffix", [".vtp", ".ply", ".obj"])
+@pytest.mark.parametrize("which", ["curtain", "skirt", "form"])
+def test_mesh_round_trip(tmp_path, suffix, which, request):
+    mesh = request.getfixturevalue({"curtain": "curtain_mesh", "skirt": "skirt_mesh",
+                                    "form": "form_mesh"}[which])
+    path = fk.write_mesh(tmp_path / f"m{suffix}", mesh)
+    assert path.is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"m{suffix}"]   # no temp file left
+    back = pv.read(path)
+    v = np.asarray(mesh.vertices)
+    assert back.n_points == len(v)
+    assert back.n_cells == mesh.faces.shape[0]
+    scale = np.abs(v).max()
+    np.testing.assert_allclose(np.asarray(back.points), v, rtol=0, atol=1e-6 * scale)
+    tc = back.active_texture_coordinates
+    assert tc is not None and tc.shape == (len(v), 2)
+    np.testing.assert_allclose(tc, np.asarray(mesh.uv), rtol=0, atol=1e-6)
+    faces = np.asarray(back.regular_faces)
+    np.testing.assert_array_equal(faces, np.asarray(mesh.faces))
+
+
+def test_to_pyvista(curtain_mesh):
+    poly = fk.to_pyvista(curtain_mesh)
+    assert poly.n_points == curtain_mesh.vertices.shape[0]
+    assert poly.is_all_triangles
+    assert poly.active_texture_coordinates.dtype == np.float32
+
+
+@pytest.mark.parametrize("name", ["m.stl", "m.txt", "m", "m.vtk"])
+def test_write_mesh_unknown_extension(tmp_path, curtain_mesh, name):
+    with pytest.raises(ValueError, match="unknown mesh format"):
+        fk.write_mesh(tmp_path / name, curtain_mesh)
+    assert not any(tmp_path.iterdir())
+
+
+def test_write_mesh_missing_folder(tmp_path, curtain_mesh):
+    with pytest.raises(FileNotFoundError, match="no such folder"):
+        fk.write_mesh(tmp_path / "nope" / "m.vtp", curtain_mesh)

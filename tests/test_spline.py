@@ -1,0 +1,233 @@
+"""Cubic B-splines against scipy, the Bézier loft against de Casteljau, arc-length resampling."""
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.interpolate import BSpline
+
+import fitkoch as fk
+
+DENSE_LIMIT = 2**20  # bspline_curve builds a dense matrix up to 4·n_ctrl·points entries
+
+
+U_COUNT = 320  # parameters per evaluation (one compile per spline size)
+
+
+def random_ctrl(rng, n, d=2):
+    return rng.normal(size=(n, d)) * 10.0
+
+
+def knots_of(n_ctrl, closed):
+    return fk.periodic_knots(n_ctrl) if closed else fk.clamped_knots(n_ctrl)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def spline_eval(n_ctrl, closed, coef, u):
+    """`fk.bspline_eval` on the knots of `n_ctrl` control points (jitted: the knots are static)."""
+    return fk.bspline_eval(coef, knots_of(n_ctrl, closed), u)
+
+
+# ------------------------------------------------------------------ knots and basis
+
+
+@pytest.mark.parametrize("n_ctrl", [4, 5, 9, 33])
+def test_clamped_knots(n_ctrl):
+    t = fk.clamped_knots(n_ctrl)
+    assert t.shape == (n_ctrl + 4,)
+    np.testing.assert_array_equal(t[:4], 0.0)
+    np.testing.assert_array_equal(t[-4:], 1.0)
+    np.testing.assert_allclose(np.diff(t[3:-3]), 1.0 / (n_ctrl - 3), rtol=1e-12)
+
+
+def test_clamped_knots_need_four_points():
+    with pytest.raises(ValueError, match="at least 4"):
+        fk.clamped_knots(3)
+
+
+@pytest.mark.parametrize("n_ctrl", [4, 8, 32])
+def test_periodic_knots_and_coefficients(n_ctrl, rng):
+    t = fk.periodic_knots(n_ctrl)
+    np.testing.assert_array_equal(t, np.arange(n_ctrl + 7))
+    ctrl = random_ctrl(rng, n_ctrl)
+    c = fk.periodic_coefficients(ctrl)
+    assert isinstance(c, np.ndarray) and c.shape == (n_ctrl + 3, 2)
+    np.testing.assert_array_equal(c[n_ctrl:], ctrl[:3])
+    cj = fk.periodic_coefficients(jnp.asarray(ctrl))
+    assert isinstance(cj, jax.Array)
+    np.testing.assert_array_equal(np.asarray(cj), c)
+
+
+def _params(rng, knots, closed):
+    """U_COUNT parameters over the whole domain: every knot, both ends, and random ones."""
+    lo, hi = knots[3], knots[-4]
+    fixed = np.concatenate([np.unique(knots[3:-3]), [lo, hi]])
+    return np.sort(np.concatenate([fixed, rng.uniform(lo, hi, U_COUNT - len(fixed))]))
+
+
+@pytest.mark.parametrize("closed", [False, True])
+@pytest.mark.parametrize("n_ctrl", [4, 7, 33])
+def test_basis_matches_scipy_design_matrix(closed, n_ctrl, rng):
+    knots = fk.periodic_knots(n_ctrl) if closed else fk.clamped_knots(n_ctrl)
+    u = _params(rng, knots, closed)
+    basis = fk.bspline_basis(u, knots)
+    want = BSpline.design_matrix(u, knots, 3).toarray()
+    assert basis.shape == want.shape
+    np.testing.assert_allclose(basis, want, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(basis.sum(1), 1.0, atol=1e-13)    # partition of unity
+    assert np.all(basis >= -1e-15)
+    if n_ctrl == 7:  # the JAX form agrees with the numpy form
+        bj = jax.jit(lambda v: fk.bspline_basis(v, knots, xp=jnp))(jnp.asarray(u))
+        np.testing.assert_allclose(np.asarray(bj), basis, rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("n_ctrl, d", [(4, 2), (5, 2), (9, 1), (9, 2), (9, 3), (33, 2)])
+def test_clamped_spline_matches_scipy(n_ctrl, d, rng):
+    knots = fk.clamped_knots(n_ctrl)
+    coef = random_ctrl(rng, n_ctrl, d)
+    u = _params(rng, knots, False)
+    got = np.asarray(spline_eval(n_ctrl, False, jnp.asarray(coef), jnp.asarray(u)))
+    np.testing.assert_allclose(got, BSpline(knots, coef, 3)(u), rtol=0, atol=1e-10)
+    # clamped: it starts and ends at the first and last control points
+    np.testing.assert_allclose(got[[0, -1]], coef[[0, -1]], atol=1e-12)
+
+
+@pytest.mark.parametrize("n_ctrl", [4, 8, 32])
+def test_periodic_spline_matches_scipy(n_ctrl, rng):
+    knots = fk.periodic_knots(n_ctrl)
+    ctrl = random_ctrl(rng, n_ctrl)
+    coef = fk.periodic_coefficients(ctrl)
+    u = _params(rng, knots, True)
+    got = np.asarray(spline_eval(n_ctrl, True, jnp.asarray(coef), jnp.asarray(u)))
+    np.testing.assert_allclose(got, BSpline(knots, coef, 3)(u), rtol=0, atol=1e-10)
+    # the uniform cubic B-spline at a knot: (c[i-1] + 4 c[i] + c[i+1]) / 6
+    at_knots = got[np.searchsorted(u, np.arange(3.0, n_ctrl + 3.0))]
+    idx = np.arange(n_ctrl)
+    want = (ctrl[idx] + 4 * ctrl[(idx + 1) % n_ctrl] + ctrl[(idx + 2) % n_ctrl]) / 6
+    np.testing.assert_allclose(at_knots, want, atol=1e-12)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def seam_derivatives(n_ctrl, coef, u):
+    """The periodic spline and its first three derivatives at `u` (nested forward mode)."""
+    def curve(v):
+        return fk.bspline_eval(coef, fk.periodic_knots(n_ctrl), v)
+
+    out = [curve]
+    for _ in range(3):
+        out.append(lambda v, g=out[-1]: jax.jvp(g, (v,), (jnp.ones_like(v),))[1])
+    return jnp.stack([fn(u) for fn in out])           # (4, len(u), 2)
+
+
+@pytest.mark.parametrize("n_ctrl", [4, 8, 32])
+def test_periodic_spline_closes_with_c2_continuity(n_ctrl, rng):
+    coef = jnp.asarray(fk.periodic_coefficients(random_ctrl(rng, n_ctrl)))
+    delta = 1e-7
+    d = np.asarray(seam_derivatives(n_ctrl, coef, jnp.asarray([3.0 + delta, n_ctrl + 3.0 - delta])))
+    start, end = d[:, 0], d[:, 1]
+    scale = float(jnp.max(jnp.abs(coef)))
+    # value, first and second derivative agree across the seam
+    np.testing.assert_allclose(start[:3], end[:3], rtol=0, atol=1e-5 * scale)
+    # the third derivative jumps there (C2, not C3): the check above can tell the difference
+    assert np.abs(start[3] - end[3]).max() > 1e-3 * scale
+
+
+@pytest.mark.parametrize("closed", [False, True])
+@pytest.mark.parametrize("n_ctrl, points", [(33, 200), (33, 8000), (32, 1000), (32, 8200), (5, 17)])
+def test_bspline_curve_matches_scipy(closed, n_ctrl, points, rng):
+    """Both paths (a dense matrix, or the 4-point gather beyond 2**20 entries) sample the
+    spline at the parameters `sample_matrix` documents."""
+    ctrl = random_ctrl(rng, n_ctrl)
+    if closed:
+        knots = fk.periodic_knots(n_ctrl)
+        coef = fk.periodic_coefficients(ctrl)
+        u = 3 + n_ctrl * np.arange(points) / points
+    else:
+        knots = fk.clamped_knots(n_ctrl)
+        coef = ctrl
+        u = np.linspace(0.0, 1.0, points)
+    dense = 4 * n_ctrl * points <= DENSE_LIMIT
+    assert dense == (points < 8000)      # the cases cover both paths
+    got = np.asarray(fk.bspline_curve(jnp.asarray(ctrl), points, closed))
+    assert got.shape == (points, 2) and got.dtype == np.float64
+    np.testing.assert_allclose(got, BSpline(knots, coef, 3)(u), rtol=0, atol=1e-10)
+    index, weight = fk._spline.sample_matrix(n_ctrl, points, closed)
+    np.testing.assert_allclose(weight.sum(1), 1.0, atol=1e-13)
+    assert index.min() >= 0 and index.max() < n_ctrl
+
+
+def test_bspline_curve_three_dimensions(rng):
+    ctrl = random_ctrl(rng, 9, 3)
+    got = np.asarray(fk.bspline_curve(jnp.asarray(ctrl), 50, False))
+    want = BSpline(fk.clamped_knots(9), ctrl, 3)(np.linspace(0, 1, 50))
+    np.testing.assert_allclose(got, want, atol=1e-10)
+
+
+# ------------------------------------------------------------------ Bernstein / Bézier
+
+
+def de_casteljau(ctrl, t):
+    """The Bézier point at t of control points ctrl (m+1, ...), by repeated lerps."""
+    pts = [np.asarray(c, float) for c in ctrl]
+    while len(pts) > 1:
+        pts = [(1 - t) * a + t * b for a, b in zip(pts[:-1], pts[1:])]
+    return pts[0]
+
+
+@pytest.mark.parametrize("m", [0, 1, 2, 3, 5, 8])
+def test_bernstein(m, rng):
+    t = np.concatenate([[0.0, 1.0], rng.uniform(0, 1, 50)])
+    b = np.asarray(fk.bernstein(m, jnp.asarray(t)))
+    assert b.shape == (len(t), m + 1)
+    np.testing.assert_allclose(b.sum(1), 1.0, atol=1e-14)
+    assert np.all(b >= 0)
+    want = np.stack([math.comb(m, i) * t**i * (1 - t) ** (m - i) for i in range(m + 1)], -1)
+    np.testing.assert_allclose(b, want, atol=1e-14)
+    np.testing.assert_array_equal(b[0], np.eye(m + 1)[0])
+    np.testing.assert_array_equal(b[1], np.eye(m + 1)[-1])
+
+
+@pytest.mark.parametrize("m, d", [(1, 2), (2, 3), (4, 3), (8, 3)])
+def test_bezier_blend_matches_de_casteljau(m, d, rng):
+    curves = rng.normal(size=(m + 1, 7, d)) * 5
+    t = np.concatenate([[0.0, 1.0], rng.uniform(0, 1, 9)])
+    surf = np.asarray(fk.bezier_blend(jnp.asarray(curves), jnp.asarray(t)))
+    assert surf.shape == (len(t), 7, d)
+    for row, tt in zip(surf, t):
+        np.testing.assert_allclose(row, de_casteljau(curves, tt), rtol=0, atol=1e-12)
+    # through the first and the last curve
+    np.testing.assert_allclose(surf[0], curves[0], atol=1e-14)
+    np.testing.assert_allclose(surf[1], curves[-1], atol=1e-14)
+
+
+# ------------------------------------------------------------------ arc length
+
+
+def test_polyline_length():
+    square = jnp.asarray([[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [0.0, 1.0]])
+    assert float(fk.polyline_length(square)) == pytest.approx(5.0, rel=1e-15)
+    assert float(fk.polyline_length(square, closed=True)) == pytest.approx(6.0, rel=1e-15)
+    # repeated points are fine (and differentiable)
+    rep = jnp.asarray([[0.0, 0.0], [0.0, 0.0], [3.0, 4.0]])
+    assert float(fk.polyline_length(rep)) == pytest.approx(5.0)
+    g = jax.grad(lambda p: fk.polyline_length(p))(rep)
+    assert np.all(np.isfinite(np.asarray(g)))
+
+
+def test_resample_arclength_open(rng):
+    """Along a straight line with uneven vertices the resampled points are evenly spaced."""
+    x = np.sort(np.concatenate([[0.0, 10.0], rng.uniform(0, 10, 20)]))
+    line = jnp.asarray(np.stack([x, 2 * x + 1], -1))
+    out = np.asarray(fk.resample_arclength(line, 11))
+    np.testing.assert_allclose(out[:, 0], np.linspace(0, 10, 11), atol=1e-12)
+    np.testing.assert_allclose(out[:, 1], 2 * out[:, 0] + 1, atol=1e-12)
+
+
+def test_resample_arclength_closed():
+    square = jnp.asarray([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    out = np.asarray(fk.resample_arclength(square, 8, closed=True))
+    want = [[0, 0], [0.5, 0], [1, 0], [1, 0.5], [1, 1], [0.5, 1], [0, 1], [0, 0.5]]
+    np.testing.assert_allclose(out, want, atol=1e-12)
