@@ -280,7 +280,7 @@ def dress_form(waist_girth=60.0, hip_girth=85.0, waist_to_hip=15.0, below_hip=11
     ring = np.stack([np.cos(ang), np.sin(ang)], -1)
     side = np.concatenate([r[:, None, None] * ring[None], np.broadcast_to(
         z[:, None, None], (rows, cols, 1))], -1).reshape(-1, 3)
-    faces = grid_faces(rows, cols)[:, [0, 2, 1]]  # outward normals
+    faces = grid_faces(rows, cols)  # rows run down, angles counter-clockwise: outward
     top_c, bot_c = rows * cols, rows * cols + 1
     top = np.stack([np.full(cols - 1, top_c), np.arange(cols - 1), np.arange(1, cols)], -1)
     last = (rows - 1) * cols

@@ -118,6 +118,6 @@ def write_mesh(path, mesh) -> Path:
         raise FileNotFoundError(f"{path.parent}: no such folder")
     poly = to_pyvista(mesh)
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    poly.save(tmp)
+    poly.save(tmp, recompute_normals=False)  # keep the faces' winding as it is
     os.replace(tmp, path)
     return path

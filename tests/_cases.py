@@ -48,8 +48,9 @@ free_control_points = jax.jit(fk.free_control_points)
 
 
 def generate(params, *, key=None, draws=None, mode="free", points=POINTS, max_depth=8,
-             max_tries=100, arclength=False):
+             max_tries=100, arclength=False, tau=None):
     """`fk.generate_curve` called with every keyword, as `fk.buckling_curve` calls it, so that
     both share one compile (filter_jit caches on the keywords given)."""
     return fk.generate_curve(params, key=key, draws=draws, mode=mode, points=points,
-                             max_depth=max_depth, max_tries=max_tries, arclength=arclength)
+                             max_depth=max_depth, max_tries=max_tries, arclength=arclength,
+                             tau=tau)

@@ -1,6 +1,6 @@
 """The command line: `main(argv)` round trips, and one-line errors with status 2."""
 
-import math
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -149,7 +149,7 @@ def _bad(tmp_path):
     }
 
 
-BAD = sorted(_bad(__import__("pathlib").Path("/x")))
+BAD = sorted(_bad(Path("/x")))
 
 
 @pytest.mark.parametrize("case", BAD)

@@ -129,11 +129,11 @@ def test_curtain_faces_the_front(curtain_mesh, curtain_params):
     assert abs(av[0]) <= 1e-9 * float(p.width) * float(p.drop)
 
 
-def test_curtain_with_draws_is_deterministic(curtain_params):
-    draws = fk.draw_standard(key=jax.random.key(5), n=curtain_params.n)
-    a = fk.curtain(curtain_params, draws=draws)
-    b = fk.curtain(curtain_params, draws=draws)
-    np.testing.assert_array_equal(np.asarray(a.vertices), np.asarray(b.vertices))
+def test_curtain_rebuilds_from_its_draws(curtain_mesh, curtain_params):
+    draws = curtain_mesh.draws
+    assert draws.div.shape == (curtain_params.n - 1,) and draws.turn.shape == (curtain_params.n, 3)
+    again = fk.curtain(curtain_params, draws=draws)
+    np.testing.assert_array_equal(np.asarray(again.vertices), np.asarray(curtain_mesh.vertices))
 
 
 def test_curtain_needs_key_for_jitter():
@@ -256,8 +256,12 @@ def test_dress_form_faces_outward():
     v = np.asarray(poly.points)
     f = np.asarray(poly.regular_faces)
     directed = Counter((int(t[i]), int(t[(i + 1) % 3])) for t in f for i in range(3))
-    assert max(directed.values()) == 1, "faces are not consistently oriented"
+    twice = sum(1 for count in directed.values() if count > 1)
     a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    side = 2 * (FORM["rows"] - 1) * (FORM["cols"] - 1)
+    side_volume = np.einsum("ij,ij->i", a[:side], np.cross(b[:side], c[:side])).sum() / 6
+    assert twice == 0, (f"faces are not consistently oriented: {twice} edges are used twice in "
+                        f"one direction; signed volume of the side faces alone {side_volume:.1f}")
     signed_volume = np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6
     assert signed_volume > 0
     np.testing.assert_allclose(signed_volume, poly.volume, rtol=1e-9)

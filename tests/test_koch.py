@@ -111,6 +111,10 @@ def test_free_closed_curve_passes_division_points(seed):
     np.testing.assert_allclose(ctrl[::4], expect, rtol=0, atol=1e-12)
     r = np.linalg.norm(np.asarray(curve.points), axis=-1)
     assert np.all(r > 0)
+    # min_radius: the innermost control point's distance from the centre
+    np.testing.assert_allclose(float(curve.min_radius), np.linalg.norm(ctrl, axis=-1).min(),
+                               rtol=1e-12)
+    assert bool(np.all(np.asarray(curve.reached)))
     # the sampled loop goes round the origin once, counter-clockwise
     ang = np.unwrap(np.arctan2(*np.asarray(curve.points)[:, ::-1].T))
     assert np.all(np.diff(ang) > 0)
@@ -140,11 +144,9 @@ def test_constrained_polyline_passes_division_points():
 def test_sides_alternate(closed, seed):
     p = closed_params(f=0.5) if closed else open_params(f=0.5)
     draws = draws_of(jax.random.key(seed))
-    flat, _ = fold_polylines(p, draws, depth=1)
-    flat2, _ = fold_polylines(p, draws, depth=2)
+    flat, _ = fold_polylines(p, draws, depth=2)    # level 2 keeps the level-1 apex (index 2)
     sign = np.where(np.arange(p.n) % 2 == 0, 1.0, -1.0)
-    assert np.all(np.asarray(flat)[:, 1, 1] * sign > 0)        # level-1 apex
-    assert np.all(np.asarray(flat2)[:, 1:4, 1] * sign[:, None] > 0)  # the three vertices
+    assert np.all(np.asarray(flat)[:, 1:4, 1] * sign[:, None] > 0)  # the three vertices
     _, hulls = free_control_points(p, draws)
     if closed:  # outward folds lie outside the base circle, inward ones inside
         r = np.linalg.norm(np.asarray(hulls)[:, 1:4], axis=-1)
@@ -217,7 +219,7 @@ DIV = np.array([0.9, -0.7, 0.2, -1.0, 1.0, 0.5, -0.3])
 @pytest.mark.parametrize("fabric, e1, h, k, case", [
     (140.0, 0.2, 0.5, 5.0, "reaches"),
     (140.0, 0.15, 0.5, 5.0, "reaches"),
-    (130.0, 0.25, 0.7, 2.0, "reaches"),
+    (130.0, 0.25, 0.7, 5.0, "reaches"),
     (150.0, 0.45, 0.5, 5.0, "max_depth"),
     (200.0, 0.3, 0.3, 0.0, "max_depth"),
     (140.0, 0.0, 0.5, 5.0, "level_one"),       # e1 = 0: level 1 is already long enough
@@ -235,8 +237,7 @@ def test_constrained_stopping_rule(fabric, e1, h, k, case):
     reached = rel >= -1e-12
     expect = np.where(reached.any(-1), reached.argmax(-1) + 1, D_MAX)
     if case == "reaches":
-        assert np.all(expect < D_MAX) or len(set(expect)) > 1
-        assert np.any(expect < D_MAX)
+        assert np.any(expect < D_MAX) and len(set(expect)) > 1   # per-fold depths differ
     elif case == "max_depth":
         assert np.all(expect == D_MAX)
     else:
@@ -245,6 +246,9 @@ def test_constrained_stopping_rule(fabric, e1, h, k, case):
     curve = fk.buckling_curve(p, draws=draws, mode="constrained", max_depth=D_MAX,
                               points=POINTS)
     np.testing.assert_array_equal(np.asarray(curve.depth), expect)
+    # `reached`: the fold got to its fabric length (false where max_depth stopped it short)
+    np.testing.assert_array_equal(np.asarray(curve.reached), reached.any(-1))
+    assert np.isinf(float(curve.min_radius))                     # open curve
 
     # Levels after the stop leave the polyline as it was (they only insert midpoints).
     levels, gates = all_depths(p, draws)
@@ -520,8 +524,7 @@ def _central(fn, x, eps):
     return (fn(x + eps) - fn(x - eps)) / (2 * eps)
 
 
-@pytest.mark.parametrize("closed", [False])
-def test_gradients_match_finite_differences(closed, rng):
+def test_gradients_match_finite_differences(rng):
     p = open_params(fabric=160.0, h=0.6, e1=0.15, k=3.0, f=0.4)
     draws = draws_of(jax.random.key(5))
     weights = jnp.asarray(rng.normal(size=(POINTS, 2)))

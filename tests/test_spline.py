@@ -213,7 +213,7 @@ def test_polyline_length():
     # repeated points are fine (and differentiable)
     rep = jnp.asarray([[0.0, 0.0], [0.0, 0.0], [3.0, 4.0]])
     assert float(fk.polyline_length(rep)) == pytest.approx(5.0)
-    g = jax.grad(lambda p: fk.polyline_length(p))(rep)
+    g = jax.jit(jax.grad(fk.polyline_length))(rep)
     assert np.all(np.isfinite(np.asarray(g)))
 
 
