@@ -73,9 +73,7 @@ def plen(points):
     return np.sqrt((d**2).sum(-1)).sum(-1)
 
 
-def regular(n, depth):
-    """All-zero standard draws: no jitter (regular folds)."""
-    return fk.StandardDraws(div=jnp.zeros((n - 1,)), turn=jnp.zeros((n, 2**depth - 1)))
+regular = fk.StandardDraws.zeros  # all-zero standard draws: no jitter (regular folds)
 
 
 # %% [markdown]

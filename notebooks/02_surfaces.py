@@ -266,9 +266,9 @@ plt.show()
 # `Q(2)` above dips inside the form's hip circle in places. The surface itself is the
 # blend of all sections, so it is what must clear the form. Below is the least gap between
 # the skirt's vertices and the form at the same height, over the form's height (negative:
-# the form shows through). `fitkoch` does not check this. With the defaults the surface
-# clears the form, but by well under the 2 cm clearance of the base circles, because the
-# inward folds reach towards the form.
+# the form shows through). `fk.skirt` checks this with `fk.form_gap` and warns when the
+# surface cuts into the form. With the defaults the surface clears the form, but by well
+# under the 2 cm clearance of the base circles, because the inward folds reach towards it.
 
 # %%
 def clearance(points):
@@ -281,6 +281,7 @@ def clearance(points):
 print(f"hip section Q(2) (a control curve): {clearance(Cs[2]):+.2f} cm")
 print(f"random skirt surface:               {clearance(skr.vertices):+.2f} cm")
 print(f"regular skirt surface (Fig. 9):     {clearance(sk.vertices):+.2f} cm")
+print(f"fk.form_gap of the regular skirt:   {fk.form_gap(sk, fk.SkirtParams(rows=128, cols=128)):+.2f} cm")
 
 # %% [markdown]
 # ## 2.5 Exporting a mesh
