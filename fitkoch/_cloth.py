@@ -110,29 +110,54 @@ def _check_grid(curves, rows, cols):
             raise ParameterError(f"{name} = {v!r} must be an integer >= {lo}")
 
 
-def _stack_bad(stack_fn, draws):
-    """Fold interference over every curve of a stack: `stack_fn(draws)` gives hulls (m, n, 5, 2)."""
-    hulls, closed = stack_fn(draws)
-    return jnp.any(jax.vmap(lambda h: fold_interference(h, closed))(hulls), axis=0)
+def _sample_row(points, cols: int, closed: bool):
+    """`cols` samples of a section by arc length; closed rows repeat the seam point so that
+    texture coordinates can run 0..1."""
+    if not closed:
+        return resample_arclength(points, cols)
+    row = resample_arclength(points, cols - 1, closed=True)
+    return jnp.concatenate([row, row[:1]], axis=0)
 
 
-def _koch_rows(make, draws, weights, cols: int, closed: bool):
-    """Free Koch curves for each jitter weight (0..1), resampled to `cols` samples by arc length.
+def _koch_rows(sections: KochParams, draws, cols: int):
+    """Free Koch curves of a batch of sections (`KochParams` with batched leaves) sharing the
+    same standard draws, each resampled to `cols` samples by arc length."""
+    def one(p):
+        ctrl, _ = free_control_points(p, draws)
+        return _sample_row(bspline_curve(ctrl, _DENSE * cols, p.closed), cols, p.closed)
 
-    `make(w)` returns the `KochParams` of the curve whose jitter is scaled by `w`."""
-    def one(w):
-        ctrl, _ = free_control_points(make(w), draws)
-        dense = bspline_curve(ctrl, _DENSE * cols, closed)
-        return resample_arclength(dense, cols - 1 if closed else cols, closed)
-
-    rows = jax.vmap(one)(weights)
-    if closed:  # repeat the seam so that texture coordinates can run 0..1
-        rows = jnp.concatenate([rows, rows[:, :1]], axis=1)
-    return rows
+    return jax.vmap(one)(sections)
 
 
-def _hulls(make, draws, weights):
-    return jax.vmap(lambda w: free_control_points(make(w), draws)[1])(weights)
+def _loft(top, rows_below, drop, rows: int):
+    """Stack the top edge and the sections below (flat `(cols, 2)` rows) at depths spread
+    evenly down to `-drop`, and loft them: the surface grid and the 3-D curve stack."""
+    flat = jnp.concatenate([top[None], rows_below], axis=0)             # (m+1, cols, 2)
+    m = flat.shape[0] - 1
+    z = -drop * jnp.arange(m + 1, dtype=flat.dtype) / m
+    stack = jnp.concatenate(
+        [flat, jnp.broadcast_to(z[:, None, None], flat.shape[:2] + (1,))], axis=-1)
+    return bezier_blend(stack, jnp.linspace(0, 1, rows, dtype=flat.dtype)), stack
+
+
+def _section_draws(sections: KochParams, n: int, key, draws, max_tries: int):
+    """Standard draws shared by a batch of sections, redrawn (from `key`) until no section has
+    overlapping same-side folds. **Returns:** `(draws, ok, min_radius)`, the last the smallest
+    `R + y` of any section's folds (closed sections; it must be > 0)."""
+    dt = jnp.result_type(sections.chord)
+    draws = _draws_for(n, key, draws, dt)
+
+    def bad(d):
+        hulls = jax.vmap(lambda p: free_control_points(p, d)[1])(sections)
+        return jnp.any(jax.vmap(lambda h: fold_interference(h, sections.closed))(hulls), axis=0)
+
+    if key is None:
+        ok = ~jnp.any(bad(draws))
+    else:
+        draws, ok, _ = _regenerate(key, draws, bad, max_tries)
+    low = jax.vmap(lambda p: p.radius + jnp.min(
+        fold_polylines(p, draws, FREE_DEPTH)[0][..., 1]))(sections)
+    return draws, ok, jnp.min(low)
 
 
 def _draws_for(n, key, draws, dtype):
@@ -179,15 +204,14 @@ class CurtainParams(eqx.Module):
             validate_koch(self.n, self.width, self.fabric, self.h, self.e1, self.k, self.f, False)
             _check_grid(self.curves, self.rows, self.cols)
 
-    def section(self, w) -> KochParams:
-        """The Koch parameters of the section whose jitter is `w` (0..1) of the hem's."""
-        return KochParams(n=self.n, chord=self.width, fabric=self.fabric, h=self.h, e1=self.e1,
-                          k=w * self.k, f=w * self.f)
-
-
-def _curtain_weights(p: CurtainParams):
-    m = p.curves - 1
-    return jnp.arange(1, m + 1, dtype=jnp.result_type(p.width)) / m
+    def sections(self) -> KochParams:
+        """The Koch parameters of the sections below the top edge, batched (leading axis):
+        section `i` of `m` has `i/m` of the hem's jitter."""
+        m = self.curves - 1
+        w = jnp.arange(1, m + 1, dtype=jnp.result_type(self.width)) / m
+        ones = jnp.ones_like(w)
+        return KochParams(n=self.n, chord=self.width * ones, fabric=self.fabric * ones,
+                          h=self.h * ones, e1=self.e1 * ones, k=w * self.k, f=w * self.f)
 
 
 @eqx.filter_jit
@@ -195,31 +219,13 @@ def curtain_surface(params: CurtainParams, draws: StandardDraws):
     """The curtain's vertex grid `(rows, cols, 3)` and its curve stack `(curves, cols, 3)`,
     for given standard draws (no interference check); `jit`-compiled."""
     p = params
-    dt = jnp.result_type(p.width, p.fabric, p.h)
-    weights = _curtain_weights(p)
-    top = sine_curve(p.n, p.width, p.fabric, _DENSE * p.cols)
-    top = resample_arclength(top, p.cols)
-    rest = _koch_rows(p.section, draws, weights, p.cols, False)
-    flat = jnp.concatenate([top[None], rest], axis=0)                  # (m+1, cols, 2)
-    z = -p.drop * jnp.arange(p.curves, dtype=dt) / (p.curves - 1)
-    stack = jnp.concatenate(
-        [flat, jnp.broadcast_to(z[:, None, None], flat.shape[:2] + (1,))], axis=-1)
-    t = jnp.linspace(0, 1, p.rows, dtype=dt)
-    return bezier_blend(stack, t), stack
+    top = resample_arclength(sine_curve(p.n, p.width, p.fabric, _DENSE * p.cols), p.cols)
+    return _loft(top, _koch_rows(p.sections(), draws, p.cols), p.drop, p.rows)
 
 
 @eqx.filter_jit
 def _curtain_draws(params: CurtainParams, key, draws, max_tries: int):
-    draws = _draws_for(params.n, key, draws, jnp.result_type(params.width))
-    weights = _curtain_weights(params)
-
-    def bad(d):
-        return _stack_bad(lambda dd: (_hulls(params.section, dd, weights), False), d)
-
-    if key is None:
-        return draws, ~jnp.any(bad(draws))
-    draws, ok, _ = _regenerate(key, draws, bad, max_tries)
-    return draws, ok
+    return _section_draws(params.sections(), params.n, key, draws, max_tries)[:2]
 
 
 def curtain(params: CurtainParams | None = None, *, key=None, draws=None,
@@ -371,16 +377,13 @@ def _skirt_sections(p: SkirtParams, xp=jnp):
     return radius, xp.maximum(fabric, (1 + p.ease) * 2 * math.pi * radius)
 
 
-def _skirt_section(p: SkirtParams, radius, fabric, w) -> KochParams:
-    return KochParams(n=p.n, chord=2 * math.pi * radius, fabric=fabric, h=p.h, e1=p.e1,
-                      k=w * p.k, f=w * p.f, closed=True)
-
-
-def _skirt_hulls(p: SkirtParams, draws):
+def _skirt_koch_sections(p: SkirtParams) -> KochParams:
+    """The closed Koch sections below the waist, batched; jitter grows to the hem."""
     radius, fabric = _skirt_sections(p)
-    weights = jnp.arange(p.curves, dtype=radius.dtype) / (p.curves - 1)
-    return jax.vmap(lambda r, fb, w: free_control_points(_skirt_section(p, r, fb, w), draws)[1])(
-        radius[1:], fabric[1:], weights[1:])
+    w = jnp.arange(p.curves, dtype=radius.dtype)[1:] / (p.curves - 1)
+    ones = jnp.ones_like(w)
+    return KochParams(n=p.n, chord=2 * math.pi * radius[1:], fabric=fabric[1:], h=p.h * ones,
+                      e1=p.e1 * ones, k=w * p.k, f=w * p.f, closed=True)
 
 
 @eqx.filter_jit
@@ -388,44 +391,14 @@ def skirt_surface(params: SkirtParams, draws: StandardDraws):
     """The skirt's vertex grid `(rows, cols, 3)` and curve stack; `jit`-compiled."""
     p = params
     radius, fabric = _skirt_sections(p)
-    dt = radius.dtype
-    weights = jnp.arange(p.curves, dtype=dt) / (p.curves - 1)
     top = sine_curve(p.n, 2 * math.pi * radius[0], fabric[0], _DENSE * p.cols, closed=True)
-    top = resample_arclength(top, p.cols - 1, closed=True)
-    top = jnp.concatenate([top, top[:1]], axis=0)
-
-    def one(r, fb, w):
-        ctrl, _ = free_control_points(_skirt_section(p, r, fb, w), draws)
-        dense = bspline_curve(ctrl, _DENSE * p.cols, True)
-        row = resample_arclength(dense, p.cols - 1, True)
-        return jnp.concatenate([row, row[:1]], axis=0)
-
-    rest = jax.vmap(one)(radius[1:], fabric[1:], weights[1:])
-    flat = jnp.concatenate([top[None], rest], axis=0)
-    z = -p.length * weights
-    stack = jnp.concatenate(
-        [flat, jnp.broadcast_to(z[:, None, None], flat.shape[:2] + (1,))], axis=-1)
-    t = jnp.linspace(0, 1, p.rows, dtype=dt)
-    return bezier_blend(stack, t), stack
+    top = _sample_row(top, p.cols, True)
+    return _loft(top, _koch_rows(_skirt_koch_sections(p), draws, p.cols), p.length, p.rows)
 
 
 @eqx.filter_jit
 def _skirt_draws(params: SkirtParams, key, draws, max_tries: int):
-    draws = _draws_for(params.n, key, draws, jnp.result_type(params.length))
-
-    def bad(d):
-        return _stack_bad(lambda dd: (_skirt_hulls(params, dd), True), d)
-
-    if key is None:
-        ok = ~jnp.any(bad(draws))
-    else:
-        draws, ok, _ = _regenerate(key, draws, bad, max_tries)
-    # The smallest radius of any section's folds (the flat frame's R + y), which must be > 0.
-    radius, fabric = _skirt_sections(params)
-    weights = jnp.arange(params.curves, dtype=radius.dtype) / (params.curves - 1)
-    low = jax.vmap(lambda r, fb, w: r + jnp.min(fold_polylines(
-        _skirt_section(params, r, fb, w), draws, FREE_DEPTH)[0][..., 1]))(radius, fabric, weights)
-    return draws, ok, jnp.min(low)
+    return _section_draws(_skirt_koch_sections(params), params.n, key, draws, max_tries)
 
 
 def skirt(params: SkirtParams | None = None, *, key=None, draws=None,

@@ -28,11 +28,11 @@ def _pyvista():
     if not os.environ.get("DISPLAY"):
         os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
         if os.environ["VTK_DEFAULT_OPENGL_WINDOW"] == "vtkEGLRenderWindow":
-            for lib in ("EGL", "GL"):
-                if ctypes.util.find_library(lib) is None:
-                    raise RenderError(
-                        f"headless rendering needs lib{lib}: on Debian, "
-                        "apt-get install libegl1 libgl1-mesa-dri (./dev setup does this)")
+            # VTK's EGL window needs libEGL (and Mesa's drivers behind it), not libGL.
+            if ctypes.util.find_library("EGL") is None:
+                raise RenderError(
+                    "headless rendering needs libEGL: on Debian, "
+                    "apt-get install libegl1 libgl1-mesa-dri (./dev setup does this)")
     import pyvista as pv
 
     pv.OFF_SCREEN = True
