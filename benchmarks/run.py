@@ -10,7 +10,12 @@ so that its imports overlap this process's, then idles until its turn; nothing i
 both run). The numpy baseline
 (`benchmarks/baseline.py`, float64) runs in this process. Every timing is wall-clock after
 compilation, with `jax.block_until_ready`; hem figures are the best of several repeats, curtain
-figures the median. The whole run takes under a minute on a 2-core CPU (~40 s).
+figures the median. The whole run takes under a minute on a 2-core CPU (~30-40 s).
+
+Hem batches are timed two ways: on one XLA device (`jit` + `vmap`), and split over one XLA host
+device per core (`XLA_FLAGS=--xla_force_host_platform_device_count=<cores>`, a sharded `jit`).
+`hems_per_second` (and `speedup`) is the faster of the two; `hems_per_second_one_device` and
+`hems_per_second_sharded` are both in the output. The baseline is one Python process.
 """
 
 from __future__ import annotations
@@ -24,6 +29,11 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+# One XLA host device per core, so that a batch can also be split across the cores (the
+# "sharded" figures); the one-device figures use plain jit + vmap on the default device.
+# Set before JAX is imported, here and (through the environment) in the worker.
+os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count() or 1}")
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -55,38 +65,56 @@ TARGETS = {  # key: (target, "min" = at least / "max" = at most)
 # --------------------------------------------------------------------------- JAX figures
 
 
+def _time_batches(jax, compiled, b, place):
+    times, seed, spent = [], 1, 0.0
+    while len(times) < MIN_REPEATS or spent < HEM_SECONDS:
+        keys = jax.block_until_ready(place(jax.random.split(jax.random.key(seed), b)))
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(keys))
+        dt = time.perf_counter() - t0
+        times.append(dt)
+        spent += dt
+        seed += 1
+    return times
+
+
 def _hem_batch(jax, fitkoch, dtype, batch_sizes):
-    """Hems per second for each batch size (best of repeats), and the compile time of each."""
+    """Hems per second for each batch size (best of repeats), and the compile time of each:
+    on one device (`jit` + `vmap`), and sharded over one host device per core."""
+    import numpy as np
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
     jnp = jax.numpy
     p = fitkoch.KochParams(**{k: (v if k == "n" else jnp.asarray(v, dtype)) for k, v in HEM.items()})
-    gen = jax.jit(jax.vmap(lambda key: fitkoch.generate_curve(p, key=key, points=POINTS).points))
+    batch = jax.vmap(lambda key: fitkoch.generate_curve(p, key=key, points=POINTS).points)
+    devices = jax.devices()
+    shard = NamedSharding(Mesh(np.array(devices), ("cores",)), PartitionSpec("cores"))
+    variants = {"one_device": (jax.jit(batch), lambda x: x),
+                "sharded": (jax.jit(batch, in_shardings=shard, out_shardings=shard),
+                            lambda x: jax.device_put(x, shard))}
     sizes = {}
     for b in batch_sizes:
-        keys = jax.random.split(jax.random.key(0), b)
-        t0 = time.perf_counter()
-        compiled = gen.lower(keys).compile()
-        compile_s = time.perf_counter() - t0
-        out = jax.block_until_ready(compiled(keys))
-        if out.dtype != dtype or out.shape != (b, POINTS, 2):
-            raise RuntimeError(f"hem batch is {out.dtype} {out.shape}, expected {dtype} "
-                               f"{(b, POINTS, 2)}")
-        if not bool(jnp.all(jnp.isfinite(out))):
-            raise RuntimeError("hem batch holds non-finite points")
-        del out
-        times, seed, spent = [], 1, 0.0
-        while len(times) < MIN_REPEATS or spent < HEM_SECONDS:
-            keys = jax.block_until_ready(jax.random.split(jax.random.key(seed), b))
+        entry = {}
+        for name, (gen, place) in variants.items():
+            if name == "sharded" and (len(devices) < 2 or b % len(devices)):
+                continue
+            keys = place(jax.random.split(jax.random.key(0), b))
             t0 = time.perf_counter()
-            jax.block_until_ready(compiled(keys))
-            dt = time.perf_counter() - t0
-            times.append(dt)
-            spent += dt
-            seed += 1
-        sizes[str(b)] = dict(hems_per_second=b / min(times),
-                             median_hems_per_second=b / statistics.median(times),
-                             repeats=len(times), compile_seconds=compile_s)
-    best = max(sizes, key=lambda s: sizes[s]["hems_per_second"])
-    return best, sizes
+            compiled = gen.lower(keys).compile()
+            compile_s = time.perf_counter() - t0
+            out = jax.block_until_ready(compiled(keys))
+            if out.dtype != dtype or out.shape != (b, POINTS, 2):
+                raise RuntimeError(f"hem batch is {out.dtype} {out.shape}, expected {dtype} "
+                                   f"{(b, POINTS, 2)}")
+            if not bool(jnp.all(jnp.isfinite(out))):
+                raise RuntimeError("hem batch holds non-finite points")
+            del out
+            times = _time_batches(jax, compiled, b, place)
+            entry[name] = dict(hems_per_second=b / min(times),
+                               median_hems_per_second=b / statistics.median(times),
+                               repeats=len(times), compile_seconds=compile_s)
+        sizes[str(b)] = entry
+    return sizes
 
 
 def _curtain(jax, fitkoch, dtype):
@@ -118,14 +146,25 @@ def jax_figures(dtype_name: str, batch_sizes=None) -> dict:
                            "(set JAX_ENABLE_X64 accordingly)")
     batch_sizes = BATCH_SIZES[dtype_name] if batch_sizes is None else batch_sizes
     t0 = time.perf_counter()
-    best, sizes = _hem_batch(jax, fitkoch, dtype, batch_sizes)
+    sizes = _hem_batch(jax, fitkoch, dtype, batch_sizes)
     t1 = time.perf_counter()
     curtain = _curtain(jax, fitkoch, dtype)
     curtain["phase_seconds"] = time.perf_counter() - t1
     sizes_s = t1 - t0
-    return dict(dtype=dtype_name, batch_size=int(best),
-                hems_per_second=sizes[best]["hems_per_second"],
-                compile_seconds=sizes[best]["compile_seconds"], batch_sizes=sizes,
+    def best(variant):
+        have = [b for b in sizes if variant in sizes[b]]
+        if not have:
+            return None, None
+        b = max(have, key=lambda b: sizes[b][variant]["hems_per_second"])
+        return int(b), sizes[b][variant]
+
+    b1, one = best("one_device")
+    bs, sharded = best("sharded")
+    return dict(dtype=dtype_name, batch_size=b1, hems_per_second=one["hems_per_second"],
+                compile_seconds=one["compile_seconds"],
+                batch_size_sharded=bs,
+                hems_per_second_sharded=sharded["hems_per_second"] if sharded else None,
+                devices=len(jax.devices()), batch_sizes=sizes,
                 hem_phase_seconds=sizes_s,
                 curtain_surface_ms=curtain["median_ms"], curtain=curtain)
 
@@ -249,12 +288,23 @@ def collect(batch_sizes=None) -> dict:
     finally:
         for w in workers.values():
             w.close()
+    base_rate = base["baseline_hems_per_second"]
+    # The headline is the faster of one device and the batch split over the cores (both jit +
+    # vmap of the same generator); both are reported, and the baseline is one Python process.
+    head = max(f32["hems_per_second"], f32["hems_per_second_sharded"] or 0)
+    head64 = max(f64["hems_per_second"], f64["hems_per_second_sharded"] or 0)
     res = dict(
-        hems_per_second=f32["hems_per_second"],
-        hems_per_second_float64=f64["hems_per_second"],
-        baseline_hems_per_second=base["baseline_hems_per_second"],
-        speedup=f32["hems_per_second"] / base["baseline_hems_per_second"],
-        speedup_float64=f64["hems_per_second"] / base["baseline_hems_per_second"],
+        hems_per_second=head,
+        hems_per_second_float64=head64,
+        baseline_hems_per_second=base_rate,
+        speedup=head / base_rate,
+        speedup_float64=head64 / base_rate,
+        hems_per_second_one_device=f32["hems_per_second"],
+        hems_per_second_one_device_float64=f64["hems_per_second"],
+        speedup_one_device=f32["hems_per_second"] / base_rate,
+        hems_per_second_sharded=f32["hems_per_second_sharded"],
+        hems_per_second_sharded_float64=f64["hems_per_second_sharded"],
+        devices=f32["devices"],
         batch_size=f32["batch_size"],
         batch_size_float64=f64["batch_size"],
         curtain_surface_ms=f32["curtain_surface_ms"],
@@ -290,18 +340,24 @@ def table(r: dict) -> str:
              f"hem: n={HEM['n']} chord={HEM['chord']:g} fabric={HEM['fabric']:g} h={HEM['h']:g} "
              f"e1={HEM['e1']:g} k={HEM['k']:g} f={HEM['f']:g}, {POINTS} points",
              "",
-             f"{'batch size':>12} {'float32 hems/s':>16} {'float64 hems/s':>16}"]
+             f"{'batch size':>12} {'variant':>11} {'float32 hems/s':>16} {'float64 hems/s':>16}"]
     for b in sorted(set(r["batch_sizes"]["float32"]) | set(r["batch_sizes"]["float64"]), key=int):
-        cells = [f"{r['batch_sizes'][d][b]['hems_per_second']:16,.0f}"
-                 if b in r["batch_sizes"][d] else f"{'-':>16}" for d in ("float32", "float64")]
-        lines.append(f"{b:>12} {cells[0]} {cells[1]}")
+        for v in ("one_device", "sharded"):
+            cells = [f"{r['batch_sizes'][d][b][v]['hems_per_second']:16,.0f}"
+                     if v in r["batch_sizes"][d].get(b, {}) else f"{'-':>16}"
+                     for d in ("float32", "float64")]
+            lines.append(f"{b:>12} {v:>11} {cells[0]} {cells[1]}")
     lines += [
         "",
         f"{'figure':<28} {'float32':>14} {'float64':>14}",
-        f"{'hems/s (best batch)':<28} {r['hems_per_second']:14,.0f} {r['hems_per_second_float64']:14,.0f}",
+        f"{'hems/s one device':<28} {r['hems_per_second_one_device']:14,.0f} "
+        f"{r['hems_per_second_one_device_float64']:14,.0f}",
         f"{'  batch size':<28} {r['batch_size']:14d} {r['batch_size_float64']:14d}",
         f"{'  compile (s)':<28} {r['compile_seconds']:14.2f} {r['compile_seconds_float64']:14.2f}",
         f"{'numpy baseline hems/s':<28} {r['baseline_hems_per_second']:14,.0f} {'(float64)':>14}",
+        f"{'hems/s sharded (' + str(r['devices']) + ' devices)':<28} "
+        f"{r['hems_per_second_sharded'] or 0:14,.0f} {r['hems_per_second_sharded_float64'] or 0:14,.0f}",
+        f"{'hems/s (headline: faster)':<28} {r['hems_per_second']:14,.0f} {r['hems_per_second_float64']:14,.0f}",
         f"{'speedup vs baseline':<28} {r['speedup']:14.0f} {r['speedup_float64']:14.0f}",
         f"{'curtain 256x256 (ms, med)':<28} {r['curtain_surface_ms']:14.3f} "
         f"{r['curtain_surface_ms_float64']:14.3f}",
