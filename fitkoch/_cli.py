@@ -128,6 +128,87 @@ def _cmd_skirt(args) -> int:
     return 0
 
 
+# -------------------------------------------------------------------------- fit
+
+
+def _fit_one(path: Path, args) -> dict:
+    import time
+
+    import numpy as np
+
+    import fitkoch as fk
+    from fitkoch import _fit
+
+    t0 = time.perf_counter()
+    if args.closed:
+        raise ValueError("fitting closed curves is not implemented yet (open hems only)")
+    points = fk.read_curve(path)
+    result = _fit.fit_hem(points, n=args.n, fabric=args.fabric,
+                          n_range=(args.n_min, args.n_max), loss=args.loss)
+    row = dict(file=str(path), closed=False, n=result.n, nodes=(result.n + 1) // 2,
+               h=result.h, e1=result.e1, k=result.k, f=result.f, chord=result.chord,
+               fabric=result.fabric, fabric_given=args.fabric is not None, rms=result.rms,
+               converged=result.converged, steps=result.steps,
+               seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
+    if not result.converged:
+        row["warning"] = result.message
+    if args.curve_out:
+        fk.write_curve(Path(args.curve_out) / f"{path.stem}.csv", np.asarray(result.curve))
+    if args.plot:
+        _plot_fit(Path(args.plot) / f"{path.stem}.png", points, np.asarray(result.curve), row)
+    return row
+
+
+def _plot_fit(png: Path, points, curve, row):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    ax.plot(points[:, 0], points[:, 1], ".", ms=2.5, color="0.45", label="target")
+    ax.plot(curve[:, 0], curve[:, 1], "-", lw=1.4, color="C3", label="fit")
+    ax.set_aspect("equal")
+    ax.set_title(f"{Path(row['file']).name}: n = {row['n']}, h = {row['h']:.3f}, "
+                 f"e1 = {row['e1']:.3f}, rms = {row['rms']:.3f}", fontsize="small")
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
+
+
+def _cmd_fit(args) -> int:
+    import json
+
+    for folder in (args.curve_out, args.plot):
+        if folder and not Path(folder).is_dir():
+            raise FileNotFoundError(f"{folder}: no such folder")
+    if args.fabric is not None and not args.fabric > 0:
+        raise ValueError(f"--fabric {args.fabric:g} must be > 0")
+    if not 1 <= args.n_min <= args.n_max:
+        raise ValueError(f"--n-min {args.n_min} and --n-max {args.n_max} must satisfy "
+                         "1 <= n-min <= n-max")
+    status = 0
+    for target in args.targets:
+        path = Path(target)
+        try:
+            row = _fit_one(path, args)
+        except (ValueError, OSError, RuntimeError) as err:
+            row = dict(file=str(path), error=str(err))
+            status = 1
+        if args.json:
+            print(json.dumps(row), flush=True)
+        elif "error" in row:
+            print(f"{path}: error: {row['error']}", file=sys.stderr)
+        else:
+            print(f"{path}: n = {row['n']}, h = {row['h']:.4f} ± {row['stderr']['h']:.4f}, "
+                  f"e1 = {row['e1']:.4f} ± {row['stderr']['e1']:.4f}, k = {row['k']:.3f} cm, "
+                  f"f = {row['f']:.3f} rad, fabric = {row['fabric']:.2f} cm, "
+                  f"rms = {row['rms']:.3f} cm, {'converged' if row['converged'] else 'NOT converged'}"
+                  f" ({row['seconds']:.1f} s)")
+    return status
+
+
 # ------------------------------------------------------------------------- demo
 
 
@@ -261,6 +342,20 @@ def _parser() -> argparse.ArgumentParser:
     _grid_options(s, 128, 256)
     s.add_argument("--form", help="also write the dress form mesh here")
     s.set_defaults(func=_cmd_skirt)
+
+    ft = sub.add_parser("fit", help="fit the model to hem curves (CSV x,y, .npy, .npz)")
+    ft.add_argument("targets", nargs="+", help="target files")
+    ft.add_argument("--closed", action="store_true", help="closed curves (not implemented yet)")
+    ft.add_argument("--fabric", type=_number, help="the fabric length, cm (default: fitted)")
+    ft.add_argument("--n", type=_positive_int, help="the fold count (default: chosen by BIC)")
+    ft.add_argument("--n-min", type=_positive_int, default=2, help="fold-count search from (2)")
+    ft.add_argument("--n-max", type=_positive_int, default=24, help="fold-count search to (24)")
+    ft.add_argument("--loss", choices=("arclength", "chamfer"), default="arclength",
+                    help="residuals: arc-length (ordered points) or chamfer (unordered)")
+    ft.add_argument("--json", action="store_true", help="one JSON object per target per line")
+    ft.add_argument("--curve-out", help="folder for the fitted curves (<stem>.csv)")
+    ft.add_argument("--plot", help="folder for overlays of target and fit (<stem>.png)")
+    ft.set_defaults(func=_cmd_fit)
 
     d = sub.add_parser("demo", help="curtain, skirt, dress form, curve plots into a folder")
     d.add_argument("-o", "--output", default="out", help="folder (default out/)")

@@ -54,3 +54,29 @@ def test_bad_targets_raise():
         _fit.prepare_target(np.array([[0, 0], [1, np.nan], [2, 0], [3, 0.0]]))
     with pytest.raises(fk.ParameterError, match="coincide"):
         _fit.prepare_target(np.array([[0, 0], [1, 1], [2, 0.5], [0, 0.0]]), ordered=True)
+
+
+def test_cli_fit_json_rows_and_errors(target, tmp_path, capsys, monkeypatch):
+    import json
+
+    from fitkoch._cli import main
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    good = fk.write_curve(tmp_path / "hem.csv", target)
+    empty = tmp_path / "empty.csv"
+    empty.write_text("x,y\n")
+    out = tmp_path / "curves"
+    out.mkdir()
+    status = main(["fit", str(good), str(empty), "--n", "8", "--fabric", "150", "--json",
+                   "--curve-out", str(out)])
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert status == 1 and len(lines) == 2
+    row = lines[0]
+    for key in ("file", "closed", "n", "nodes", "h", "e1", "k", "f", "chord", "fabric", "rms",
+                "converged", "steps", "seconds", "stderr"):
+        assert key in row
+    assert row["n"] == 8 and row["nodes"] == 4 and row["converged"]
+    assert abs(row["h"] - TRUTH["h"]) <= 0.05
+    assert "error" in lines[1] and "empty.csv" in lines[1]["error"]
+    fitted = fk.read_curve(out / "hem.csv")
+    assert np.sqrt(np.mean(_fit._distances(target, fitted) ** 2)) < 0.2
