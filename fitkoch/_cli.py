@@ -140,13 +140,21 @@ def _fit_one(path: Path, args) -> dict:
     from fitkoch import _fit
 
     t0 = time.perf_counter()
-    if args.closed:
-        raise ValueError("fitting closed curves is not implemented yet (open hems only)")
     points = fk.read_curve(path)
-    result = _fit.fit_hem(points, n=args.n, fabric=args.fabric,
-                          n_range=(args.n_min, args.n_max), loss=args.loss)
-    row = dict(file=str(path), closed=False, n=result.n, nodes=(result.n + 1) // 2,
-               h=result.h, e1=result.e1, k=result.k, f=result.f, chord=result.chord,
+    if args.closed:
+        if args.n is None:
+            raise ValueError("closed curves need --n for now (the fold-count search covers "
+                             "open hems only)")
+        result = _fit.fit_closed(points, n=args.n, fabric=args.fabric)
+        size = dict(radius=result.radius, chord=result.chord)
+        nodes = result.n // 2
+    else:
+        result = _fit.fit_hem(points, n=args.n, fabric=args.fabric,
+                              n_range=(args.n_min, args.n_max), loss=args.loss)
+        size = dict(chord=result.chord)
+        nodes = (result.n + 1) // 2
+    row = dict(file=str(path), closed=bool(args.closed), n=result.n, nodes=nodes,
+               h=result.h, e1=result.e1, k=result.k, f=result.f, **size,
                fabric=result.fabric, fabric_given=args.fabric is not None, rms=result.rms,
                converged=result.converged, steps=result.steps,
                seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
@@ -345,7 +353,8 @@ def _parser() -> argparse.ArgumentParser:
 
     ft = sub.add_parser("fit", help="fit the model to hem curves (CSV x,y, .npy, .npz)")
     ft.add_argument("targets", nargs="+", help="target files")
-    ft.add_argument("--closed", action="store_true", help="closed curves (not implemented yet)")
+    ft.add_argument("--closed", action="store_true",
+                    help="closed curves round a base circle (needs --n for now)")
     ft.add_argument("--fabric", type=_number, help="the fabric length, cm (default: fitted)")
     ft.add_argument("--n", type=_positive_int, help="the fold count (default: chosen by BIC)")
     ft.add_argument("--n-min", type=_positive_int, default=2, help="fold-count search from (2)")

@@ -30,7 +30,8 @@ from ._koch import FREE_DEPTH, KochParams, StandardDraws, free_control_points
 from ._params import ParameterError
 from ._spline import bspline_basis, bspline_curve, relaxed_clamped_knots, resample_arclength
 
-__all__ = ["HemTarget", "prepare_target", "FitResult", "FitError", "fit_hem", "fold_search"]
+__all__ = ["HemTarget", "ClosedTarget", "prepare_target", "prepare_closed_target", "FitResult",
+           "FitError", "fit_hem", "fit_closed", "fold_search"]
 
 K_CAP = 0.45     # division shifts stay within K_CAP·chord/n
 F_CAP = 1.2      # apex turns stay within F_CAP radians
@@ -116,6 +117,15 @@ class _Spec(NamedTuple):
     loss: str          # "arclength" or "chamfer"
     fabric_free: bool
     turns: int         # apex turns fitted per fold: 1 (level 1) or 3 (all)
+    closed: bool = False
+
+
+def _chord(theta, args, spec: _Spec):
+    """The chord: given by an open target's ends; a closed curve's base circumference is fitted
+    as `2π·R0·exp(u_R)`."""
+    if spec.closed:
+        return 2 * math.pi * args["radius0"] * jnp.exp(theta["radius"])
+    return args["chord"]
 
 
 def _unpack(theta, chord, fabric, folds, spec: _Spec):
@@ -129,7 +139,8 @@ def _unpack(theta, chord, fabric, folds, spec: _Spec):
     if spec.turns < 2**FREE_DEPTH - 1:
         turn = jnp.concatenate(
             [turn, jnp.zeros((spec.capacity, 2**FREE_DEPTH - 1 - spec.turns), turn.dtype)], 1)
-    params = KochParams(n=spec.capacity, chord=chord, fabric=fabric, h=h, e1=e1, k=kcap, f=F_CAP)
+    params = KochParams(n=spec.capacity, chord=chord, fabric=fabric, h=h, e1=e1, k=kcap, f=F_CAP,
+                        closed=spec.closed)
     return params, StandardDraws(div=jnp.tanh(theta["div"]), turn=turn)
 
 
@@ -141,12 +152,22 @@ def _basis(folds, spec: _Spec, dtype):
     return bspline_basis(u, knots, xp=jnp)
 
 
+def _place(curve, theta, spec: _Spec):
+    """Closed curves: turn the model by the fitted phase and move it to the fitted centre."""
+    if not spec.closed:
+        return curve
+    c, s = jnp.cos(theta["phase"]), jnp.sin(theta["phase"])
+    return curve @ jnp.stack([jnp.stack([c, s]), jnp.stack([-s, c])]) + theta["centre"]
+
+
 def _model(theta, args, spec: _Spec):
     """Dense samples of the model curve (uniform in the spline parameter)."""
-    chord, fabric, folds = args["chord"], args["fabric"], args["folds"]
-    params, draws = _unpack(theta, chord, fabric, folds, spec)
-    ctrl, _ = free_control_points(params, draws, folds=folds)
-    return _basis(folds, spec, ctrl.dtype) @ ctrl
+    params, draws = _unpack(theta, _chord(theta, args, spec), args["fabric"], args["folds"], spec)
+    if spec.closed:  # the exact closed generator (no padding): the fold count is fixed
+        ctrl, _ = free_control_points(params, draws)
+        return _place(bspline_curve(ctrl, DENSE * spec.samples, True), theta, spec)
+    ctrl, _ = free_control_points(params, draws, folds=args["folds"])
+    return _basis(args["folds"], spec, ctrl.dtype) @ ctrl
 
 
 def _data_residuals(dense, args, spec: _Spec):
@@ -177,13 +198,16 @@ def _residuals(theta, args, spec: _Spec):
     return jnp.concatenate([_data_residuals(dense, args, spec), _prior_residuals(theta, args, spec)])
 
 
-def _theta0(spec: _Spec, h, e1, fabric_ratio, dtype):
+def _theta0(spec: _Spec, h, e1, fabric_ratio, dtype, phase=0.0):
     logit = lambda x: math.log(x / (1 - x))  # noqa: E731
     theta = {"h": jnp.asarray(logit(h), dtype), "e1": jnp.asarray(logit(e1), dtype),
              "div": jnp.zeros((spec.capacity - 1,), dtype),
              "turn": jnp.zeros((spec.capacity, spec.turns), dtype)}
     if spec.fabric_free:
         theta["fabric"] = jnp.asarray(math.log(math.expm1(fabric_ratio - 1)), dtype)
+    if spec.closed:
+        theta.update(radius=jnp.zeros((), dtype), phase=jnp.asarray(phase, dtype),
+                     centre=jnp.zeros((2,), dtype))
     return theta
 
 
@@ -197,6 +221,7 @@ class FitResult(eqx.Module):
     f: float = eqx.field(static=True)
     chord: float = eqx.field(static=True)
     fabric: float = eqx.field(static=True)
+    radius: float = eqx.field(static=True)
     rms: float = eqx.field(static=True)
     converged: bool = eqx.field(static=True)
     steps: int = eqx.field(static=True)
@@ -383,6 +408,11 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
         t0["turn"] = t0["turn"].at[:, 0].set(th["turn"][:n, 0])
         thetas.append(t0)
         argss.append(argss[0])
+    return _best_fit(target, thetas, argss, spec, max_steps, n, criterion)
+
+
+def _best_fit(target, thetas, argss, spec: _Spec, max_steps: int, n: int, criterion: dict):
+    """Solve from every start at once and make the `FitResult` of the best."""
     value, ok, steps, rss, cost = _solve_batch(_batch(thetas), _batch(argss), spec, max_steps,
                                                1e-8, 1e-10)
     cost = np.where(np.isfinite(np.asarray(cost)), np.asarray(cost), np.inf)
@@ -391,7 +421,6 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     best = int(np.argmin(cost))
     theta = jax.tree_util.tree_map(lambda v: v[best], value)
     args = argss[best]
-    sign = float(args["sign"])
     params, draws, curve_model = _final_curve(theta, args, spec)
     dist = _distances(np.asarray(target.points), np.asarray(curve_model))
     shifts = np.asarray(params.k * draws.div)
@@ -403,16 +432,105 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     return FitResult(
         n=n, h=float(params.h), e1=float(params.e1), k=k_hat, f=f_hat,
         chord=float(params.chord), fabric=float(params.fabric),
+        radius=float(params.radius) if spec.closed else float("nan"),
         rms=float(np.sqrt(np.mean(dist**2))), converged=converged, steps=int(steps[best]),
         message="converged" if converged else "the solver stopped before converging "
         f"({int(steps[best])} steps)", stderr=stderr, criterion=criterion, params=params,
-        draws=draws, curve=target.to_target_frame(curve_model), sign=sign)
+        draws=draws, curve=target.to_target_frame(curve_model), sign=float(args["sign"]))
+
+
+class ClosedTarget(eqx.Module):
+    """A closed hem target, centred: `points` (N, 2) relative to `centre`, `resampled` (M, 2)
+    evenly by arc length round the loop, `radius0` the mean distance from the centre."""
+
+    points: jax.Array
+    resampled: jax.Array
+    centre: jax.Array
+    radius0: jax.Array
+    ordered: bool = eqx.field(static=True)
+
+    def to_target_frame(self, q):
+        return q + self.centre
+
+
+def prepare_closed_target(points, *, ordered: bool | None = None,
+                          samples: int = 256) -> ClosedTarget:
+    """Centre a closed hem target (the centroid of its outline) and resample it by arc length
+    round the loop; unordered points are put in order of their angle about the centre."""
+    p = np.asarray(points, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 2 or len(p) < 8:
+        raise ParameterError(f"a closed hem target needs at least 8 points (N, 2); got shape {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ParameterError("the hem target contains values that are not finite")
+    if ordered is None:
+        ordered = _looks_ordered(p)
+    loop = p
+    if not ordered:
+        m = p.mean(0)
+        loop = p[np.argsort(np.arctan2(p[:, 1] - m[1], p[:, 0] - m[0]))]
+    x, y = loop[:, 0], loop[:, 1]
+    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
+    area = cross.sum() / 2
+    if not abs(area) > 0:
+        raise ParameterError("the closed hem target encloses no area")
+    centre = np.array([((x + np.roll(x, -1)) * cross).sum(), ((y + np.roll(y, -1)) * cross).sum()]) / (6 * area)
+    local = loop - centre
+    res = np.asarray(resample_arclength(jnp.asarray(local), samples, closed=True))
+    return ClosedTarget(points=jnp.asarray(p - centre), resampled=jnp.asarray(res),
+                        centre=jnp.asarray(centre),
+                        radius0=jnp.asarray(float(np.mean(np.linalg.norm(res, axis=1)))),
+                        ordered=bool(ordered))
+
+
+def _node_phase(resampled: np.ndarray, n: int) -> float:
+    """The model's turn that puts its outward folds on the target's: the phase of the target
+    radius's `n/2`-th harmonic, against fold 1 (outward) centred at angle `π/n`."""
+    ang = np.arctan2(resampled[:, 1], resampled[:, 0])
+    r = np.linalg.norm(resampled, axis=1)
+    q = n // 2
+    peak = -np.angle(np.sum((r - r.mean()) * np.exp(-1j * q * ang))) / q
+    return float(peak - math.pi / n)
+
+
+def fit_closed(points, *, n: int, fabric=None, prior: float = 0.05, max_steps: int = 256,
+               samples: int = 256, ordered: bool | None = None) -> FitResult:
+    """Fit the closed free modified Koch curve (round a base circle) to a closed hem.
+
+    The base circle's radius, the centre and the phase are fitted with `h`, `e1` (and the
+    fabric length when not given) and the latent shifts and turns; residuals are nearest-point
+    (chamfer) both ways, so neither the starting point nor the direction of the target matter.
+    The fold count `n` (even; `n/2` outward nodes) is given: a search over it is to come.
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 4 or n % 2:
+        raise ParameterError(f"n = {n!r} must be an even integer >= 4 for a closed curve")
+    n = int(n)
+    target = points if isinstance(points, ClosedTarget) else prepare_closed_target(
+        points, ordered=ordered, samples=samples)
+    spec = _Spec(capacity=n, samples=samples, loss="chamfer", fabric_free=fabric is None,
+                 turns=2**FREE_DEPTH - 1, closed=True)
+    dt = target.resampled.dtype
+    circumference = 2 * math.pi * float(target.radius0)
+    if fabric is not None and not float(fabric) > 0:
+        raise ParameterError(f"fabric = {float(fabric):g} must be > 0")
+    res = np.asarray(target.resampled)
+    length = float(np.sum(np.linalg.norm(res - np.roll(res, -1, 0), axis=1)))
+    ratio = max(1.02, (float(fabric) if fabric is not None else length) / circumference)
+    phase = _node_phase(res, n)
+    args = {"radius0": target.radius0.astype(dt), "folds": jnp.asarray(float(n), dt),
+            "fabric": jnp.asarray(fabric if fabric is not None else 0.0, dt),
+            "sign": jnp.asarray(1.0, dt), "prior": jnp.asarray(prior, dt),
+            "points": target.resampled}
+    thetas = [_theta0(spec, h, e1, ratio, dt, phase) for h, e1 in STARTS]
+    return _best_fit(target, thetas, [args] * len(thetas), spec, max_steps, n, {})
 
 
 @eqx.filter_jit
 def _final_curve(theta, args, spec: _Spec):
-    params, draws = _unpack(theta, args["chord"], args["fabric"], args["folds"], spec)
+    params, draws = _unpack(theta, _chord(theta, args, spec), args["fabric"], args["folds"], spec)
     ctrl, _ = free_control_points(params, draws)
+    if spec.closed:
+        curve = _place(bspline_curve(ctrl, 8 * spec.samples, True), theta, spec)
+        return params, draws, jnp.concatenate([curve, curve[:1]])
     flip = jnp.stack([jnp.ones_like(args["sign"]), args["sign"]])
     return params, draws, bspline_curve(ctrl, 8 * spec.samples, False) * flip
 
@@ -430,11 +548,12 @@ def _jacobians(theta, args, spec: _Spec):
 
     def report(x):
         th = unravel(x)
-        params, draws = _unpack(th, args["chord"], args["fabric"], args["folds"], spec)
+        params, draws = _unpack(th, _chord(th, args, spec), args["fabric"], args["folds"], spec)
         shifts = params.k * draws.div
         turns = params.f * draws.turn
         out = [params.h, params.e1, params.fabric,
-               jnp.sqrt(3 * jnp.mean(shifts**2) + 1e-30), jnp.sqrt(3 * jnp.mean(turns**2) + 1e-30)]
+               jnp.sqrt(3 * jnp.mean(shifts**2) + 1e-30), jnp.sqrt(3 * jnp.mean(turns**2) + 1e-30),
+               params.radius]
         return jnp.stack(out)
 
     return J, jax.jacfwd(report)(flat)
@@ -446,8 +565,10 @@ def _stderr(theta, args, spec: _Spec, rss: float) -> dict:
     dof = max(_data_count(args, spec) - J.shape[1], 1)
     cov = (rss / dof) * np.linalg.pinv(J.T @ J, rcond=1e-12)
     var = np.einsum("ij,jk,ik->i", G, cov, G)
-    names = ["h", "e1", "fabric", "k", "f"]
+    names = ["h", "e1", "fabric", "k", "f", "radius"]
     out = {name: float(np.sqrt(max(v, 0.0))) for name, v in zip(names, var)}
     if not spec.fabric_free:
         out.pop("fabric")
+    if not spec.closed:
+        out.pop("radius")
     return out
