@@ -275,7 +275,7 @@ def _args(target: HemTarget, fabric, folds, sign, prior, spec: _Spec):
          "resampled": target.resampled if target.resampled.shape[0] == spec.samples
          else resample_arclength(target.resampled, spec.samples)}
     if spec.loss == "chamfer":
-        a["points"] = target.points.astype(dt)
+        a["points"] = _size_class(target.points.astype(dt))
     return a
 
 
@@ -352,7 +352,7 @@ def _distances(points, curve):
 
 def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
             loss: str = "arclength", prior: float = 0.05, max_steps: int = 256,
-            samples: int = 256, ordered: bool | None = None) -> FitResult:
+            samples: int = 256, ordered: bool | None = None, polish: bool = True) -> FitResult:
     """Fit the free modified Koch curve to an open hem.
 
     **Arguments:**
@@ -365,6 +365,8 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
       (nearest-point residuals both ways, for unordered points).
     - `prior`: weight of the Gaussian prior on the latent shifts and turns (a full-range shift
       costs as much as a residual of `prior` cm).
+    - `polish`: after arc-length residuals, refine the best start with nearest-point
+      residuals (robust to noise and uneven sampling).
 
     **Returns:** a `FitResult`."""
     if loss not in ("arclength", "chamfer"):
@@ -408,18 +410,38 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
         t0["turn"] = t0["turn"].at[:, 0].set(th["turn"][:n, 0])
         thetas.append(t0)
         argss.append(argss[0])
-    return _best_fit(target, thetas, argss, spec, max_steps, n, criterion)
+    if not (polish and loss == "arclength"):
+        return _best_fit(target, thetas, argss, spec, max_steps, n, criterion)
+    # Arc-length residuals find the basin; on noisy or unevenly sampled points their
+    # correspondences drift, so the best start is polished with nearest-point residuals.
+    theta, _, _, _, best = _solve_starts(thetas, argss, spec, max_steps)
+    chamfer = spec._replace(loss="chamfer")
+    args = dict(argss[best], points=_size_class(target.points))
+    return _best_fit(target, [theta], [args], chamfer, max_steps, n, criterion)
 
 
-def _best_fit(target, thetas, argss, spec: _Spec, max_steps: int, n: int, criterion: dict):
-    """Solve from every start at once and make the `FitResult` of the best."""
+def _size_class(points, base: int = 256):
+    """Pad a point set to the next power of two (at least `base`) by repeating points
+    cyclically, so that targets of similar size share compiled code."""
+    m = max(base, 1 << (int(points.shape[0]) - 1).bit_length())
+    return jnp.asarray(points)[jnp.arange(m) % points.shape[0]]
+
+
+def _solve_starts(thetas, argss, spec: _Spec, max_steps: int):
+    """Solve from every start at once; the best start's solution and figures."""
     value, ok, steps, rss, cost = _solve_batch(_batch(thetas), _batch(argss), spec, max_steps,
                                                1e-8, 1e-10)
     cost = np.where(np.isfinite(np.asarray(cost)), np.asarray(cost), np.inf)
     if not np.any(np.isfinite(cost)):
         raise FitError("the fit failed from every start (non-finite residuals)")
     best = int(np.argmin(cost))
-    theta = jax.tree_util.tree_map(lambda v: v[best], value)
+    return (jax.tree_util.tree_map(lambda v: v[best], value), bool(np.asarray(ok)[best]),
+            int(np.asarray(steps)[best]), float(np.asarray(rss)[best]), best)
+
+
+def _best_fit(target, thetas, argss, spec: _Spec, max_steps: int, n: int, criterion: dict):
+    """Solve from every start at once and make the `FitResult` of the best."""
+    theta, ok_best, steps_best, rss_best, best = _solve_starts(thetas, argss, spec, max_steps)
     args = argss[best]
     params, draws, curve_model = _final_curve(theta, args, spec)
     dist = _distances(np.asarray(target.points), np.asarray(curve_model))
@@ -427,15 +449,15 @@ def _best_fit(target, thetas, argss, spec: _Spec, max_steps: int, n: int, criter
     turns = np.asarray(params.f * draws.turn)
     k_hat = math.sqrt(3) * float(np.sqrt(np.mean(shifts**2))) if n > 1 else 0.0
     f_hat = math.sqrt(3) * float(np.sqrt(np.mean(turns**2)))
-    stderr = _stderr(theta, args, spec, float(rss[best]))
-    converged = bool(ok[best])
+    stderr = _stderr(theta, args, spec, rss_best)
+    converged = ok_best
     return FitResult(
         n=n, h=float(params.h), e1=float(params.e1), k=k_hat, f=f_hat,
         chord=float(params.chord), fabric=float(params.fabric),
         radius=float(params.radius) if spec.closed else float("nan"),
-        rms=float(np.sqrt(np.mean(dist**2))), converged=converged, steps=int(steps[best]),
+        rms=float(np.sqrt(np.mean(dist**2))), converged=converged, steps=steps_best,
         message="converged" if converged else "the solver stopped before converging "
-        f"({int(steps[best])} steps)", stderr=stderr, criterion=criterion, params=params,
+        f"({steps_best} steps)", stderr=stderr, criterion=criterion, params=params,
         draws=draws, curve=target.to_target_frame(curve_model), sign=float(args["sign"]))
 
 
