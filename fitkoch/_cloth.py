@@ -32,12 +32,13 @@ from ._koch import (
     InterferenceError,
     KochParams,
     StandardDraws,
+    _default_draws,
+    _min_radius,
     _regenerate,
-    _zero_draws,
-    draw_standard,
     fold_interference,
     fold_polylines,
     free_control_points,
+    _require_key_for_jitter,
 )
 from ._fourier import sine_curve
 from ._params import ParameterError, _concrete, _require, validate_koch
@@ -144,8 +145,7 @@ def _section_draws(sections: KochParams, n: int, key, draws, max_tries: int):
     """Standard draws shared by a batch of sections, redrawn (from `key`) until no section has
     overlapping same-side folds. **Returns:** `(draws, ok, min_radius)`, the last the smallest
     `R + y` of any section's folds (closed sections; it must be > 0)."""
-    dt = jnp.result_type(sections.chord)
-    draws = _draws_for(n, key, draws, dt)
+    draws = _default_draws(n, FREE_DEPTH, jnp.result_type(sections.chord), key, draws)
 
     def bad(d):
         hulls = jax.vmap(lambda p: free_control_points(p, d)[1])(sections)
@@ -155,17 +155,8 @@ def _section_draws(sections: KochParams, n: int, key, draws, max_tries: int):
         ok = ~jnp.any(bad(draws))
     else:
         draws, ok, _ = _regenerate(key, draws, bad, max_tries)
-    low = jax.vmap(lambda p: p.radius + jnp.min(
-        fold_polylines(p, draws, FREE_DEPTH)[0][..., 1]))(sections)
+    low = jax.vmap(lambda p: _min_radius(p, fold_polylines(p, draws, FREE_DEPTH)[0]))(sections)
     return draws, ok, jnp.min(low)
-
-
-def _draws_for(n, key, draws, dtype):
-    if draws is not None:
-        return draws
-    if key is not None:
-        return draw_standard(key=key, n=n, depth=FREE_DEPTH, dtype=dtype)
-    return _zero_draws(n, FREE_DEPTH, dtype)
 
 
 # --------------------------------------------------------------------------- curtain
@@ -240,8 +231,7 @@ def curtain(params: CurtainParams | None = None, *, key=None, draws=None,
 
     **Raises:** `InterferenceError` when folds still overlap after `max_tries` redraws."""
     p = CurtainParams() if params is None else params
-    if key is None and draws is None and (float(p.k) != 0 or float(p.f) != 0):
-        raise ParameterError("k and f are jitter amplitudes: give a key (or draws) for them")
+    _require_key_for_jitter(p.k, p.f, key, draws)
     draws, ok = _curtain_draws(p, key, draws, max_tries)
     if not bool(ok):
         raise InterferenceError(f"curtain folds still overlap after {max_tries} fresh draws; "
@@ -410,8 +400,7 @@ def skirt(params: SkirtParams | None = None, *, key=None, draws=None,
     **Returns:** a `ClothMesh` (`rows × cols` grid; the seam column is repeated so that the
     texture coordinates run `0..panels` round the skirt)."""
     p = SkirtParams() if params is None else params
-    if key is None and draws is None and (float(p.k) != 0 or float(p.f) != 0):
-        raise ParameterError("k and f are jitter amplitudes: give a key (or draws) for them")
+    _require_key_for_jitter(p.k, p.f, key, draws)
     draws, ok, low = _skirt_draws(p, key, draws, max_tries)
     if not bool(ok):
         raise InterferenceError(f"skirt folds still overlap after {max_tries} fresh draws; "

@@ -301,8 +301,9 @@ def fold_search(target: HemTarget, *, fabric=None, n_range=(2, 24), loss: str = 
     level-1 apex turns, from a few starts and both fold-1 sides. The criterion is BIC with
     the latent parameters counted, so many small jittered folds pay for what they add.
 
-    **Returns:** `(n, table)`: the chosen count and, for each candidate, its BIC, RSS and
-    the best start's parameters."""
+    **Returns:** `(n, table, theta, sign)`: the chosen count; for each candidate its BIC, RSS
+    and the index of its best start; the chosen candidate's best solution and fold-1 side
+    (a start for the full fit)."""
     lo, hi = int(n_range[0]), int(n_range[1])
     if not 1 <= lo <= hi:
         raise ParameterError(f"n_range = {n_range} must satisfy 1 <= low <= high")
@@ -318,7 +319,7 @@ def fold_search(target: HemTarget, *, fabric=None, n_range=(2, 24), loss: str = 
                 keys.append(m)
     value, ok, steps, rss, cost = _solve_batch(_batch(thetas), _batch(argss), spec, max_steps,
                                                1e-6, 1e-8)
-    cost = np.where(np.isfinite(np.asarray(cost)), np.asarray(cost), np.inf)
+    cost = _finite(cost)
     rss = np.asarray(rss)
     table = {}
     n_pts = _data_count(argss[0], spec) // 2
@@ -416,7 +417,7 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     # correspondences drift, so the best start is polished with nearest-point residuals.
     theta, _, _, _, best = _solve_starts(thetas, argss, spec, max_steps)
     chamfer = spec._replace(loss="chamfer")
-    args = dict(argss[best], points=_size_class(target.points))
+    args = _args(target, fabric, float(n), float(argss[best]["sign"]), prior, chamfer)
     return _best_fit(target, [theta], [args], chamfer, max_steps, n, criterion)
 
 
@@ -427,11 +428,17 @@ def _size_class(points, base: int = 256):
     return jnp.asarray(points)[jnp.arange(m) % points.shape[0]]
 
 
+def _finite(cost):
+    """Costs as numpy, with failed (non-finite) solves ranked last."""
+    cost = np.asarray(cost)
+    return np.where(np.isfinite(cost), cost, np.inf)
+
+
 def _solve_starts(thetas, argss, spec: _Spec, max_steps: int):
     """Solve from every start at once; the best start's solution and figures."""
     value, ok, steps, rss, cost = _solve_batch(_batch(thetas), _batch(argss), spec, max_steps,
                                                1e-8, 1e-10)
-    cost = np.where(np.isfinite(np.asarray(cost)), np.asarray(cost), np.inf)
+    cost = _finite(cost)
     if not np.any(np.isfinite(cost)):
         raise FitError("the fit failed from every start (non-finite residuals)")
     best = int(np.argmin(cost))

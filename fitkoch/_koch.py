@@ -81,6 +81,26 @@ def _zero_draws(n: int, depth: int, dtype) -> StandardDraws:
     return StandardDraws(div=jnp.zeros((n - 1,), dtype), turn=jnp.zeros((n, 2**depth - 1), dtype))
 
 
+def _default_draws(n: int, depth: int, dtype, key, draws) -> StandardDraws:
+    """The given draws; else fresh ones from `key`; else all zero (regular folds)."""
+    if draws is not None:
+        return draws
+    if key is not None:
+        return draw_standard(key=key, n=n, depth=depth, dtype=dtype)
+    return _zero_draws(n, depth, dtype)
+
+
+def _require_key_for_jitter(k, f, key, draws) -> None:
+    """Raise `ParameterError` when jitter amplitudes are set but nothing draws the jitter."""
+    if key is None and draws is None and (np.any(np.asarray(k) != 0) or np.any(np.asarray(f) != 0)):
+        raise ParameterError("k and f are jitter amplitudes: give a key (or draws) for them")
+
+
+def _length_rtol(dtype) -> float:
+    """Relative tolerance for "a fold is as long as its fabric" (rounding of the lengths)."""
+    return 64 * float(jnp.finfo(dtype).eps)
+
+
 def division_points(params: KochParams, div, folds=None):
     """Division points (eqs. 7, 10, 11): `a_i = i·l/n + k·ξ_i`, `b_i = i·L/n + k·ξ_i`.
 
@@ -162,7 +182,7 @@ def fold_polylines(params: KochParams, draws: StandardDraws, depth: int, *,
     pts = jnp.stack([p0, apex, p1], axis=1)
     gate = jnp.ones((n,), dt)
     gates = [gate]
-    rtol = 64 * float(jnp.finfo(dt).eps)
+    rtol = _length_rtol(dt)
     for j in range(2, depth + 1):
         if constrained:
             short = fab - _lengths(pts)
@@ -209,8 +229,18 @@ def free_control_points(params: KochParams, draws: StandardDraws, folds=None):
     curve and `(4n, 2)` for a closed one, and each fold's five hull points (two crossings, three
     vertices) in the plane, `(n, 5, 2)`."""
     pts, _ = fold_polylines(params, draws, FREE_DEPTH, folds=folds)
+    return _free_from_folds(params, pts)
+
+
+def _free_from_folds(params: KochParams, pts):
+    """`free_control_points` from the folds' flat polylines after two levels."""
     hulls = round_circle(pts, params.radius) if params.closed else pts
     return _polyline(params, pts), hulls
+
+
+def _min_radius(params: KochParams, pts):
+    """Closed curves: the smallest `R + y` of the folds' flat polylines (must be > 0)."""
+    return params.radius + jnp.min(pts[..., 1])
 
 
 def _pair_normals(p):
@@ -335,24 +365,20 @@ def generate_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
         depth = max_depth
     else:
         raise ValueError(f"mode = {mode!r}; valid modes: 'free', 'constrained'")
-    if draws is None:
-        draws = draw_standard(key=key, n=n, depth=depth, dtype=dt) if key is not None \
-            else _zero_draws(n, depth, dt)
-    start_key = key
+    draws = _default_draws(n, depth, dt, key, draws)
     if mode == "free":
         def bad_fn(d):
             return fold_interference(free_control_points(params, d)[1], params.closed)
 
-        if start_key is not None:
-            draws, ok, tries = _regenerate(start_key, draws, bad_fn, max_tries)
+        if key is not None:
+            draws, ok, tries = _regenerate(key, draws, bad_fn, max_tries)
         else:
             ok, tries = ~jnp.any(bad_fn(draws)), jnp.asarray(0)
-        ctrl, _ = free_control_points(params, draws)
+        pts, _ = fold_polylines(params, draws, FREE_DEPTH)
+        ctrl, _ = _free_from_folds(params, pts)
         curve = bspline_curve(ctrl, points, params.closed)
         levels = jnp.full((n,), FREE_DEPTH)
         reached = jnp.ones((n,), bool)
-        if params.closed:
-            pts, _ = fold_polylines(params, draws, depth)
     else:
         pts, gates = fold_polylines(params, draws, depth, constrained=True, tau=tau)
         ctrl = _polyline(params, pts)
@@ -361,12 +387,11 @@ def generate_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
         levels = jnp.sum(gates > 0.5, axis=-1)
         _, b = division_points(params, draws.div)
         fab = b[1:] - b[:-1]
-        reached = _lengths(pts) >= fab * (1 - 64 * float(jnp.finfo(dt).eps))
+        reached = _lengths(pts) >= fab * (1 - _length_rtol(dt))
     if arclength and mode == "free":
         dense = bspline_curve(ctrl, 8 * points, params.closed)
         curve = resample_arclength(dense, points, params.closed)
-    min_radius = params.radius + jnp.min(pts[..., 1]) if params.closed \
-        else jnp.asarray(jnp.inf, dt)
+    min_radius = _min_radius(params, pts) if params.closed else jnp.asarray(jnp.inf, dt)
     return BucklingCurve(points=curve, control=ctrl, draws=draws, ok=ok, tries=tries,
                          depth=levels, reached=reached, min_radius=min_radius)
 
@@ -384,9 +409,7 @@ def buckling_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
         raise ParameterError(f"points = {points!r} must be an integer >= 2")
     if mode == "constrained" and not (isinstance(max_depth, (int, np.integer)) and 1 <= max_depth <= 16):
         raise ParameterError(f"max_depth = {max_depth!r} is out of range; valid range: 1..16")
-    if key is None and draws is None and (np.any(np.asarray(params.k) != 0)
-                                          or np.any(np.asarray(params.f) != 0)):
-        raise ParameterError("k and f are jitter amplitudes: give a key (or draws) for them")
+    _require_key_for_jitter(params.k, params.f, key, draws)
     if draws is not None:
         depth = FREE_DEPTH if mode == "free" else max_depth
         want = {"div": (params.n - 1,), "turn": (params.n, 2**depth - 1)}
