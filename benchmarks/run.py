@@ -1,8 +1,11 @@
 """Benchmarks of fitkoch: batch hem generation (jit + vmap over PRNG keys) against a plain
-numpy baseline, and the 256 x 256 curtain surface.
+numpy baseline, the 256 x 256 curtain surface, and fitting hems (a fit at a given fold count
+against scipy, the fold-count search, the command line on 100 hems).
 
-    python benchmarks/run.py           # a readable table
-    python benchmarks/run.py --json    # one JSON object on stdout, nothing else
+    python benchmarks/run.py                    # a readable table
+    python benchmarks/run.py --json             # one JSON object on stdout, nothing else
+    python benchmarks/run.py --only fit,fold    # some sections: hems, fit, fold, cli
+    python benchmarks/run.py --only cli --cli-hems 10 -v   # fewer hems; progress on stderr
 
 The float32 figures are measured in this process (x64 off); the float64 ones in a subprocess
 with `JAX_ENABLE_X64=1`, since `jax_enable_x64` is process-global (the subprocess starts first
@@ -10,29 +13,76 @@ so that its imports overlap this process's, then idles until its turn; nothing i
 both run). The numpy baseline
 (`benchmarks/baseline.py`, float64) runs in this process. Every timing is wall-clock after
 compilation, with `jax.block_until_ready`; hem figures are the best of several repeats, curtain
-figures the median. The whole run takes under a minute on a 2-core CPU (~30-40 s).
+figures the median. The hem section takes under a minute on a 2-core CPU (~30-40 s); the
+fitting sections add their compilations and two command-line runs of 100 hems.
 
 Hem batches are timed two ways: on one XLA device (`jit` + `vmap`), and split over one XLA host
 device per core (`XLA_FLAGS=--xla_force_host_platform_device_count=<cores>`, a sharded `jit`).
 `hems_per_second` (and `speedup`) is the faster of the two; `hems_per_second_one_device` and
 `hems_per_second_sharded` are both in the output. The baseline is one Python process.
+
+Fitting (sections `fit`, `fold`, `cli`; float64, in one subprocess with `JAX_ENABLE_X64=1` and
+the caller's own `XLA_FLAGS`, after the hem figures). Top-level keys:
+
+- `fit_seconds`: `fitkoch._fit.fit_hem(points, n=n, fabric=fabric, polish=False)` after
+  compilation, the median of repeated calls on each of a few low-jitter open targets of
+  `data_synthetic/` (6 <= n <= 12, noise <= 0.1 cm, one per n: n = 6, 8, 12; `--fit-targets`
+  takes fewer), then the median over the targets. Points are read with `fitkoch.read_curve`, n and fabric from the manifest.
+- `fit_compile_seconds` (`fit.compile_seconds`; the top-level `compile_seconds` stays the hem
+  batch's): the process's first `fit_hem` call (first target) less that target's median call
+  afterwards. `fit.targets[i].compile_seconds` is the same for each target (each has its own n,
+  so its first call compiles again).
+- `baseline_fit_seconds`: the same fit in numpy + `scipy.optimize.least_squares` with a
+  finite-difference Jacobian (`benchmarks/baseline_fit.py`, method `--baseline-method`, default
+  `lm`) from each of `fitkoch._fit.STARTS`, on the same aligned, resampled target
+  (`prepare_target(points).resampled`, `.chord`) and fold-1 side (`result.sign`); one run each,
+  median over the targets. `fit_speedup` is the median over the targets of baseline / fit.
+  Both reach the same residual: `fit.targets[i]` has `fit_rms` (fitkoch's `FitResult.rms`) and
+  `baseline_rms` (the same nearest-point rms of the target's points to the scipy solution's
+  curve), `fit_cost` and `baseline_cost` (both solutions' sum of squares in the one objective);
+  `fit_rms_rel_diff_max` is the largest relative difference of the two rms values.
+- `fold_search_seconds`: `fitkoch._fit.fold_search(prepare_target(points), fabric=fabric,
+  n_range=(2, 24))` on `open_n08_low_noise010_even.csv`, the median of the calls after the
+  first (which compiles; `fit.fold_search_first_call_seconds`), with the n it chose.
+- `cli_100_hems_seconds`: the wall time of one `fitkoch fit <100 files> --json --fabric 150`
+  process (Python start and compilation included) with `XDG_CACHE_HOME` pointed at a fresh
+  folder: a cold persistent compilation cache; `cli_100_hems_seconds_warm_cache`: the same
+  command again with that cache, now filled. The 100 hems are made with fitkoch (n = 4..14 in
+  turn, chord 100 cm, fabric 150 cm so that `--fabric` is given, h ~ U(0.4, 0.7), e1 ~
+  U(0.1, 0.3), low jitter, 0.05 cm noise, rotated and shifted, fixed seed) as CSV in a temporary
+  folder; the fold count is chosen by the command line's search. `--cli-hems N` makes the keys
+  `cli_N_hems_seconds[_warm_cache]`; `--cli-fit-fabric` leaves the fabric to be fitted;
+  `--cli-extra "--n-min 6 --n-max 9"` passes more options (a quick check, not the figure).
+  `fit.cli` has the command, and per run the rows fitted, how many found the true n, the rms.
+  The command is `python -m fitkoch` when the package has a `__main__`, else the `fitkoch`
+  console script beside this Python (`python -m fitkoch._cli` if there is none).
+
+Targets checked where measured: `fit_speedup` >= 10, `fold_search_seconds` <= 1 s,
+`cli_100_hems_seconds` <= 30 s.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
+import shlex
 import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 # One XLA host device per core, so that a batch can also be split across the cores (the
 # "sharded" figures); the one-device figures use plain jit + vmap on the default device.
 # Set before JAX is imported, here and (through the environment) in the worker.
+# The fitting figures (and the command line) run in subprocesses with the caller's own
+# XLA_FLAGS, as a user would run them.
+_CALLER_XLA_FLAGS = os.environ.get("XLA_FLAGS")
 os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count() or 1}")
 
 HERE = Path(__file__).resolve().parent
@@ -55,11 +105,32 @@ CURTAIN_REPEATS = 60
 BASELINE_HEMS = 200
 BASELINE_REPEATS = 3
 
-TARGETS = {  # key: (target, "min" = at least / "max" = at most)
+TARGETS = {  # key: (target, "min" = at least / "max" = at most); checked where measured
     "hems_per_second": (200_000, "min"),
     "speedup": (100, "min"),
     "curtain_surface_ms": (5.0, "max"),
+    "fit_speedup": (10, "min"),
+    "fold_search_seconds": (1.0, "max"),
+    "cli_100_hems_seconds": (30.0, "max"),
 }
+
+SECTIONS = ("hems", "fit", "fold", "cli")   # --only picks some of them
+# Fitting: low-jitter open synthetic targets with 6 <= n <= 12 and noise <= FIT_NOISE cm, the
+# least noisy of each n (distinct n, so that each first call compiles): n = 6, 8, 12; the first
+# FIT_TARGETS of them by n. (The low-jitter n = 10 target has 0.3 cm noise: there both fits
+# run h up to ~1 and stop at different local minima, no measure of speed.)
+FIT_TARGETS = 3
+FIT_NOISE = 0.1
+FIT_SECONDS = 1.0       # timing budget per target after compilation ...
+FIT_REPEATS = (3, 20)   # ... within at least / at most this many calls
+FOLD_TARGET = "open_n08_low_noise010_even.csv"
+FOLD_RANGE = (2, 24)
+FOLD_REPEATS = (1, 10)  # timed calls after the first (compiling) one; FIT_SECONDS budget
+# The command-line run: CLI_HEMS open hems made with fitkoch, n = 4..14 in turn, all with the
+# same chord and fabric (so that `--fabric` is given, as in the fit and fold-search figures),
+# h and e1 drawn, low jitter, a little noise, rotated and shifted; fixed seed.
+CLI_HEMS = 100
+CLI_HEM = dict(chord=100.0, fabric=150.0, points=300, noise=0.05, seed=20240601)
 
 
 # --------------------------------------------------------------------------- JAX figures
@@ -228,6 +299,258 @@ def baseline_figures() -> dict:
                 baseline_repeats=BASELINE_REPEATS)
 
 
+# --------------------------------------------------------------------------- fitting
+
+
+def _say(opts, msg):
+    if opts.get("verbose"):
+        print(f"[bench] {msg}", file=sys.stderr, flush=True)
+
+
+def _manifest():
+    return json.loads((ROOT / "data_synthetic" / "manifest.json").read_text())["files"]
+
+
+def fit_target_files(count=FIT_TARGETS):
+    """The synthetic targets of the fit figures: open, low jitter, 6 <= n <= 12, noise at most
+    FIT_NOISE, the least noisy file of each n, the first `count` by n."""
+    by_n = {}
+    for e in _manifest():
+        if (not e["closed"] and e["jitter"] == "low" and 6 <= e["n"] <= 12
+                and e["noise"] <= FIT_NOISE):
+            if e["n"] not in by_n or e["noise"] < by_n[e["n"]]["noise"]:
+                by_n[e["n"]] = e
+    return [by_n[n] for n in sorted(by_n)][:count]
+
+
+def _timed(fn, *args, **kwargs):
+    t0 = time.perf_counter()
+    out = fn(*args, **kwargs)
+    return out, time.perf_counter() - t0
+
+
+def _repeat(fn, limits, budget=FIT_SECONDS):
+    """Call `fn` at least `limits[0]` and at most `limits[1]` times, until `budget` seconds are
+    spent; the times of each call."""
+    times = []
+    while len(times) < limits[0] or (sum(times) < budget and len(times) < limits[1]):
+        times.append(_timed(fn)[1])
+    return times
+
+
+def _fitkoch_cost(problem, result):
+    """The fitkoch solution's cost in the baseline's objective (None if the result does not
+    carry its parameters and standard draws)."""
+    try:
+        x = problem.pack(float(result.params.h), float(result.params.e1),
+                         np.asarray(result.draws.div), np.asarray(result.draws.turn))
+        return problem.cost(x)
+    except (AttributeError, ValueError):
+        return None
+
+
+def fit_section(opts) -> dict:
+    """fit_seconds, compile_seconds and baseline_fit_seconds on a few synthetic targets."""
+    import fitkoch as fk
+    from fitkoch import _fit
+    from baseline_fit import baseline_multistart, nearest_rms
+
+    rows = []
+    for e in fit_target_files(opts.get("fit_targets") or FIT_TARGETS):
+        n, fabric = int(e["n"]), float(e["fabric"])
+        points = fk.read_curve(ROOT / "data_synthetic" / "hems" / e["file"])
+        call = lambda: _fit.fit_hem(points, n=n, fabric=fabric, polish=False)  # noqa: E731
+        r, first = _timed(call)
+        times = _repeat(call, FIT_REPEATS)
+        fit_s = statistics.median(times)
+        target = _fit.prepare_target(points)
+        starts = tuple(_fit.STARTS)
+        best, fits = baseline_multistart(np.asarray(target.resampled), n, float(target.chord),
+                                         fabric, r.sign, starts=starts,
+                                         method=opts.get("baseline_method") or "lm")
+        base_rms = nearest_rms(np.asarray(target.points), best.problem.curve(best.x))
+        row = dict(file=e["file"], n=n, fabric=fabric, noise=e["noise"], points=len(points),
+                   first_call_seconds=first, compile_seconds=first - fit_s,
+                   fit_seconds=fit_s, fit_seconds_best=min(times), fit_repeats=len(times),
+                   baseline_fit_seconds=best.seconds,
+                   baseline_seconds_per_start=[f.seconds for f in fits],
+                   baseline_starts=len(starts), baseline_evaluations=[f.calls for f in fits],
+                   speedup=best.seconds / fit_s,
+                   fit_rms=r.rms, baseline_rms=base_rms,
+                   fit_cost=_fitkoch_cost(best.problem, r), baseline_cost=best.cost,
+                   fit_h=r.h, fit_e1=r.e1, baseline_h=best.h, baseline_e1=best.e1,
+                   truth_h=e["h"], truth_e1=e["e1"], sign=r.sign,
+                   fit_converged=bool(r.converged), baseline_success=bool(best.success))
+        row["rms_rel_diff"] = abs(r.rms - base_rms) / max(base_rms, 1e-12)
+        rows.append(row)
+        _say(opts, f"fit {e['file']} (n={n}): first call {first:.2f} s, fit {fit_s:.3f} s, "
+                   f"baseline {best.seconds:.2f} s, rms {r.rms:.4f} vs {base_rms:.4f}")
+    med = lambda key: statistics.median(x[key] for x in rows)  # noqa: E731
+    return dict(
+        fit_seconds=med("fit_seconds"),
+        # The first fit_hem call of this process (the first target) less that target's
+        # median later call: compilation (and JAX's first-use set-up) of a fixed-n fit.
+        compile_seconds=rows[0]["compile_seconds"],
+        compile_seconds_per_target=[x["compile_seconds"] for x in rows],
+        baseline_fit_seconds=med("baseline_fit_seconds"),
+        speedup=statistics.median(x["speedup"] for x in rows),
+        rms_rel_diff_max=max(x["rms_rel_diff"] for x in rows),
+        baseline_method=opts.get("baseline_method") or "lm",
+        targets=rows)
+
+
+def fold_section(opts) -> dict:
+    """fold_search_seconds: the fold-count search over n = 2..24 of one hem."""
+    import fitkoch as fk
+    from fitkoch import _fit
+
+    e = next(x for x in _manifest() if x["file"] == FOLD_TARGET)
+    target = _fit.prepare_target(fk.read_curve(ROOT / "data_synthetic" / "hems" / e["file"]))
+    call = lambda: _fit.fold_search(target, fabric=float(e["fabric"]), n_range=FOLD_RANGE)  # noqa: E731
+    out, first = _timed(call)
+    times = _repeat(call, FOLD_REPEATS)
+    _say(opts, f"fold search {e['file']}: first call {first:.2f} s, then {min(times):.3f} s, "
+               f"n = {out[0]} (truth {e['n']})")
+    return dict(fold_search_seconds=statistics.median(times), fold_search_best=min(times),
+                fold_search_first_call_seconds=first, fold_search_repeats=len(times),
+                fold_search_n=int(out[0]), fold_search_truth_n=int(e["n"]),
+                fold_search_file=e["file"], fold_search_range=list(FOLD_RANGE))
+
+
+def make_cli_hems(folder: Path, count: int) -> list:
+    """Write `count` synthetic open hems as CSV into `folder` (see CLI_HEM); their truth."""
+    import jax
+    import fitkoch as fk
+
+    c = CLI_HEM
+    rng = np.random.default_rng(c["seed"])
+    truth = []
+    for i in range(count):
+        n = 4 + i % 11
+        h, e1 = rng.uniform(0.4, 0.7), rng.uniform(0.1, 0.3)
+        p = fk.KochParams(n=n, chord=c["chord"], fabric=c["fabric"], h=h, e1=e1,
+                          k=0.1 * c["chord"] / (2 * n), f=0.1)
+        pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(c["seed"] + i),
+                                           points=c["points"], arclength=True).points)
+        a = rng.uniform(-math.pi, math.pi)
+        rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+        pts = pts @ rot.T + rng.uniform(-50, 50, 2) + rng.normal(scale=c["noise"], size=pts.shape)
+        path = folder / f"hem{i:03d}_n{n:02d}.csv"
+        fk.write_curve(path, pts)
+        truth.append(dict(file=str(path), n=n, h=h, e1=e1))
+    return truth
+
+
+def cli_command() -> list:
+    """How to run fitkoch's command line: `python -m fitkoch` if the package has a
+    `__main__`, else the console script beside this Python, else `python -m fitkoch._cli`
+    (the module the console script runs)."""
+    if (ROOT / "fitkoch" / "__main__.py").is_file():
+        return [sys.executable, "-m", "fitkoch"]
+    script = Path(sys.executable).parent / "fitkoch"
+    if script.is_file() and os.access(script, os.X_OK):
+        return [str(script)]
+    return [sys.executable, "-m", "fitkoch._cli"]
+
+
+def _user_env(**extra) -> dict:
+    """This process's environment as a user's: the caller's XLA_FLAGS, no x64 switch, this
+    checkout's fitkoch first on the path."""
+    env = dict(os.environ)
+    env.pop("JAX_ENABLE_X64", None)
+    if _CALLER_XLA_FLAGS is None:
+        env.pop("XLA_FLAGS", None)
+    else:
+        env["XLA_FLAGS"] = _CALLER_XLA_FLAGS
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [x for x in [env.get("PYTHONPATH")] if x])
+    env.update(extra)
+    return env
+
+
+def _cli_options(opts) -> list:
+    """The options of `fitkoch fit` after the files."""
+    fabric = [] if opts.get("cli_fit_fabric") else ["--fabric", f"{CLI_HEM['fabric']:g}"]
+    return ["--json"] + fabric + shlex.split(opts.get("cli_extra") or "")
+
+
+def _run_cli(cmd, files, cache: Path, truth: dict, options: list) -> dict:
+    argv = cmd + ["fit", *files] + options
+    t0 = time.perf_counter()
+    proc = subprocess.run(argv, env=_user_env(XDG_CACHE_HOME=str(cache)), capture_output=True,
+                          text=True)
+    seconds = time.perf_counter() - t0
+    rows = []
+    for line in proc.stdout.splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            pass
+    ok = [r for r in rows if "error" not in r]
+    if proc.returncode not in (0, 1) or not rows:
+        raise RuntimeError(f"fitkoch fit failed ({proc.returncode}):\n{proc.stderr[-4000:]}")
+    return dict(seconds=seconds, returncode=proc.returncode, rows=len(rows), fitted=len(ok),
+                errors=[r["error"] for r in rows if "error" in r][:5],
+                n_correct=sum(r["n"] == truth[r["file"]]["n"] for r in ok),
+                rms_median=statistics.median(r["rms"] for r in ok) if ok else None,
+                rms_max=max(r["rms"] for r in ok) if ok else None,
+                row_seconds_sum=sum(r["seconds"] for r in ok),
+                cache_files=sum(1 for p in cache.rglob("*") if p.is_file()))
+
+
+def cli_section(opts) -> dict:
+    """cli_<N>_hems_seconds: `fitkoch fit` on N hems in one process, compilation included,
+    with a fresh (cold) persistent compilation cache, then again with it warm."""
+    import tempfile
+
+    count = opts.get("cli_hems") or CLI_HEMS
+    cmd = cli_command()
+    with tempfile.TemporaryDirectory(prefix="fitkoch-bench-") as tmp:
+        folder, cache = Path(tmp) / "hems", Path(tmp) / "cache"
+        folder.mkdir()
+        cache.mkdir()
+        truth = {t["file"]: t for t in make_cli_hems(folder, count)}
+        files = list(truth)
+        options = _cli_options(opts)
+        cold = _run_cli(cmd, files, cache, truth, options)
+        _say(opts, f"cli {count} hems, cold cache: {cold['seconds']:.1f} s")
+        warm = _run_cli(cmd, files, cache, truth, options)
+        _say(opts, f"cli {count} hems, warm cache: {warm['seconds']:.1f} s")
+    # A narrowed run (--cli-extra) is no measure of the figure: it gets a key of its own.
+    key = f"cli_{count}_hems_{'custom_' if opts.get('cli_extra') else ''}seconds"
+    return {key: cold["seconds"], f"{key}_warm_cache": warm["seconds"],
+            "cli": dict(hems=count, command=cmd + ["fit", "<files>"] + options,
+                        fabric="fitted" if opts.get("cli_fit_fabric") else "given",
+                        hem=dict(CLI_HEM, n="4..14 in turn", h="U(0.4, 0.7)",
+                                 e1="U(0.1, 0.3)", k="0.1*chord/(2n)", f=0.1),
+                        cold_cache=cold, warm_cache=warm)}
+
+
+def fit_figures(opts) -> dict:
+    """Every fitting figure of `opts["sections"]` (float64; x64 must be on)."""
+    import jax
+
+    if jax.numpy.result_type(float) != jax.numpy.float64:
+        raise RuntimeError("the fitting figures need JAX_ENABLE_X64=1")
+    out, phases = {}, {}
+    for name, fn in (("fit", fit_section), ("fold", fold_section), ("cli", cli_section)):
+        if name in opts["sections"]:
+            t0 = time.perf_counter()
+            out.update(fn(opts))
+            phases[name] = time.perf_counter() - t0
+    out["phase_seconds"] = phases
+    return out
+
+
+def run_fit_worker(opts) -> dict:
+    """`fit_figures` in a subprocess with JAX_ENABLE_X64=1 and the caller's XLA_FLAGS."""
+    env = _user_env(JAX_ENABLE_X64="1")
+    proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--fit-worker",
+                           json.dumps(opts)], env=env, stdout=subprocess.PIPE, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"fit worker failed ({proc.returncode}):\n{proc.stdout[-2000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
 # --------------------------------------------------------------------------- machine
 
 
@@ -257,43 +580,13 @@ def machine() -> dict:
 # --------------------------------------------------------------------------- main
 
 
-def collect(batch_sizes=None) -> dict:
-    t_start = time.perf_counter()
-    phases = {}
-
-    def phase(name, fn, *args):
-        t0 = time.perf_counter()
-        out = fn(*args)
-        phases[name] = time.perf_counter() - t0
-        return out
-
-    workers = {"float64": _Worker("float64")}   # before this process imports JAX
-    try:
-        import jax
-
-        if jax.config.jax_enable_x64:  # float32 in this process unless x64 is on here
-            workers["float32"] = _Worker("float32")
-        info = phase("import_and_machine", machine)
-        for w in workers.values():
-            w.wait_ready()
-        phases["workers_ready"] = time.perf_counter() - t_start
-        base = phase("baseline", baseline_figures)
-        if "float32" in workers:
-            f32 = phase("float32", workers["float32"].run, batch_sizes)
-        else:
-            f32 = phase("float32", jax_figures, "float32", batch_sizes)
-        # float64 at the float32 batch size unless told otherwise (each size is a compile).
-        f64 = phase("float64_subprocess", workers["float64"].run,
-                    batch_sizes or (f32["batch_size"],))
-    finally:
-        for w in workers.values():
-            w.close()
+def _hem_results(f32, f64, base) -> dict:
     base_rate = base["baseline_hems_per_second"]
     # The headline is the faster of one device and the batch split over the cores (both jit +
     # vmap of the same generator); both are reported, and the baseline is one Python process.
     head = max(f32["hems_per_second"], f32["hems_per_second_sharded"] or 0)
     head64 = max(f64["hems_per_second"], f64["hems_per_second_sharded"] or 0)
-    res = dict(
+    return dict(
         hems_per_second=head,
         hems_per_second_float64=head64,
         baseline_hems_per_second=base_rate,
@@ -321,23 +614,80 @@ def collect(batch_sizes=None) -> dict:
             curtain_surface_ms="float32; curtain_surface_ms_float64: float64 subprocess",
         ),
         baseline=base,
-        machine=info,
     )
+
+
+def _fit_results(fit: dict) -> dict:
+    """The fitting figures: headline keys at the top level (the fit's compile time as
+    `fit_compile_seconds`, since `compile_seconds` is the hem batch's), every figure and the
+    details under `fit` (there with the issue's names, `compile_seconds` included)."""
+    res = {}
+    if "fit_seconds" in fit:
+        res.update(fit_seconds=fit["fit_seconds"], fit_compile_seconds=fit["compile_seconds"],
+                   baseline_fit_seconds=fit["baseline_fit_seconds"],
+                   fit_speedup=fit["speedup"], fit_rms_rel_diff_max=fit["rms_rel_diff_max"])
+    if "fold_search_seconds" in fit:
+        res["fold_search_seconds"] = fit["fold_search_seconds"]
+    for key in fit:
+        if key.startswith("cli_") and (key.endswith("_seconds") or key.endswith("_warm_cache")):
+            res[key] = fit[key]
+    res["fit"] = fit
+    return res
+
+
+def collect(batch_sizes=None, sections=SECTIONS, fit_opts=None) -> dict:
+    t_start = time.perf_counter()
+    phases = {}
+
+    def phase(name, fn, *args):
+        t0 = time.perf_counter()
+        out = fn(*args)
+        phases[name] = time.perf_counter() - t0
+        return out
+
+    res = {}
+    workers = {"float64": _Worker("float64")} if "hems" in sections else {}  # before JAX
+    try:
+        import jax
+
+        if "hems" in sections and jax.config.jax_enable_x64:  # float32 here unless x64 is on
+            workers["float32"] = _Worker("float32")
+        info = phase("import_and_machine", machine)
+        if "hems" in sections:
+            for w in workers.values():
+                w.wait_ready()
+            phases["workers_ready"] = time.perf_counter() - t_start
+            base = phase("baseline", baseline_figures)
+            if "float32" in workers:
+                f32 = phase("float32", workers["float32"].run, batch_sizes)
+            else:
+                f32 = phase("float32", jax_figures, "float32", batch_sizes)
+            # float64 at the float32 batch size unless told otherwise (each size is a compile).
+            f64 = phase("float64_subprocess", workers["float64"].run,
+                        batch_sizes or (f32["batch_size"],))
+            res.update(_hem_results(f32, f64, base))
+    finally:
+        for w in workers.values():
+            w.close()
+    fit_sections = [x for x in sections if x != "hems"]
+    if fit_sections:  # after the hem figures: nothing else runs meanwhile
+        fit = phase("fitting_subprocess", run_fit_worker,
+                    dict(fit_opts or {}, sections=fit_sections))
+        res.update(_fit_results(fit))
+    res["sections"] = list(sections)
+    res["machine"] = info
     res["targets"] = {
         key: dict(target=t, kind=("at least" if kind == "min" else "at most"),
                   value=res[key], met=bool(res[key] >= t if kind == "min" else res[key] <= t))
-        for key, (t, kind) in TARGETS.items()
+        for key, (t, kind) in TARGETS.items() if res.get(key) is not None
     }
     res["phase_seconds"] = phases
     res["total_seconds"] = time.perf_counter() - t_start
     return res
 
 
-def table(r: dict) -> str:
-    lines = [f"fitkoch benchmarks on {r['machine']['cpu']} ({r['machine']['cores']} cores, "
-             f"jax {r['machine']['jax']}, {r['machine']['backend']}; "
-             f"load {r['machine']['loadavg_1min']:.2f})",
-             f"hem: n={HEM['n']} chord={HEM['chord']:g} fabric={HEM['fabric']:g} h={HEM['h']:g} "
+def _hem_table(r: dict) -> list:
+    lines = [f"hem: n={HEM['n']} chord={HEM['chord']:g} fabric={HEM['fabric']:g} h={HEM['h']:g} "
              f"e1={HEM['e1']:g} k={HEM['k']:g} f={HEM['f']:g}, {POINTS} points",
              "",
              f"{'batch size':>12} {'variant':>11} {'float32 hems/s':>16} {'float64 hems/s':>16}"]
@@ -361,14 +711,64 @@ def table(r: dict) -> str:
         f"{'speedup vs baseline':<28} {r['speedup']:14.0f} {r['speedup_float64']:14.0f}",
         f"{'curtain 256x256 (ms, med)':<28} {r['curtain_surface_ms']:14.3f} "
         f"{r['curtain_surface_ms_float64']:14.3f}",
-        "",
-        "targets:",
     ]
+    return lines
+
+
+def _fit_table(r: dict) -> list:
+    fit, lines = r["fit"], []
+    if "fit_seconds" in fit:
+        lines += ["fit at a given n (fit_hem(..., n, fabric, polish=False), float64) against",
+                  f"scipy least_squares ({fit['baseline_method']}, 2-point Jacobian) from "
+                  f"{fit['targets'][0]['baseline_starts']} starts, seconds per fit:",
+                  f"{'target':<36} {'n':>3} {'compile s':>10} {'fit s':>8} {'scipy s':>8} "
+                  f"{'speedup':>8} {'rms fit':>8} {'rms scipy':>9}"]
+        for x in fit["targets"]:
+            lines.append(f"{x['file']:<36} {x['n']:>3} {x['compile_seconds']:>10.2f} "
+                         f"{x['fit_seconds']:>8.3f} {x['baseline_fit_seconds']:>8.3f} "
+                         f"{x['speedup']:>8.3g} {x['fit_rms']:>8.4f} {x['baseline_rms']:>9.4f}")
+        lines += [f"{'median':<36} {'':>3} {'':>10} {fit['fit_seconds']:>8.3f} "
+                  f"{fit['baseline_fit_seconds']:>8.3f} {fit['speedup']:>8.3g}",
+                  f"compile (first call of the process, less a later call's time): "
+                  f"{fit['compile_seconds']:.2f} s", ""]
+    if "fold_search_seconds" in fit:
+        lines += [f"fold search n = {fit['fold_search_range'][0]}..{fit['fold_search_range'][1]}"
+                  f" on {fit['fold_search_file']}: {fit['fold_search_seconds']:.3f} s after "
+                  f"compilation (first call {fit['fold_search_first_call_seconds']:.2f} s); "
+                  f"n = {fit['fold_search_n']} (truth {fit['fold_search_truth_n']})", ""]
+    if "cli" in fit:
+        c = fit["cli"]
+        for name, label in (("cold_cache", "cold cache"), ("warm_cache", "warm cache")):
+            x = c[name]
+            lines.append(f"fitkoch fit, {c['hems']} hems in one process ({label}): "
+                         f"{x['seconds']:.1f} s; {x['fitted']} fitted, n right for "
+                         f"{x['n_correct']}, median rms {x['rms_median'] or float('nan'):.3f} cm")
+        lines.append("")
+    return lines
+
+
+def table(r: dict) -> str:
+    lines = [f"fitkoch benchmarks on {r['machine']['cpu']} ({r['machine']['cores']} cores, "
+             f"jax {r['machine']['jax']}, {r['machine']['backend']}; "
+             f"load {r['machine']['loadavg_1min']:.2f})"]
+    if "hems_per_second" in r:
+        lines += _hem_table(r) + [""]
+    if "fit" in r:
+        lines += [""] + _fit_table(r)
+    lines += ["targets:"]
     for key, t in r["targets"].items():
         lines.append(f"  {key:<22} {t['value']:>12,.2f}  {t['kind']} {t['target']:<8g} "
                      f"{'MET' if t['met'] else 'NOT MET'}")
     lines.append(f"\n(total {r['total_seconds']:.1f} s)")
     return "\n".join(lines)
+
+
+def _sections(text):
+    got = tuple(x.strip() for x in text.split(",") if x.strip())
+    bad = [x for x in got if x not in SECTIONS]
+    if bad or not got:
+        raise argparse.ArgumentTypeError(f"unknown section(s) {bad}; choose from {SECTIONS}")
+    return tuple(x for x in SECTIONS if x in got)
 
 
 def main(argv=None):
@@ -377,7 +777,23 @@ def main(argv=None):
     ap.add_argument("--batch-sizes", type=lambda s: tuple(int(b) for b in s.split(",")),
                     help="comma-separated hem batch sizes to try, for both dtypes "
                          f"(default: {BATCH_SIZES}); each costs a compilation")
+    ap.add_argument("--only", type=_sections, default=SECTIONS, metavar="SECTIONS",
+                    help=f"comma-separated sections to run, of {','.join(SECTIONS)} (default: all)")
+    ap.add_argument("--fit-targets", type=int, default=FIT_TARGETS,
+                    help=f"synthetic targets of the fit figures (default and most: {FIT_TARGETS})")
+    ap.add_argument("--baseline-method", choices=("lm", "trf", "dogbox"), default="lm",
+                    help="scipy least_squares method of the fit baseline (default lm)")
+    ap.add_argument("--cli-hems", type=int, default=CLI_HEMS,
+                    help=f"hems fitted by the command line (default {CLI_HEMS})")
+    ap.add_argument("--cli-fit-fabric", action="store_true",
+                    help="let the command line fit the fabric length (default: --fabric given)")
+    ap.add_argument("--cli-extra", metavar="OPTIONS",
+                    help="more options for `fitkoch fit`, e.g. \"--n-min 6 --n-max 9\" for a quick "
+                         "check (default: none: the full fold-count search)")
+    ap.add_argument("-v", "--verbose", action="store_true",
+                    help="progress of the fitting sections on stderr")
     ap.add_argument("--worker", choices=["float32", "float64"], help=argparse.SUPPRESS)
+    ap.add_argument("--fit-worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:  # see _Worker: import, say so, wait for the batch sizes, measure
         import jax  # noqa: F401
@@ -387,7 +803,16 @@ def main(argv=None):
         sizes = json.loads(sys.stdin.readline())
         print(json.dumps(jax_figures(args.worker, sizes or args.batch_sizes)))
         return
-    res = collect(args.batch_sizes)
+    if args.fit_worker:  # see run_fit_worker
+        print(json.dumps(fit_figures(json.loads(args.fit_worker))))
+        return
+    if args.cli_hems < 1 or args.fit_targets < 1:
+        ap.error("--cli-hems and --fit-targets must be >= 1")
+    fit_opts = dict(fit_targets=args.fit_targets, baseline_method=args.baseline_method,
+                    cli_hems=args.cli_hems, cli_fit_fabric=args.cli_fit_fabric,
+                    cli_extra=args.cli_extra,
+                    verbose=args.verbose)
+    res = collect(args.batch_sizes, args.only, fit_opts)
     print(json.dumps(res, indent=1) if args.json else table(res))
 
 

@@ -1,5 +1,7 @@
-"""The numpy baseline of the benchmarks (benchmarks/baseline.py) agrees with fitkoch's free
-hem generator, given the same standard draws (float64, open curves)."""
+"""The numpy baselines of the benchmarks agree with fitkoch: benchmarks/baseline.py with the
+free hem generator, given the same standard draws (float64, open curves), and
+benchmarks/baseline_fit.py (the scipy fit at a given fold count) with the generator and with
+a known truth."""
 
 import sys
 from pathlib import Path
@@ -19,6 +21,8 @@ from _cases import N_FOLDS, POINTS, free_control_points, generate  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from baseline import (  # noqa: E402
     baseline_control, baseline_folds, baseline_hem, baseline_hems, baseline_interference)
+from baseline_fit import (  # noqa: E402
+    F_CAP, K_CAP, FitProblem, baseline_fit, baseline_multistart, nearest_rms)
 
 # Same fold count and sample count as the rest of the suite (one compile); one other n.
 CASES = [
@@ -76,3 +80,79 @@ def test_baseline_redraws_overlapping_folds():
         assert hem.shape == (50, 2)
         np.testing.assert_allclose(hem[0], [0, 0], atol=1e-12)
         np.testing.assert_allclose(hem[-1], [case["chord"], 0], atol=1e-12)
+
+
+# ----------------------------------------------------------------- the scipy fit baseline
+
+FIT_TRUTH = dict(n=6, chord=100.0, fabric=150.0, h=0.6, e1=0.2)   # regular folds, no jitter
+FIT_SAMPLES = 128
+
+
+@pytest.fixture(scope="module")
+def regular_hem():
+    """A noise-free regular hem from fitkoch, aligned as generated: ends (0, 0), (chord, 0)."""
+    pts = np.asarray(fk.buckling_curve(fk.KochParams(**FIT_TRUTH), points=300).points)
+    np.testing.assert_allclose(pts[0], [0, 0], atol=1e-12)
+    np.testing.assert_allclose(pts[-1], [FIT_TRUTH["chord"], 0], atol=1e-12)
+    return pts
+
+
+def _problem(target, sign=1.0):
+    t = FIT_TRUTH
+    return FitProblem(target, t["n"], t["chord"], t["fabric"], sign, samples=FIT_SAMPLES)
+
+
+def test_baseline_fit_residuals_match_fitkoch_generator(regular_hem):
+    t, m = FIT_TRUTH, FIT_SAMPLES
+    prob = _problem(regular_hem)
+    assert prob.size == 2 + (t["n"] - 1) + 3 * t["n"]
+    # At the truth with zero latents: the model is fitkoch's regular hem, by arc length (the
+    # dense samples differ: 4·S here, 8·S in fitkoch), and the residuals are its distance to
+    # the target's resampling (no prior).
+    x = prob.x0(t["h"], t["e1"])
+    want = np.asarray(fk.buckling_curve(fk.KochParams(**t), points=m, arclength=True).points)
+    np.testing.assert_allclose(prob.model(x), want, rtol=0, atol=1e-2)
+    res = prob.residuals(x)
+    assert res.shape == (2 * m + (t["n"] - 1) + 3 * t["n"],)
+    np.testing.assert_allclose(res[:2 * m], (prob.model(x) - prob.target).ravel(), atol=0)
+    assert np.all(res[2 * m:] == 0)
+    assert prob.data_rms(x) < 1e-2
+    # With latents: shifts k·tanh(z), k = 0.45·chord/n, and turns 1.2·tanh(w), as fitkoch's
+    # generator given those standard draws; the prior residuals are 0.05·tanh.
+    rng = np.random.default_rng(5)
+    x = x + np.concatenate([[0.3, -0.2], 0.3 * rng.normal(size=prob.size - 2)])
+    h, e1, div, turn = prob.unpack(x)
+    p = fk.KochParams(**dict(t, h=h, e1=e1), k=K_CAP * t["chord"] / t["n"], f=F_CAP)
+    want = fk.buckling_curve(p, draws=_std(div, turn), points=m, arclength=True).points
+    np.testing.assert_allclose(prob.model(x), np.asarray(want), rtol=0, atol=1e-2)
+    np.testing.assert_allclose(prob.residuals(x)[2 * m:],
+                               0.05 * np.concatenate([div, turn.ravel()]), rtol=1e-12)
+    np.testing.assert_allclose(prob.pack(h, e1, div, turn), x, rtol=1e-9, atol=1e-12)
+    # sign = -1 flips the target's y.
+    np.testing.assert_allclose(_problem(regular_hem, -1.0).target, prob.target * [1, -1])
+
+
+def test_baseline_fit_recovers_h_and_e1(regular_hem):
+    t = FIT_TRUTH
+    one = baseline_fit(regular_hem, t["n"], t["chord"], t["fabric"], 1.0, start=(0.35, 0.15),
+                       samples=FIT_SAMPLES)
+    best, fits = baseline_multistart(regular_hem, t["n"], t["chord"], t["fabric"], 1.0,
+                                     starts=((0.35, 0.15), (0.65, 0.15)), samples=FIT_SAMPLES)
+    assert len(fits) == 2 and best.cost == min(f.cost for f in fits)
+    assert fits[0].cost == pytest.approx(one.cost, rel=1e-9)   # one problem, same solve
+    assert best.seconds >= sum(f.seconds for f in fits) - 1e-9
+    assert one.calls > one.problem.size   # a finite-difference Jacobian: one call a column
+    for r in (one, best):
+        assert r.success, r.message
+        assert abs(r.h - t["h"]) <= 0.02 and abs(r.e1 - t["e1"]) <= 0.02
+        assert r.rms < 0.05 and r.data_rms < 0.05
+        assert r.rms == pytest.approx(nearest_rms(regular_hem, r.problem.curve(r.x)))
+        assert r.div.shape == (t["n"] - 1,) and r.turn.shape == (t["n"], 3)
+        assert r.cost == pytest.approx(r.problem.cost(r.x), rel=1e-9)
+
+
+def test_nearest_rms_is_the_point_to_segment_distance():
+    curve = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 1.0]])
+    pts = np.array([[0.5, 0.5], [-1.0, 0.0], [2.0, 0.0]])
+    d = np.array([0.5, 1.0, np.sqrt(0.5)])
+    assert nearest_rms(pts, curve) == pytest.approx(np.sqrt(np.mean(d**2)), rel=1e-12)
