@@ -122,6 +122,7 @@ SECTIONS = ("hems", "fit", "fold", "cli")   # --only picks some of them
 FIT_TARGETS = 3
 FIT_NOISE = 0.1
 FIT_SECONDS = 1.0       # timing budget per target after compilation ...
+FIT_BATCH = 8           # starts solved together (fitkoch) or one after another (scipy)
 FIT_REPEATS = (3, 20)   # ... within at least / at most this many calls
 FOLD_TARGET = "open_n08_low_noise010_even.csv"
 FOLD_RANGE = (2, 24)
@@ -338,65 +339,103 @@ def _repeat(fn, limits, budget=FIT_SECONDS):
     return times
 
 
-def _fitkoch_cost(problem, result):
-    """The fitkoch solution's cost in the baseline's objective (None if the result does not
-    carry its parameters and standard draws)."""
-    try:
-        x = problem.pack(float(result.params.h), float(result.params.e1),
-                         np.asarray(result.draws.div), np.asarray(result.draws.turn))
-        return problem.cost(x)
-    except (AttributeError, ValueError):
-        return None
+def _lm_problems(_fit, target, n: int, fabric: float, count: int):
+    """The `count` best starts of fitkoch's grid (both fold-1 sides) for the fixed-`n`
+    arc-length problem with every latent free, at capacity `n` (exactly the baseline's
+    parameters): `(thetas, per, shared, spec, starts)`, `starts` as `(h, e1, sign)`."""
+    import math
+
+    spec = _fit._Spec(capacity=n, samples=256, loss="arclength", fabric_free=False, turns=3,
+                      polyline=True)
+    thetas, per, shared, _ = _fit._best_starts(target, spec, [n], fabric, 0.05, keep=count)
+    sig = lambda u: 1 / (1 + math.exp(-float(u)))  # noqa: E731
+    starts = [(sig(thetas["h"][i]), sig(thetas["e1"][i]), float(per["sign"][i]))
+              for i in range(len(per["sign"]))]
+    return thetas, per, shared, spec, starts
 
 
 def fit_section(opts) -> dict:
-    """fit_seconds, compile_seconds and baseline_fit_seconds on a few synthetic targets."""
+    """fit_seconds, compile_seconds and baseline_fit_seconds on a few synthetic targets.
+
+    The compared fit is one least-squares problem solved the same way by both: the fixed-`n`
+    arc-length problem (every latent free) from one start, by Levenberg–Marquardt (optimistix
+    under jit, scipy's MINPACK with a finite-difference Jacobian). fitkoch solves the
+    `FIT_BATCH` best starts of its grid in one vmapped call; scipy solves them one after the
+    other; both times are per start. The whole `fit_hem` pipeline (staged, with the
+    nearest-point finish) is timed too (`fit_hem_seconds`)."""
     import fitkoch as fk
     from fitkoch import _fit
-    from baseline_fit import baseline_multistart, nearest_rms
+    from baseline_fit import FitProblem, baseline_fit, nearest_rms
 
     rows = []
     for e in fit_target_files(opts.get("fit_targets") or FIT_TARGETS):
         n, fabric = int(e["n"]), float(e["fabric"])
         points = fk.read_curve(ROOT / "data_synthetic" / "hems" / e["file"])
-        call = lambda: _fit.fit_hem(points, n=n, fabric=fabric, polish=False)  # noqa: E731
-        r, first = _timed(call)
-        times = _repeat(call, FIT_REPEATS)
-        fit_s = statistics.median(times)
         target = _fit.prepare_target(points)
-        starts = tuple(_fit.STARTS)
-        best, fits = baseline_multistart(np.asarray(target.resampled), n, float(target.chord),
-                                         fabric, r.sign, starts=starts,
-                                         method=opts.get("baseline_method") or "lm")
-        base_rms = nearest_rms(np.asarray(target.points), best.problem.curve(best.x))
+        thetas, per, shared, spec, starts = _lm_problems(_fit, target, n, fabric, FIT_BATCH)
+        batch = lambda: _fit._solve(thetas, per, shared, spec, 256, 1e-8, 1e-10,  # noqa: E731
+                                    labels=np.arange(len(starts)))
+        solved, first = _timed(batch)
+        times = _repeat(batch, FIT_REPEATS)
+        one = _fit._take(thetas, [0]), _fit._take(per, [0])
+        single = lambda: _fit._solve(*one, shared, spec, 256, 1e-8, 1e-10)  # noqa: E731
+        _timed(single)
+        single_times = _repeat(single, FIT_REPEATS)
+        problems = {s: FitProblem(np.asarray(target.resampled), n, float(target.chord), fabric,
+                                  s) for s in (1.0, -1.0)}
+        base = [baseline_fit(None, n, float(target.chord), fabric, sg, start=(h, e1),
+                             method=opts.get("baseline_method") or "lm", problem=problems[sg])
+                for h, e1, sg in starts]
+        costs = [solved[i].cost for i in range(len(starts))]
+        pipeline = lambda: fk.fit_hem(points, n=n, fabric=fabric)  # noqa: E731
+        r, pipe_first = _timed(pipeline)
+        pipe_times = _repeat(pipeline, (2, 5))
+        fit_s = statistics.median(times) / len(starts)
+        base_s = sum(b.seconds for b in base) / len(starts)
+        i_best = int(np.argmin(costs))
+        best = base[int(np.argmin([b.cost for b in base]))]
         row = dict(file=e["file"], n=n, fabric=fabric, noise=e["noise"], points=len(points),
-                   first_call_seconds=first, compile_seconds=first - fit_s,
-                   fit_seconds=fit_s, fit_seconds_best=min(times), fit_repeats=len(times),
-                   baseline_fit_seconds=best.seconds,
-                   baseline_seconds_per_start=[f.seconds for f in fits],
-                   baseline_starts=len(starts), baseline_evaluations=[f.calls for f in fits],
-                   speedup=best.seconds / fit_s,
-                   fit_rms=r.rms, baseline_rms=base_rms,
-                   fit_cost=_fitkoch_cost(best.problem, r), baseline_cost=best.cost,
-                   fit_h=r.h, fit_e1=r.e1, baseline_h=best.h, baseline_e1=best.e1,
-                   truth_h=e["h"], truth_e1=e["e1"], sign=r.sign,
-                   fit_converged=bool(r.converged), baseline_success=bool(best.success))
-        row["rms_rel_diff"] = abs(r.rms - base_rms) / max(base_rms, 1e-12)
+                   starts=len(starts), first_call_seconds=first,
+                   compile_seconds=first - statistics.median(times),
+                   fit_seconds=fit_s, fit_seconds_single=statistics.median(single_times),
+                   baseline_fit_seconds=base_s,
+                   baseline_seconds_per_start=[b.seconds for b in base],
+                   speedup=base_s / fit_s,
+                   speedup_single=base_s / statistics.median(single_times),
+                   fit_cost=costs[i_best], baseline_cost=best.cost,
+                   fit_costs=costs, baseline_costs=[b.cost for b in base],
+                   fit_rms=nearest_rms(np.asarray(target.points), _curve(_fit, solved[i_best],
+                                                                         spec, n)),
+                   baseline_rms=best.rms, fit_steps=[solved[i].steps for i in range(len(starts))],
+                   baseline_evaluations=[b.calls for b in base],
+                   fit_hem_seconds=statistics.median(pipe_times),
+                   fit_hem_first_call_seconds=pipe_first, fit_hem_rms=r.rms,
+                   fit_hem_h=r.h, fit_hem_e1=r.e1, truth_h=e["h"], truth_e1=e["e1"])
+        row["rms_rel_diff"] = abs(row["fit_rms"] - best.rms) / max(best.rms, 1e-12)
         rows.append(row)
-        _say(opts, f"fit {e['file']} (n={n}): first call {first:.2f} s, fit {fit_s:.3f} s, "
-                   f"baseline {best.seconds:.2f} s, rms {r.rms:.4f} vs {base_rms:.4f}")
+        _say(opts, f"fit {e['file']} (n={n}): per start {fit_s:.3f} s (one alone "
+                   f"{row['fit_seconds_single']:.3f} s), baseline {base_s:.3f} s; cost "
+                   f"{costs[i_best]:.6g} vs {best.cost:.6g}; fit_hem {row['fit_hem_seconds']:.2f} s")
     med = lambda key: statistics.median(x[key] for x in rows)  # noqa: E731
     return dict(
-        fit_seconds=med("fit_seconds"),
-        # The first fit_hem call of this process (the first target) less that target's
-        # median later call: compilation (and JAX's first-use set-up) of a fixed-n fit.
+        fit_seconds=med("fit_seconds"), fit_seconds_single=med("fit_seconds_single"),
+        # The first batched call of this process (the first target) less its median later
+        # call: compilation of the fixed-n solve.
         compile_seconds=rows[0]["compile_seconds"],
         compile_seconds_per_target=[x["compile_seconds"] for x in rows],
         baseline_fit_seconds=med("baseline_fit_seconds"),
         speedup=statistics.median(x["speedup"] for x in rows),
+        speedup_single=statistics.median(x["speedup_single"] for x in rows),
+        fit_hem_seconds=med("fit_hem_seconds"),
         rms_rel_diff_max=max(x["rms_rel_diff"] for x in rows),
         baseline_method=opts.get("baseline_method") or "lm",
         targets=rows)
+
+
+def _curve(_fit, solved, spec, n):
+    """A solve's fitted curve (model frame, flipped by its side), 8·S points."""
+    index, weight = _fit._sampling(n, spec._replace(samples=2 * spec.samples), np.float64)
+    return np.asarray(_fit._final_curve(solved.theta, solved.args, spec, index, weight)[2])
 
 
 def fold_section(opts) -> dict:

@@ -2,9 +2,9 @@
 
     .venv/bin/python data_synthetic/evaluate.py [--open-only] [--search] [--json]
 
-By default each target is fitted with its true fold count and fabric length given (the
-issue's first acceptance set-up); `--search` chooses the fold count by the criterion instead
-(open targets only, slow for now). Prints one row per target: |Δh|, |Δe1|, rms against
+By default each target is fitted with its true fold count and fabric length given; `--search`
+chooses the fold count by the criterion instead (n = 2..24 open, 4..24 closed), the issue's
+acceptance set-up (tests/test_recovery.py asserts it). Prints one row per target: |Δh|, |Δe1|, rms against
 1.5·noise + 0.05 cm, and the time of the fit (compilation included on the first fit of each
 fold count).
 """
@@ -32,14 +32,15 @@ def evaluate(entry: dict, search: bool) -> dict:
     pts = fk.read_curve(HERE / "hems" / entry["file"])
     t0 = time.perf_counter()
     if entry["closed"]:
-        r = _fit.fit_closed(pts, n=entry["n"], fabric=entry["fabric"])
+        r = _fit.fit_closed(pts, n=None if search else entry["n"], fabric=entry["fabric"])
     else:
         r = _fit.fit_hem(pts, n=None if search else entry["n"], fabric=entry["fabric"])
     seconds = time.perf_counter() - t0
     return dict(file=entry["file"], jitter=entry["jitter"], noise=entry["noise"],
                 n_true=entry["n"], n=r.n, dh=abs(r.h - entry["h"]), de1=abs(r.e1 - entry["e1"]),
                 rms=r.rms, rms_limit=1.5 * entry["noise"] + 0.05, converged=r.converged,
-                k_true=entry["k"], k=r.k, f_true=entry["f"], f=r.f, seconds=seconds)
+                k_true=entry["k"], k=r.k, f_true=entry["f"], f=r.f, turns_fitted=r.turns_fitted,
+                seconds=seconds)
 
 
 def main(argv=None) -> int:
@@ -52,8 +53,6 @@ def main(argv=None) -> int:
     entries = [e for e in manifest["files"] if not (args.open_only and e["closed"])]
     entries.sort(key=lambda e: (e["closed"], e["n"]))
     for e in entries:
-        if args.search and e["closed"]:
-            continue
         row = evaluate(e, args.search)
         if args.json:
             print(json.dumps(row), flush=True)

@@ -32,6 +32,8 @@ def _setup_jax():
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return  # the user's own persistent cache (JAX reads the variable itself)
     cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "fitkoch" / "jax"
     try:
         cache.mkdir(parents=True, exist_ok=True)
@@ -142,21 +144,20 @@ def _fit_one(path: Path, args) -> dict:
     t0 = time.perf_counter()
     points = fk.read_curve(path)
     if args.closed:
-        if args.n is None:
-            raise ValueError("closed curves need --n for now (the fold-count search covers "
-                             "open hems only)")
-        result = _fit.fit_closed(points, n=args.n, fabric=args.fabric)
+        result = _fit.fit_closed(points, n=args.n, fabric=args.fabric,
+                                 n_range=(max(4, args.n_min), args.n_max), solver=args.solver)
         size = dict(radius=result.radius, chord=result.chord)
         nodes = result.n // 2
     else:
         result = _fit.fit_hem(points, n=args.n, fabric=args.fabric,
-                              n_range=(args.n_min, args.n_max), loss=args.loss)
+                              n_range=(args.n_min, args.n_max), loss=args.loss,
+                              solver=args.solver)
         size = dict(chord=result.chord)
         nodes = (result.n + 1) // 2
     row = dict(file=str(path), closed=bool(args.closed), n=result.n, nodes=nodes,
                h=result.h, e1=result.e1, k=result.k, f=result.f, **size,
                fabric=result.fabric, fabric_given=args.fabric is not None, rms=result.rms,
-               converged=result.converged, steps=result.steps,
+               turns_fitted=result.turns_fitted, converged=result.converged, steps=result.steps,
                seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
     if not result.converged:
         row["warning"] = result.message
@@ -354,13 +355,15 @@ def _parser() -> argparse.ArgumentParser:
     ft = sub.add_parser("fit", help="fit the model to hem curves (CSV x,y, .npy, .npz)")
     ft.add_argument("targets", nargs="+", help="target files")
     ft.add_argument("--closed", action="store_true",
-                    help="closed curves round a base circle (needs --n for now)")
+                    help="closed curves round a base circle (even fold counts)")
     ft.add_argument("--fabric", type=_number, help="the fabric length, cm (default: fitted)")
     ft.add_argument("--n", type=_positive_int, help="the fold count (default: chosen by BIC)")
     ft.add_argument("--n-min", type=_positive_int, default=2, help="fold-count search from (2)")
     ft.add_argument("--n-max", type=_positive_int, default=24, help="fold-count search to (24)")
     ft.add_argument("--loss", choices=("arclength", "chamfer"), default="arclength",
                     help="residuals: arc-length (ordered points) or chamfer (unordered)")
+    ft.add_argument("--solver", choices=("lm", "dogleg", "bfgs"), default="lm",
+                    help="optimistix solver: Levenberg-Marquardt (default), Dogleg or BFGS")
     ft.add_argument("--json", action="store_true", help="one JSON object per target per line")
     ft.add_argument("--curve-out", help="folder for the fitted curves (<stem>.csv)")
     ft.add_argument("--plot", help="folder for overlays of target and fit (<stem>.png)")

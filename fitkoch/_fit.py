@@ -28,10 +28,12 @@ import optimistix as optx
 
 from ._koch import FREE_DEPTH, KochParams, StandardDraws, free_control_points
 from ._params import ParameterError
-from ._spline import bspline_basis, bspline_curve, relaxed_clamped_knots, resample_arclength
+from ._spline import (apply_samples, bspline_basis, relaxed_clamped_knots,
+                      resample_arclength, sample_matrix)
 
 __all__ = ["HemTarget", "ClosedTarget", "prepare_target", "prepare_closed_target", "FitResult",
-           "FitError", "fit_hem", "fit_closed", "fold_search"]
+           "FitError", "fit_hem", "fit_closed", "fold_search", "relaxed_fold_search",
+           "loss_landscape"]
 
 K_CAP = 0.45     # division shifts stay within K_CAP·chord/n
 F_CAP = 1.2      # apex turns stay within F_CAP radians
@@ -110,14 +112,17 @@ def prepare_target(points, *, ordered: bool | None = None, samples: int = 256) -
 
 
 class _Spec(NamedTuple):
-    """Static description of one fit problem."""
+    """Static description of one fit problem (its shapes and the branches taken)."""
 
-    capacity: int
-    samples: int
+    capacity: int      # folds held (padded past the fold count)
+    samples: int       # arc-length samples of the target; the model has DENSE times as many
     loss: str          # "arclength" or "chamfer"
     fabric_free: bool
-    turns: int         # apex turns fitted per fold: 1 (level 1) or 3 (all)
+    turns: int         # apex turns fitted per fold: 0 (none), 1 (level 1) or 3 (all)
     closed: bool = False
+    relaxed: bool = False   # the fold count is a fitted real number (open curves)
+    solver: str = "lm"
+    polyline: bool = True   # the target's points are ordered (chamfer: match to segments)
 
 
 def _chord(theta, args, spec: _Spec):
@@ -128,28 +133,45 @@ def _chord(theta, args, spec: _Spec):
     return args["chord"]
 
 
-def _unpack(theta, chord, fabric, folds, spec: _Spec):
-    """The natural parameters and standard draws of a parameter vector."""
+def _folds(theta, args, spec: _Spec):
+    """The fold count: given (`args`), or fitted in `[n_lo, n_hi]` through a sigmoid."""
+    if spec.relaxed:
+        return args["n_lo"] + (args["n_hi"] - args["n_lo"]) * jax.nn.sigmoid(theta["folds"])
+    return args["folds"]
+
+
+def _unpack(theta, args, spec: _Spec):
+    """The natural parameters, standard draws and fold count of a parameter vector."""
+    chord, fabric, folds = _chord(theta, args, spec), args["fabric"], _folds(theta, args, spec)
     h = jax.nn.sigmoid(theta["h"])
     e1 = jax.nn.sigmoid(theta["e1"])
     if spec.fabric_free:
         fabric = chord * (1 + jax.nn.softplus(theta["fabric"]))
     kcap = K_CAP * chord / folds
-    turn = jnp.tanh(theta["turn"])
+    turn = jnp.tanh(theta["turn"]) * args["turns_on"]  # 0: the turns are held at zero
     if spec.turns < 2**FREE_DEPTH - 1:
         turn = jnp.concatenate(
             [turn, jnp.zeros((spec.capacity, 2**FREE_DEPTH - 1 - spec.turns), turn.dtype)], 1)
     params = KochParams(n=spec.capacity, chord=chord, fabric=fabric, h=h, e1=e1, k=kcap, f=F_CAP,
                         closed=spec.closed)
-    return params, StandardDraws(div=jnp.tanh(theta["div"]), turn=turn)
+    return params, StandardDraws(div=jnp.tanh(theta["div"]), turn=turn), folds
 
 
-def _basis(folds, spec: _Spec, dtype):
-    """The dense sampling matrix of the padded spline for a fold count (knots move with it)."""
-    n_ctrl = 4 * spec.capacity + 1
+def _relaxed_basis(folds, spec: _Spec, dtype):
+    """The dense sampling matrix of the padded open spline for a real fold count (its knots
+    move with the count; Cox–de Boor on traced knots)."""
     u = jnp.linspace(0, 1, DENSE * spec.samples, dtype=dtype)
-    knots = relaxed_clamped_knots(n_ctrl, 4 * folds + 1)
+    knots = relaxed_clamped_knots(4 * spec.capacity + 1, 4 * folds + 1)
     return bspline_basis(u, knots, xp=jnp)
+
+
+def _sampling(n: int, spec: _Spec, dtype):
+    """The sparse sampling matrix of the spline of `n` folds (its first `4n + 1` control points,
+    or the ring of `4n` for a closed curve) at `DENSE·samples` parameters; precomputed per
+    fold count, so the solver's steps only gather."""
+    n_ctrl = 4 * n if spec.closed else 4 * n + 1
+    index, weight = sample_matrix(n_ctrl, DENSE * spec.samples, spec.closed)
+    return index, weight.astype(dtype)
 
 
 def _place(curve, theta, spec: _Spec):
@@ -162,12 +184,43 @@ def _place(curve, theta, spec: _Spec):
 
 def _model(theta, args, spec: _Spec):
     """Dense samples of the model curve (uniform in the spline parameter)."""
-    params, draws = _unpack(theta, _chord(theta, args, spec), args["fabric"], args["folds"], spec)
-    if spec.closed:  # the exact closed generator (no padding): the fold count is fixed
-        ctrl, _ = free_control_points(params, draws)
-        return _place(bspline_curve(ctrl, DENSE * spec.samples, True), theta, spec)
-    ctrl, _ = free_control_points(params, draws, folds=args["folds"])
-    return _basis(args["folds"], spec, ctrl.dtype) @ ctrl
+    params, draws, folds = _unpack(theta, args, spec)
+    ctrl, _ = free_control_points(params, draws, folds=folds)
+    if spec.relaxed:
+        dense = _relaxed_basis(folds, spec, ctrl.dtype) @ ctrl
+    else:
+        dense = apply_samples(ctrl, args["index"], args["weight"])
+    return _place(dense, theta, spec)
+
+
+def _nearest_on(pts, curve, closed: bool):
+    """The nearest point of the polyline `curve` to each of `pts`.
+
+    The correspondences (the segment and the place along it) carry no derivative: they are
+    found from the curve's value alone, and the result moves with the curve's vertices at
+    that correspondence (the envelope theorem: the distance's gradient is the same). So the
+    Jacobian is of the matched points only, not of the N×M distance table."""
+    fixed = jax.lax.stop_gradient(curve)
+    m = curve.shape[0]
+    i = jnp.argmin(jnp.sum((pts[:, None, :] - fixed[None, :, :]) ** 2, -1), axis=1)
+    if closed:
+        lo, hi = (i - 1) % m, (i + 1) % m
+    else:
+        lo, hi = jnp.maximum(i - 1, 0), jnp.minimum(i + 1, m - 1)
+
+    def on_segment(j0, j1):
+        a, b = fixed[j0], fixed[j1]
+        ab = b - a
+        t = jnp.clip(jnp.sum((pts - a) * ab, -1) / jnp.maximum(jnp.sum(ab * ab, -1), 1e-300),
+                     0, 1)
+        return t, jnp.sum((a + t[:, None] * ab - pts) ** 2, -1)
+
+    t_lo, d_lo = on_segment(lo, i)
+    t_hi, d_hi = on_segment(i, hi)
+    use_lo = d_lo <= d_hi
+    j0, j1 = jnp.where(use_lo, lo, i), jnp.where(use_lo, i, hi)
+    t = jnp.where(use_lo, t_lo, t_hi)[:, None]
+    return (1 - t) * curve[j0] + t * curve[j1]
 
 
 def _data_residuals(dense, args, spec: _Spec):
@@ -175,297 +228,72 @@ def _data_residuals(dense, args, spec: _Spec):
     if spec.loss == "arclength":
         model = resample_arclength(dense, spec.samples)
         return (model - args["resampled"] * flip).reshape(-1)
-    pts = args["points"] * flip
-    d2 = jnp.sum((pts[:, None, :] - dense[None, :, :]) ** 2, -1)
-    near = dense[jnp.argmin(d2, axis=1)]
-    back = pts[jnp.argmin(d2[:, ::DENSE], axis=0)]
-    return jnp.concatenate([(pts - near).reshape(-1), (dense[::DENSE] - back).reshape(-1)])
+    # Nearest-point residuals both ways: from the target's points to the model curve, and
+    # from `samples` points of the model to the nearest target point.
+    pts = args["points"] if spec.closed else args["points"] * flip
+    near = _nearest_on(pts, dense, spec.closed)
+    coarse = dense[::DENSE]
+    if spec.polyline:  # ordered target points: the nearest point of their polyline
+        back = _nearest_on(coarse, pts, spec.closed)
+    else:
+        back = pts[jnp.argmin(jnp.sum((jax.lax.stop_gradient(coarse)[:, None, :] - pts[None])
+                                      ** 2, -1), axis=1)]
+    return jnp.concatenate([(pts - near).reshape(-1), (coarse - back).reshape(-1)])
 
 
-def _prior_residuals(theta, args, spec: _Spec):
+def _prior_residuals(theta, folds, args, spec: _Spec):
     """Gaussian prior on the shifts and turns, as residuals (active folds only)."""
-    folds = args["folds"]
     i = jnp.arange(spec.capacity, dtype=theta["div"].dtype)
     w_div = jnp.clip(folds - 1 - i[:-1], 0, 1)
     w_turn = jnp.clip(folds - i, 0, 1)[:, None]
     scale = args["prior"]
-    return jnp.concatenate([scale * w_div * jnp.tanh(theta["div"]),
-                            (scale * w_turn * jnp.tanh(theta["turn"])).reshape(-1)])
+    out = [scale * w_div * jnp.tanh(theta["div"]),
+           (scale * w_turn * jnp.tanh(theta["turn"])).reshape(-1)]
+    if spec.relaxed:  # what each fold costs in the criterion, as a residual
+        out.append(jnp.sqrt(args["penalty"] * folds)[None])
+    return jnp.concatenate(out)
 
 
 def _residuals(theta, args, spec: _Spec):
     dense = _model(theta, args, spec)
-    return jnp.concatenate([_data_residuals(dense, args, spec), _prior_residuals(theta, args, spec)])
+    return jnp.concatenate([_data_residuals(dense, args, spec),
+                            _prior_residuals(theta, _folds(theta, args, spec), args, spec)])
 
 
-def _theta0(spec: _Spec, h, e1, fabric_ratio, dtype, phase=0.0):
-    logit = lambda x: math.log(x / (1 - x))  # noqa: E731
-    theta = {"h": jnp.asarray(logit(h), dtype), "e1": jnp.asarray(logit(e1), dtype),
-             "div": jnp.zeros((spec.capacity - 1,), dtype),
-             "turn": jnp.zeros((spec.capacity, spec.turns), dtype)}
+def _logit(x: float) -> float:
+    return math.log(x / (1 - x))
+
+
+def _thetas(spec: _Spec, h, e1, fabric_ratio: float, phase, dtype):
+    """Starting parameter vectors, one per entry of the arrays `h`, `e1`, `phase` (numpy, with
+    a leading batch axis): the given `h`, `e1`, regular folds (latents zero), the fabric
+    ratio, a closed curve at the target's size and centre turned by `phase`."""
+    h, e1, phase = (np.asarray(x, dtype=dtype) for x in (h, e1, phase))
+    b = h.shape[0]
+    theta = {"h": np.log(h / (1 - h)), "e1": np.log(e1 / (1 - e1)),
+             "div": np.zeros((b, spec.capacity - 1), dtype),
+             "turn": np.zeros((b, spec.capacity, spec.turns), dtype)}
     if spec.fabric_free:
-        theta["fabric"] = jnp.asarray(math.log(math.expm1(fabric_ratio - 1)), dtype)
+        theta["fabric"] = np.full(b, math.log(math.expm1(fabric_ratio - 1)), dtype)
     if spec.closed:
-        theta.update(radius=jnp.zeros((), dtype), phase=jnp.asarray(phase, dtype),
-                     centre=jnp.zeros((2,), dtype))
+        theta.update(radius=np.zeros(b, dtype), phase=phase, centre=np.zeros((b, 2), dtype))
     return theta
 
 
-class FitResult(eqx.Module):
-    """The fit of one hem target (see `fit_hem`)."""
-
-    n: int = eqx.field(static=True)
-    h: float = eqx.field(static=True)
-    e1: float = eqx.field(static=True)
-    k: float = eqx.field(static=True)
-    f: float = eqx.field(static=True)
-    chord: float = eqx.field(static=True)
-    fabric: float = eqx.field(static=True)
-    radius: float = eqx.field(static=True)
-    rms: float = eqx.field(static=True)
-    converged: bool = eqx.field(static=True)
-    steps: int = eqx.field(static=True)
-    message: str = eqx.field(static=True)
-    stderr: dict = eqx.field(static=True)
-    criterion: dict = eqx.field(static=True)
-    params: KochParams
-    draws: StandardDraws
-    curve: jax.Array
-    sign: float = eqx.field(static=True)
+def _resize(theta, spec: _Spec):
+    """A solution carried to another capacity or number of fitted turns: the first folds'
+    latents kept, new ones zero (regular), the rest dropped."""
+    out = dict(theta)
+    div = theta["div"][: spec.capacity - 1]
+    out["div"] = jnp.pad(div, (0, spec.capacity - 1 - div.shape[0]))
+    turn = theta["turn"][: spec.capacity, : spec.turns]
+    out["turn"] = jnp.pad(turn, ((0, spec.capacity - turn.shape[0]),
+                                 (0, spec.turns - turn.shape[1])))
+    out.pop("folds", None)
+    return out
 
 
-def _solve_one(theta0, args, spec: _Spec, max_steps: int, rtol: float, atol: float):
-    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
-    sol = optx.least_squares(lambda th, a: _residuals(th, a, spec), solver, theta0, args,
-                             max_steps=max_steps, throw=False)
-    res = _residuals(sol.value, args, spec)
-    n_data = _data_count(args, spec)
-    value = jax.tree_util.tree_map(
-        lambda v: jnp.where(jnp.all(jnp.isfinite(res)), v, jnp.nan), sol.value)
-    return (value, sol.result == optx.RESULTS.successful, sol.stats["num_steps"],
-            jnp.sum(res[:n_data] ** 2), jnp.sum(res ** 2))
-
-
-@eqx.filter_jit
-def _solve_batch(thetas, args, spec: _Spec, max_steps: int, rtol: float, atol: float):
-    """Solve every start at once: `thetas` and `args` carry a leading batch axis."""
-    return jax.vmap(lambda th, a: _solve_one(th, a, spec, max_steps, rtol, atol))(thetas, args)
-
-
-@eqx.filter_jit
-def _cost0(theta, args, spec: _Spec):
-    return jnp.sum(_residuals(theta, args, spec) ** 2)
-
-
-def _data_count(args, spec: _Spec) -> int:
-    if spec.loss == "arclength":
-        return 2 * spec.samples
-    return 2 * args["points"].shape[-2] + 2 * spec.samples
-
-
-def _batch(tree_list):
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *tree_list)
-
-
-def _args(target: HemTarget, fabric, folds, sign, prior, spec: _Spec):
-    dt = target.resampled.dtype
-    a = {"chord": target.chord.astype(dt), "folds": jnp.asarray(folds, dt),
-         "fabric": jnp.asarray(fabric if fabric is not None else 0.0, dt),
-         "sign": jnp.asarray(sign, dt), "prior": jnp.asarray(prior, dt),
-         "resampled": target.resampled if target.resampled.shape[0] == spec.samples
-         else resample_arclength(target.resampled, spec.samples)}
-    if spec.loss == "chamfer":
-        a["points"] = _size_class(target.points.astype(dt))
-    return a
-
-
-def _free_params(n: int, spec: _Spec) -> int:
-    return 2 + int(spec.fabric_free) + (n - 1) + spec.turns * n
-
-
-def _criterion(rss, n_data_points: int, p: int) -> float:
-    """BIC of a Gaussian residual model: `N·log(RSS/N) + p·log(N)`, `N` data points."""
-    m = n_data_points
-    return m * math.log(max(float(rss), 1e-300) / m) + p * math.log(m)
-
-
-STARTS = ((0.35, 0.15), (0.65, 0.15), (0.5, 0.45))
-
-
-def fold_search(target: HemTarget, *, fabric=None, n_range=(2, 24), loss: str = "arclength",
-                prior: float = 0.05, max_steps: int = 120, samples: int = 128):
-    """Choose the fold count by an information criterion over `n_range` (inclusive).
-
-    Every candidate is fitted in one batched solve: the candidates share a padded capacity of
-    `n_range[1]` folds (the padded ones have zero size), with latent division shifts and
-    level-1 apex turns, from a few starts and both fold-1 sides. The criterion is BIC with
-    the latent parameters counted, so many small jittered folds pay for what they add.
-
-    **Returns:** `(n, table, theta, sign)`: the chosen count; for each candidate its BIC, RSS
-    and the index of its best start; the chosen candidate's best solution and fold-1 side
-    (a start for the full fit)."""
-    lo, hi = int(n_range[0]), int(n_range[1])
-    if not 1 <= lo <= hi:
-        raise ParameterError(f"n_range = {n_range} must satisfy 1 <= low <= high")
-    spec = _Spec(capacity=hi, samples=samples, loss=loss, fabric_free=fabric is None, turns=1)
-    dt = target.resampled.dtype
-    ratio = _fabric_ratio(target, fabric)
-    thetas, argss, keys = [], [], []
-    for m in range(lo, hi + 1):
-        for h, e1 in STARTS:
-            for sign in (1.0, -1.0):
-                thetas.append(_theta0(spec, h, e1, ratio, dt))
-                argss.append(_args(target, fabric, float(m), sign, prior, spec))
-                keys.append(m)
-    value, ok, steps, rss, cost = _solve_batch(_batch(thetas), _batch(argss), spec, max_steps,
-                                               1e-6, 1e-8)
-    cost = _finite(cost)
-    rss = np.asarray(rss)
-    table = {}
-    n_pts = _data_count(argss[0], spec) // 2
-    for m in range(lo, hi + 1):
-        idx = [i for i, km in enumerate(keys) if km == m]
-        best = idx[int(np.argmin(cost[idx]))]
-        table[m] = {"bic": _criterion(rss[best], n_pts, _free_params(m, spec)),
-                    "rss": float(rss[best]), "index": best}
-    n = min(table, key=lambda m: table[m]["bic"])
-    best = table[n]["index"]
-    start = jax.tree_util.tree_map(lambda v: v[best], value)
-    return n, table, start, float(argss[best]["sign"])
-
-
-def _fabric_ratio(target: HemTarget, fabric) -> float:
-    if fabric is not None:
-        return float(fabric) / float(target.chord)
-    res = np.asarray(target.resampled)
-    return max(1.02, float(np.sum(np.linalg.norm(np.diff(res, axis=0), axis=1))) / float(target.chord))
-
-
-def _distances(points, curve):
-    """Distance from each point to the polyline `curve` (point-to-segment), numpy."""
-    a, b = curve[:-1], curve[1:]
-    ab = b - a
-    t = np.clip(np.einsum("pkd,kd->pk", points[:, None] - a[None], ab) / np.maximum(
-        np.sum(ab * ab, -1), 1e-300), 0, 1)
-    proj = a[None] + t[..., None] * ab[None]
-    return np.min(np.linalg.norm(points[:, None] - proj, axis=-1), axis=1)
-
-
-def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
-            loss: str = "arclength", prior: float = 0.05, max_steps: int = 256,
-            samples: int = 256, ordered: bool | None = None, polish: bool = True) -> FitResult:
-    """Fit the free modified Koch curve to an open hem.
-
-    **Arguments:**
-
-    - `points`: `(N, 2)` target points (any position, rotation, spacing; either direction),
-      or a `HemTarget`.
-    - `n`: the fold count; `None` chooses it by `fold_search` over `n_range`.
-    - `fabric`: the fabric length, if known (cm); `None` fits it.
-    - `loss`: `"arclength"` (ordered points, arc-length residuals) or `"chamfer"`
-      (nearest-point residuals both ways, for unordered points).
-    - `prior`: weight of the Gaussian prior on the latent shifts and turns (a full-range shift
-      costs as much as a residual of `prior` cm).
-    - `polish`: after arc-length residuals, refine the best start with nearest-point
-      residuals (robust to noise and uneven sampling).
-
-    **Returns:** a `FitResult`."""
-    if loss not in ("arclength", "chamfer"):
-        raise ParameterError(f"loss = {loss!r}; valid losses: arclength, chamfer")
-    target = points if isinstance(points, HemTarget) else prepare_target(
-        points, ordered=ordered, samples=samples)
-    if loss == "arclength" and not target.ordered:
-        loss = "chamfer"
-    if fabric is not None and not float(fabric) > float(target.chord):
-        raise ParameterError(f"fabric = {float(fabric):g} must exceed the target's chord "
-                             f"{float(target.chord):g}")
-    criterion = {}
-    seed = None
-    if n is None:
-        n, table, seed_theta, seed_sign = fold_search(target, fabric=fabric, n_range=n_range,
-                                                      loss=loss, prior=prior)
-        criterion = {m: round(v["bic"], 3) for m, v in table.items()}
-        seed = (seed_theta, seed_sign)
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ParameterError(f"n = {n!r} must be an integer >= 1")
-    n = int(n)
-    spec = _Spec(capacity=n, samples=samples, loss=loss, fabric_free=fabric is None,
-                 turns=2**FREE_DEPTH - 1)
-    dt = target.resampled.dtype
-    ratio = _fabric_ratio(target, fabric)
-    if seed is not None:
-        sign = seed[1]
-    else:  # fold 1's side: the side whose regular start already fits better
-        sign = min((1.0, -1.0), key=lambda sg: float(_cost0(
-            _theta0(spec, 0.5, 0.2, ratio, dt), _args(target, fabric, float(n), sg, prior, spec),
-            spec)))
-    thetas = [_theta0(spec, h, e1, ratio, dt) for h, e1 in STARTS]
-    argss = [_args(target, fabric, float(n), sign, prior, spec) for _ in STARTS]
-    if seed is not None:
-        th = seed[0]
-        t0 = _theta0(spec, 0.5, 0.2, ratio, dt)
-        t0["h"], t0["e1"] = th["h"], th["e1"]
-        if spec.fabric_free:
-            t0["fabric"] = th["fabric"]
-        t0["div"] = th["div"][: n - 1]
-        t0["turn"] = t0["turn"].at[:, 0].set(th["turn"][:n, 0])
-        thetas.append(t0)
-        argss.append(argss[0])
-    if not (polish and loss == "arclength"):
-        return _best_fit(target, thetas, argss, spec, max_steps, n, criterion)
-    # Arc-length residuals find the basin; on noisy or unevenly sampled points their
-    # correspondences drift, so the best start is polished with nearest-point residuals.
-    theta, _, _, _, best = _solve_starts(thetas, argss, spec, max_steps)
-    chamfer = spec._replace(loss="chamfer")
-    args = _args(target, fabric, float(n), float(argss[best]["sign"]), prior, chamfer)
-    return _best_fit(target, [theta], [args], chamfer, max_steps, n, criterion)
-
-
-def _size_class(points, base: int = 256):
-    """Pad a point set to the next power of two (at least `base`) by repeating points
-    cyclically, so that targets of similar size share compiled code."""
-    m = max(base, 1 << (int(points.shape[0]) - 1).bit_length())
-    return jnp.asarray(points)[jnp.arange(m) % points.shape[0]]
-
-
-def _finite(cost):
-    """Costs as numpy, with failed (non-finite) solves ranked last."""
-    cost = np.asarray(cost)
-    return np.where(np.isfinite(cost), cost, np.inf)
-
-
-def _solve_starts(thetas, argss, spec: _Spec, max_steps: int):
-    """Solve from every start at once; the best start's solution and figures."""
-    value, ok, steps, rss, cost = _solve_batch(_batch(thetas), _batch(argss), spec, max_steps,
-                                               1e-8, 1e-10)
-    cost = _finite(cost)
-    if not np.any(np.isfinite(cost)):
-        raise FitError("the fit failed from every start (non-finite residuals)")
-    best = int(np.argmin(cost))
-    return (jax.tree_util.tree_map(lambda v: v[best], value), bool(np.asarray(ok)[best]),
-            int(np.asarray(steps)[best]), float(np.asarray(rss)[best]), best)
-
-
-def _best_fit(target, thetas, argss, spec: _Spec, max_steps: int, n: int, criterion: dict):
-    """Solve from every start at once and make the `FitResult` of the best."""
-    theta, ok_best, steps_best, rss_best, best = _solve_starts(thetas, argss, spec, max_steps)
-    args = argss[best]
-    params, draws, curve_model = _final_curve(theta, args, spec)
-    dist = _distances(np.asarray(target.points), np.asarray(curve_model))
-    shifts = np.asarray(params.k * draws.div)
-    turns = np.asarray(params.f * draws.turn)
-    k_hat = math.sqrt(3) * float(np.sqrt(np.mean(shifts**2))) if n > 1 else 0.0
-    f_hat = math.sqrt(3) * float(np.sqrt(np.mean(turns**2)))
-    stderr = _stderr(theta, args, spec, rss_best)
-    converged = ok_best
-    return FitResult(
-        n=n, h=float(params.h), e1=float(params.e1), k=k_hat, f=f_hat,
-        chord=float(params.chord), fabric=float(params.fabric),
-        radius=float(params.radius) if spec.closed else float("nan"),
-        rms=float(np.sqrt(np.mean(dist**2))), converged=converged, steps=steps_best,
-        message="converged" if converged else "the solver stopped before converging "
-        f"({steps_best} steps)", stderr=stderr, criterion=criterion, params=params,
-        draws=draws, curve=target.to_target_frame(curve_model), sign=float(args["sign"]))
+# ------------------------------------------------------------------------ targets
 
 
 class ClosedTarget(eqx.Module):
@@ -521,47 +349,565 @@ def _node_phase(resampled: np.ndarray, n: int) -> float:
     return float(peak - math.pi / n)
 
 
-def fit_closed(points, *, n: int, fabric=None, prior: float = 0.05, max_steps: int = 256,
-               samples: int = 256, ordered: bool | None = None) -> FitResult:
+
+
+def _fabric_ratio(target, fabric) -> float:
+    """The start's fabric length over the chord (open) or base circumference (closed): the
+    given one, else the target's own length (at least 1.02)."""
+    res = np.asarray(target.resampled)
+    if isinstance(target, ClosedTarget):
+        base = 2 * math.pi * float(target.radius0)
+        length = float(np.sum(np.linalg.norm(res - np.roll(res, -1, 0), axis=1)))
+    else:
+        base = float(target.chord)
+        length = float(np.sum(np.linalg.norm(np.diff(res, axis=0), axis=1)))
+    return max(1.02, (float(fabric) if fabric is not None else length) / base)
+
+
+def _size_class(points, base: int = 256):
+    """Pad a point set to the next power of two (at least `base`) by repeating points
+    cyclically, so that targets of similar size share compiled code."""
+    m = max(base, 1 << (int(points.shape[0]) - 1).bit_length())
+    return jnp.asarray(points)[jnp.arange(m) % points.shape[0]]
+
+
+def _shared(target, spec: _Spec, fabric, prior, penalty=0.0):
+    """The data every problem of a target shares: the target's points, the given fabric
+    length, the prior's weight (and, for a relaxed fold count, the criterion's price)."""
+    dt = target.resampled.dtype
+    a = {"fabric": jnp.asarray(fabric if fabric is not None else 0.0, dt),
+         "prior": jnp.asarray(prior, dt)}
+    if spec.relaxed:
+        a["penalty"] = jnp.asarray(penalty, dt)
+    resampled = target.resampled if target.resampled.shape[0] == spec.samples else \
+        resample_arclength(target.resampled, spec.samples, closed=spec.closed)
+    if spec.closed:
+        a.update(radius0=target.radius0.astype(dt), points=resampled)
+        return a
+    a.update(chord=target.chord.astype(dt), resampled=resampled)
+    if spec.loss == "chamfer":  # ordered points: evenly resampled (uneven sampling evened out)
+        a["points"] = resampled if target.ordered else _size_class(target.points.astype(dt))
+    return a
+
+
+def _per(spec: _Spec, ns, signs, dtype, turns_on=1.0):
+    """What differs between the problems of a batch (numpy, leading batch axis): the fold
+    count with its sampling matrix (for a relaxed count: its range), fold 1's side and
+    whether the apex turns are fitted (`turns_on`, 1) or held at zero (0)."""
+    ns = np.asarray(ns)
+    out = {"sign": np.asarray(signs, dtype),
+           "turns_on": np.broadcast_to(np.asarray(turns_on, dtype), (len(ns),)).copy()}
+    if spec.relaxed:
+        out.update(n_lo=ns[:, 0].astype(dtype), n_hi=ns[:, 1].astype(dtype))
+        return out
+    out["folds"] = ns.astype(dtype)
+    mats = {m: _sampling(int(m), spec, dtype) for m in np.unique(ns)}
+    out["index"] = np.stack([mats[m][0] for m in ns])
+    out["weight"] = np.stack([mats[m][1] for m in ns])
+    return out
+
+
+def _take(tree, i):
+    return jax.tree_util.tree_map(lambda v: v[i], tree)
+
+
+def _one(tree):
+    """A single problem's tree as a batch of one."""
+    return jax.tree_util.tree_map(lambda v: jnp.asarray(v)[None], tree)
+
+
+# ------------------------------------------------------------------------- solving
+
+SOLVERS = {"lm": optx.LevenbergMarquardt, "dogleg": optx.Dogleg, "bfgs": optx.BFGS}
+
+
+def _solve_one(theta0, args, spec: _Spec, max_steps: int, rtol: float, atol: float):
+    solver = SOLVERS[spec.solver](rtol=rtol, atol=atol)
+    sol = optx.least_squares(lambda th, a: _residuals(th, a, spec), solver, theta0, args,
+                             max_steps=max_steps, throw=False)
+    res = _residuals(sol.value, args, spec)
+    n_data = _data_count(args, spec)
+    value = jax.tree_util.tree_map(
+        lambda v: jnp.where(jnp.all(jnp.isfinite(res)), v, jnp.nan), sol.value)
+    return (value, sol.result._value, sol.stats["num_steps"], jnp.sum(res[:n_data] ** 2),
+            jnp.sum(res ** 2))
+
+
+@eqx.filter_jit
+def _solve_batch(thetas, per, shared, spec: _Spec, max_steps: int, rtol: float, atol: float):
+    """Solve every problem at once: `thetas` and `per` carry a leading batch axis, `shared`
+    is the same for all."""
+    return jax.vmap(lambda th, p: _solve_one(th, {**shared, **p}, spec, max_steps, rtol, atol))(
+        thetas, per)
+
+
+@eqx.filter_jit
+def _costs(thetas, per, shared, spec: _Spec):
+    """The cost (sum of squared residuals) of every problem of a batch at its start."""
+    return jax.vmap(lambda th, p: jnp.sum(_residuals(th, {**shared, **p}, spec) ** 2))(
+        thetas, per)
+
+
+def _data_count(args, spec: _Spec) -> int:
+    if spec.loss == "arclength":
+        return 2 * spec.samples
+    return 2 * args["points"].shape[-2] + 2 * spec.samples
+
+
+def _finite(cost):
+    """Costs as numpy, with failed (non-finite) solves ranked last."""
+    cost = np.asarray(cost)
+    return np.where(np.isfinite(cost), cost, np.inf)
+
+
+def _status(code: int, steps: int) -> str:
+    """The solver's result as a short status."""
+    if code == 0:
+        return "converged"
+    if code == int(optx.RESULTS.max_steps_reached._value):
+        return f"the solver stopped at its step limit ({steps} steps) before converging"
+    first = optx.RESULTS._index_to_message[code].split(".")[0]
+    return f"the solver failed after {steps} steps: {first[0].lower() + first[1:]}"
+
+
+class _Solved(NamedTuple):
+    """The best of a batch of solves."""
+
+    theta: dict
+    args: dict
+    code: int
+    steps: int
+    rss: float
+    cost: float
+    index: int
+
+
+def _solve(thetas, per, shared, spec: _Spec, max_steps: int, rtol=1e-8, atol=1e-10,
+           labels=None):
+    """Solve a batch of problems at once. Without `labels`: the best solution; with `labels`
+    (one per problem), the best of each label, as a dict."""
+    value, code, steps, rss, cost = _solve_batch(thetas, per, shared, spec, max_steps, rtol,
+                                                 atol)
+    cost, code, steps, rss = _finite(cost), np.asarray(code), np.asarray(steps), np.asarray(rss)
+    labels = np.zeros(len(cost), int) if labels is None else np.asarray(labels)
+    out = {}
+    for lab in dict.fromkeys(labels.tolist()):
+        idx = np.flatnonzero(labels == lab)
+        i = int(idx[np.argmin(cost[idx])])
+        out[lab] = _Solved(_take(value, i), {**shared, **_take(per, i)}, int(code[i]),
+                           int(steps[i]), float(rss[i]), float(cost[i]), i)
+    return out
+
+
+# The starting grid: each candidate's solves start from the best few of these (h, e1), both
+# fold-1 sides for open curves, judged by the cost of regular folds (one batched evaluation).
+_DEBUG = False
+GRID = tuple((h, e1) for h in (0.3, 0.5, 0.7) for e1 in (0.08, 0.2, 0.4))
+STARTS = GRID
+
+
+def _best_starts(target, spec: _Spec, ns, fabric, prior, keep: int):
+    """The `keep` best grid starts of each fold count in `ns`, all costed in one batch.
+    **Returns:** `(thetas, per, shared, labels)` of the chosen starts."""
+    dt = np.dtype(target.resampled.dtype)
+    signs = (1.0,) if spec.closed else (1.0, -1.0)
+    rows = [(m, sg, h, e1) for m in ns for sg in signs for h, e1 in GRID]
+    m, sg, h, e1 = (np.array(col) for col in zip(*rows))
+    phase = np.zeros(len(rows))
+    if spec.closed:
+        res = np.asarray(target.resampled)
+        phase = np.array([_node_phase(res, int(k)) for k in m])
+    thetas = _thetas(spec, h, e1, _fabric_ratio(target, fabric), phase, dt)
+    per = _per(spec, m, sg, dt)
+    shared = _shared(target, spec, fabric, prior)
+    cost = _finite(_costs(thetas, per, shared, spec))
+    chosen = np.concatenate([np.flatnonzero(m == k)[np.argsort(cost[m == k], kind="stable")[:keep]]
+                             for k in ns])
+    return _take(thetas, chosen), _take(per, chosen), shared, m[chosen]
+
+
+# -------------------------------------------------------------------- fold count
+
+
+def _free_params(n: int, spec: _Spec) -> int:
+    extra = 4 if spec.closed else 0  # radius, phase, centre
+    return 2 + int(spec.fabric_free) + extra + (n - 1) + spec.turns * n
+
+
+def _criterion(rss, n_data_points: int, p: int) -> float:
+    """BIC of a Gaussian residual model: `N·log(RSS/N) + p·log(N)`, `N` data points."""
+    m = n_data_points
+    return m * math.log(max(float(rss), 1e-300) / m) + p * math.log(m)
+
+
+def _candidates(closed: bool, n_range) -> list[int]:
+    lo, hi = int(n_range[0]), int(n_range[1])
+    if closed:
+        if not 4 <= lo <= hi:
+            raise ParameterError(f"n_range = {tuple(n_range)} must satisfy 4 <= low <= high "
+                                 "for a closed curve")
+        ns = [m for m in range(lo, hi + 1) if m % 2 == 0]
+        if not ns:
+            raise ParameterError(f"n_range = {tuple(n_range)} holds no even fold count")
+        return ns
+    if not 1 <= lo <= hi:
+        raise ParameterError(f"n_range = {tuple(n_range)} must satisfy 1 <= low <= high")
+    return list(range(lo, hi + 1))
+
+
+BLOCK = 8
+
+
+def _capacity(n: int) -> int:
+    """The fold capacity of a fit: `n` rounded up to a multiple of `BLOCK`, so that fits of
+    nearby fold counts share compiled code (the padded folds have zero size)."""
+    return BLOCK * -(-int(n) // BLOCK)
+
+
+def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_steps):
+    """Fit fold counts `ns` at once with the apex turns held at zero: `h`, `e1`, the shifts
+    (and a closed curve's size and place) settle the folds' shape before turns can absorb
+    noise. **Returns:** `(spec, shared data, {n: best solve})`."""
+    closed = isinstance(target, ClosedTarget)
+    spec = _Spec(capacity=_capacity(max(ns)), samples=samples,
+                 loss="chamfer" if closed else loss, fabric_free=fabric is None, turns=0,
+                 closed=closed, solver=solver, polyline=target.ordered or closed)
+    thetas, per, shared, labels = _best_starts(target, spec, ns, fabric, prior, keep)
+    return spec, shared, _solve(thetas, per, shared, spec, max_steps, 1e-6, 1e-8, labels)
+
+
+STAGE_ONE_SAMPLES = 128
+STAGE_ONE_STEPS = 60
+MIDDLE_STEPS = 60
+
+
+def fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "arclength",
+                prior: float = 0.05, max_steps: int = STAGE_ONE_STEPS,
+                samples: int = STAGE_ONE_SAMPLES, keep: int = 1,
+                solver: str = "lm"):
+    """Choose the fold count by an information criterion over `n_range` (inclusive; even
+    counts only for a closed target).
+
+    Every candidate is fitted in one batched solve (`_stage_one`): the candidates share a
+    padded capacity (the padded folds have zero size) and have a precomputed sampling matrix
+    each; `h`, `e1` and the latent division shifts are fitted from the `keep` best starts of
+    a grid. The criterion is BIC with the latent parameters counted, so many small jittered
+    folds pay for what they add.
+
+    **Arguments:** `target`, a `HemTarget` or `ClosedTarget` (closed targets use nearest-point
+    residuals); the rest as in `fit_hem`.
+
+    **Returns:** `(n, table, solution)`: the chosen count; for each candidate its BIC and RSS;
+    the chosen candidate's best solve (the start of the full fit)."""
+    ns = _candidates(isinstance(target, ClosedTarget), n_range)
+    spec, shared, solved = _stage_one(target, ns, fabric=fabric, loss=loss, prior=prior,
+                                      samples=samples, keep=keep, solver=solver,
+                                      max_steps=max_steps)
+    n_pts = _data_count(shared, spec) // 2
+    table = {m: {"bic": _criterion(s.rss, n_pts, _free_params(m, spec)), "rss": s.rss}
+             for m, s in solved.items() if np.isfinite(s.cost)}
+    if not table:
+        raise FitError("the fold-count search failed for every candidate (non-finite residuals)")
+    n = min(table, key=lambda m: table[m]["bic"])
+    return n, table, solved[n]
+
+
+def relaxed_fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "arclength",
+                        prior: float = 0.05, starts=(0.2, 0.5, 0.8), max_steps: int = 120,
+                        samples: int = STAGE_ONE_SAMPLES, solver: str = "lm"):
+    """The continuous relaxation of the fold count (open curves): `n` is a real number in
+    `n_range`, fitted jointly with `h`, `e1` and the shifts (turns held at zero, as in
+    `fold_search`). A fractional last fold grows continuously from nothing
+    (`division_points`), and the spline's knots move with the count
+    (`relaxed_clamped_knots`), so the residuals are continuous in `n`.
+
+    The residual alone would favour ever more folds, so each fold is priced as BIC prices a
+    parameter: `σ²·log N` in the sum of squares, with `σ²` the residual variance of a first,
+    unpriced solve.
+
+    **Arguments:** `target` (a `HemTarget`); `starts`, the starting counts as fractions of
+    the range; the rest as in `fold_search`.
+
+    **Returns:** a dict: `n` (the fitted real count), `rounded`, `unpriced` (the count of the
+    unpriced solve), `rss`, `penalty` (the price per fold) and `steps`."""
+    if isinstance(target, ClosedTarget):
+        raise ParameterError("the relaxed fold count covers open curves; use fold_search")
+    lo, hi = (float(v) for v in n_range)
+    if not 1 <= lo < hi:
+        raise ParameterError(f"n_range = {tuple(n_range)} must satisfy 1 <= low < high")
+    spec = _Spec(capacity=_capacity(math.ceil(hi)), samples=samples, loss=loss,
+                 fabric_free=fabric is None, turns=0, relaxed=True, solver=solver,
+                 polyline=target.ordered)
+    dt = np.dtype(target.resampled.dtype)
+    rows = [(fr, sg, h, e1) for fr in starts for sg in (1.0, -1.0) for h, e1 in GRID]
+    fr, sg, h, e1 = (np.array(col) for col in zip(*rows))
+    thetas = _thetas(spec, h, e1, _fabric_ratio(target, fabric), np.zeros(len(rows)), dt)
+    thetas["folds"] = np.log(fr / (1 - fr)).astype(dt)
+    per = _per(spec, [(lo, hi)] * len(rows), sg, dt)
+    shared = _shared(target, spec, fabric, prior)
+    cost = _finite(_costs(thetas, per, shared, spec))
+    chosen = np.concatenate([np.flatnonzero(fr == v)[np.argsort(cost[fr == v])[:1]]
+                             for v in starts])
+    thetas, per = _take(thetas, chosen), _take(per, chosen)
+    out = {"unpriced": _solve(thetas, per, shared, spec, max_steps, 1e-6, 1e-8)[0]}
+    n_pts = _data_count(shared, spec) // 2
+    price = out["unpriced"].rss / n_pts * math.log(n_pts)
+    shared = _shared(target, spec, fabric, prior, penalty=price)
+    out["priced"] = _solve(thetas, per, shared, spec, max_steps, 1e-6, 1e-8)[0]
+    best = out["priced"]
+    n_real = float(_folds(best.theta, best.args, spec))
+    return {"n": n_real, "rounded": int(round(n_real)),
+            "unpriced": float(_folds(out["unpriced"].theta, out["unpriced"].args, spec)),
+            "rss": best.rss, "penalty": price, "steps": best.steps}
+
+
+def loss_landscape(target, n: int, *, h, e1, fabric=None, loss: str = "arclength",
+                   samples: int = STAGE_ONE_SAMPLES, sign: float | None = None):
+    """The fit's cost (sum of squared residuals) over a grid of `h` and `e1` with regular
+    folds (latents zero), at fold count `n` and the given fabric length (or the target's own
+    length when `None`); one batched evaluation.
+
+    **Returns:** `(cost, sign)`: `cost` of shape `(len(h), len(e1))`, and the side of fold 1
+    used (the better one at the grid's best point unless `sign` is given)."""
+    closed = isinstance(target, ClosedTarget)
+    n = _check_n(n, closed)
+    hs, es = (np.asarray(v, dtype=float).ravel() for v in (h, e1))
+    if hs.size == 0 or es.size == 0 or not (np.all((hs > 0) & (hs < 1)) and
+                                            np.all((es > 0) & (es < 1))):
+        raise ParameterError("h and e1 must be non-empty grids inside (0, 1)")
+    spec = _Spec(capacity=_capacity(n), samples=samples, loss="chamfer" if closed else loss,
+                 fabric_free=fabric is None, turns=0, closed=closed,
+                 polyline=target.ordered or closed)
+    dt = np.dtype(target.resampled.dtype)
+    signs = [1.0] if closed or sign is not None else [1.0, -1.0]
+    if sign is not None:
+        signs = [float(sign)]
+    H, E, S = np.meshgrid(hs, es, signs, indexing="ij")
+    phase = _node_phase(np.asarray(target.resampled), n) if closed else 0.0
+    thetas = _thetas(spec, H.ravel(), E.ravel(), _fabric_ratio(target, fabric),
+                     np.full(H.size, phase), dt)
+    if fabric is None:  # the target's own length, held: a landscape of h and e1 alone
+        fabric = _fabric_ratio(target, None) * (2 * math.pi * float(target.radius0) if closed
+                                                else float(target.chord))
+        spec = spec._replace(fabric_free=False)
+        thetas.pop("fabric")
+    cost = np.asarray(_costs(thetas, _per(spec, np.full(H.size, n), S.ravel(), dt),
+                             _shared(target, spec, fabric, 0.0), spec)).reshape(H.shape)
+    best = int(np.unravel_index(np.nanargmin(cost), cost.shape)[2])
+    return cost[..., best], signs[best]
+
+
+# --------------------------------------------------------------------------- fits
+
+
+class FitResult(eqx.Module):
+    """The fit of one hem target (see `fit_hem`, `fit_closed`).
+
+    `n`, `h`, `e1`, `k`, `f`, `chord` (open; a closed curve's base circumference),
+    `fabric`, `radius` (closed; else NaN): the fitted model; `rms`: the distance from the
+    target's points to the fitted curve (cm); `converged`, `steps`, `message`: the solver's
+    status; `stderr`: Gauss–Newton standard errors; `criterion`: the BIC of each candidate
+    fold count when it was searched; `params`, `draws`: the fitted model as the generator
+    takes it; `curve`: the fitted curve in the target's coordinates; `sign`: the side of
+    fold 1 (open curves, `+1` or `-1` in the model frame); `turns_fitted`: whether the
+    criterion kept the apex turns (else they are zero and `f` is 0: no turn stands above
+    the noise)."""
+
+    n: int = eqx.field(static=True)
+    h: float = eqx.field(static=True)
+    e1: float = eqx.field(static=True)
+    k: float = eqx.field(static=True)
+    f: float = eqx.field(static=True)
+    chord: float = eqx.field(static=True)
+    fabric: float = eqx.field(static=True)
+    radius: float = eqx.field(static=True)
+    rms: float = eqx.field(static=True)
+    converged: bool = eqx.field(static=True)
+    steps: int = eqx.field(static=True)
+    message: str = eqx.field(static=True)
+    stderr: dict = eqx.field(static=True)
+    criterion: dict = eqx.field(static=True)
+    params: KochParams
+    draws: StandardDraws
+    curve: jax.Array
+    sign: float = eqx.field(static=True)
+    turns_fitted: bool = eqx.field(static=True, default=True)
+
+
+def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: int,
+               samples: int, polish: bool, seed: _Solved | None, solver: str,
+               criterion: dict) -> FitResult:
+    """The staged fit at a given fold count.
+
+    1. `_stage_one`, the apex turns held at zero, from the best grid starts (unless the fold
+       search already did it: `seed`);
+    2. open curves fitted by arc length: the turns freed, a few steps by arc length;
+    3. two fits side by side, with the final residuals (nearest-point when `polish`, and
+       always for closed curves): the turns held at zero from stage 1, and the turns fitted
+       from stage 2. BIC chooses between them, so turns are fitted where they stand above
+       the noise; where they do not, they would only absorb noise and pull `h` away."""
+    if seed is None:
+        _, _, solved = _stage_one(target, [n], fabric=fabric, loss=loss, prior=prior,
+                                  samples=STAGE_ONE_SAMPLES, keep=3, solver=solver,
+                                  max_steps=STAGE_ONE_STEPS)
+        seed = solved[n]
+    closed = isinstance(target, ClosedTarget)
+    dt = np.dtype(target.resampled.dtype)
+    spec = _Spec(capacity=_capacity(n), samples=samples, loss="chamfer" if closed else loss,
+                 fabric_free=fabric is None, turns=2**FREE_DEPTH - 1, closed=closed,
+                 solver=solver, polyline=target.ordered or closed)
+    sign = float(seed.args["sign"])
+    held = free = _resize(seed.theta, spec)
+    if spec.loss == "arclength":
+        middle = _solve(_one(free), _per(spec, [n], [sign], dt), _shared(target, spec, fabric, prior),
+                        spec, MIDDLE_STEPS, 1e-6, 1e-8)[0]
+        if np.isfinite(middle.cost):
+            free = middle.theta
+        if polish:
+            spec = spec._replace(loss="chamfer")
+    shared = _shared(target, spec, fabric, prior)
+    thetas = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), held, free)
+    per = _per(spec, [n, n], [sign, sign], dt, turns_on=[0.0, 1.0])
+    solved = _solve(thetas, per, shared, spec, max_steps, 1e-6, 1e-9, labels=[0, 1])
+    n_pts = _data_count(shared, spec) // 2
+    bic = {on: _criterion(s.rss, n_pts, _free_params(n, spec._replace(turns=3 * on)))
+           for on, s in solved.items() if np.isfinite(s.cost)}
+    if not bic:
+        raise FitError("the fit failed (non-finite residuals)")
+    return _result(target, solved[min(bic, key=bic.get)], spec, n, criterion)
+
+
+def _check_solver(solver: str):
+    if solver not in SOLVERS:
+        raise ParameterError(f"solver = {solver!r}; valid solvers: {', '.join(SOLVERS)}")
+
+
+def _check_n(n, closed: bool) -> int:
+    if closed:
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 4 or n % 2:
+            raise ParameterError(f"n = {n!r} must be an even integer >= 4 for a closed curve")
+    elif isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ParameterError(f"n = {n!r} must be an integer >= 1")
+    return int(n)
+
+
+def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
+            loss: str = "arclength", prior: float = 0.05, max_steps: int = 256,
+            samples: int = 256, ordered: bool | None = None, polish: bool = True,
+            solver: str = "lm") -> FitResult:
+    """Fit the free modified Koch curve to an open hem.
+
+    **Arguments:**
+
+    - `points`: `(N, 2)` target points (any position, rotation, spacing; either direction),
+      or a `HemTarget`.
+    - `n`: the fold count; `None` chooses it by `fold_search` over `n_range`.
+    - `fabric`: the fabric length, if known (cm); `None` fits it.
+    - `loss`: `"arclength"` (ordered points, arc-length residuals) or `"chamfer"`
+      (nearest-point residuals both ways, for unordered points).
+    - `prior`: weight of the Gaussian prior on the latent shifts and turns (a full-range shift
+      costs as much as a residual of `prior` cm).
+    - `polish`: after arc-length residuals, refine with nearest-point residuals (robust to
+      noise and uneven sampling).
+    - `solver`: `"lm"` (optimistix Levenberg–Marquardt), `"dogleg"` or `"bfgs"`.
+
+    **Returns:** a `FitResult`."""
+    if loss not in ("arclength", "chamfer"):
+        raise ParameterError(f"loss = {loss!r}; valid losses: arclength, chamfer")
+    _check_solver(solver)
+    target = points if isinstance(points, HemTarget) else prepare_target(
+        points, ordered=ordered, samples=samples)
+    if loss == "arclength" and not target.ordered:
+        loss = "chamfer"
+    if fabric is not None and not float(fabric) > float(target.chord):
+        raise ParameterError(f"fabric = {float(fabric):g} must exceed the target's chord "
+                             f"{float(target.chord):g}")
+    criterion, seed = {}, None
+    if n is None:
+        n, table, seed = fold_search(target, fabric=fabric, n_range=n_range, loss=loss,
+                                     prior=prior, solver=solver)
+        criterion = {m: round(v["bic"], 3) for m, v in table.items()}
+    n = _check_n(n, closed=False)
+    return _fit_fixed(target, n, fabric, loss=loss, prior=prior, max_steps=max_steps,
+                      samples=samples, polish=polish, seed=seed, solver=solver,
+                      criterion=criterion)
+
+
+def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
+               prior: float = 0.05, max_steps: int = 256, samples: int = 256,
+               ordered: bool | None = None, solver: str = "lm") -> FitResult:
     """Fit the closed free modified Koch curve (round a base circle) to a closed hem.
 
     The base circle's radius, the centre and the phase are fitted with `h`, `e1` (and the
     fabric length when not given) and the latent shifts and turns; residuals are nearest-point
-    (chamfer) both ways, so neither the starting point nor the direction of the target matter.
-    The fold count `n` (even; `n/2` outward nodes) is given: a search over it is to come.
-    """
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 4 or n % 2:
-        raise ParameterError(f"n = {n!r} must be an even integer >= 4 for a closed curve")
-    n = int(n)
+    (chamfer) both ways, so neither the starting point nor the direction of the target
+    matter. The fold count `n` (even; `n/2` outward nodes) is given, or chosen by
+    `fold_search` over the even counts of `n_range`."""
+    _check_solver(solver)
     target = points if isinstance(points, ClosedTarget) else prepare_closed_target(
         points, ordered=ordered, samples=samples)
-    spec = _Spec(capacity=n, samples=samples, loss="chamfer", fabric_free=fabric is None,
-                 turns=2**FREE_DEPTH - 1, closed=True)
-    dt = target.resampled.dtype
-    circumference = 2 * math.pi * float(target.radius0)
     if fabric is not None and not float(fabric) > 0:
         raise ParameterError(f"fabric = {float(fabric):g} must be > 0")
-    res = np.asarray(target.resampled)
-    length = float(np.sum(np.linalg.norm(res - np.roll(res, -1, 0), axis=1)))
-    ratio = max(1.02, (float(fabric) if fabric is not None else length) / circumference)
-    phase = _node_phase(res, n)
-    args = {"radius0": target.radius0.astype(dt), "folds": jnp.asarray(float(n), dt),
-            "fabric": jnp.asarray(fabric if fabric is not None else 0.0, dt),
-            "sign": jnp.asarray(1.0, dt), "prior": jnp.asarray(prior, dt),
-            "points": target.resampled}
-    thetas = [_theta0(spec, h, e1, ratio, dt, phase) for h, e1 in STARTS]
-    return _best_fit(target, thetas, [args] * len(thetas), spec, max_steps, n, {})
+    criterion, seed = {}, None
+    if n is None:
+        n, table, seed = fold_search(target, fabric=fabric, n_range=n_range, prior=prior,
+                                     solver=solver)
+        criterion = {m: round(v["bic"], 3) for m, v in table.items()}
+    n = _check_n(n, closed=True)
+    return _fit_fixed(target, n, fabric, loss="chamfer", prior=prior, max_steps=max_steps,
+                      samples=samples, polish=False, seed=seed, solver=solver,
+                      criterion=criterion)
+
+
+def _distances(points, curve):
+    """Distance from each point to the polyline `curve` (point-to-segment), numpy."""
+    a, b = curve[:-1], curve[1:]
+    ab = b - a
+    t = np.clip(np.einsum("pkd,kd->pk", points[:, None] - a[None], ab) / np.maximum(
+        np.sum(ab * ab, -1), 1e-300), 0, 1)
+    proj = a[None] + t[..., None] * ab[None]
+    return np.min(np.linalg.norm(points[:, None] - proj, axis=-1), axis=1)
+
+
+def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict) -> FitResult:
+    """The `FitResult` of a solve."""
+    index, weight = _sampling(n, spec._replace(samples=2 * spec.samples), s.args["fabric"].dtype)
+    params, draws, curve_model = _final_curve(s.theta, s.args, spec, index, weight)
+    params, draws = _exact(params, draws, n)
+    dist = _distances(np.asarray(target.points), np.asarray(curve_model))
+    shifts = np.asarray(params.k * draws.div)
+    turns = np.asarray(params.f * draws.turn)
+    k_hat = math.sqrt(3) * float(np.sqrt(np.mean(shifts**2))) if n > 1 else 0.0
+    f_hat = math.sqrt(3) * float(np.sqrt(np.mean(turns**2)))
+    return FitResult(
+        n=n, h=float(params.h), e1=float(params.e1), k=k_hat, f=f_hat,
+        chord=float(params.chord), fabric=float(params.fabric),
+        radius=float(params.radius) if spec.closed else float("nan"),
+        rms=float(np.sqrt(np.mean(dist**2))), converged=s.code == 0, steps=s.steps,
+        message=_status(s.code, s.steps), stderr=_stderr(s.theta, s.args, spec, s.rss),
+        criterion=criterion, params=params, draws=draws,
+        curve=target.to_target_frame(curve_model), sign=float(s.args["sign"]),
+        turns_fitted=bool(s.args["turns_on"] > 0))
 
 
 @eqx.filter_jit
-def _final_curve(theta, args, spec: _Spec):
-    params, draws = _unpack(theta, _chord(theta, args, spec), args["fabric"], args["folds"], spec)
-    ctrl, _ = free_control_points(params, draws)
+def _exact(params: KochParams, draws: StandardDraws, n: int):
+    """The first `n` folds of a padded model: the exact model of `n` folds."""
+    exact = KochParams(n=n, chord=params.chord, fabric=params.fabric, h=params.h, e1=params.e1,
+                       k=params.k, f=params.f, closed=params.closed)
+    return exact, StandardDraws(div=draws.div[: n - 1], turn=draws.turn[:n])
+
+
+@eqx.filter_jit
+def _final_curve(theta, args, spec: _Spec, index, weight):
+    """The fitted curve, densely sampled by the sampling matrix `(index, weight)` of its
+    fold count (fold counts of one capacity share this compiled code)."""
+    params, draws, folds = _unpack(theta, args, spec)
+    ctrl, _ = free_control_points(params, draws, folds=folds)
+    curve = _place(apply_samples(ctrl, index, weight), theta, spec)
     if spec.closed:
-        curve = _place(bspline_curve(ctrl, 8 * spec.samples, True), theta, spec)
         return params, draws, jnp.concatenate([curve, curve[:1]])
-    flip = jnp.stack([jnp.ones_like(args["sign"]), args["sign"]])
-    return params, draws, bspline_curve(ctrl, 8 * spec.samples, False) * flip
+    return params, draws, curve * jnp.stack([jnp.ones_like(args["sign"]), args["sign"]])
 
 
 class FitError(RuntimeError):
@@ -571,27 +917,31 @@ class FitError(RuntimeError):
 @eqx.filter_jit
 def _jacobians(theta, args, spec: _Spec):
     """Jacobians at the solution: of the residuals, and of the reported quantities (h, e1,
-    fabric, k, f), with respect to the flattened fit coordinates."""
+    fabric, k, f, radius), with respect to the flattened fit coordinates."""
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
     J = jax.jacfwd(lambda x: _residuals(unravel(x), args, spec))(flat)
 
+    def rms3(values, active):  # sqrt(3)·rms over the active folds
+        w = jnp.broadcast_to(active, values.shape).astype(values.dtype)
+        return jnp.sqrt(3 * jnp.sum(w * values**2) / jnp.maximum(jnp.sum(w), 1) + 1e-30)
+
     def report(x):
-        th = unravel(x)
-        params, draws = _unpack(th, _chord(th, args, spec), args["fabric"], args["folds"], spec)
-        shifts = params.k * draws.div
-        turns = params.f * draws.turn
-        out = [params.h, params.e1, params.fabric,
-               jnp.sqrt(3 * jnp.mean(shifts**2) + 1e-30), jnp.sqrt(3 * jnp.mean(turns**2) + 1e-30),
-               params.radius]
-        return jnp.stack(out)
+        params, draws, folds = _unpack(unravel(x), args, spec)
+        i = jnp.arange(spec.capacity)
+        return jnp.stack([params.h, params.e1, params.fabric,
+                          rms3(params.k * draws.div, i[:-1] < folds - 1),
+                          rms3(params.f * draws.turn, (i < folds)[:, None]), params.radius])
 
     return J, jax.jacfwd(report)(flat)
 
 
 def _stderr(theta, args, spec: _Spec, rss: float) -> dict:
-    """Gauss–Newton standard errors of h, e1, fabric (if fitted), k and f at the solution."""
+    """Gauss–Newton standard errors of h, e1, fabric (if fitted), k, f and radius (closed)
+    at the solution (the padded folds' latents have zero columns; the pseudo-inverse leaves
+    them out)."""
     J, G = (np.asarray(x) for x in _jacobians(theta, args, spec))
-    dof = max(_data_count(args, spec) - J.shape[1], 1)
+    p = int(np.sum(np.any(J != 0, axis=0)))
+    dof = max(_data_count(args, spec) - p, 1)
     cov = (rss / dof) * np.linalg.pinv(J.T @ J, rcond=1e-12)
     var = np.einsum("ij,jk,ik->i", G, cov, G)
     names = ["h", "e1", "fabric", "k", "f", "radius"]

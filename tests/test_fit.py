@@ -1,6 +1,7 @@
 """Fitting hem curves (issue: fitting; in progress): recovery on synthetic open hems."""
 
 import jax
+import optimistix as optx
 import numpy as np
 import pytest
 
@@ -42,7 +43,7 @@ def test_fixed_fold_count_recovers_h_and_e1(target):
 
 def test_fold_count_chosen_by_the_criterion(target):
     t = _fit.prepare_target(target)
-    n, table, _, _ = _fit.fold_search(t, fabric=150.0, n_range=(5, 11))
+    n, table, _ = _fit.fold_search(t, fabric=150.0, n_range=(5, 11))
     assert n == TRUTH["n"]
     assert table[8]["bic"] < min(v["bic"] for m, v in table.items() if m != 8)
 
@@ -80,3 +81,50 @@ def test_cli_fit_json_rows_and_errors(target, tmp_path, capsys, monkeypatch):
     assert "error" in lines[1] and "empty.csv" in lines[1]["error"]
     fitted = fk.read_curve(out / "hem.csv")
     assert np.sqrt(np.mean(_fit._distances(target, fitted) ** 2)) < 0.2
+
+
+def test_solver_status_messages():
+    assert _fit._status(0, 12) == "converged"
+    stopped = _fit._status(int(optx.RESULTS.max_steps_reached._value), 60)
+    assert "step limit" in stopped and "60" in stopped
+    failed = _fit._status(int(optx.RESULTS.nonlinear_divergence._value), 7)
+    assert failed.startswith("the solver failed after 7 steps") and "\n" not in failed
+
+
+def test_a_second_fit_of_the_same_size_class_does_not_retrace(target, monkeypatch):
+    _fit.fit_hem(target, n=8, fabric=150.0)
+    traced = []
+    real = _fit._residuals
+
+    def counting(*args, **kwargs):  # runs only while JAX traces a function that calls it
+        traced.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(_fit, "_residuals", counting)
+    other = target[::-1] * 0.98 + np.array([5.0, 2.0])  # other points, same size class
+    r = _fit.fit_hem(other, n=7, fabric=150.0)  # n = 7 shares n = 8's capacity class
+    assert traced == [] and np.isfinite(r.rms)
+
+
+@pytest.mark.parametrize("suffix", [".npy", ".npz"])
+def test_cli_reads_npy_and_npz_targets(target, tmp_path, capsys, monkeypatch, suffix):
+    import json
+
+    from fitkoch._cli import main
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    path = tmp_path / f"hem{suffix}"
+    if suffix == ".npy":
+        np.save(path, target)
+    else:
+        np.savez(path, points=target)
+    assert main(["fit", str(path), "--n", "8", "--fabric", "150", "--json"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["n"] == 8 and abs(row["h"] - TRUTH["h"]) <= 0.05 and row["rms"] <= 0.2
+
+
+def test_relaxed_fold_count_lands_near_the_integer_choice(target):
+    t = _fit.prepare_target(target)
+    out = _fit.relaxed_fold_search(t, fabric=150.0, n_range=(5, 11))
+    assert 5 <= out["n"] <= 11 and abs(out["n"] - TRUTH["n"]) <= 1.0
+    assert out["penalty"] > 0
