@@ -28,12 +28,18 @@ from ._koch import (
     round_circle as round_circle,
 )
 from ._fourier import (
+    FourierFit as FourierFit,
     buckling_energy as buckling_energy,
     fourier_curve as fourier_curve,
+    fourier_fit as fourier_fit,
+    fourier_rms as fourier_rms,
+    overhang as overhang,
     preferred_folds as preferred_folds,
+    preferred_ratio as preferred_ratio,
     sine_amplitude as sine_amplitude,
     sine_curve as sine_curve,
     sine_length as sine_length,
+    sine_spectrum as sine_spectrum,
 )
 from ._cloth import (
     ClothMesh as ClothMesh,

@@ -4,29 +4,43 @@ Eq. 1 is read as `y = Σ_k a_k·sin(kπx/l)` over the chord `[0, l]` (the OCR's 
 would not vanish at `x = l`). A regular top edge (section 4) is its one-term case
 `y = a·sin(nπx/l)`, with `a` solved so that the arc length equals the fabric length.
 
+Eq. 1 against the Koch curve: `sine_spectrum` projects an open hem on the sines of eq. 1,
+`fourier_fit` and `fourier_rms` fit the first `K` of them by least squares, and `overhang`
+measures how much of a curve folds back (runs towards smaller `x`), which no sum of sines
+`y(x)` can follow, however many terms it has.
+
 Eq. 2 comes in the two readings of MODEL.md: `"ocr"`, as printed, which only grows with `n`,
 and `"classical"`, the strut on an elastic foundation it derives from, minimised at
-`n* = (L/π)·(β/EI)^(1/4)`.
+`n* = (L/π)·(β/EI)^(1/4)`; `preferred_ratio` reads it backwards, the `β/EI` whose `n*` is a
+given fold count.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ._koch import round_circle
-from ._params import ParameterError
+from ._params import ParameterError, _concrete
 
 __all__ = [
+    "FourierFit",
     "fourier_curve",
+    "fourier_fit",
+    "fourier_rms",
+    "sine_spectrum",
+    "overhang",
     "sine_length",
     "sine_amplitude",
     "sine_curve",
     "buckling_energy",
     "preferred_folds",
+    "preferred_ratio",
 ]
 
 # The arc-length integrand is smooth and periodic in θ, so the trapezoidal rule on a full
@@ -41,6 +55,157 @@ def fourier_curve(amplitudes, chord, x):
     k = jnp.arange(1, a.shape[-1] + 1, dtype=x.dtype)
     return jnp.sin(jnp.pi * x[..., None] * k / chord) @ a
 
+
+# ------------------------------------------------------------ eq. 1 on a hem's points
+
+def _check_terms(terms) -> None:
+    if isinstance(terms, bool) or not isinstance(terms, (int, np.integer)) or terms < 1:
+        raise ParameterError(f"terms = {terms!r} must be an integer >= 1")
+
+
+def _hem_points(points, least: int):
+    """`points` as a floating `(N, 2)` array with `N >= least`, finite where concrete."""
+    pts = jnp.asarray(points)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ParameterError(f"points has shape {tuple(pts.shape)}; expected (N, 2) with x, y")
+    if pts.shape[0] < least:
+        raise ParameterError(f"points has {pts.shape[0]} rows; need at least {least}")
+    if not jnp.issubdtype(pts.dtype, jnp.floating):
+        pts = pts.astype(jnp.result_type(float))
+    if _concrete(pts) and not np.all(np.isfinite(np.asarray(pts))):
+        raise ParameterError("points must be finite (no NaN or inf)")
+    return pts
+
+
+def _hem_chord(pts, chord):
+    """The chord `l`: given, or the `x` of the last point (a hem in its frame ends at `(l, 0)`)."""
+    c = pts[-1, 0] if chord is None else jnp.asarray(chord, dtype=pts.dtype)
+    if _concrete(c):
+        v = np.asarray(c, dtype=float)
+        if v.shape != () or not np.isfinite(v) or v <= 0:
+            raise ParameterError(f"chord = {v} must be one finite number > 0 (cm); an open hem "
+                                 "in its frame runs from (0, 0) to (chord, 0)")
+    return c
+
+
+def _sines(x, chord, terms: int):
+    """The design matrix of eq. 1, `sin(kπx/l)` for `k = 1..terms`, shape `(N, terms)`."""
+    k = jnp.arange(1, terms + 1, dtype=x.dtype)
+    return jnp.sin(jnp.pi * x[:, None] * k / chord)
+
+
+class FourierFit(eqx.Module):
+    """The least-squares fit of eq. 1 with `K` terms to the points of an open hem.
+
+    - `amplitudes`: `a_1 .. a_K` (cm), for `fourier_curve(amplitudes, chord, x)`.
+    - `rms`: root mean square of the residuals `y_i - Σ_k a_k·sin(kπx_i/l)` (cm).
+    - `chord`: the chord `l` the sines run over (cm).
+    """
+
+    amplitudes: jax.Array
+    rms: jax.Array
+    chord: jax.Array
+
+
+@functools.partial(jax.jit, static_argnames="terms")
+def _fit(pts, chord, terms: int):
+    a = _sines(pts[:, 0], chord, terms)
+    amps = jnp.linalg.lstsq(a, pts[:, 1])[0]
+    r = pts[:, 1] - a @ amps
+    return amps, jnp.sqrt(jnp.mean(r * r))
+
+
+def fourier_fit(points, terms: int, *, chord=None) -> FourierFit:
+    """Fit eq. 1, `y = Σ_{k=1..K} a_k·sin(kπx/l)`, to the points of an open hem by least
+    squares (vertical residuals, every point weighted alike).
+
+    **Arguments:**
+
+    - `points`: `(N, 2)`, the hem in its frame: from `(0, 0)` to `(chord, 0)`, as
+      `buckling_curve` makes it. Sample it evenly by arc length (`arclength=True`) for a fit
+      that weighs the curve by length. `N >= K + 2` (the ends, where every sine vanishes,
+      carry no information).
+    - `terms`: the number of sines `K >= 1`.
+    - `chord`: the chord `l` (cm); `None` takes the `x` of the last point.
+
+    **Returns:** a `FourierFit` (amplitudes, rms, chord).
+
+    A curve that folds back (`overhang(points) > 0`) is not the graph of a function `y(x)`; the
+    rms of any number of terms then stays above a floor set by the folded-back parts."""
+    _check_terms(terms)
+    pts = _hem_points(points, int(terms) + 2)
+    c = _hem_chord(pts, chord)
+    amps, rms = _fit(pts, c, int(terms))
+    return FourierFit(amplitudes=amps, rms=rms, chord=c)
+
+
+@functools.partial(jax.jit, static_argnames="terms")
+def _rms(pts, chord, terms: int):
+    # The fits with the first k sines, k = 1..K, are nested projections: one QR of the K-term
+    # design matrix gives them all. Residuals are formed explicitly (not as |y|² - |Qᵀy|²),
+    # so that small rms values keep their digits.
+    q, _ = jnp.linalg.qr(_sines(pts[:, 0], chord, terms))
+    y = pts[:, 1]
+    partial = jnp.cumsum(q * (q.T @ y), axis=1)
+    return jnp.sqrt(jnp.mean((y[:, None] - partial) ** 2, axis=0))
+
+
+def fourier_rms(points, terms: int, *, chord=None):
+    """The rms residual (cm) of the least-squares fit of eq. 1 with `k` terms, for every
+    `k = 1..terms` at once: `fourier_rms(p, K)[k - 1] == fourier_fit(p, k).rms`.
+
+    Arguments as for `fourier_fit`. **Returns:** shape `(terms,)`, non-increasing."""
+    _check_terms(terms)
+    pts = _hem_points(points, int(terms) + 2)
+    return _rms(pts, _hem_chord(pts, chord), int(terms))
+
+
+@functools.partial(jax.jit, static_argnames="terms")
+def _spectrum(pts, chord, terms: int):
+    g = pts[:, 1:2] * _sines(pts[:, 0], chord, terms)          # (N, K)
+    dx = jnp.diff(pts[:, 0])
+    return (2 / chord) * jnp.sum(0.5 * (g[1:] + g[:-1]) * dx[:, None], axis=0)
+
+
+def sine_spectrum(points, terms: int, *, chord=None):
+    """The sine spectrum of an open hem: `b_k = (2/l)·∫ y·sin(kπx/l) dx` along the curve,
+    `k = 1..terms`, by the trapezoidal rule on its points (sample it finely).
+
+    For a hem that is the graph of `y(x)` these are its Fourier sine coefficients over the
+    chord, the amplitudes `a_k` of eq. 1 that reproduce it (`y = b·sin(nπx/l)` gives `b_n = b`
+    and nothing else). The integral runs along the curve, so it is defined for a hem that
+    folds back too: there the folded-back parts enter with `dx < 0`.
+
+    **Arguments:** `points` `(N, 2)`, `N >= 2`, and `chord` as for `fourier_fit`; `terms >= 1`.
+
+    **Returns:** `b_1 .. b_terms` (cm), shape `(terms,)`."""
+    _check_terms(terms)
+    pts = _hem_points(points, 2)
+    return _spectrum(pts, _hem_chord(pts, chord), int(terms))
+
+
+def overhang(points):
+    """The fraction of a curve's length on which it folds back, running towards smaller `x`.
+
+    0 for the graph of a function `y(x)` traversed left to right (every sum of sines of eq. 1);
+    above 0 for a fold that leans over its own base, which eq. 1 cannot represent.
+
+    **Arguments:** `points`, `(N, 2)` with `N >= 2`, in order along the curve (an open hem in
+    its frame, from `x = 0` to `x = chord`).
+
+    **Returns:** a number in `[0, 1]`: the length of the segments with `Δx < 0` over the
+    whole length."""
+    pts = _hem_points(points, 2)
+    d = jnp.diff(pts, axis=0)
+    sq = jnp.sum(d * d, axis=-1)
+    seg = jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1)), 0)
+    total = jnp.sum(seg)
+    if _concrete(total) and not float(total) > 0:
+        raise ParameterError("points must not all coincide (the curve has no length)")
+    return jnp.sum(jnp.where(d[:, 0] < 0, seg, 0)) / total
+
+
+# ------------------------------------------------------------ the sine top edge
 
 def _ratio(c):
     """Arc length of `y = a sin(nπx/l)` over `[0, l]`, divided by `l`, as a function of the
@@ -104,6 +269,8 @@ def sine_curve(n: int, chord, fabric, points: int, *, closed: bool = False):
     return round_circle(flat, chord / (2 * math.pi)) if closed else flat
 
 
+# ------------------------------------------------------------ eq. 2
+
 def _check_energy(n, fabric, EI, beta):
     for name, v in (("fabric", fabric), ("EI", EI), ("beta", beta)):
         v = np.asarray(v, dtype=float)
@@ -145,3 +312,16 @@ def preferred_folds(fabric, EI, beta, *, integer: bool = False):
     b_lo = buckling_energy(lo, fabric, EI, beta)
     b_hi = buckling_energy(hi, fabric, EI, beta)
     return jnp.where(b_hi < b_lo, hi, lo).astype(int)
+
+
+def preferred_ratio(n, fabric):
+    """The ratio `β/EI` (cm⁻⁴) at which `n` folds are preferred, `n* = n`: eq. 2 (classical)
+    read backwards, `β/EI = (π·n/L)⁴`.
+
+    The Koch model takes the fold count as given; this is the stiffness ratio that would make
+    eq. 2 choose it. Only the ratio matters: `n*` is unchanged when `EI` and `β` scale
+    together."""
+    _check_energy(n, fabric, 1.0, 1.0)
+    n = jnp.asarray(n)
+    n = n.astype(jnp.result_type(float)) if not jnp.issubdtype(n.dtype, jnp.floating) else n
+    return (jnp.pi * n / fabric) ** 4

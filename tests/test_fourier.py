@@ -1,4 +1,5 @@
-"""Eq. 1 (the sine top edge and its arc length) and eq. 2 (the buckling energy)."""
+"""Eq. 1 (the sine top edge, its arc length, fits, spectra and overhang of hems) and eq. 2
+(the buckling energy, n* and its inverse)."""
 
 import math
 
@@ -9,6 +10,8 @@ import pytest
 from scipy.integrate import quad
 
 import fitkoch as fk
+
+from _cases import generate, open_params
 
 
 def quad_length(n, chord, amplitude):
@@ -166,3 +169,177 @@ def test_energy_bad_n_and_reading():
         fk.buckling_energy(0, 100.0, 1.0, 0.5)
     with pytest.raises(fk.ParameterError, match=r"^reading = "):
         fk.buckling_energy(3, 100.0, 1.0, 0.5, reading="paper")
+
+
+# ------------------------------------------------------------ eq. 1 against a hem's points
+
+def sine_sum_points(amps, chord, x):
+    xs = np.asarray(x)
+    y = sum(a * np.sin((k + 1) * np.pi * xs / chord) for k, a in enumerate(amps))
+    return jnp.asarray(np.stack([xs, y], axis=-1))
+
+
+@pytest.mark.parametrize("chord, amps", [
+    (100.0, [3.0, 0.0, -1.25, 0.5, 0.0, 0.0, 0.0, 0.125]),
+    (37.5, [0.0, 0.0, 0.0, 0.0, 0.0, 6.0]),
+])
+def test_fourier_fit_recovers_a_sine_sum(rng, chord, amps):
+    x = np.sort(rng.uniform(0, chord, 300))
+    pts = sine_sum_points(amps, chord, x)
+    for terms in (len(amps), len(amps) + 5):          # extra terms come out as zeros
+        fit = fk.fourier_fit(pts, terms, chord=chord)
+        want = np.concatenate([amps, np.zeros(terms - len(amps))])
+        np.testing.assert_allclose(np.asarray(fit.amplitudes), want, atol=1e-10)
+        assert float(fit.rms) < 1e-10
+    # too few terms: the least-squares solution, as numpy's lstsq finds it
+    short = fk.fourier_fit(pts, 3, chord=chord)
+    design = np.sin(np.pi * x[:, None] * np.arange(1, 4) / chord)
+    ref, *_ = np.linalg.lstsq(design, np.asarray(pts[:, 1]), rcond=None)
+    np.testing.assert_allclose(np.asarray(short.amplitudes), ref, atol=1e-10)
+    resid = np.asarray(pts[:, 1]) - design @ ref
+    np.testing.assert_allclose(float(short.rms), np.sqrt(np.mean(resid**2)), rtol=1e-10)
+
+
+def test_fourier_fit_chord_defaults_to_last_x():
+    pts = sine_sum_points([1.0, 0.5], 80.0, np.linspace(0, 80.0, 50))
+    a = fk.fourier_fit(pts, 2)
+    b = fk.fourier_fit(pts, 2, chord=80.0)
+    assert float(a.chord) == 80.0
+    np.testing.assert_allclose(np.asarray(a.amplitudes), np.asarray(b.amplitudes), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(fk.fourier_curve(a.amplitudes, a.chord, pts[:, 0])),
+                               np.asarray(pts[:, 1]), atol=1e-10)
+
+
+def test_fourier_rms_matches_each_fit():
+    hem = generate(open_params(), key=jax.random.key(3), points=400, arclength=True).points
+    rms = np.asarray(fk.fourier_rms(hem, 30))
+    assert rms.shape == (30,)
+    assert np.all(np.diff(rms) <= 1e-12)              # nested fits: never worse with more terms
+    for k in (1, 7, 8, 30):
+        np.testing.assert_allclose(rms[k - 1], float(fk.fourier_fit(hem, k).rms), rtol=1e-9)
+    # the hem has n = 8 folds: the 8th sine is the first one that helps much
+    assert rms[7] < 0.5 * rms[6]
+
+
+def test_sine_spectrum_of_one_sine_is_one_peak():
+    n, chord, fabric = 8, 100.0, 150.0
+    pts = fk.sine_curve(n, jnp.asarray(chord), jnp.asarray(fabric), 1001)
+    a = float(amplitude(n, jnp.asarray(chord), jnp.asarray(fabric)))
+    b = np.asarray(fk.sine_spectrum(pts, 40))
+    assert int(np.argmax(np.abs(b))) == n - 1
+    np.testing.assert_allclose(b[n - 1], a, rtol=1e-12)
+    np.testing.assert_allclose(np.delete(b, n - 1), 0.0, atol=1e-12)
+
+
+def test_sine_spectrum_of_a_sine_sum_is_its_amplitudes():
+    amps = [2.0, -0.5, 0.0, 0.25]
+    pts = sine_sum_points(amps, 50.0, np.linspace(0, 50.0, 2001))
+    b = np.asarray(fk.sine_spectrum(pts, 6))
+    np.testing.assert_allclose(b, amps + [0.0, 0.0], atol=1e-12)
+
+
+def test_regular_koch_hem_has_only_odd_multiples_of_n():
+    # constrained folds with regular draws: every fold is its neighbour shifted by l/n and
+    # mirrored, y(x + l/n) = -y(x), so only k = n, 3n, 5n, ... survive (on the polyline itself)
+    n = 4
+    c = fk.buckling_curve(fk.KochParams(n=n, chord=100.0, fabric=150.0, h=0.5, e1=0.2),
+                          mode="constrained")
+    b = np.asarray(fk.sine_spectrum(c.control, 8 * n))
+    odd = np.zeros(8 * n, bool)
+    odd[n - 1::2 * n] = True
+    assert np.all(np.abs(b[odd]) > 1e-3)
+    np.testing.assert_allclose(b[~odd], 0.0, atol=1e-12)
+    assert np.argmax(np.abs(b)) == n - 1
+
+
+def test_overhang():
+    sine = fk.sine_curve(8, jnp.asarray(100.0), jnp.asarray(150.0), 500)
+    assert float(fk.overhang(sine)) == 0.0
+    # a hand-made curve whose middle segment runs back: (0,0) (2,1) (1,2) (3,0)
+    pts = jnp.asarray([[0.0, 0.0], [2.0, 1.0], [1.0, 2.0], [3.0, 0.0]])
+    lens = [math.sqrt(5), math.sqrt(2), math.sqrt(8)]
+    np.testing.assert_allclose(float(fk.overhang(pts)), lens[1] / sum(lens), rtol=1e-14)
+    np.testing.assert_allclose(float(fk.overhang(pts[::-1])), 1 - lens[1] / sum(lens),
+                               rtol=1e-14)
+
+
+def test_koch_hem_overhangs_when_stiffness_is_low():
+    stiff = generate(open_params(k=0.0, f=0.0), points=1000).points
+    assert float(fk.overhang(stiff)) == 0.0
+    # plenty of fabric, tall level-2 triangles (h = 0.9), little recovery: folds lean over
+    for e1 in (0.0, 0.05):
+        soft = generate(open_params(fabric=200.0, h=0.9, e1=e1, k=0.0, f=0.0),
+                        points=1000).points
+        assert float(fk.overhang(soft)) > 0.1
+        # ... and then no sum of sines follows it: the fit stalls far above a graph's
+        rms = np.asarray(fk.fourier_rms(soft, 80))
+        assert rms[-1] > 1.0
+
+
+@pytest.mark.parametrize("fn", [fk.fourier_fit, fk.fourier_rms, fk.sine_spectrum])
+def test_eq1_on_points_bad_inputs(fn):
+    pts = sine_sum_points([1.0], 10.0, np.linspace(0, 10.0, 20))
+    for terms in (0, -2, 2.5, True):
+        with pytest.raises(fk.ParameterError, match=r"^terms = "):
+            fn(pts, terms)
+    with pytest.raises(fk.ParameterError, match=r"^points has shape \(20,\)"):
+        fn(pts[:, 1], 2)
+    with pytest.raises(fk.ParameterError, match=r"^points has 1 rows; need at least"):
+        fn(pts[:1], 1)
+    with pytest.raises(fk.ParameterError, match=r"^points must be finite"):
+        fn(pts.at[3, 1].set(jnp.nan), 2)
+    for chord in (0.0, -1.0, float("nan")):
+        with pytest.raises(fk.ParameterError, match=r"^chord = "):
+            fn(pts, 2, chord=chord)
+    with pytest.raises(fk.ParameterError, match=r"^chord = "):   # a hem not in its frame
+        fn(pts.at[-1, 0].set(-3.0), 2)
+
+
+def test_fourier_fit_needs_more_points_than_terms():
+    pts = sine_sum_points([1.0], 10.0, np.linspace(0, 10.0, 12))
+    fk.fourier_fit(pts, 10)
+    for fn in (fk.fourier_fit, fk.fourier_rms):
+        with pytest.raises(fk.ParameterError, match=r"^points has 12 rows; need at least 13$"):
+            fn(pts, 11)
+
+
+def test_overhang_bad_inputs():
+    with pytest.raises(fk.ParameterError, match=r"^points has shape"):
+        fk.overhang(jnp.zeros((5, 3)))
+    with pytest.raises(fk.ParameterError, match=r"^points has 1 rows"):
+        fk.overhang(jnp.zeros((1, 2)))
+    with pytest.raises(fk.ParameterError, match=r"no length"):
+        fk.overhang(jnp.ones((4, 2)))
+
+
+def test_eq1_on_points_jit_and_float32():
+    pts = sine_sum_points([1.0, 0.0, 0.3], 10.0, np.linspace(0, 10.0, 64))
+    jitted = jax.jit(lambda p: fk.sine_spectrum(p, 4, chord=10.0))
+    np.testing.assert_allclose(np.asarray(jitted(pts)), [1.0, 0.0, 0.3, 0.0], atol=1e-12)
+    jover = jax.jit(fk.overhang)
+    assert float(jover(pts)) == 0.0
+    f32 = pts.astype(jnp.float32)
+    fit = fk.fourier_fit(f32, 3)
+    assert fit.amplitudes.dtype == jnp.float32
+    np.testing.assert_allclose(np.asarray(fit.amplitudes), [1.0, 0.0, 0.3], atol=1e-5)
+    assert fk.sine_spectrum(f32, 3).dtype == jnp.float32
+    assert fk.overhang(f32).dtype == jnp.float32
+
+
+# ------------------------------------------------------------ eq. 2 read backwards
+
+@pytest.mark.parametrize("L, EI, beta", ENERGY)
+def test_preferred_ratio_inverts_preferred_folds(L, EI, beta):
+    star = float(fk.preferred_folds(L, EI, beta))
+    np.testing.assert_allclose(float(fk.preferred_ratio(star, L)), beta / EI, rtol=1e-12)
+    for n in (1, 3, 12):
+        ratio = float(fk.preferred_ratio(n, L))
+        np.testing.assert_allclose(float(fk.preferred_folds(L, EI, EI * ratio)), n, rtol=1e-12)
+        assert int(fk.preferred_folds(L, EI, EI * ratio, integer=True)) == n
+
+
+def test_preferred_ratio_bad_inputs():
+    with pytest.raises(fk.ParameterError, match=r"^fabric = "):
+        fk.preferred_ratio(3, 0.0)
+    with pytest.raises(fk.ParameterError, match=r"\bn\b"):
+        fk.preferred_ratio(0, 100.0)
