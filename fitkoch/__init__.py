@@ -53,6 +53,19 @@ from ._cloth import (
     skirt as skirt,
     skirt_surface as skirt_surface,
 )
+from ._fit import (
+    ClosedTarget as ClosedTarget,
+    FitError as FitError,
+    FitResult as FitResult,
+    HemTarget as HemTarget,
+    fit_closed as fit_closed,
+    fit_hem as fit_hem,
+    fold_search as fold_search,
+    loss_landscape as loss_landscape,
+    prepare_closed_target as prepare_closed_target,
+    prepare_target as prepare_target,
+    relaxed_fold_search as relaxed_fold_search,
+)
 from ._io import (
     CurveFileError as CurveFileError,
     read_curve as read_curve,

@@ -23,6 +23,7 @@ import equinox as eqx
 import jax
 import jax.flatten_util
 import jax.numpy as jnp
+import lineax as lx
 import numpy as np
 import optimistix as optx
 
@@ -38,6 +39,10 @@ __all__ = ["HemTarget", "ClosedTarget", "prepare_target", "prepare_closed_target
 K_CAP = 0.45     # division shifts stay within K_CAP·chord/n
 F_CAP = 1.2      # apex turns stay within F_CAP radians
 DENSE = 4        # model samples per target sample
+LEASH = 0.1      # the prior's weight on the latents' coordinates, relative to the draws'
+CHUNK = 50       # steps per round of a nearest-point fit ...
+STATIONARY = 1e-3  # ... which has converged when a round lowers its cost by less than this
+SAMPLES = 128    # arc-length samples of a target (and DENSE times as many of the model)
 
 
 class HemTarget(eqx.Module):
@@ -73,7 +78,7 @@ def _looks_ordered(p: np.ndarray) -> bool:
     return float(np.median(step)) <= 3.0 * float(np.median(d.min(axis=1)))
 
 
-def prepare_target(points, *, ordered: bool | None = None, samples: int = 256) -> HemTarget:
+def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLES) -> HemTarget:
     """Align an open hem target: chord from its end points, the first end at the origin, the
     other on the +x axis.
 
@@ -193,13 +198,10 @@ def _model(theta, args, spec: _Spec):
     return _place(dense, theta, spec)
 
 
-def _nearest_on(pts, curve, closed: bool):
-    """The nearest point of the polyline `curve` to each of `pts`.
-
-    The correspondences (the segment and the place along it) carry no derivative: they are
-    found from the curve's value alone, and the result moves with the curve's vertices at
-    that correspondence (the envelope theorem: the distance's gradient is the same). So the
-    Jacobian is of the matched points only, not of the N×M distance table."""
+def _match(pts, curve, closed: bool):
+    """Where each of `pts` is nearest to the polyline `curve`: `(j0, j1, t)`, the segment's
+    ends and the place along it (`(1 - t)·curve[j0] + t·curve[j1]`). No derivative flows
+    through the match."""
     fixed = jax.lax.stop_gradient(curve)
     m = curve.shape[0]
     i = jnp.argmin(jnp.sum((pts[:, None, :] - fixed[None, :, :]) ** 2, -1), axis=1)
@@ -218,9 +220,38 @@ def _nearest_on(pts, curve, closed: bool):
     t_lo, d_lo = on_segment(lo, i)
     t_hi, d_hi = on_segment(i, hi)
     use_lo = d_lo <= d_hi
-    j0, j1 = jnp.where(use_lo, lo, i), jnp.where(use_lo, i, hi)
-    t = jnp.where(use_lo, t_lo, t_hi)[:, None]
-    return (1 - t) * curve[j0] + t * curve[j1]
+    return (jnp.where(use_lo, lo, i), jnp.where(use_lo, i, hi),
+            jax.lax.stop_gradient(jnp.where(use_lo, t_lo, t_hi)))
+
+
+def _at(curve, j0, j1, t):
+    return (1 - t)[:, None] * curve[j0] + t[:, None] * curve[j1]
+
+
+def _nearest_on(pts, curve, closed: bool):
+    """The nearest point of the polyline `curve` to each of `pts`, moving with the curve's
+    vertices at a fixed match (the envelope theorem: the distance's gradient is the same). So
+    the Jacobian is of the matched points only, not of the N×M distance table."""
+    return _at(curve, *_match(pts, curve, closed))
+
+
+def _target_points(args, spec: _Spec):
+    flip = jnp.stack([jnp.ones_like(args["sign"]), args["sign"]])
+    return args["points"] if spec.closed else args["points"] * flip
+
+
+def _matches(dense, args, spec: _Spec):
+    """The nearest-point matches both ways at the model curve `dense`: each target point to
+    the model's polyline, and each of `samples` model points to the target's polyline (or
+    its nearest point, unordered targets)."""
+    pts = _target_points(args, spec)
+    coarse = jax.lax.stop_gradient(dense[::DENSE])
+    j0, j1, t = _match(pts, dense, spec.closed)
+    if spec.polyline:
+        back = _nearest_on(coarse, pts, spec.closed)
+    else:
+        back = pts[jnp.argmin(jnp.sum((coarse[:, None, :] - pts[None]) ** 2, -1), axis=1)]
+    return {"near_j0": j0, "near_j1": j1, "near_t": t, "back": back}
 
 
 def _data_residuals(dense, args, spec: _Spec):
@@ -229,26 +260,28 @@ def _data_residuals(dense, args, spec: _Spec):
         model = resample_arclength(dense, spec.samples)
         return (model - args["resampled"] * flip).reshape(-1)
     # Nearest-point residuals both ways: from the target's points to the model curve, and
-    # from `samples` points of the model to the nearest target point.
-    pts = args["points"] if spec.closed else args["points"] * flip
-    near = _nearest_on(pts, dense, spec.closed)
-    coarse = dense[::DENSE]
-    if spec.polyline:  # ordered target points: the nearest point of their polyline
-        back = _nearest_on(coarse, pts, spec.closed)
-    else:
-        back = pts[jnp.argmin(jnp.sum((jax.lax.stop_gradient(coarse)[:, None, :] - pts[None])
-                                      ** 2, -1), axis=1)]
-    return jnp.concatenate([(pts - near).reshape(-1), (coarse - back).reshape(-1)])
+    # from `samples` points of the model to the target, matched at every evaluation.
+    pts = _target_points(args, spec)
+    m = _matches(dense, args, spec)
+    near = _at(dense, m["near_j0"], m["near_j1"], m["near_t"])
+    return jnp.concatenate([(pts - near).reshape(-1), (dense[::DENSE] - m["back"]).reshape(-1)])
 
 
 def _prior_residuals(theta, folds, args, spec: _Spec):
-    """Gaussian prior on the shifts and turns, as residuals (active folds only)."""
+    """Gaussian prior on the shifts and turns, as residuals (active folds only): weight
+    `prior` on the standard draws `tanh(z)`, and `prior·LEASH` on the coordinates `z`
+    themselves, which keeps a draw that runs into the cap from drifting off to infinity
+    (where its gradient vanishes and the solver never settles)."""
     i = jnp.arange(spec.capacity, dtype=theta["div"].dtype)
     w_div = jnp.clip(folds - 1 - i[:-1], 0, 1)
     w_turn = jnp.clip(folds - i, 0, 1)[:, None]
     scale = args["prior"]
-    out = [scale * w_div * jnp.tanh(theta["div"]),
-           (scale * w_turn * jnp.tanh(theta["turn"])).reshape(-1)]
+
+    def prior(z, w):
+        return jnp.concatenate([(scale * w * jnp.tanh(z)).reshape(-1),
+                                (LEASH * scale * w * z).reshape(-1)])
+
+    out = [prior(theta["div"], w_div), prior(theta["turn"], w_turn)]
     if spec.relaxed:  # what each fold costs in the criterion, as a residual
         out.append(jnp.sqrt(args["penalty"] * folds)[None])
     return jnp.concatenate(out)
@@ -311,7 +344,7 @@ class ClosedTarget(eqx.Module):
 
 
 def prepare_closed_target(points, *, ordered: bool | None = None,
-                          samples: int = 256) -> ClosedTarget:
+                          samples: int = SAMPLES) -> ClosedTarget:
     """Centre a closed hem target (the centroid of its outline) and resample it by arc length
     round the loop; unordered points are put in order of their angle about the centre."""
     p = np.asarray(points, dtype=float)
@@ -421,8 +454,17 @@ def _one(tree):
 SOLVERS = {"lm": optx.LevenbergMarquardt, "dogleg": optx.Dogleg, "bfgs": optx.BFGS}
 
 
+def _solver(name: str, rtol: float, atol: float):
+    """The optimistix solver. The Gauss–Newton family solve their damped steps by the normal
+    equations and Cholesky (`(JᵀJ + λI)`, a few dozen parameters): on CPU some 25 times
+    faster per step than the default QR of the materialised `[J; √λ·I]`."""
+    if name == "bfgs":
+        return optx.BFGS(rtol=rtol, atol=atol)
+    return SOLVERS[name](rtol=rtol, atol=atol, linear_solver=lx.Normal(lx.Cholesky()))
+
+
 def _solve_one(theta0, args, spec: _Spec, max_steps: int, rtol: float, atol: float):
-    solver = SOLVERS[spec.solver](rtol=rtol, atol=atol)
+    solver = _solver(spec.solver, rtol, atol)
     sol = optx.least_squares(lambda th, a: _residuals(th, a, spec), solver, theta0, args,
                              max_steps=max_steps, throw=False)
     res = _residuals(sol.value, args, spec)
@@ -464,7 +506,8 @@ def _status(code: int, steps: int) -> str:
     """The solver's result as a short status."""
     if code == 0:
         return "converged"
-    if code == int(optx.RESULTS.max_steps_reached._value):
+    if code in (int(optx.RESULTS.max_steps_reached._value),
+                int(optx.RESULTS.nonlinear_max_steps_reached._value)):
         return f"the solver stopped at its step limit ({steps} steps) before converging"
     first = optx.RESULTS._index_to_message[code].split(".")[0]
     return f"the solver failed after {steps} steps: {first[0].lower() + first[1:]}"
@@ -497,6 +540,33 @@ def _solve(thetas, per, shared, spec: _Spec, max_steps: int, rtol=1e-8, atol=1e-
         out[lab] = _Solved(_take(value, i), {**shared, **_take(per, i)}, int(code[i]),
                            int(steps[i]), float(rss[i]), float(cost[i]), i)
     return out
+
+
+def _solve_until(thetas, per, shared, spec: _Spec, max_steps: int, rtol, atol, labels):
+    """`_solve` in rounds of `CHUNK` steps (up to `max_steps` in all), each from the last
+    round's solution of every label, until every label has converged: the solver met its
+    tolerance, or a round lowered the cost by less than `STATIONARY` (relative). Nearest-point
+    residuals need this: where their matches switch from one segment to the next the cost is
+    only piecewise smooth, and Levenberg–Marquardt creeps on with small steps that its own
+    tolerance never calls done."""
+    labels = list(labels)
+    out, steps = None, {lab: 0 for lab in labels}
+    while True:
+        new = _solve(thetas, per, shared, spec, CHUNK, rtol, atol, labels)
+        done = {}
+        for lab, s in new.items():
+            steps[lab] += s.steps
+            calm = out is not None and out[lab].cost - s.cost <= STATIONARY * abs(out[lab].cost)
+            done[lab] = s.code == 0 or bool(calm)
+            new[lab] = s._replace(code=0 if done[lab] else s.code, steps=steps[lab])
+        out = new
+        if all(done.values()) or max(steps.values()) >= max_steps:
+            return out
+        thetas = _stack([out[lab].theta for lab in labels])
+
+
+def _stack(trees):
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
 
 
 # The starting grid: each candidate's solves start from the best few of these (h, e1), both
@@ -576,8 +646,8 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
     return spec, shared, _solve(thetas, per, shared, spec, max_steps, 1e-6, 1e-8, labels)
 
 
-STAGE_ONE_SAMPLES = 128
-STAGE_ONE_STEPS = 60
+STAGE_ONE_SAMPLES = 64
+STAGE_ONE_STEPS = 30
 MIDDLE_STEPS = 60
 
 
@@ -766,9 +836,9 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
         if polish:
             spec = spec._replace(loss="chamfer")
     shared = _shared(target, spec, fabric, prior)
-    thetas = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), held, free)
     per = _per(spec, [n, n], [sign, sign], dt, turns_on=[0.0, 1.0])
-    solved = _solve(thetas, per, shared, spec, max_steps, 1e-6, 1e-9, labels=[0, 1])
+    solved = _solve_until(_stack([held, free]), per, shared, spec, max_steps, 1e-6, 1e-9,
+                          labels=[0, 1])
     n_pts = _data_count(shared, spec) // 2
     bic = {on: _criterion(s.rss, n_pts, _free_params(n, spec._replace(turns=3 * on)))
            for on, s in solved.items() if np.isfinite(s.cost)}
@@ -792,8 +862,8 @@ def _check_n(n, closed: bool) -> int:
 
 
 def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
-            loss: str = "arclength", prior: float = 0.05, max_steps: int = 256,
-            samples: int = 256, ordered: bool | None = None, polish: bool = True,
+            loss: str = "arclength", prior: float = 0.05, max_steps: int = 200,
+            samples: int = SAMPLES, ordered: bool | None = None, polish: bool = True,
             solver: str = "lm") -> FitResult:
     """Fit the free modified Koch curve to an open hem.
 
@@ -834,7 +904,7 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
 
 
 def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
-               prior: float = 0.05, max_steps: int = 256, samples: int = 256,
+               prior: float = 0.05, max_steps: int = 200, samples: int = SAMPLES,
                ordered: bool | None = None, solver: str = "lm") -> FitResult:
     """Fit the closed free modified Koch curve (round a base circle) to a closed hem.
 
@@ -927,7 +997,7 @@ def _jacobians(theta, args, spec: _Spec):
 
     def report(x):
         params, draws, folds = _unpack(unravel(x), args, spec)
-        i = jnp.arange(spec.capacity)
+        i = jnp.arange(spec.capacity, dtype=folds.dtype)
         return jnp.stack([params.h, params.e1, params.fabric,
                           rms3(params.k * draws.div, i[:-1] < folds - 1),
                           rms3(params.f * draws.turn, (i < folds)[:, None]), params.radius])
