@@ -45,7 +45,16 @@ STATIONARY = 1e-3  # ... which has converged when a round lowers its cost by les
 SAMPLES = 128    # arc-length samples of a target (and DENSE times as many of the model)
 
 
-class HemTarget(eqx.Module):
+class _Target(eqx.Module):
+    """What every target has: its points (in the model's frame), the points resampled
+    evenly by arc length, and whether they were taken as ordered along the curve."""
+
+    points: jax.Array
+    resampled: jax.Array
+    ordered: bool = eqx.field(static=True)
+
+
+class HemTarget(_Target):
     """An open hem target in the model's frame: its ends at `(0, 0)` and `(chord, 0)`.
 
     - `points`: the target's points in the model frame, `(N, 2)`.
@@ -56,12 +65,9 @@ class HemTarget(eqx.Module):
     - `ordered`: whether the points were taken as ordered along the curve.
     """
 
-    points: jax.Array
-    resampled: jax.Array
     chord: jax.Array
     origin: jax.Array
     angle: jax.Array
-    ordered: bool = eqx.field(static=True)
 
     def to_target_frame(self, q):
         c, s = jnp.cos(self.angle), jnp.sin(self.angle)
@@ -329,15 +335,12 @@ def _resize(theta, spec: _Spec):
 # ------------------------------------------------------------------------ targets
 
 
-class ClosedTarget(eqx.Module):
+class ClosedTarget(_Target):
     """A closed hem target, centred: `points` (N, 2) relative to `centre`, `resampled` (M, 2)
     evenly by arc length round the loop, `radius0` the mean distance from the centre."""
 
-    points: jax.Array
-    resampled: jax.Array
     centre: jax.Array
     radius0: jax.Array
-    ordered: bool = eqx.field(static=True)
 
     def to_target_frame(self, q):
         return q + self.centre
