@@ -289,7 +289,7 @@ def _prior_residuals(theta, folds, args, spec: _Spec):
 
     out = [prior(theta["div"], w_div), prior(theta["turn"], w_turn)]
     if spec.relaxed:  # what each fold costs in the criterion, as a residual
-        out.append(jnp.sqrt(args["penalty"] * folds)[None])
+        out.append((jnp.sqrt(args["penalty"]) * jnp.sqrt(folds))[None])  # finite at penalty 0
     return jnp.concatenate(out)
 
 
