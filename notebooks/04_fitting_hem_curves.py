@@ -337,18 +337,11 @@ for name, rel in relaxed.items():
 # %% [markdown]
 # The integer search finds the true count on both, with a sharp minimum: too few folds
 # cannot follow the hem at all, and too many pay for parameters that add nothing. The
-# relaxed count does not: it ends at a wrong count, with a residual sum of squares in the
-# thousands of cm² (the integer fits at the true count leave a few cm²).
+# relaxed count lands about one fold too high on both (7.04 for 6, 9.25 for 8), with a
+# residual sum of squares in the thousands of cm², where the integer fits at the true count
+# leave a few cm²: the relaxed solves stop in a valley that is not the true count's.
 #
-# The table shows why. The "unpriced" count is one of the starting counts, to every
-# digit: the unpriced solve does not move at all. (The cause, reported with this notebook:
-# the price enters the residuals as `sqrt(penalty·n)`, and with the penalty 0 of the
-# unpriced solve, the derivative of `sqrt` at 0 makes that Jacobian column NaN, so the
-# solver stops after one step.) The residual variance `σ²` is then that of an unfitted
-# start, the price per fold is far too high, and the priced solve goes to a count that is
-# too small (or stays where it started).
-#
-# Even with that mended, a real-valued `n` has a harder problem than `h` or `e1`: going
+# A real-valued `n` has a harder problem than `h` or `e1`: going
 # from `n` to `n + 1` folds moves every crossing, not just the last one, so the residual
 # is continuous in `n` but far from convex in it, and a local solver from three starts can
 # stop in the valley of a wrong count. The integer search, which fits every count, is the
@@ -632,9 +625,8 @@ print(f"largest change of the length between neighbouring e1 (Δe1 = {float(e1s[
 #   treat them as a lower bound (4.2).
 # * The cost over `(h, e1)` is one smooth basin, with a valley that trades `h` against
 #   `e1`, and the starting grid lies in it (4.3).
-# * The integer BIC search is the way to choose `n`; the relaxed count, as it stands, stops
-#   at wrong counts (its unpriced solve does not move, and the price per fold comes out far
-#   too high), and a real-valued `n` has many local minima anyway (4.4).
+# * The integer BIC search is the way to choose `n`; the relaxed count lands about a fold
+#   off, in a valley of its own: a real-valued `n` has many local minima (4.4).
 # * With the fabric length free, the hem determines `n`, `k`, `f`, the fold height `A` and
 #   `c = (1 - e1)·h`; `L`, `e1` and `h` form a one-parameter family, exactly so for regular
 #   folds and nearly so for low jitter. Report the range they allow, not the fitted values
