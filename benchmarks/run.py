@@ -24,23 +24,18 @@ device per core (`XLA_FLAGS=--xla_force_host_platform_device_count=<cores>`, a s
 Fitting (sections `fit`, `fold`, `cli`; float64, in one subprocess with `JAX_ENABLE_X64=1` and
 the caller's own `XLA_FLAGS`, after the hem figures). Top-level keys:
 
-- `fit_seconds`: `fitkoch._fit.fit_hem(points, n=n, fabric=fabric, polish=False)` after
-  compilation, the median of repeated calls on each of a few low-jitter open targets of
-  `data_synthetic/` (6 <= n <= 12, noise <= 0.1 cm, one per n: n = 6, 8, 12; `--fit-targets`
-  takes fewer), then the median over the targets. Points are read with `fitkoch.read_curve`, n and fabric from the manifest.
-- `fit_compile_seconds` (`fit.compile_seconds`; the top-level `compile_seconds` stays the hem
-  batch's): the process's first `fit_hem` call (first target) less that target's median call
-  afterwards. `fit.targets[i].compile_seconds` is the same for each target (each has its own n,
-  so its first call compiles again).
-- `baseline_fit_seconds`: the same fit in numpy + `scipy.optimize.least_squares` with a
+- `fit_seconds`: one fixed-n least-squares problem (arc-length residuals, every latent free,
+  capacity n: exactly the baseline's parameters) solved by optimistix Levenberg–Marquardt
+  from the `FIT_BATCH` best starts of fitkoch's grid in one vmapped call, per start, after
+  compilation (`fit_seconds_single`: one start alone); median over a few low-jitter open
+  targets of `data_synthetic/` (`--fit-targets` takes fewer). `fit_hem_seconds`: the whole
+  `fit_hem` at that n (staged, nearest-point finish, standard errors).
+- `fit_compile_seconds` (`fit.compile_seconds`): the first batched call less its median.
+- `baseline_fit_seconds`: the same problem in numpy + `scipy.optimize.least_squares` with a
   finite-difference Jacobian (`benchmarks/baseline_fit.py`, method `--baseline-method`, default
-  `lm`) from each of `fitkoch._fit.STARTS`, on the same aligned, resampled target
-  (`prepare_target(points).resampled`, `.chord`) and fold-1 side (`result.sign`); one run each,
-  median over the targets. `fit_speedup` is the median over the targets of baseline / fit.
-  Both reach the same residual: `fit.targets[i]` has `fit_rms` (fitkoch's `FitResult.rms`) and
-  `baseline_rms` (the same nearest-point rms of the target's points to the scipy solution's
-  curve), `fit_cost` and `baseline_cost` (both solutions' sum of squares in the one objective);
-  `fit_rms_rel_diff_max` is the largest relative difference of the two rms values.
+  `lm`) from the same starts one after another, per start. `fit_speedup` is the median over
+  the targets of baseline / fit. `fit.targets[i]` has both solutions' costs (`fit_cost`,
+  `baseline_cost`, per start in `fit_costs`, `baseline_costs`) and rms values.
 - `fold_search_seconds`: `fitkoch._fit.fold_search(prepare_target(points), fabric=fabric,
   n_range=(2, 24))` on `open_n08_low_noise010_even.csv`, the median of the calls after the
   first (which compiles; `fit.fold_search_first_call_seconds`), with the n it chose.

@@ -84,6 +84,17 @@ def _looks_ordered(p: np.ndarray) -> bool:
     return float(np.median(step)) <= 3.0 * float(np.median(d.min(axis=1)))
 
 
+def _checked_points(points, minimum: int, what: str, ordered):
+    """A target's points as float64 `(N, 2)`, checked (shape, count, finite), and whether
+    they are ordered (decided from their spacing when `ordered` is None)."""
+    p = np.asarray(points, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 2 or len(p) < minimum:
+        raise ParameterError(f"{what} needs at least {minimum} points (N, 2); got shape {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ParameterError("the hem target contains values that are not finite")
+    return p, _looks_ordered(p) if ordered is None else ordered
+
+
 def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLES) -> HemTarget:
     """Align an open hem target: chord from its end points, the first end at the origin, the
     other on the +x axis.
@@ -92,13 +103,7 @@ def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLE
     points run along the curve (either direction); unordered ones take as ends the two
     extremes along their principal axis; `samples`, the arc-length resampling size.
     """
-    p = np.asarray(points, dtype=float)
-    if p.ndim != 2 or p.shape[1] != 2 or len(p) < 4:
-        raise ParameterError(f"a hem target needs at least 4 points (N, 2); got shape {p.shape}")
-    if not np.all(np.isfinite(p)):
-        raise ParameterError("the hem target contains values that are not finite")
-    if ordered is None:
-        ordered = _looks_ordered(p)
+    p, ordered = _checked_points(points, 4, "a hem target", ordered)
     if ordered:
         a, b = p[0], p[-1]
     else:
@@ -350,13 +355,7 @@ def prepare_closed_target(points, *, ordered: bool | None = None,
                           samples: int = SAMPLES) -> ClosedTarget:
     """Centre a closed hem target (the centroid of its outline) and resample it by arc length
     round the loop; unordered points are put in order of their angle about the centre."""
-    p = np.asarray(points, dtype=float)
-    if p.ndim != 2 or p.shape[1] != 2 or len(p) < 8:
-        raise ParameterError(f"a closed hem target needs at least 8 points (N, 2); got shape {p.shape}")
-    if not np.all(np.isfinite(p)):
-        raise ParameterError("the hem target contains values that are not finite")
-    if ordered is None:
-        ordered = _looks_ordered(p)
+    p, ordered = _checked_points(points, 8, "a closed hem target", ordered)
     loop = p
     if not ordered:
         m = p.mean(0)
@@ -576,7 +575,6 @@ def _stack(trees):
 # fold-1 sides for open curves, judged by the cost of regular folds (one batched evaluation).
 _DEBUG = False
 GRID = tuple((h, e1) for h in (0.3, 0.5, 0.7) for e1 in (0.08, 0.2, 0.4))
-STARTS = GRID
 
 
 def _best_starts(target, spec: _Spec, ns, fabric, prior, keep: int):
