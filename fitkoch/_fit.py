@@ -183,11 +183,22 @@ def _relaxed_basis(folds, spec: _Spec, dtype):
 
 def _sampling(n: int, spec: _Spec, dtype):
     """The sparse sampling matrix of the spline of `n` folds (its first `4n + 1` control points,
-    or the ring of `4n` for a closed curve) at `DENSE·samples` parameters; precomputed per
-    fold count, so the solver's steps only gather."""
+    or the ring of `4n` for a closed curve) at `DENSE·samples` parameters."""
     n_ctrl = 4 * n if spec.closed else 4 * n + 1
     index, weight = sample_matrix(n_ctrl, DENSE * spec.samples, spec.closed)
     return index, weight.astype(dtype)
+
+
+def _basis_matrix(n: int, spec: _Spec, dtype) -> np.ndarray:
+    """The sampling matrix of `_sampling` as a dense `(DENSE·samples, capacity control points)`
+    array (the padded folds' columns zero); precomputed per fold count. Dense on purpose: in
+    the solver's forward-mode Jacobian every column pushes the control points' tangents
+    through it, and one matrix product does that far faster on CPUs than a batched gather."""
+    index, weight = _sampling(n, spec, dtype)
+    cols = 4 * spec.capacity if spec.closed else 4 * spec.capacity + 1
+    out = np.zeros((index.shape[0], cols), dtype)
+    np.add.at(out, (np.arange(index.shape[0])[:, None], index), weight)
+    return out
 
 
 def _place(curve, theta, spec: _Spec):
@@ -198,15 +209,28 @@ def _place(curve, theta, spec: _Spec):
     return curve @ jnp.stack([jnp.stack([c, s]), jnp.stack([-s, c])]) + theta["centre"]
 
 
-def _model(theta, args, spec: _Spec):
-    """Dense samples of the model curve (uniform in the spline parameter)."""
+def _control(theta, args, spec: _Spec):
+    """The model's control points (in its own frame) and its dense sampling matrix (the
+    precomputed one of the fold count, or the relaxed count's moving-knot basis)."""
     params, draws, folds = _unpack(theta, args, spec)
     ctrl, _ = free_control_points(params, draws, folds=folds)
-    if spec.relaxed:
-        dense = _relaxed_basis(folds, spec, ctrl.dtype) @ ctrl
-    else:
-        dense = apply_samples(ctrl, args["index"], args["weight"])
-    return _place(dense, theta, spec)
+    basis = _relaxed_basis(folds, spec, ctrl.dtype) if spec.relaxed else args["basis"]
+    return ctrl, basis
+
+
+def _model(theta, args, spec: _Spec):
+    """Dense samples of the model curve (uniform in the spline parameter)."""
+    ctrl, basis = _control(theta, args, spec)
+    return _place(basis @ ctrl, theta, spec)
+
+
+def _nearest_index(pts, curve):
+    """For each of `pts` (N, 2), the index of the nearest of `curve` (M, 2). The (M, N) table
+    is built per coordinate and reduced over its major axis, which XLA vectorises on CPUs
+    (twice as fast as the (N, M, 2) form reduced over its minor axis)."""
+    table = ((curve[:, None, 0] - pts[None, :, 0]) ** 2
+             + (curve[:, None, 1] - pts[None, :, 1]) ** 2)
+    return jnp.argmin(table, axis=0)
 
 
 def _match(pts, curve, closed: bool):
@@ -215,7 +239,7 @@ def _match(pts, curve, closed: bool):
     through the match."""
     fixed = jax.lax.stop_gradient(curve)
     m = curve.shape[0]
-    i = jnp.argmin(jnp.sum((pts[:, None, :] - fixed[None, :, :]) ** 2, -1), axis=1)
+    i = _nearest_index(pts, fixed)
     if closed:
         lo, hi = (i - 1) % m, (i + 1) % m
     else:
@@ -261,21 +285,28 @@ def _matches(dense, args, spec: _Spec):
     if spec.polyline:
         back = _nearest_on(coarse, pts, spec.closed)
     else:
-        back = pts[jnp.argmin(jnp.sum((coarse[:, None, :] - pts[None]) ** 2, -1), axis=1)]
+        back = pts[_nearest_index(coarse, pts)]
     return {"near_j0": j0, "near_j1": j1, "near_t": t, "back": back}
 
 
-def _data_residuals(dense, args, spec: _Spec):
+def _data_residuals(theta, args, spec: _Spec):
+    ctrl, basis = _control(theta, args, spec)
+    dense = _place(basis @ ctrl, theta, spec)
     flip = jnp.stack([jnp.ones_like(args["sign"]), args["sign"]])
     if spec.loss == "arclength":
         model = resample_arclength(dense, spec.samples)
         return (model - args["resampled"] * flip).reshape(-1)
     # Nearest-point residuals both ways: from the target's points to the model curve, and
-    # from `samples` points of the model to the target, matched at every evaluation.
+    # from `samples` points of the model to the target, matched at every evaluation. The
+    # matched model points are rows of the sampling matrix times the control points (the
+    # rows sum to one, so placing commutes), which keeps the Jacobian a matrix product.
     pts = _target_points(args, spec)
     m = _matches(dense, args, spec)
-    near = _at(dense, m["near_j0"], m["near_j1"], m["near_t"])
-    return jnp.concatenate([(pts - near).reshape(-1), (dense[::DENSE] - m["back"]).reshape(-1)])
+    t = m["near_t"][:, None]
+    rows = (1 - t) * basis[m["near_j0"]] + t * basis[m["near_j1"]]
+    near = _place(rows @ ctrl, theta, spec)
+    coarse = _place(basis[::DENSE] @ ctrl, theta, spec)
+    return jnp.concatenate([(pts - near).reshape(-1), (coarse - m["back"]).reshape(-1)])
 
 
 def _prior_residuals(theta, folds, args, spec: _Spec):
@@ -299,8 +330,7 @@ def _prior_residuals(theta, folds, args, spec: _Spec):
 
 
 def _residuals(theta, args, spec: _Spec):
-    dense = _model(theta, args, spec)
-    return jnp.concatenate([_data_residuals(dense, args, spec),
+    return jnp.concatenate([_data_residuals(theta, args, spec),
                             _prior_residuals(theta, _folds(theta, args, spec), args, spec)])
 
 
@@ -436,9 +466,8 @@ def _per(spec: _Spec, ns, signs, dtype, turns_on=1.0):
         out.update(n_lo=ns[:, 0].astype(dtype), n_hi=ns[:, 1].astype(dtype))
         return out
     out["folds"] = ns.astype(dtype)
-    mats = {m: _sampling(int(m), spec, dtype) for m in np.unique(ns)}
-    out["index"] = np.stack([mats[m][0] for m in ns])
-    out["weight"] = np.stack([mats[m][1] for m in ns])
+    mats = {m: _basis_matrix(int(m), spec, dtype) for m in np.unique(ns)}
+    out["basis"] = np.stack([mats[m] for m in ns])
     return out
 
 
