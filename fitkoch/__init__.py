@@ -66,6 +66,17 @@ from ._fit import (
     prepare_target as prepare_target,
     relaxed_fold_search as relaxed_fold_search,
 )
+from ._image import (
+    IMAGE_SUFFIXES as IMAGE_SUFFIXES,
+    DrapeMetrics as DrapeMetrics,
+    ImageError as ImageError,
+    Outline as Outline,
+    drape_metrics as drape_metrics,
+    image_outline as image_outline,
+    outline_from_image as outline_from_image,
+    outline_iou as outline_iou,
+    read_image as read_image,
+)
 from ._io import (
     CurveFileError as CurveFileError,
     read_curve as read_curve,

@@ -142,15 +142,19 @@ def _fit_one(path: Path, args) -> dict:
     from fitkoch import _fit
 
     t0 = time.perf_counter()
+    if path.suffix.lower() in fk.IMAGE_SUFFIXES:
+        return _fit_image(path, args, t0)
     points = fk.read_curve(path)
+    n_min = args.n_min or 2
+    n_max = args.n_max or max(24, n_min)
     if args.closed:
         result = _fit.fit_closed(points, n=args.n, fabric=args.fabric,
-                                 n_range=(max(4, args.n_min), args.n_max), solver=args.solver)
+                                 n_range=(max(4, n_min), n_max), solver=args.solver)
         size = dict(radius=result.radius, chord=result.chord)
         nodes = result.n // 2
     else:
         result = _fit.fit_hem(points, n=args.n, fabric=args.fabric,
-                              n_range=(args.n_min, args.n_max), loss=args.loss,
+                              n_range=(n_min, n_max), loss=args.loss,
                               solver=args.solver)
         size = dict(chord=result.chord)
         nodes = (result.n + 1) // 2
@@ -166,6 +170,100 @@ def _fit_one(path: Path, args) -> dict:
     if args.plot:
         _plot_fit(Path(args.plot) / f"{path.stem}.png", points, np.asarray(result.curve), row)
     return row
+
+
+def _image_range(args, nodes: int):
+    """The fold counts searched for a silhouette: `--n-min`/`--n-max` when given, else three
+    nodes either side of the outline's own count (even counts, at least 4)."""
+    lo = args.n_min if args.n_min is not None else max(4, 2 * nodes - 6)
+    hi = args.n_max if args.n_max is not None else max(lo, 2 * nodes + 6, 8)
+    return max(4, lo), hi
+
+
+def _fit_image(path: Path, args, t0) -> dict:
+    """Fit one image: its outline (a silhouette: the closed model, IoU and drape metrics; a
+    traced line: the open model), in cm when `--scale` is given, else in pixels."""
+    import time
+
+    import numpy as np
+
+    import fitkoch as fk
+    from fitkoch import _fit
+
+    outline = fk.image_outline(path, kind=args.kind, threshold=args.threshold)
+    unit = args.scale if args.scale is not None else 1.0
+    points = outline.points * unit
+    row = dict(file=str(path), kind=outline.kind, closed=outline.closed,
+               units="cm" if args.scale is not None else "px", scale=args.scale)
+    if outline.closed:
+        metrics = fk.drape_metrics(outline.points, scale=args.scale,
+                                   specimen_diameter=args.specimen_diameter,
+                                   disc_diameter=args.disc_diameter)
+        result = _fit.fit_closed(points, n=args.n, fabric=args.fabric, ordered=True,
+                                 n_range=_image_range(args, metrics.nodes), solver=args.solver)
+        curve_px = np.asarray(result.curve) / unit
+        row.update(n=result.n, nodes=result.n // 2, outline_nodes=metrics.nodes,
+                   radius=result.radius, chord=result.chord)
+    else:
+        metrics = None
+        result = _fit.fit_hem(points, n=args.n, fabric=args.fabric, ordered=True,
+                              n_range=(args.n_min or 2, args.n_max or max(24, args.n_min or 2)),
+                              solver=args.solver)
+        curve_px = np.asarray(result.curve) / unit
+        row.update(n=result.n, nodes=(result.n + 1) // 2, chord=result.chord)
+    row.update(h=result.h, e1=result.e1, k=result.k, f=result.f, fabric=result.fabric,
+               fabric_given=args.fabric is not None, rms=result.rms,
+               iou=fk.outline_iou(curve_px, outline.mask) if outline.closed else None,
+               turns_fitted=result.turns_fitted, converged=result.converged, steps=result.steps)
+    if metrics is not None:
+        m = metrics.as_dict()
+        row.update(drape_coefficient=m["drape_coefficient"], node_angles=m["node_angles"],
+                   node_amplitudes=m["node_amplitudes"], node_spacing_cv=m["node_spacing_cv"],
+                   area=m["area"])
+    row.update(seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
+    if not result.converged:
+        row["warning"] = result.message
+    if args.curve_out:
+        fk.write_curve(Path(args.curve_out) / f"{path.stem}.csv", curve_px)
+    if args.plot:
+        _plot_image(Path(args.plot) / f"{path.stem}.png", fk.read_image(path), outline,
+                    curve_px, row)
+    return row
+
+
+def _plot_image(png: Path, image, outline, curve_px, row):
+    """The image with its outline, the fitted curve and, for a silhouette, the nodes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from fitkoch._image import radius_profile
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.imshow(image, cmap="gray", vmin=0, vmax=1)
+    loop = np.vstack([outline.points, outline.points[:1]]) if outline.closed else outline.points
+    ax.plot(loop[:, 0], loop[:, 1], "-", lw=1.0, color="C0", label="outline")
+    ax.plot(curve_px[:, 0], curve_px[:, 1], "--", lw=1.2, color="C3", label="fit")
+    title = f"{Path(row['file']).name}: n = {row['n']} ({row['nodes']} nodes)"
+    if outline.closed:
+        _, _, centre = radius_profile(outline.points)
+        reach = 0.5 * max(image.shape)
+        for i, a in enumerate(np.radians(row["node_angles"])):
+            end = centre + reach * np.array([np.cos(a), -np.sin(a)])
+            ax.plot([centre[0], end[0]], [centre[1], end[1]], ":", lw=0.8, color="C2")
+            ax.text(*(centre + 0.8 * reach * np.array([np.cos(a), -np.sin(a)])), str(i + 1),
+                    color="C2", fontsize=8, ha="center", va="center")
+        dc = row["drape_coefficient"]
+        title += (f"\noutline nodes {row['outline_nodes']}, IoU {row['iou']:.3f}"
+                  + (f", DC {dc:.3f}" if dc is not None else ", DC: no scale"))
+    ax.set_title(title, fontsize="small")
+    ax.legend(fontsize="small", loc="lower right")
+    ax.set_axis_off()
+    fig.tight_layout()
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
 
 
 def _plot_fit(png: Path, points, curve, row):
@@ -186,18 +284,75 @@ def _plot_fit(png: Path, points, curve, row):
     plt.close(fig)
 
 
+class _Progress:
+    """A one-line progress bar on stderr (`\r`-updated), shown on a terminal or when asked."""
+
+    def __init__(self, total: int, on: bool):
+        self.total, self.on, self.done = total, on, 0
+
+    def step(self, name: str):
+        self.done += 1
+        if self.on:
+            filled = round(30 * self.done / self.total)
+            print(f"\r[{'#' * filled}{'.' * (30 - filled)}] {self.done}/{self.total} "
+                  f"{name[-40:]:40s}", end="" if self.done < self.total else "\n",
+                  file=sys.stderr, flush=True)
+
+
+SUMMARY_COLUMNS = ("file", "folder", "row", "kind", "units", "n", "nodes", "outline_nodes",
+                   "h", "e1", "k", "f", "fabric", "radius", "chord", "rms", "iou",
+                   "drape_coefficient", "node_spacing_cv", "converged", "seconds", "error")
+
+
+def _write_summary(path: Path, rows: list) -> None:
+    """One row per target, then one per folder with the means of its numeric columns (and
+    the count of its targets that failed)."""
+    import csv
+    from collections import defaultdict
+
+    import numpy as np
+
+    by_folder = defaultdict(list)
+    for r in rows:
+        by_folder[str(Path(r["file"]).parent)].append(r)
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=SUMMARY_COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({**r, "folder": str(Path(r["file"]).parent), "row": "target"})
+        for folder, group in by_folder.items():
+            mean = {"file": folder, "folder": folder, "row": "folder mean",
+                    "error": f"{sum('error' in r for r in group)} of {len(group)} failed"}
+            for col in SUMMARY_COLUMNS[5:-1]:
+                vals = [r[col] for r in group if isinstance(r.get(col), (int, float))
+                        and r.get(col) is not None]
+                if vals:
+                    mean[col] = round(float(np.mean(vals)), 6)
+            w.writerow(mean)
+
+
 def _cmd_fit(args) -> int:
     import json
 
     for folder in (args.curve_out, args.plot):
         if folder and not Path(folder).is_dir():
             raise FileNotFoundError(f"{folder}: no such folder")
+    summary = _out_path(args.summary, (".csv",)) if args.summary else None
     if args.fabric is not None and not args.fabric > 0:
         raise ValueError(f"--fabric {args.fabric:g} must be > 0")
-    if not 1 <= args.n_min <= args.n_max:
-        raise ValueError(f"--n-min {args.n_min} and --n-max {args.n_max} must satisfy "
-                         "1 <= n-min <= n-max")
-    status = 0
+    if args.scale is not None and not args.scale > 0:
+        raise ValueError(f"--scale {args.scale:g} must be > 0 (cm per pixel)")
+    if args.threshold is not None and not 0 < args.threshold < 1:
+        raise ValueError(f"--threshold {args.threshold:g} must be between 0 and 1")
+    if not 0 < args.disc_diameter < args.specimen_diameter:
+        raise ValueError(f"--disc-diameter {args.disc_diameter:g} must be > 0 and below "
+                         f"--specimen-diameter {args.specimen_diameter:g}")
+    lo, hi = args.n_min or 1, args.n_max or max(24, args.n_min or 1)
+    if not 1 <= lo <= hi:
+        raise ValueError(f"--n-min {lo} and --n-max {hi} must satisfy 1 <= n-min <= n-max")
+    status, rows = 0, []
+    progress = _Progress(len(args.targets), args.progress or (sys.stderr.isatty() and
+                                                              len(args.targets) > 1))
     for target in args.targets:
         path = Path(target)
         try:
@@ -205,16 +360,24 @@ def _cmd_fit(args) -> int:
         except (ValueError, OSError, RuntimeError) as err:
             row = dict(file=str(path), error=str(err))
             status = 1
+        rows.append(row)
+        progress.step(path.name)
         if args.json:
             print(json.dumps(row), flush=True)
         elif "error" in row:
             print(f"{path}: error: {row['error']}", file=sys.stderr)
         else:
+            u = row.get("units", "cm")
+            extra = (f", IoU = {row['iou']:.4f}, {row['outline_nodes']} outline nodes"
+                     if row.get("iou") is not None else "")
             print(f"{path}: n = {row['n']}, h = {row['h']:.4f} ± {row['stderr']['h']:.4f}, "
-                  f"e1 = {row['e1']:.4f} ± {row['stderr']['e1']:.4f}, k = {row['k']:.3f} cm, "
-                  f"f = {row['f']:.3f} rad, fabric = {row['fabric']:.2f} cm, "
-                  f"rms = {row['rms']:.3f} cm, {'converged' if row['converged'] else 'NOT converged'}"
+                  f"e1 = {row['e1']:.4f} ± {row['stderr']['e1']:.4f}, k = {row['k']:.3f} {u}, "
+                  f"f = {row['f']:.3f} rad, fabric = {row['fabric']:.2f} {u}, "
+                  f"rms = {row['rms']:.3f} {u}{extra}, "
+                  f"{'converged' if row['converged'] else 'NOT converged'}"
                   f" ({row['seconds']:.1f} s)")
+    if summary is not None:
+        _write_summary(summary, rows)
     return status
 
 
@@ -352,14 +515,18 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--form", help="also write the dress form mesh here")
     s.set_defaults(func=_cmd_skirt)
 
-    ft = sub.add_parser("fit", help="fit the model to hem curves (CSV x,y, .npy, .npz)")
+    ft = sub.add_parser("fit", help="fit the model to hem curves (CSV x,y, .npy, .npz) and "
+                        "images (PNG, JPEG: silhouettes, traced lines)")
     ft.add_argument("targets", nargs="+", help="target files")
     ft.add_argument("--closed", action="store_true",
                     help="closed curves round a base circle (even fold counts)")
     ft.add_argument("--fabric", type=_number, help="the fabric length, cm (default: fitted)")
     ft.add_argument("--n", type=_positive_int, help="the fold count (default: chosen by BIC)")
-    ft.add_argument("--n-min", type=_positive_int, default=2, help="fold-count search from (2)")
-    ft.add_argument("--n-max", type=_positive_int, default=24, help="fold-count search to (24)")
+    ft.add_argument("--n-min", type=_positive_int,
+                    help="fold-count search from (default 2; silhouettes: 3 nodes below "
+                    "the outline's own count)")
+    ft.add_argument("--n-max", type=_positive_int,
+                    help="fold-count search to (default 24; silhouettes: 3 nodes above)")
     ft.add_argument("--loss", choices=("arclength", "chamfer"), default="arclength",
                     help="residuals: arc-length (ordered points) or chamfer (unordered)")
     ft.add_argument("--solver", choices=("lm", "dogleg", "bfgs"), default="lm",
@@ -367,6 +534,23 @@ def _parser() -> argparse.ArgumentParser:
     ft.add_argument("--json", action="store_true", help="one JSON object per target per line")
     ft.add_argument("--curve-out", help="folder for the fitted curves (<stem>.csv)")
     ft.add_argument("--plot", help="folder for overlays of target and fit (<stem>.png)")
+    kind = ft.add_mutually_exclusive_group()
+    kind.add_argument("--silhouette", dest="kind", action="store_const", const="silhouette",
+                      help="images: the object is a filled silhouette (a closed hem)")
+    kind.add_argument("--line", dest="kind", action="store_const", const="line",
+                      help="images: the object is a traced hem line (an open hem)")
+    ft.set_defaults(kind="auto")
+    ft.add_argument("--threshold", type=_number,
+                    help="images: grey level between object and background, 0..1 (default Otsu)")
+    ft.add_argument("--scale", type=_number,
+                    help="images: cm per pixel (default: fit in pixels, fabric length free)")
+    ft.add_argument("--specimen-diameter", type=_number, default=30.0,
+                    help="drape tests: the specimen's diameter, cm (default 30)")
+    ft.add_argument("--disc-diameter", type=_number, default=18.0,
+                    help="drape tests: the support disc's diameter, cm (default 18)")
+    ft.add_argument("--summary", help="write a CSV table: one row per target and per folder")
+    ft.add_argument("--progress", action="store_true",
+                    help="show a progress bar on stderr (default: on a terminal)")
     ft.set_defaults(func=_cmd_fit)
 
     d = sub.add_parser("demo", help="curtain, skirt, dress form, curve plots into a folder")

@@ -1,0 +1,379 @@
+"""From an image to a hem outline (scikit-image), and drape-test metrics of an outline.
+
+The way through: an image file -> grey levels (`read_image`) -> a threshold (Otsu unless
+given) -> the object (the class that does not hold the image border), cleaned by morphology
+-> its largest component, checked (no object, cut by the border, two comparable objects) ->
+
+- a **silhouette** (a filled blob: a drape seen from above): its boundary, a closed curve
+  traced with sub-pixel `find_contours` on the grey levels at the threshold;
+- a **traced line** (a dark line: an open hem drawn over a photo): its skeleton, reduced to
+  the longest geodesic path between two ends; side branches up to a few line widths are
+  spurs of the skeleton and are dropped, longer ones are an error.
+
+Outlines are in pixel coordinates, `x` = column and `y` = row (the pixel centres at integers,
+`(0, 0)` the top-left pixel), the convention of the CLI's `--curve-out`.
+
+`drape_metrics` measures an outline the way a drape test does (nodes from the radius profile
+about the outline's centroid, the drape coefficient from its area) without the fitted model.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ["ImageError", "Outline", "IMAGE_SUFFIXES", "read_image", "outline_from_image",
+           "image_outline", "outline_iou", "DrapeMetrics", "drape_metrics"]
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+MIN_AREA = 20          # components smaller than this many pixels are specks
+COMPARABLE = 0.25      # a second component this large (relative) makes the object ambiguous
+SOLID = 0.5            # a silhouette's solidity is above this; a line's below
+SPUR_WIDTHS = 3.0      # side branches of a line's skeleton up to this many widths are spurs
+
+
+class ImageError(ValueError):
+    """An image that gives no usable outline (unreadable, empty, no object, cut, ambiguous,
+    a line that branches)."""
+
+
+class Outline(NamedTuple):
+    """The outline of an image's object.
+
+    - `points`: `(N, 2)` pixel coordinates (`x` = column, `y` = row); a silhouette's closed
+      boundary (the end not repeated), or a line's ordered path from one end to the other.
+    - `kind`: `"silhouette"` or `"line"`.
+    - `mask`: the object's pixels (filled, for a silhouette), boolean, the image's shape.
+    - `threshold`: the grey level that separated the object (0..1).
+    - `dark`: whether the object is darker than its background.
+    """
+
+    points: np.ndarray
+    kind: str
+    mask: np.ndarray
+    threshold: float
+    dark: bool
+
+    @property
+    def closed(self) -> bool:
+        return self.kind == "silhouette"
+
+
+def read_image(path) -> np.ndarray:
+    """An image file (PNG or JPEG, grey, colour or with alpha) as grey levels in [0, 1],
+    float64 `(rows, cols)`; a clear `ImageError` for a missing, empty or unreadable file."""
+    import skimage.color
+    import skimage.io
+    import skimage.util
+
+    p = Path(path)
+    if not p.is_file():
+        raise ImageError(f"{p}: no such file")
+    if p.stat().st_size == 0:
+        raise ImageError(f"{p}: the file is empty")
+    try:
+        img = skimage.io.imread(p)
+    except Exception as err:  # the imaging plugins raise many kinds  # noqa: BLE001
+        raise ImageError(f"{p}: not a readable image ({type(err).__name__})") from None
+    img = np.asarray(img)
+    if img.ndim == 3 and img.shape[-1] == 4:
+        img = skimage.color.rgba2rgb(img)  # composited on white
+    if img.ndim == 3 and img.shape[-1] == 3:
+        img = skimage.color.rgb2gray(img)
+    if img.ndim != 2 or min(img.shape) < 8:
+        raise ImageError(f"{p}: not a 2-D image of at least 8x8 pixels (shape {img.shape})")
+    return skimage.util.img_as_float64(img)
+
+
+def _components(mask):
+    import skimage.measure
+
+    labels = skimage.measure.label(mask, connectivity=2)
+    areas = np.bincount(labels.ravel())[1:]
+    order = np.argsort(areas)[::-1]
+    return labels, areas, order
+
+
+def outline_from_image(image, *, kind: str = "auto", threshold: float | None = None,
+                       name: str = "the image") -> Outline:
+    """The outline of the object in a grey image (`read_image`).
+
+    **Arguments:** `image` `(rows, cols)` grey levels in [0, 1]; `kind`, `"auto"` (a
+    silhouette when the object is solid, else a line), `"silhouette"` or `"line"`;
+    `threshold`, the grey level separating object and background (default Otsu's); `name`,
+    how errors call the image.
+
+    **Raises:** `ImageError` when there is no object, the object touches the image border,
+    two or more comparable objects are found, or a line branches beyond repair."""
+    import scipy.ndimage as ndi
+    import skimage.filters
+    import skimage.morphology
+
+    if kind not in ("auto", "silhouette", "line"):
+        raise ImageError(f"kind = {kind!r}; valid kinds: auto, silhouette, line")
+    grey = np.asarray(image, dtype=float)
+    if grey.ndim != 2 or grey.size == 0:
+        raise ImageError(f"{name}: not a 2-D grey image (shape {grey.shape})")
+    if not np.all(np.isfinite(grey)):
+        raise ImageError(f"{name}: the grey levels are not all finite")
+    if float(np.ptp(grey)) < 1e-3:
+        raise ImageError(f"{name}: no object: the image is uniform")
+    if threshold is None:
+        t = float(skimage.filters.threshold_otsu(grey))
+    else:
+        t = float(threshold)
+        if not 0 < t < 1:
+            raise ImageError(f"threshold = {t:g} is out of range; valid range: 0 < threshold < 1")
+    dark_px = grey < t
+    border = np.concatenate([dark_px[0], dark_px[-1], dark_px[:, 0], dark_px[:, -1]])
+    dark = bool(border.mean() < 0.5)  # the background holds the border
+    obj = dark_px if dark else ~dark_px
+    if not obj.any() or obj.all():
+        raise ImageError(f"{name}: no object at threshold {t:.3f}")
+    obj = skimage.morphology.remove_small_objects(obj, max_size=MIN_AREA - 1, connectivity=2)
+    labels, areas, order = _components(obj)
+    if areas.size == 0:
+        raise ImageError(f"{name}: no object at threshold {t:.3f} (only specks)")
+    if areas.size > 1 and areas[order[1]] >= COMPARABLE * areas[order[0]]:
+        raise ImageError(f"{name}: two or more comparable objects ({int(areas[order[0]])} and "
+                         f"{int(areas[order[1]])} pixels): crop the image to one")
+    main = labels == order[0] + 1
+    if main[0].any() or main[-1].any() or main[:, 0].any() or main[:, -1].any():
+        raise ImageError(f"{name}: the object is cut by the image border")
+    filled = ndi.binary_fill_holes(main)
+    if kind == "auto":
+        hull = skimage.morphology.convex_hull_image(filled)
+        solid = filled.sum() / max(hull.sum(), 1)
+        kind = "silhouette" if solid >= SOLID and main.sum() >= SOLID * filled.sum() else "line"
+    if kind == "silhouette":
+        points = _boundary(grey, filled, t, dark, name)
+        return Outline(points=points, kind=kind, mask=filled, threshold=t, dark=dark)
+    return Outline(points=_trace_line(main, name), kind=kind, mask=main, threshold=t, dark=dark)
+
+
+def image_outline(path, *, kind: str = "auto", threshold: float | None = None) -> Outline:
+    """`outline_from_image(read_image(path))`."""
+    return outline_from_image(read_image(path), kind=kind, threshold=threshold, name=str(path))
+
+
+def _boundary(grey, filled, t: float, dark: bool, name: str) -> np.ndarray:
+    """The silhouette's boundary with sub-pixel precision: the iso-line of the grey levels at
+    the threshold, with everything away from the object set to background and its holes to
+    object, so that the one closed contour left is the object's outer boundary."""
+    import scipy.ndimage as ndi
+    import skimage.measure
+
+    near = ndi.binary_dilation(filled, iterations=2)
+    inside, outside = (0.0, 1.0) if dark else (1.0, 0.0)
+    g = np.where(near, grey, outside)
+    g = np.where(filled & ((grey >= t) if dark else (grey < t)), inside, g)  # holes: object
+    g = np.pad(g, 1, constant_values=outside)
+    contours = [c for c in skimage.measure.find_contours(g, t)
+                if len(c) > 8 and np.allclose(c[0], c[-1])]
+    if not contours:
+        raise ImageError(f"{name}: the silhouette has no closed boundary")
+    areas = [abs(_shoelace(c[:, 1], c[:, 0])) for c in contours]
+    c = contours[int(np.argmax(areas))][:-1] - 1.0   # drop the repeated end and the padding
+    return np.stack([c[:, 1], c[:, 0]], axis=1)
+
+
+def _shoelace(x, y) -> float:
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def _trace_line(mask, name: str) -> np.ndarray:
+    """A line's skeleton as one ordered path: the longest geodesic between two of its
+    pixels (two Dijkstra sweeps over the skeleton's pixel graph). Side branches longer than
+    `SPUR_WIDTHS` line widths mean the line branches: an error."""
+    import scipy.sparse.csgraph as csgraph
+    import skimage.graph
+    import skimage.morphology
+
+    skel = skimage.morphology.skeletonize(mask)
+    graph, nodes = skimage.graph.pixel_graph(skel, connectivity=2)
+    if nodes.size < 4:
+        raise ImageError(f"{name}: the line is too short to trace ({nodes.size} pixels)")
+    n_comp, comp = csgraph.connected_components(graph, directed=False)
+    if n_comp > 1:  # the mask is one component; its skeleton can shed specks
+        big = np.argmax(np.bincount(comp))
+        keep = np.flatnonzero(comp == big)
+        graph, nodes = graph[keep][:, keep], nodes[keep]
+    dist = csgraph.dijkstra(graph, directed=False, indices=0)
+    a = int(np.argmax(np.where(np.isfinite(dist), dist, -1)))
+    dist, pred = csgraph.dijkstra(graph, directed=False, indices=a, return_predecessors=True)
+    b = int(np.argmax(np.where(np.isfinite(dist), dist, -1)))
+    path = [b]
+    while path[-1] != a:
+        path.append(int(pred[path[-1]]))
+    on_path = np.zeros(nodes.size, bool)
+    on_path[path] = True
+    width = mask.sum() / max(dist[b], 1.0)
+    spur = max(4.0, SPUR_WIDTHS * width)
+    # Side branches: what is left of the skeleton off the path (and off its neighbours).
+    near_path = on_path | (graph[on_path].sum(axis=0).A1 > 0)
+    off = np.flatnonzero(~near_path)
+    if off.size:
+        k, lab = csgraph.connected_components(graph[off][:, off], directed=False)
+        longest = np.bincount(lab).max()
+        if longest > spur:
+            raise ImageError(f"{name}: the line branches (a side branch of {longest} pixels): "
+                             "trace one hem line without crossings")
+    if np.all(graph[a].toarray() == 0) or dist[b] < 4:
+        raise ImageError(f"{name}: the line is too short to trace")
+    rows, cols = np.unravel_index(nodes[path[::-1]], mask.shape)
+    if _closes(rows, cols, width):
+        raise ImageError(f"{name}: the line closes on itself: give a closed hem as a "
+                         "silhouette (--silhouette) or an open line")
+    return np.stack([cols, rows], axis=1).astype(float)
+
+
+def _closes(rows, cols, width: float) -> bool:
+    """A traced path whose two ends are about a line width apart came from a loop."""
+    gap = math.hypot(rows[0] - rows[-1], cols[0] - cols[-1])
+    return gap <= max(3.0, 2 * width) and len(rows) > 20
+
+
+def outline_iou(curve, mask) -> float:
+    """Intersection over union of the filled closed `curve` (pixel coordinates, `x` = column,
+    `y` = row) and the boolean `mask`, both on the mask's pixel grid."""
+    import skimage.draw
+
+    c = np.asarray(curve, dtype=float)
+    filled = skimage.draw.polygon2mask(mask.shape, np.stack([c[:, 1], c[:, 0]], axis=1))
+    union = np.logical_or(filled, mask).sum()
+    return float(np.logical_and(filled, mask).sum() / union) if union else 0.0
+
+
+# ------------------------------------------------------------------ drape metrics
+
+
+class DrapeMetrics(NamedTuple):
+    """Drape-test measures of a closed outline (see `drape_metrics`).
+
+    Angles are in degrees, counter-clockwise from the +x axis as the image is displayed
+    (`y` pointing down); lengths and areas are in the outline's units (`units`)."""
+
+    nodes: int
+    node_angles: list
+    node_amplitudes: list
+    node_spacing_cv: float
+    mean_radius: float
+    area: float
+    drape_coefficient: float | None
+    units: str
+
+    def as_dict(self) -> dict:
+        d = self._asdict()
+        d["node_angles"] = [round(a, 2) for a in self.node_angles]
+        d["node_amplitudes"] = [round(a, 4) for a in self.node_amplitudes]
+        return d
+
+
+PROFILE_BINS = 360
+PROMINENCE = 0.2     # a node rises above its troughs by this fraction of the largest rise ...
+MIN_RISE = 0.01      # ... and by at least this fraction of the mean radius
+
+
+def radius_profile(points, centre=None, bins: int = PROFILE_BINS):
+    """The outline's radius about `centre` (default: its centroid) in `bins` angle bins: the
+    largest radius in each (the shadow's edge), gaps filled periodically, lightly smoothed.
+    Angles counter-clockwise as displayed (image `y` down). **Returns:** `(angles, radius,
+    centre)`, angles in radians at the bins' centres."""
+    import scipy.ndimage as ndi
+
+    p = np.asarray(points, dtype=float)
+    if centre is None:
+        centre = _centroid(p)
+    # Dense along the outline, so every bin is hit.
+    seg = np.linalg.norm(np.roll(p, -1, 0) - p, axis=1)
+    s = np.concatenate([[0], np.cumsum(seg)])
+    u = np.linspace(0, s[-1], 8 * bins, endpoint=False)
+    loop = np.vstack([p, p[:1]])
+    q = np.stack([np.interp(u, s, loop[:, 0]), np.interp(u, s, loop[:, 1])], axis=1) - centre
+    ang = np.mod(np.arctan2(-q[:, 1], q[:, 0]), 2 * np.pi)
+    r = np.linalg.norm(q, axis=1)
+    idx = np.minimum((ang / (2 * np.pi) * bins).astype(int), bins - 1)
+    prof = np.full(bins, -np.inf)
+    np.maximum.at(prof, idx, r)
+    have = np.isfinite(prof)
+    centres = (np.arange(bins) + 0.5) * 2 * np.pi / bins
+    prof = np.interp(centres, centres[have], prof[have], period=2 * np.pi)
+    return centres, ndi.gaussian_filter1d(prof, 1.5, mode="wrap"), centre
+
+
+def _centroid(p):
+    x, y = p[:, 0], p[:, 1]
+    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
+    a = cross.sum() / 2
+    if abs(a) < 1e-12:
+        return p.mean(0)
+    return np.array([((x + np.roll(x, -1)) * cross).sum(), ((y + np.roll(y, -1)) * cross).sum()]) / (6 * a)
+
+
+def drape_metrics(points, *, scale: float | None = None, specimen_diameter: float = 30.0,
+                  disc_diameter: float = 18.0) -> DrapeMetrics:
+    """Drape-test measures of a closed outline (a silhouette's boundary), from the outline
+    itself, not from a fitted model.
+
+    - `nodes`, `node_angles`: the peaks of the radius profile about the outline's centroid
+      that rise above both neighbouring troughs by at least `PROMINENCE` of the largest such
+      rise and `MIN_RISE` of the mean radius (scipy's peak prominence, periodic);
+    - `node_amplitudes`: each node's radius minus the mean of its two troughs;
+    - `node_spacing_cv`: the coefficient of variation of the angles between neighbouring
+      nodes (0: evenly spaced);
+    - `area`: the area inside the outline; `drape_coefficient`
+      `DC = (A_shadow − A_disc) / (A_specimen − A_disc)` when `scale` (cm per outline unit)
+      is known, else `None`.
+
+    **Arguments:** `points` `(N, 2)`; `scale`, cm per unit of `points` (pixels, say), or
+    `None`; the specimen's and the support disc's diameters (cm)."""
+    import scipy.signal
+
+    p = np.asarray(points, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 2 or len(p) < 8 or not np.all(np.isfinite(p)):
+        raise ValueError("drape metrics need a closed outline of at least 8 finite points (N, 2)")
+    if scale is not None and not scale > 0:
+        raise ValueError(f"scale = {scale:g} must be > 0 (cm per pixel)")
+    if not 0 < disc_diameter < specimen_diameter:
+        raise ValueError(f"the disc diameter ({disc_diameter:g} cm) must be > 0 and below the "
+                         f"specimen's ({specimen_diameter:g} cm)")
+    ang, prof, _ = radius_profile(p)
+    bins = prof.size
+    tiled = np.concatenate([prof, prof, prof])
+    peaks, props = scipy.signal.find_peaks(tiled, prominence=0)
+    mid = (peaks >= bins) & (peaks < 2 * bins)
+    peaks, prom = peaks[mid], props["prominences"][mid]
+    left, right = props["left_bases"][mid], props["right_bases"][mid]
+    keep = np.zeros(peaks.size, bool)
+    if peaks.size:
+        keep = (prom >= PROMINENCE * prom.max()) & (prom >= MIN_RISE * prof.mean())
+    peaks, left, right = peaks[keep], left[keep], right[keep]
+    # Troughs between neighbouring nodes: the profile's minimum between them.
+    amps = []
+    for i, pk in enumerate(peaks):
+        prev = peaks[i - 1] - (bins if i == 0 else 0)
+        nxt = peaks[(i + 1) % peaks.size] + (bins if i == peaks.size - 1 else 0)
+        lo_l = tiled[prev:pk + 1].min() if peaks.size > 1 else tiled[left[i]]
+        lo_r = tiled[pk:nxt + 1].min() if peaks.size > 1 else tiled[right[i]]
+        amps.append(float(tiled[pk] - 0.5 * (lo_l + lo_r)))
+    angles = np.degrees(ang[peaks - bins])
+    if peaks.size >= 2:
+        gaps = np.diff(np.concatenate([angles, angles[:1] + 360.0]))
+        cv = float(np.std(gaps) / np.mean(gaps))
+    else:
+        cv = float("nan")
+    area = abs(_shoelace(p[:, 0], p[:, 1]))
+    dc = None
+    unit = 1.0 if scale is None else float(scale)
+    if scale is not None:
+        a_disc = math.pi * disc_diameter**2 / 4
+        a_spec = math.pi * specimen_diameter**2 / 4
+        dc = (area * unit**2 - a_disc) / (a_spec - a_disc)
+    return DrapeMetrics(nodes=int(peaks.size), node_angles=[float(a) for a in angles],
+                        node_amplitudes=[a * unit for a in amps], node_spacing_cv=cv,
+                        mean_radius=float(prof.mean()) * unit, area=area * unit**2,
+                        drape_coefficient=dc, units="cm" if scale is not None else "px")
