@@ -20,6 +20,7 @@ about the outline's centroid, the drape coefficient from its area) without the f
 from __future__ import annotations
 
 import math
+import warnings
 from pathlib import Path
 from typing import NamedTuple
 
@@ -76,7 +77,9 @@ def read_image(path) -> np.ndarray:
     if p.stat().st_size == 0:
         raise ImageError(f"{p}: the file is empty")
     try:
-        img = skimage.io.imread(p)
+        with warnings.catch_warnings():  # the readers warn as they try one plugin after another
+            warnings.simplefilter("ignore")
+            img = skimage.io.imread(p)
     except Exception as err:  # the imaging plugins raise many kinds  # noqa: BLE001
         raise ImageError(f"{p}: not a readable image ({type(err).__name__})") from None
     img = np.asarray(img)
