@@ -416,6 +416,42 @@ def _node_phase(resampled: np.ndarray, n: int) -> float:
 
 
 
+def _node_start(resampled: np.ndarray, n: int):
+    """A closed start that puts the model's folds on the target's own: the `n/2` most
+    prominent peaks of the target's radius profile are the outward folds' centres, the
+    lowest points between them the inward folds'; the crossings lie half-way between. Uneven
+    drapes (nodes bunched on one side) then start where they are, not from regular folds.
+
+    **Returns:** `(phase, xi)`, the model's turn and the `n - 1` standard division shifts
+    (within ±0.9), or `None` when the profile has fewer than `n/2` peaks."""
+    import scipy.signal
+
+    from ._image import radius_profile
+
+    ang, prof, _ = radius_profile(resampled * np.array([1.0, -1.0]), centre=np.zeros(2))
+    bins, m = prof.size, n // 2
+    tiled = np.concatenate([prof, prof, prof])
+    peaks, props = scipy.signal.find_peaks(tiled, prominence=0)
+    mid = (peaks >= bins) & (peaks < 2 * bins)
+    peaks, prom = peaks[mid] - bins, props["prominences"][mid]
+    if peaks.size < m:
+        return None
+    peaks = np.sort(peaks[np.argsort(prom)[::-1][:m]])
+    step = 2 * math.pi / bins
+    centres = []
+    for i, pk in enumerate(peaks):
+        nxt = peaks[(i + 1) % m] + (bins if i == m - 1 else 0)
+        trough = pk + int(np.argmin(tiled[bins + pk: bins + nxt + 1]))
+        centres += [ang[pk], ang[pk] + (trough - pk) * step]
+    centres = np.unwrap(np.asarray(centres))
+    ends = np.concatenate([centres, centres[:1] + 2 * math.pi])
+    cross = 0.5 * (ends[:-1] + ends[1:])          # crossing i after fold centre i
+    phase = cross[-1] - 2 * math.pi               # the crossing before fold 1 (a peak)
+    a = cross[:-1] - phase                        # crossings 1..n-1 in the model
+    xi = (a - 2 * math.pi * np.arange(1, n) / n) * n / (2 * math.pi * K_CAP)
+    return float(phase), np.clip(xi, -0.9, 0.9)
+
+
 def _fabric_ratio(target, fabric) -> float:
     """The start's fabric length over the chord (open) or base circumference (closed): the
     given one, else the target's own length (at least 1.02)."""
@@ -614,10 +650,18 @@ def _best_starts(target, spec: _Spec, ns, fabric, prior, keep: int):
     rows = [(m, sg, h, e1) for m in ns for sg in signs for h, e1 in GRID]
     m, sg, h, e1 = (np.array(col) for col in zip(*rows))
     phase = np.zeros(len(rows))
+    xi = np.zeros((len(rows), spec.capacity - 1))
     if spec.closed:
         res = np.asarray(target.resampled)
-        phase = np.array([_node_phase(res, int(k)) for k in m])
+        for k in np.unique(m):
+            start = _node_start(res, int(k))
+            if start is None:
+                phase[m == k] = _node_phase(res, int(k))
+            else:
+                phase[m == k] = start[0]
+                xi[m == k, : int(k) - 1] = start[1]
     thetas = _thetas(spec, h, e1, _fabric_ratio(target, fabric), phase, dt)
+    thetas["div"] = np.arctanh(xi).astype(dt)
     per = _per(spec, m, sg, dt)
     shared = _shared(target, spec, fabric, prior)
     cost = _finite(_costs(thetas, per, shared, spec))
