@@ -6,6 +6,7 @@ against scipy, the fold-count search, the command line on 100 hems).
     python benchmarks/run.py --json             # one JSON object on stdout, nothing else
     python benchmarks/run.py --only fit,fold    # some sections: hems, fit, fold, cli
     python benchmarks/run.py --only cli --cli-hems 10 -v   # fewer hems; progress on stderr
+    python benchmarks/run.py --only images [--images-folder ../shared/drape_real]
 
 The float32 figures are measured in this process (x64 off); the float64 ones in a subprocess
 with `JAX_ENABLE_X64=1`, since `jax_enable_x64` is process-global (the subprocess starts first
@@ -51,6 +52,12 @@ the caller's own `XLA_FLAGS`, after the hem figures). Top-level keys:
   `fit.cli` has the command, and per run the rows fitted, how many found the true n, the rms.
   The command is `python -m fitkoch` when the package has a `__main__`, else the `fitkoch`
   console script beside this Python (`python -m fitkoch._cli` if there is none).
+
+Images (section `images`, float64 too): `outline_ms_per_image` (read, outline, drape metrics),
+`fit_ms_per_image` (closed fit with the fold-count search round the outline's node count,
+IoU) and `images_per_second`, per image over a second pass of the silhouettes of
+`data_synthetic/images` (the first pass compiles: `fit.images_first_pass_seconds`);
+`--images-folder ../shared/drape_real --images-every 8` measures real drape tests instead.
 
 Targets checked where measured: `fit_speedup` >= 10, `fold_search_seconds` <= 1 s,
 `cli_100_hems_seconds` <= 30 s.
@@ -109,7 +116,7 @@ TARGETS = {  # key: (target, "min" = at least / "max" = at most); checked where 
     "cli_100_hems_seconds": (30.0, "max"),
 }
 
-SECTIONS = ("hems", "fit", "fold", "cli")   # --only picks some of them
+SECTIONS = ("hems", "fit", "fold", "cli", "images")   # --only picks some of them
 # Fitting: low-jitter open synthetic targets with 6 <= n <= 12 and noise <= FIT_NOISE cm, the
 # least noisy of each n (distinct n, so that each first call compiles): n = 6, 8, 12; the first
 # FIT_TARGETS of them by n. (The low-jitter n = 10 target has 0.3 cm noise: there both fits
@@ -559,6 +566,56 @@ def cli_section(opts) -> dict:
                         cold_cache=cold, warm_cache=warm)}
 
 
+def images_section(opts) -> dict:
+    """Image throughput on the synthetic images of `data_synthetic/images` (or the JPEGs of
+    `--images-folder`, e.g. ../shared/drape_real, every `--images-every`-th):
+    `outline_ms_per_image` (read, outline, drape metrics), `fit_ms_per_image` (the fit with
+    its fold-count search, IoU) and `images_per_second` (both), medians per image over a
+    second pass (the first pass compiles; its time is `images_first_pass_seconds`)."""
+    import fitkoch as fk
+    from fitkoch import _fit
+    from fitkoch._cli import IMAGE_SETTLE
+
+    if opts.get("images_folder"):
+        files = sorted(Path(opts["images_folder"]).glob("*/*.jpg"))[:: opts.get("images_every", 1)]
+        scales = {f: 0.137 for f in files}
+    else:
+        m = json.loads((ROOT / "data_synthetic" / "images" / "manifest.json").read_text())
+        files = [ROOT / "data_synthetic" / "images" / e["file"] for e in m["files"]
+                 if e["kind"] == "silhouette"]
+        scales = {ROOT / "data_synthetic" / "images" / e["file"]: e["scale_cm_per_px"]
+                  for e in m["files"]}
+    if not files:
+        return {}
+
+    def one(f):
+        t0 = time.perf_counter()
+        o = fk.image_outline(f)
+        metrics = fk.drape_metrics(o.points, scale=scales[f])
+        t1 = time.perf_counter()
+        lo, hi = max(4, 2 * metrics.nodes - 4), max(8, 2 * metrics.nodes + 4)
+        r = _fit.fit_closed(o.points * scales[f], ordered=True, n_range=(lo, hi),
+                            settle=IMAGE_SETTLE)
+        iou = fk.outline_iou(np.asarray(r.curve) / scales[f], o.mask)
+        return t1 - t0, time.perf_counter() - t1, r.n // 2 == metrics.nodes, iou
+
+    t0 = time.perf_counter()
+    for f in files:
+        one(f)
+    first = time.perf_counter() - t0
+    rows = [one(f) for f in files]
+    outline = statistics.median(r[0] for r in rows)
+    fit = statistics.median(r[1] for r in rows)
+    _say(opts, f"images: {len(files)}, outline {1e3 * outline:.1f} ms, fit {1e3 * fit:.0f} ms "
+               f"per image (first pass {first:.1f} s)")
+    return dict(images_per_second=len(rows) / sum(r[0] + r[1] for r in rows),
+                outline_ms_per_image=1e3 * outline, fit_ms_per_image=1e3 * fit,
+                images_first_pass_seconds=first, images_count=len(rows),
+                images_nodes_right=int(sum(r[2] for r in rows)),
+                images_median_iou=statistics.median(r[3] for r in rows),
+                images_source=str(opts.get("images_folder") or "data_synthetic/images"))
+
+
 def fit_figures(opts) -> dict:
     """Every fitting figure of `opts["sections"]` (float64; x64 must be on)."""
     import jax
@@ -566,7 +623,8 @@ def fit_figures(opts) -> dict:
     if jax.numpy.result_type(float) != jax.numpy.float64:
         raise RuntimeError("the fitting figures need JAX_ENABLE_X64=1")
     out, phases = {}, {}
-    for name, fn in (("fit", fit_section), ("fold", fold_section), ("cli", cli_section)):
+    for name, fn in (("fit", fit_section), ("fold", fold_section), ("cli", cli_section),
+                     ("images", images_section)):
         if name in opts["sections"]:
             t0 = time.perf_counter()
             out.update(fn(opts))
@@ -662,6 +720,9 @@ def _fit_results(fit: dict) -> dict:
                    fit_speedup=fit["speedup"], fit_rms_rel_diff_max=fit["rms_rel_diff_max"])
     if "fold_search_seconds" in fit:
         res["fold_search_seconds"] = fit["fold_search_seconds"]
+    for key in ("images_per_second", "outline_ms_per_image", "fit_ms_per_image"):
+        if key in fit:
+            res[key] = fit[key]
     for key in fit:
         if key.startswith("cli_") and (key.endswith("_seconds") or key.endswith("_warm_cache")):
             res[key] = fit[key]
@@ -770,6 +831,13 @@ def _fit_table(r: dict) -> list:
                   f" on {fit['fold_search_file']}: {fit['fold_search_seconds']:.3f} s after "
                   f"compilation (first call {fit['fold_search_first_call_seconds']:.2f} s); "
                   f"n = {fit['fold_search_n']} (truth {fit['fold_search_truth_n']})", ""]
+    if "images_per_second" in fit:
+        lines += [f"images ({fit['images_source']}, {fit['images_count']}): outline "
+                  f"{fit['outline_ms_per_image']:.1f} ms, fit {fit['fit_ms_per_image']:.0f} ms "
+                  f"per image, {fit['images_per_second']:.2f} images/s after compilation "
+                  f"(first pass {fit['images_first_pass_seconds']:.1f} s); nodes right "
+                  f"{fit['images_nodes_right']}/{fit['images_count']}, median IoU "
+                  f"{fit['images_median_iou']:.4f}", ""]
     if "cli" in fit:
         c = fit["cli"]
         for name, label in (("cold_cache", "cold cache"), ("warm_cache", "warm cache")):
@@ -824,6 +892,10 @@ def main(argv=None):
     ap.add_argument("--cli-extra", metavar="OPTIONS",
                     help="more options for `fitkoch fit`, e.g. \"--n-min 6 --n-max 9\" for a quick "
                          "check (default: none: the full fold-count search)")
+    ap.add_argument("--images-folder", help="images section: a drape_real-like folder "
+                    "(fabric_NN/*.jpg, 0.137 cm/px) instead of data_synthetic/images")
+    ap.add_argument("--images-every", type=int, default=1,
+                    help="images section: every K-th image of --images-folder (default 1)")
     ap.add_argument("-v", "--verbose", action="store_true",
                     help="progress of the fitting sections on stderr")
     ap.add_argument("--worker", choices=["float32", "float64"], help=argparse.SUPPRESS)
@@ -844,8 +916,8 @@ def main(argv=None):
         ap.error("--cli-hems and --fit-targets must be >= 1")
     fit_opts = dict(fit_targets=args.fit_targets, baseline_method=args.baseline_method,
                     cli_hems=args.cli_hems, cli_fit_fabric=args.cli_fit_fabric,
-                    cli_extra=args.cli_extra,
-                    verbose=args.verbose)
+                    cli_extra=args.cli_extra, images_folder=args.images_folder,
+                    images_every=max(1, args.images_every), verbose=args.verbose)
     res = collect(args.batch_sizes, args.only, fit_opts)
     print(json.dumps(res, indent=1) if args.json else table(res))
 

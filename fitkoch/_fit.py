@@ -233,13 +233,23 @@ def _nearest_index(pts, curve):
     return jnp.argmin(table, axis=0)
 
 
-def _match(pts, curve, closed: bool):
+def _match(pts, curve, closed: bool, stride: int = 1):
     """Where each of `pts` is nearest to the polyline `curve`: `(j0, j1, t)`, the segment's
     ends and the place along it (`(1 - t)·curve[j0] + t·curve[j1]`). No derivative flows
-    through the match."""
+    through the match. With `stride > 1` the nearest vertex is looked for among every
+    `stride`-th vertex first, then among the `2·stride + 1` around it (a quarter of the
+    work for a curve sampled `stride` times denser than the points; the same vertex unless
+    two stretches of the curve come within a few samples of each other)."""
     fixed = jax.lax.stop_gradient(curve)
     m = curve.shape[0]
-    i = _nearest_index(pts, fixed)
+    if stride > 1:
+        rough = stride * _nearest_index(pts, fixed[::stride])
+        window = rough[:, None] + jnp.arange(-stride, stride + 1)
+        window = window % m if closed else jnp.clip(window, 0, m - 1)
+        d = jnp.sum((fixed[window] - pts[:, None, :]) ** 2, -1)
+        i = jnp.take_along_axis(window, jnp.argmin(d, axis=1)[:, None], axis=1)[:, 0]
+    else:
+        i = _nearest_index(pts, fixed)
     if closed:
         lo, hi = (i - 1) % m, (i + 1) % m
     else:
@@ -281,7 +291,7 @@ def _matches(dense, args, spec: _Spec):
     its nearest point, unordered targets)."""
     pts = _target_points(args, spec)
     coarse = jax.lax.stop_gradient(dense[::DENSE])
-    j0, j1, t = _match(pts, dense, spec.closed)
+    j0, j1, t = _match(pts, dense, spec.closed, stride=DENSE)
     if spec.polyline:
         back = _nearest_on(coarse, pts, spec.closed)
     else:
@@ -609,21 +619,22 @@ def _solve(thetas, per, shared, spec: _Spec, max_steps: int, rtol=1e-8, atol=1e-
     return out
 
 
-def _solve_until(thetas, per, shared, spec: _Spec, max_steps: int, rtol, atol, labels):
-    """`_solve` in rounds of `CHUNK` steps (up to `max_steps` in all), each from the last
+def _solve_until(thetas, per, shared, spec: _Spec, max_steps: int, rtol, atol, labels,
+                 chunk: int = CHUNK, stationary: float = STATIONARY):
+    """`_solve` in rounds of `chunk` steps (up to `max_steps` in all), each from the last
     round's solution of every label, until every label has converged: the solver met its
-    tolerance, or a round lowered the cost by less than `STATIONARY` (relative). Nearest-point
+    tolerance, or a round lowered the cost by less than `stationary` (relative). Nearest-point
     residuals need this: where their matches switch from one segment to the next the cost is
     only piecewise smooth, and Levenberg–Marquardt creeps on with small steps that its own
     tolerance never calls done."""
     labels = list(labels)
     out, steps = None, {lab: 0 for lab in labels}
     while True:
-        new = _solve(thetas, per, shared, spec, CHUNK, rtol, atol, labels)
+        new = _solve(thetas, per, shared, spec, chunk, rtol, atol, labels)
         done = {}
         for lab, s in new.items():
             steps[lab] += s.steps
-            calm = out is not None and out[lab].cost - s.cost <= STATIONARY * abs(out[lab].cost)
+            calm = out is not None and out[lab].cost - s.cost <= stationary * abs(out[lab].cost)
             done[lab] = s.code == 0 or bool(calm)
             new[lab] = s._replace(code=0 if done[lab] else s.code, steps=steps[lab])
         out = new
@@ -700,12 +711,15 @@ def _candidates(closed: bool, n_range) -> list[int]:
 
 
 BLOCK = 8
+BLOCK_CLOSED = 16
 
 
-def _capacity(n: int) -> int:
-    """The fold capacity of a fit: `n` rounded up to a multiple of `BLOCK`, so that fits of
-    nearby fold counts share compiled code (the padded folds have zero size)."""
-    return BLOCK * -(-int(n) // BLOCK)
+def _capacity(n: int, closed: bool = False) -> int:
+    """The fold capacity of a fit: `n` rounded up to a multiple of `BLOCK` (closed curves:
+    `BLOCK_CLOSED`, since drape tests spread over many fold counts), so that fits of nearby
+    fold counts share compiled code (the padded folds have zero size)."""
+    block = BLOCK_CLOSED if closed else BLOCK
+    return block * -(-int(n) // block)
 
 
 def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_steps):
@@ -713,7 +727,7 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
     (and a closed curve's size and place) settle the folds' shape before turns can absorb
     noise. **Returns:** `(spec, shared data, {n: best solve})`."""
     closed = isinstance(target, ClosedTarget)
-    spec = _Spec(capacity=_capacity(max(ns)), samples=samples,
+    spec = _Spec(capacity=_capacity(max(ns), closed), samples=samples,
                  loss="chamfer" if closed else loss, fabric_free=fabric is None, turns=0,
                  closed=closed, solver=solver, polyline=target.ordered or closed)
     thetas, per, shared, labels = _best_starts(target, spec, ns, fabric, prior, keep)
@@ -819,8 +833,9 @@ def loss_landscape(target, n: int, *, h, e1, fabric=None, loss: str = "arclength
     if hs.size == 0 or es.size == 0 or not (np.all((hs > 0) & (hs < 1)) and
                                             np.all((es > 0) & (es < 1))):
         raise ParameterError("h and e1 must be non-empty grids inside (0, 1)")
-    spec = _Spec(capacity=_capacity(n), samples=samples, loss="chamfer" if closed else loss,
-                 fabric_free=fabric is None, turns=0, closed=closed,
+    spec = _Spec(capacity=_capacity(n, closed), samples=samples,
+                 loss="chamfer" if closed else loss, fabric_free=fabric is None, turns=0,
+                 closed=closed,
                  polyline=target.ordered or closed)
     dt = np.dtype(target.resampled.dtype)
     signs = [1.0] if closed or sign is not None else [1.0, -1.0]
@@ -855,7 +870,17 @@ class FitResult(eqx.Module):
     takes it; `curve`: the fitted curve in the target's coordinates; `sign`: the side of
     fold 1 (open curves, `+1` or `-1` in the model frame); `turns_fitted`: whether the
     criterion kept the apex turns (else they are zero and `f` is 0: no turn stands above
-    the noise)."""
+    the noise).
+
+    What a fit identifies: with the fabric length given, everything above. With it free,
+    the fabric length, `e1` and `h` trade off against one another (notebook 04): along a
+    line in `(fabric, e1, h)` the fitted curve hardly changes. What stays identified are
+    `fold_height`, the level-1 apex height of a regular fold `(1 − e1)·½·sqrt(L² − l²)/n`
+    (`L` the fabric, `l` the chord), and `second_level`, the level-2 apex ratio
+    `(1 − e1)·h`; `unidentified` then names `fabric`, `e1` and `h`, whose values are one
+    point of that line and whose standard errors are not to be trusted. `at_bound` names
+    the parameters of `h`, `e1` that ended within 1e-3 of their range's ends (where the
+    Gauss–Newton standard errors collapse to zero)."""
 
     n: int = eqx.field(static=True)
     h: float = eqx.field(static=True)
@@ -876,11 +901,15 @@ class FitResult(eqx.Module):
     curve: jax.Array
     sign: float = eqx.field(static=True)
     turns_fitted: bool = eqx.field(static=True, default=True)
+    fold_height: float = eqx.field(static=True, default=float("nan"))
+    second_level: float = eqx.field(static=True, default=float("nan"))
+    unidentified: tuple = eqx.field(static=True, default=())
+    at_bound: tuple = eqx.field(static=True, default=())
 
 
 def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: int,
                samples: int, polish: bool, seed: _Solved | None, solver: str,
-               criterion: dict) -> FitResult:
+               criterion: dict, settle=(CHUNK, STATIONARY)) -> FitResult:
     """The staged fit at a given fold count.
 
     1. `_stage_one`, the apex turns held at zero, from the best grid starts (unless the fold
@@ -897,7 +926,8 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
         seed = solved[n]
     closed = isinstance(target, ClosedTarget)
     dt = np.dtype(target.resampled.dtype)
-    spec = _Spec(capacity=_capacity(n), samples=samples, loss="chamfer" if closed else loss,
+    spec = _Spec(capacity=_capacity(n, closed), samples=samples,
+                 loss="chamfer" if closed else loss,
                  fabric_free=fabric is None, turns=2**FREE_DEPTH - 1, closed=closed,
                  solver=solver, polyline=target.ordered or closed)
     sign = float(seed.args["sign"])
@@ -912,7 +942,7 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
     shared = _shared(target, spec, fabric, prior)
     per = _per(spec, [n, n], [sign, sign], dt, turns_on=[0.0, 1.0])
     solved = _solve_until(_stack([held, free]), per, shared, spec, max_steps, 1e-6, 1e-9,
-                          labels=[0, 1])
+                          labels=[0, 1], chunk=settle[0], stationary=settle[1])
     n_pts = _data_count(shared, spec) // 2
     bic = {on: _criterion(s.rss, n_pts, _free_params(n, spec._replace(turns=3 * on)))
            for on, s in solved.items() if np.isfinite(s.cost)}
@@ -938,7 +968,7 @@ def _check_n(n, closed: bool) -> int:
 def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
             loss: str = "arclength", prior: float = 0.05, max_steps: int = 200,
             samples: int = SAMPLES, ordered: bool | None = None, polish: bool = True,
-            solver: str = "lm") -> FitResult:
+            solver: str = "lm", settle=(CHUNK, STATIONARY)) -> FitResult:
     """Fit the free modified Koch curve to an open hem.
 
     **Arguments:**
@@ -954,6 +984,8 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     - `polish`: after arc-length residuals, refine with nearest-point residuals (robust to
       noise and uneven sampling).
     - `solver`: `"lm"` (optimistix Levenberg–Marquardt), `"dogleg"` or `"bfgs"`.
+    - `settle`: `(steps, fraction)`: a nearest-point fit runs in rounds of `steps` and has
+      converged when a round lowers its cost by less than `fraction` (default `(50, 1e-3)`).
 
     **Returns:** a `FitResult`."""
     if loss not in ("arclength", "chamfer"):
@@ -974,19 +1006,20 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     n = _check_n(n, closed=False)
     return _fit_fixed(target, n, fabric, loss=loss, prior=prior, max_steps=max_steps,
                       samples=samples, polish=polish, seed=seed, solver=solver,
-                      criterion=criterion)
+                      criterion=criterion, settle=settle)
 
 
 def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
                prior: float = 0.05, max_steps: int = 200, samples: int = SAMPLES,
-               ordered: bool | None = None, solver: str = "lm") -> FitResult:
+               ordered: bool | None = None, solver: str = "lm",
+               settle=(CHUNK, STATIONARY)) -> FitResult:
     """Fit the closed free modified Koch curve (round a base circle) to a closed hem.
 
     The base circle's radius, the centre and the phase are fitted with `h`, `e1` (and the
     fabric length when not given) and the latent shifts and turns; residuals are nearest-point
     (chamfer) both ways, so neither the starting point nor the direction of the target
     matter. The fold count `n` (even; `n/2` outward nodes) is given, or chosen by
-    `fold_search` over the even counts of `n_range`."""
+    `fold_search` over the even counts of `n_range`. `settle`: as in `fit_hem`."""
     _check_solver(solver)
     target = points if isinstance(points, ClosedTarget) else prepare_closed_target(
         points, ordered=ordered, samples=samples)
@@ -1000,7 +1033,7 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
     n = _check_n(n, closed=True)
     return _fit_fixed(target, n, fabric, loss="chamfer", prior=prior, max_steps=max_steps,
                       samples=samples, polish=False, seed=seed, solver=solver,
-                      criterion=criterion)
+                      criterion=criterion, settle=settle)
 
 
 def _distances(points, curve):
@@ -1031,7 +1064,18 @@ def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict) -> FitResu
         message=_status(s.code, s.steps), stderr=_stderr(s.theta, s.args, spec, s.rss),
         criterion=criterion, params=params, draws=draws,
         curve=target.to_target_frame(curve_model), sign=float(s.args["sign"]),
-        turns_fitted=bool(s.args["turns_on"] > 0))
+        turns_fitted=bool(s.args["turns_on"] > 0),
+        fold_height=float(_fold_height(params)), second_level=float((1 - params.e1) * params.h),
+        unidentified=("fabric", "e1", "h") if spec.fabric_free else (),
+        at_bound=tuple(name for name in ("h", "e1")
+                       if min(float(getattr(params, name)), 1 - float(getattr(params, name)))
+                       < 1e-3))
+
+
+def _fold_height(params):
+    """The level-1 apex height of a regular fold, `(1 − e1)·½·sqrt(L² − l²)/n`."""
+    return (1 - params.e1) * 0.5 * jnp.sqrt(jnp.maximum(
+        params.fabric**2 - params.chord**2, 0.0)) / params.n
 
 
 @eqx.filter_jit
@@ -1072,9 +1116,12 @@ def _jacobians(theta, args, spec: _Spec):
     def report(x):
         params, draws, folds = _unpack(unravel(x), args, spec)
         i = jnp.arange(spec.capacity, dtype=folds.dtype)
+        height = (1 - params.e1) * 0.5 * jnp.sqrt(jnp.maximum(
+            params.fabric**2 - params.chord**2, 0.0)) / folds
         return jnp.stack([params.h, params.e1, params.fabric,
                           rms3(params.k * draws.div, i[:-1] < folds - 1),
-                          rms3(params.f * draws.turn, (i < folds)[:, None]), params.radius])
+                          rms3(params.f * draws.turn, (i < folds)[:, None]), params.radius,
+                          height, (1 - params.e1) * params.h])
 
     return J, jax.jacfwd(report)(flat)
 
@@ -1088,7 +1135,7 @@ def _stderr(theta, args, spec: _Spec, rss: float) -> dict:
     dof = max(_data_count(args, spec) - p, 1)
     cov = (rss / dof) * np.linalg.pinv(J.T @ J, rcond=1e-12)
     var = np.einsum("ij,jk,ik->i", G, cov, G)
-    names = ["h", "e1", "fabric", "k", "f", "radius"]
+    names = ["h", "e1", "fabric", "k", "f", "radius", "fold_height", "second_level"]
     out = {name: float(np.sqrt(max(v, 0.0))) for name, v in zip(names, var)}
     if not spec.fabric_free:
         out.pop("fabric")

@@ -5,7 +5,6 @@ outline has a truth to be compared with."""
 
 import csv
 import json
-import math
 
 import imageio.v3
 import jax
