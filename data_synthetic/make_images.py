@@ -61,6 +61,8 @@ from scipy.spatial import cKDTree  # noqa: E402
 import fitkoch as fk  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from make import params_of  # noqa: E402  (the point-set targets' generator: one reading of an entry)
 IMAGES = HERE / "images"
 MASTER_SEED = 20240917
 SEED_STEP = 1000
@@ -171,13 +173,6 @@ def specs() -> list[dict]:
     return out
 
 
-def params_of(entry: dict) -> fk.KochParams:
-    """The `KochParams` of a manifest entry (validated by fitkoch on construction)."""
-    common = dict(n=entry["n"], fabric=entry["fabric"], h=entry["h"], e1=entry["e1"],
-                  k=entry["k"], f=entry["f"])
-    if entry["closed"]:
-        return fk.KochParams.round_circle(radius=entry["radius"], **common)
-    return fk.KochParams(chord=entry["chord"], **common)
 
 
 # --------------------------------------------------------------------------- geometry

@@ -62,6 +62,7 @@ from ._fit import (
     fit_hem as fit_hem,
     fold_search as fold_search,
     loss_landscape as loss_landscape,
+    polyline_distance as polyline_distance,
     prepare_closed_target as prepare_closed_target,
     prepare_target as prepare_target,
     relaxed_fold_search as relaxed_fold_search,

@@ -34,7 +34,7 @@ from ._spline import (apply_samples, bspline_basis, relaxed_clamped_knots,
 
 __all__ = ["HemTarget", "ClosedTarget", "prepare_target", "prepare_closed_target", "FitResult",
            "FitError", "fit_hem", "fit_closed", "fold_search", "relaxed_fold_search",
-           "loss_landscape"]
+           "loss_landscape", "polyline_distance"]
 
 K_CAP = 0.45     # division shifts stay within K_CAP·chord/n
 F_CAP = 1.2      # apex turns stay within F_CAP radians
@@ -1036,8 +1036,12 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
                       criterion=criterion, settle=settle)
 
 
-def _distances(points, curve):
-    """Distance from each point to the polyline `curve` (point-to-segment), numpy."""
+def polyline_distance(points, curve, closed: bool = False) -> np.ndarray:
+    """The distance from each of `points` `(N, 2)` to the polyline `curve` `(M, 2)` (to its
+    nearest segment; `closed`: with the segment back to the start), numpy."""
+    points, curve = np.asarray(points, dtype=float), np.asarray(curve, dtype=float)
+    if closed:
+        curve = np.vstack([curve, curve[:1]])
     a, b = curve[:-1], curve[1:]
     ab = b - a
     t = np.clip(np.einsum("pkd,kd->pk", points[:, None] - a[None], ab) / np.maximum(
@@ -1051,7 +1055,7 @@ def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict) -> FitResu
     index, weight = _sampling(n, spec._replace(samples=2 * spec.samples), s.args["fabric"].dtype)
     params, draws, curve_model = _final_curve(s.theta, s.args, spec, index, weight)
     params, draws = _exact(params, draws, n)
-    dist = _distances(np.asarray(target.points), np.asarray(curve_model))
+    dist = polyline_distance(target.points, curve_model)
     shifts = np.asarray(params.k * draws.div)
     turns = np.asarray(params.f * draws.turn)
     k_hat = math.sqrt(3) * float(np.sqrt(np.mean(shifts**2))) if n > 1 else 0.0

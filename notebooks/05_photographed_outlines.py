@@ -74,17 +74,6 @@ def truth_curve(name):
     return fk.read_curve(IMAGES / "truth" / (Path(name).stem + ".csv"))
 
 
-def distance(points, curve, closed=True):
-    """Distance from each point to the polyline `curve` (closed: back to its start)."""
-    a = curve if closed else curve[:-1]
-    b = np.roll(curve, -1, axis=0) if closed else curve[1:]
-    ab = b - a
-    t = np.clip(np.einsum("pkd,kd->pk", points[:, None] - a[None], ab)
-                / np.maximum(np.sum(ab * ab, -1), 1e-300), 0, 1)
-    return np.min(np.linalg.norm(points[:, None] - (a[None] + t[..., None] * ab[None]), axis=-1),
-                  axis=1)
-
-
 # %% [markdown]
 # ## 5.1 From an image to an outline
 #
@@ -130,7 +119,7 @@ plt.show()
 print(f"{'image':46s} {'kind':10s} {'median px':>9s} {'max px':>7s}  nodes (truth)")
 for name, e in TRUTH.items():
     o = fk.image_outline(IMAGES / name)
-    d = distance(o.points, truth_curve(name), o.closed)
+    d = fk.polyline_distance(o.points, truth_curve(name), closed=o.closed)
     nodes = fk.drape_metrics(o.points).nodes if o.closed else "-"
     print(f"{name:46s} {o.kind:10s} {np.median(d):9.3f} {d.max():7.3f}  {nodes} ({e['nodes']})")
 

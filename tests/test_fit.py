@@ -40,7 +40,7 @@ def test_fixed_fold_count_recovers_h_and_e1(target):
     assert r.rms <= 1.5 * 0.1 + 0.05
     assert all(np.isfinite(v) and v > 0 for v in r.stderr.values())
     # The fitted curve is returned in the target's own coordinates.
-    d = _fit._distances(target, np.asarray(r.curve))
+    d = fk.polyline_distance(target, np.asarray(r.curve))
     assert float(np.sqrt(np.mean(d**2))) == pytest.approx(r.rms, rel=1e-6)
 
 
@@ -84,7 +84,7 @@ def test_cli_fit_json_rows_and_errors(target, tmp_path, capsys, monkeypatch):
     assert abs(row["h"] - TRUTH["h"]) <= 0.05
     assert "error" in lines[1] and "empty.csv" in lines[1]["error"]
     fitted = fk.read_curve(out / "hem.csv")
-    assert np.sqrt(np.mean(_fit._distances(target, fitted) ** 2)) < 0.2
+    assert np.sqrt(np.mean(fk.polyline_distance(target, fitted) ** 2)) < 0.2
 
 
 def test_solver_status_messages():

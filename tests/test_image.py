@@ -10,6 +10,7 @@ import imageio.v3
 import jax
 import numpy as np
 import pytest
+import shapely
 import skimage.draw
 import skimage.io
 import skimage.transform
@@ -22,14 +23,9 @@ SIZE = 256
 
 
 def _seg_distance(points, loop):
-    """Distance from each point to the closed polyline `loop` (numpy oracle)."""
-    a = loop
-    b = np.roll(loop, -1, axis=0)
-    ab = b - a
-    t = np.clip(np.einsum("pkd,kd->pk", points[:, None] - a[None], ab)
-                / np.maximum(np.sum(ab * ab, -1), 1e-300), 0, 1)
-    proj = a[None] + t[..., None] * ab[None]
-    return np.min(np.linalg.norm(points[:, None] - proj, axis=-1), axis=1)
+    """Distance from each point to the closed polyline `loop` (shapely, the oracle)."""
+    return shapely.distance(shapely.points(np.asarray(points)),
+                            shapely.LinearRing(np.asarray(loop)))
 
 
 def _raster(poly_px, shape=(SIZE, SIZE), line_width=None):
@@ -72,6 +68,15 @@ def drape_png(tmp_path_factory):
     _, px = _drape()
     path = tmp_path_factory.mktemp("img") / "drape.png"
     return _save(path, _raster(px)), px
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_polyline_distance_matches_shapely(closed, rng):
+    curve = np.cumsum(rng.normal(size=(40, 2)), axis=0)
+    pts = rng.normal(size=(200, 2)) * 5 + curve.mean(0)
+    line = (shapely.LinearRing if closed else shapely.LineString)(curve)
+    np.testing.assert_allclose(fk.polyline_distance(pts, curve, closed=closed),
+                               shapely.distance(shapely.points(pts), line), atol=1e-9)
 
 
 def test_silhouette_outline_is_subpixel(drape_png):

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shapely
 
 import fitkoch as fk
 
@@ -15,14 +16,10 @@ GOOD = {e["file"]: e for e in MANIFEST["files"]}
 
 
 def _distance(points, curve, closed):
-    """Distance from each point to the polyline `curve` (closed: back to its start)."""
-    a = curve if closed else curve[:-1]
-    b = np.roll(curve, -1, axis=0) if closed else curve[1:]
-    ab = b - a
-    t = np.clip(np.einsum("pkd,kd->pk", points[:, None] - a[None], ab)
-                / np.maximum(np.sum(ab * ab, -1), 1e-300), 0, 1)
-    return np.min(np.linalg.norm(points[:, None] - (a[None] + t[..., None] * ab[None]), axis=-1),
-                  axis=1)
+    """Distance from each point to the polyline `curve` (closed: back to its start); shapely,
+    the oracle."""
+    line = (shapely.LinearRing if closed else shapely.LineString)(np.asarray(curve))
+    return shapely.distance(shapely.points(np.asarray(points)), line)
 
 
 def _truth(entry):
