@@ -6,7 +6,8 @@
 Runs the command line the way a user would (`python -m fitkoch fit FOLDER/*/*.jpg --scale S
 --json --summary ...`, one process, compilation included) and reports per fabric: median
 IoU, the fitted node count (mode and spread) against the outline's own, the drape
-coefficient, the fitted h, e1, k, f, and the time per image; then the issue's targets
+coefficient, the fitted fold height and (1 - e1)·h (identified with the fabric free; h and e1
+alone are not, they are in the JSON), k, f, and the time per image; then the issue's targets
 (median IoU >= 0.98, node count right on >= 90 % of images, the whole set <= 120 s).
 
 The images have no licence: they are read from the folder given, never copied. Without the
@@ -57,7 +58,8 @@ def report(rows, seconds: float) -> dict:
             "nodes_range": [min(nodes), max(nodes)] if ok else None,
             "nodes_right": sum(r["nodes"] == r["outline_nodes"] for r in ok),
             "median_dc": med("drape_coefficient") if ok else None,
-            **({f"median_{k}": med(k) for k in ("h", "e1", "k", "f")} if ok else {}),
+            **({f"median_{k}": med(k) for k in ("h", "e1", "k", "f", "fold_height",
+                                                   "second_level")} if ok else {}),
             "converged": sum(bool(r["converged"]) for r in ok),
             "median_seconds": med("seconds") if ok else None,
         }
@@ -94,16 +96,19 @@ def main(argv=None) -> int:
     out = report(rows, seconds)
     print(f"{len(rows)} images in {seconds:.1f} s ({seconds / max(len(rows), 1):.2f} s each, "
           "compilation included)")
+    print("(the fabric length is free, so h, e1 and the fabric trade off: the table gives the "
+          "identified fold height A and (1-e1)h; the JSON has h and e1 too)")
     print(f"{'fabric':10s} {'imgs':>4s} {'IoU':>6s} {'nodes':>8s} {'right':>6s} {'DC':>6s} "
-          f"{'h':>6s} {'e1':>6s} {'k':>6s} {'f':>6s} {'s/img':>6s}")
+          f"{'A cm':>6s} {'(1-e1)h':>7s} {'k':>6s} {'f':>6s} {'s/img':>6s}")
     for fabric, f in out["fabrics"].items():
         if f["median_iou"] is None:
             print(f"{fabric:10s} {f['images']:4d} all failed")
             continue
         print(f"{fabric:10s} {f['images']:4d} {f['median_iou']:6.3f} "
               f"{f['nodes_mode']:3d} {f['nodes_range'][0]:2d}-{f['nodes_range'][1]:<2d} "
-              f"{f['nodes_right']:3d}/{f['images']:<2d} {f['median_dc']:6.3f} {f['median_h']:6.3f} "
-              f"{f['median_e1']:6.3f} {f['median_k']:6.2f} {f['median_f']:6.2f} "
+              f"{f['nodes_right']:3d}/{f['images']:<2d} {f['median_dc']:6.3f} "
+              f"{f['median_fold_height']:6.3f} {f['median_second_level']:7.3f} "
+              f"{f['median_k']:6.2f} {f['median_f']:6.2f} "
               f"{f['median_seconds']:6.2f}")
     for name, t in out["targets"].items():
         print(f"target {name}: {t['value']} ({'met' if t['met'] else 'NOT met'}; {t['target']})")
