@@ -574,7 +574,7 @@ def images_section(opts) -> dict:
     second pass (the first pass compiles; its time is `images_first_pass_seconds`)."""
     import fitkoch as fk
     from fitkoch import _fit
-    from fitkoch._cli import IMAGE_SETTLE
+    from fitkoch._cli import IMAGE_SETTLE, image_fold_range
 
     if opts.get("images_folder"):
         files = sorted(Path(opts["images_folder"]).glob("*/*.jpg"))[:: opts.get("images_every", 1)]
@@ -593,9 +593,8 @@ def images_section(opts) -> dict:
         o = fk.image_outline(f)
         metrics = fk.drape_metrics(o.points, scale=scales[f])
         t1 = time.perf_counter()
-        lo, hi = max(4, 2 * metrics.nodes - 4), max(8, 2 * metrics.nodes + 4)
-        r = _fit.fit_closed(o.points * scales[f], ordered=True, n_range=(lo, hi),
-                            settle=IMAGE_SETTLE)
+        r = _fit.fit_closed(o.points * scales[f], ordered=True,
+                            n_range=image_fold_range(metrics.nodes), settle=IMAGE_SETTLE)
         iou = fk.outline_iou(np.asarray(r.curve) / scales[f], o.mask)
         return t1 - t0, time.perf_counter() - t1, r.n // 2 == metrics.nodes, iou
 

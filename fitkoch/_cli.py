@@ -158,13 +158,9 @@ def _fit_one(path: Path, args) -> dict:
                               solver=args.solver)
         size = dict(chord=result.chord)
         nodes = (result.n + 1) // 2
-    row = dict(file=str(path), closed=bool(args.closed), n=result.n, nodes=nodes,
-               h=result.h, e1=result.e1, k=result.k, f=result.f, **size,
-               fabric=result.fabric, fabric_given=args.fabric is not None, rms=result.rms,
-               fold_height=result.fold_height, second_level=result.second_level,
-               unidentified=list(result.unidentified), at_bound=list(result.at_bound),
-               turns_fitted=result.turns_fitted, converged=result.converged, steps=result.steps,
-               seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
+    row = dict(file=str(path), closed=bool(args.closed), n=result.n, nodes=nodes, **size,
+               **_fit_fields(result, args), seconds=round(time.perf_counter() - t0, 3),
+               stderr=result.stderr)
     if not result.converged:
         row["warning"] = result.message
     if args.curve_out:
@@ -180,11 +176,27 @@ def _fit_one(path: Path, args) -> dict:
 IMAGE_SETTLE = (25, 1e-2)
 
 
+def _fit_fields(result, args) -> dict:
+    """The fields of a fit's JSON row that every kind of target has."""
+    return dict(h=result.h, e1=result.e1, k=result.k, f=result.f, fabric=result.fabric,
+                fabric_given=args.fabric is not None, rms=result.rms,
+                fold_height=result.fold_height, second_level=result.second_level,
+                unidentified=list(result.unidentified), at_bound=list(result.at_bound),
+                turns_fitted=result.turns_fitted, converged=result.converged,
+                steps=result.steps)
+
+
+def image_fold_range(nodes: int) -> tuple:
+    """The fold counts searched for a silhouette whose outline has `nodes` nodes: two nodes
+    either side (even counts, at least 4 and up to at least 8)."""
+    return max(4, 2 * nodes - 4), max(8, 2 * nodes + 4)
+
+
 def _image_range(args, nodes: int):
-    """The fold counts searched for a silhouette: `--n-min`/`--n-max` when given, else two
-    nodes either side of the outline's own count (even counts, at least 4)."""
-    lo = args.n_min if args.n_min is not None else max(4, 2 * nodes - 4)
-    hi = args.n_max if args.n_max is not None else max(lo, 2 * nodes + 4, 8)
+    """`image_fold_range`, with `--n-min`/`--n-max` taking its place where given."""
+    lo, hi = image_fold_range(nodes)
+    lo = args.n_min if args.n_min is not None else lo
+    hi = args.n_max if args.n_max is not None else max(lo, hi)
     return max(4, lo), hi
 
 
@@ -198,7 +210,9 @@ def _fit_image(path: Path, args, t0) -> dict:
     import fitkoch as fk
     from fitkoch import _fit
 
-    outline = fk.image_outline(path, kind=args.kind, threshold=args.threshold)
+    image = fk.read_image(path)
+    outline = fk.outline_from_image(image, kind=args.kind, threshold=args.threshold,
+                                    name=str(path))
     unit = args.scale if args.scale is not None else 1.0
     points = outline.points * unit
     row = dict(file=str(path), kind=outline.kind, closed=outline.closed,
@@ -221,12 +235,8 @@ def _fit_image(path: Path, args, t0) -> dict:
                               solver=args.solver)
         curve_px = np.asarray(result.curve) / unit
         row.update(n=result.n, nodes=(result.n + 1) // 2, chord=result.chord)
-    row.update(h=result.h, e1=result.e1, k=result.k, f=result.f, fabric=result.fabric,
-               fabric_given=args.fabric is not None, rms=result.rms,
-               iou=fk.outline_iou(curve_px, outline.mask) if outline.closed else None,
-               fold_height=result.fold_height, second_level=result.second_level,
-               unidentified=list(result.unidentified), at_bound=list(result.at_bound),
-               turns_fitted=result.turns_fitted, converged=result.converged, steps=result.steps)
+    row.update(_fit_fields(result, args),
+               iou=fk.outline_iou(curve_px, outline.mask) if outline.closed else None)
     if metrics is not None:
         m = metrics.as_dict()
         row.update(drape_coefficient=m["drape_coefficient"], node_angles=m["node_angles"],
@@ -238,8 +248,7 @@ def _fit_image(path: Path, args, t0) -> dict:
     if args.curve_out:
         fk.write_curve(Path(args.curve_out) / f"{path.stem}.csv", curve_px)
     if args.plot:
-        _plot_image(Path(args.plot) / f"{path.stem}.png", fk.read_image(path), outline,
-                    curve_px, row)
+        _plot_image(Path(args.plot) / f"{path.stem}.png", image, outline, curve_px, row)
     return row
 
 
@@ -377,8 +386,8 @@ def _cmd_fit(args) -> int:
         progress.step(path.name)
         if args.json:
             print(json.dumps(row), flush=True)
-        elif "error" in row:
-            print(f"{path}: error: {row['error']}", file=sys.stderr)
+        elif "error" in row:  # messages that already name the file do not name it twice
+            print(f"{path}: error: {row['error'].removeprefix(f'{path}: ')}", file=sys.stderr)
         else:
             u = row.get("units", "cm")
             extra = (f", IoU = {row['iou']:.4f}, {row['outline_nodes']} outline nodes"

@@ -426,27 +426,36 @@ def _node_phase(resampled: np.ndarray, n: int) -> float:
 
 
 
-def _node_start(resampled: np.ndarray, n: int):
-    """A closed start that puts the model's folds on the target's own: the `n/2` most
-    prominent peaks of the target's radius profile are the outward folds' centres, the
-    lowest points between them the inward folds'; the crossings lie half-way between. Uneven
-    drapes (nodes bunched on one side) then start where they are, not from regular folds.
-
-    **Returns:** `(phase, xi)`, the model's turn and the `n - 1` standard division shifts
-    (within ±0.9), or `None` when the profile has fewer than `n/2` peaks."""
+def _profile_peaks(resampled: np.ndarray):
+    """The radius profile of a centred closed target (model angles, counter-clockwise) and
+    its peaks, most prominent first: `(angles, profile, peaks)`."""
     import scipy.signal
 
     from ._image import radius_profile
 
     ang, prof, _ = radius_profile(resampled * np.array([1.0, -1.0]), centre=np.zeros(2))
-    bins, m = prof.size, n // 2
-    tiled = np.concatenate([prof, prof, prof])
-    peaks, props = scipy.signal.find_peaks(tiled, prominence=0)
+    bins = prof.size
+    peaks, props = scipy.signal.find_peaks(np.concatenate([prof, prof, prof]), prominence=0)
     mid = (peaks >= bins) & (peaks < 2 * bins)
-    peaks, prom = peaks[mid] - bins, props["prominences"][mid]
-    if peaks.size < m:
+    order = np.argsort(props["prominences"][mid])[::-1]
+    return ang, prof, peaks[mid][order] - bins
+
+
+def _node_start(profile, n: int):
+    """A closed start that puts the model's folds on the target's own: the `n/2` most
+    prominent peaks of the target's radius profile (`_profile_peaks`) are the outward folds'
+    centres, the lowest points between them the inward folds'; the crossings lie half-way
+    between. Uneven drapes (nodes bunched on one side) then start where they are, not from
+    regular folds.
+
+    **Returns:** `(phase, xi)`, the model's turn and the `n - 1` standard division shifts
+    (within ±0.9), or `None` when the profile has fewer than `n/2` peaks."""
+    ang, prof, ranked = profile
+    bins, m = prof.size, n // 2
+    if ranked.size < m:
         return None
-    peaks = np.sort(peaks[np.argsort(prom)[::-1][:m]])
+    tiled = np.concatenate([prof, prof, prof])
+    peaks = np.sort(ranked[:m])
     step = 2 * math.pi / bins
     centres = []
     for i, pk in enumerate(peaks):
@@ -664,8 +673,9 @@ def _best_starts(target, spec: _Spec, ns, fabric, prior, keep: int):
     xi = np.zeros((len(rows), spec.capacity - 1))
     if spec.closed:
         res = np.asarray(target.resampled)
+        profile = _profile_peaks(res)
         for k in np.unique(m):
-            start = _node_start(res, int(k))
+            start = _node_start(profile, int(k))
             if start is None:
                 phase[m == k] = _node_phase(res, int(k))
             else:

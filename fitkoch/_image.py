@@ -220,12 +220,12 @@ def _trace_line(mask, name: str) -> np.ndarray:
     near_path = on_path | (graph[on_path].sum(axis=0).A1 > 0)
     off = np.flatnonzero(~near_path)
     if off.size:
-        k, lab = csgraph.connected_components(graph[off][:, off], directed=False)
+        _, lab = csgraph.connected_components(graph[off][:, off], directed=False)
         longest = np.bincount(lab).max()
         if longest > spur:
             raise ImageError(f"{name}: the line branches (a side branch of {longest} pixels): "
                              "trace one hem line without crossings")
-    if np.all(graph[a].toarray() == 0) or dist[b] < 4:
+    if dist[b] < 4:
         raise ImageError(f"{name}: the line is too short to trace")
     rows, cols = np.unravel_index(nodes[path[::-1]], mask.shape)
     if _closes(rows, cols, width):

@@ -59,7 +59,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import fitkoch as fk
-from fitkoch._cli import IMAGE_SETTLE, main as fitkoch_cli
+from fitkoch._cli import IMAGE_SETTLE, image_fold_range, main as fitkoch_cli
 from fitkoch._image import radius_profile
 
 plt.rcParams.update({"figure.dpi": 80, "savefig.dpi": 80, "font.size": 9})
@@ -150,7 +150,7 @@ for e in MANIFEST["bad"]:
 e = TRUTH[SHADED]
 s = e["scale_cm_per_px"]
 m = fk.drape_metrics(outline.points, scale=s)
-search = (2 * m.nodes - 4, 2 * m.nodes + 4)
+search = image_fold_range(m.nodes)
 free = fk.fit_closed(outline.points * s, ordered=True, n_range=search)
 given = fk.fit_closed(outline.points * s, ordered=True, n_range=search, fabric=e["fabric"])
 base = 2 * np.pi * e["radius"]
@@ -248,7 +248,7 @@ for path in images:
     o = fk.image_outline(path)
     dm = fk.drape_metrics(o.points, scale=DRAPE_SCALE)
     r = fk.fit_closed(o.points * DRAPE_SCALE, ordered=True, settle=IMAGE_SETTLE,
-                      n_range=(max(4, 2 * dm.nodes - 4), max(8, 2 * dm.nodes + 4)))
+                      n_range=image_fold_range(dm.nodes))
     rows.append(dict(fabric=path.parent.name, sample=path.stem.split("_")[3], nodes=r.n // 2,
                      outline_nodes=dm.nodes, dc=dm.drape_coefficient, cv=dm.node_spacing_cv,
                      iou=fk.outline_iou(np.asarray(r.curve) / DRAPE_SCALE, o.mask),

@@ -263,3 +263,11 @@ def test_cli_image_errors_and_options(drape_png, tmp_path, capsys):
     rc = main(["fit", str(path), "--summary", str(tmp_path / "x.txt")])
     _, err = capsys.readouterr()
     assert rc == 2 and ".csv" in err
+
+
+def test_cli_error_line_names_the_file_once(tmp_path, capsys):
+    blank = _save(tmp_path / "blank.png", np.ones((64, 64)))
+    rc = main(["fit", str(blank)])
+    out, err = capsys.readouterr()
+    assert rc == 1 and out == ""
+    assert err == f"{blank}: error: no object: the image is uniform\n"
