@@ -163,14 +163,33 @@ def _unpack(theta, args, spec: _Spec):
     e1 = jax.nn.sigmoid(theta["e1"])
     if spec.fabric_free:
         fabric = chord * (1 + jax.nn.softplus(theta["fabric"]))
-    kcap = K_CAP * chord / folds
+    if spec.closed:
+        kscale, div = chord / folds, _free_spacing(theta["div"], folds, spec)
+    else:
+        kscale, div = K_CAP * chord / folds, jnp.tanh(theta["div"])
     turn = jnp.tanh(theta["turn"]) * args["turns_on"]  # 0: the turns are held at zero
     if spec.turns < 2**FREE_DEPTH - 1:
         turn = jnp.concatenate(
             [turn, jnp.zeros((spec.capacity, 2**FREE_DEPTH - 1 - spec.turns), turn.dtype)], 1)
-    params = KochParams(n=spec.capacity, chord=chord, fabric=fabric, h=h, e1=e1, k=kcap, f=F_CAP,
-                        closed=spec.closed)
-    return params, StandardDraws(div=jnp.tanh(theta["div"]), turn=turn), folds
+    params = KochParams(n=spec.capacity, chord=chord, fabric=fabric, h=h, e1=e1, k=kscale,
+                        f=F_CAP, closed=spec.closed)
+    return params, StandardDraws(div=div, turn=turn), folds
+
+
+def _free_spacing(z, folds, spec: _Spec):
+    """Closed curves: the division points from the folds' log-widths. Fold `j`'s width is
+    `l·exp(s_j)/Σ exp(s)` over the active folds, `s_j = z_j` and the last active fold's
+    `s = 0`; the crossings are the running sums. Any ordered set of crossings round the loop
+    is reached (with the phase), so a drape whose nodes bunch on one side, further than the
+    paper's bounded jitter (`|shift| < l/(2n)`) allows, is still fitted. **Returns:** the
+    standard draws `ξ` of `division_points` for `k = l/n`: the crossings' shifts from their
+    regular places in units of `l/n` (not bounded by 1)."""
+    i = jnp.arange(spec.capacity, dtype=z.dtype)
+    s = jnp.where(i == folds - 1, 0.0, jnp.concatenate([z, jnp.zeros((1,), z.dtype)]))
+    active = i < folds
+    e = jnp.where(active, jnp.exp(jnp.where(active, jnp.clip(s, -30, 30), 0.0)), 0.0)
+    cross = jnp.cumsum(e / jnp.sum(e))[:-1]            # crossings 1 .. capacity-1 (fractions)
+    return (cross - i[1:] / folds) * folds
 
 
 def _relaxed_basis(folds, spec: _Spec, dtype):
@@ -448,8 +467,8 @@ def _node_start(profile, n: int):
     between. Uneven drapes (nodes bunched on one side) then start where they are, not from
     regular folds.
 
-    **Returns:** `(phase, xi)`, the model's turn and the `n - 1` standard division shifts
-    (within ±0.9), or `None` when the profile has fewer than `n/2` peaks."""
+    **Returns:** `(phase, z)`, the model's turn and the `n - 1` log-widths of
+    `_free_spacing`, or `None` when the profile has fewer than `n/2` peaks."""
     ang, prof, ranked = profile
     bins, m = prof.size, n // 2
     if ranked.size < m:
@@ -466,9 +485,8 @@ def _node_start(profile, n: int):
     ends = np.concatenate([centres, centres[:1] + 2 * math.pi])
     cross = 0.5 * (ends[:-1] + ends[1:])          # crossing i after fold centre i
     phase = cross[-1] - 2 * math.pi               # the crossing before fold 1 (a peak)
-    a = cross[:-1] - phase                        # crossings 1..n-1 in the model
-    xi = (a - 2 * math.pi * np.arange(1, n) / n) * n / (2 * math.pi * K_CAP)
-    return float(phase), np.clip(xi, -0.9, 0.9)
+    widths = np.maximum(np.diff(np.concatenate([[phase], cross])), 1e-3)  # folds 1..n
+    return float(phase), np.clip(np.log(widths[:-1] / widths[-1]), -3, 3)
 
 
 def _fabric_ratio(target, fabric) -> float:
@@ -670,7 +688,7 @@ def _best_starts(target, spec: _Spec, ns, fabric, prior, keep: int):
     rows = [(m, sg, h, e1) for m in ns for sg in signs for h, e1 in GRID]
     m, sg, h, e1 = (np.array(col) for col in zip(*rows))
     phase = np.zeros(len(rows))
-    xi = np.zeros((len(rows), spec.capacity - 1))
+    z = np.zeros((len(rows), spec.capacity - 1))
     if spec.closed:
         res = np.asarray(target.resampled)
         profile = _profile_peaks(res)
@@ -680,9 +698,9 @@ def _best_starts(target, spec: _Spec, ns, fabric, prior, keep: int):
                 phase[m == k] = _node_phase(res, int(k))
             else:
                 phase[m == k] = start[0]
-                xi[m == k, : int(k) - 1] = start[1]
+                z[m == k, : int(k) - 1] = start[1]
     thetas = _thetas(spec, h, e1, _fabric_ratio(target, fabric), phase, dt)
-    thetas["div"] = np.arctanh(xi).astype(dt)
+    thetas["div"] = z.astype(dt)
     per = _per(spec, m, sg, dt)
     shared = _shared(target, spec, fabric, prior)
     cost = _finite(_costs(thetas, per, shared, spec))
@@ -1066,9 +1084,8 @@ def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict) -> FitResu
     params, draws, curve_model = _final_curve(s.theta, s.args, spec, index, weight)
     params, draws = _exact(params, draws, n)
     dist = polyline_distance(target.points, curve_model)
-    shifts = np.asarray(params.k * draws.div)
     turns = np.asarray(params.f * draws.turn)
-    k_hat = math.sqrt(3) * float(np.sqrt(np.mean(shifts**2))) if n > 1 else 0.0
+    k_hat = float(_shift_amplitude(params.k * draws.div, jnp.ones(n - 1, bool), spec.closed))
     f_hat = math.sqrt(3) * float(np.sqrt(np.mean(turns**2)))
     return FitResult(
         n=n, h=float(params.h), e1=float(params.e1), k=k_hat, f=f_hat,
@@ -1084,6 +1101,22 @@ def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict) -> FitResu
         at_bound=tuple(name for name in ("h", "e1")
                        if min(float(getattr(params, name)), 1 - float(getattr(params, name)))
                        < 1e-3))
+
+
+def _shift_amplitude(shifts, active, closed: bool):
+    """The reported `k`: `sqrt(3)·rms` of the active crossings' shifts from their regular
+    places (the uniform-equivalent amplitude). A closed curve's regular ring may turn freely
+    (the phase), so there the shifts of all `n` crossings (crossing 0's is zero) are taken
+    about their mean."""
+    w = active.astype(shifts.dtype)
+    count = jnp.sum(w)
+    if closed:
+        mean = jnp.sum(w * shifts) / (count + 1)
+        sq = jnp.sum(w * (shifts - mean) ** 2) + mean**2
+        count = count + 1
+    else:
+        sq = jnp.sum(w * shifts**2)
+    return jnp.sqrt(3 * sq / jnp.maximum(count, 1) + 1e-30)
 
 
 def _fold_height(params):
@@ -1133,7 +1166,8 @@ def _jacobians(theta, args, spec: _Spec):
         height = (1 - params.e1) * 0.5 * jnp.sqrt(jnp.maximum(
             params.fabric**2 - params.chord**2, 0.0)) / folds
         return jnp.stack([params.h, params.e1, params.fabric,
-                          rms3(params.k * draws.div, i[:-1] < folds - 1),
+                          _shift_amplitude(params.k * draws.div, i[:-1] < folds - 1,
+                                           spec.closed),
                           rms3(params.f * draws.turn, (i < folds)[:, None]), params.radius,
                           height, (1 - params.e1) * params.h])
 
