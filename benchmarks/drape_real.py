@@ -4,7 +4,7 @@
         [--every K] [--json OUT.json] [--summary OUT.csv]
 
 Runs the command line the way a user would (`python -m fitkoch fit FOLDER/*/*.jpg --scale S
---json --summary ...`, one process, compilation included) and reports per fabric: median
+--json --summary ...`, one command with its default worker processes, compilation included) and reports per fabric: median
 IoU, the fitted node count (mode and spread) against the outline's own, the drape
 coefficient, the fitted fold height and (1 - e1)·h (identified with the fabric free; h and e1
 alone are not, they are in the JSON), k, f, and the time per image; then the issue's targets

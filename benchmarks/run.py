@@ -539,7 +539,7 @@ def _run_cli(cmd, files, cache: Path, truth: dict, options: list) -> dict:
 
 
 def cli_section(opts) -> dict:
-    """cli_<N>_hems_seconds: `fitkoch fit` on N hems in one process, compilation included,
+    """cli_<N>_hems_seconds: `fitkoch fit` on N hems in one command (default --jobs), compilation included,
     with a fresh (cold) persistent compilation cache, then again with it warm."""
     import tempfile
 
@@ -574,7 +574,7 @@ def images_section(opts) -> dict:
     second pass (the first pass compiles; its time is `images_first_pass_seconds`)."""
     import fitkoch as fk
     from fitkoch import _fit
-    from fitkoch._cli import IMAGE_SETTLE, image_fold_range
+    from fitkoch._cli import IMAGE_FIT, image_fold_range
 
     if opts.get("images_folder"):
         files = sorted(Path(opts["images_folder"]).glob("*/*.jpg"))[:: opts.get("images_every", 1)]
@@ -594,7 +594,7 @@ def images_section(opts) -> dict:
         metrics = fk.drape_metrics(o.points, scale=scales[f])
         t1 = time.perf_counter()
         r = _fit.fit_closed(o.points * scales[f], ordered=True,
-                            n_range=image_fold_range(metrics.nodes), settle=IMAGE_SETTLE)
+                            n_range=image_fold_range(metrics.nodes), **IMAGE_FIT)
         iou = fk.outline_iou(np.asarray(r.curve) / scales[f], o.mask)
         return t1 - t0, time.perf_counter() - t1, r.n // 2 == metrics.nodes, iou
 
@@ -744,6 +744,9 @@ def collect(batch_sizes=None, sections=SECTIONS, fit_opts=None) -> dict:
     try:
         import jax
 
+        # As the command line and the tests: synchronous CPU dispatch (a fit's many small
+        # computations are faster without a dispatch thread).
+        jax.config.update("jax_cpu_enable_async_dispatch", False)
         if "hems" in sections and jax.config.jax_enable_x64:  # float32 here unless x64 is on
             workers["float32"] = _Worker("float32")
         info = phase("import_and_machine", machine)
@@ -841,7 +844,7 @@ def _fit_table(r: dict) -> list:
         c = fit["cli"]
         for name, label in (("cold_cache", "cold cache"), ("warm_cache", "warm cache")):
             x = c[name]
-            lines.append(f"fitkoch fit, {c['hems']} hems in one process ({label}): "
+            lines.append(f"fitkoch fit, {c['hems']} hems in one command ({label}): "
                          f"{x['seconds']:.1f} s; {x['fitted']} fitted, n right for "
                          f"{x['n_correct']}, median rms {x['rms_median'] or float('nan'):.3f} cm")
         lines.append("")

@@ -4,4 +4,5 @@ import sys
 
 from fitkoch._cli import main
 
-sys.exit(main())
+if __name__ == "__main__":  # not when a worker process imports this module (spawn)
+    sys.exit(main())

@@ -32,6 +32,10 @@ def _setup_jax():
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    # Dispatch on the CPU synchronously: a fit is thousands of small computations, and
+    # handing each to a dispatch thread cost more than the computation (8 drape tests:
+    # 17.0 s with asynchronous dispatch, 10.4 s without).
+    jax.config.update("jax_cpu_enable_async_dispatch", False)
     if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
         return  # the user's own persistent cache (JAX reads the variable itself)
     cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "fitkoch" / "jax"
@@ -172,8 +176,10 @@ def _fit_one(path: Path, args) -> dict:
 
 # Outlines of images are dense and smooth: a nearest-point fit is called settled when 25 steps
 # lower its cost by less than 1 % (on 20 real drape tests: the same median IoU, 0.9858, as
-# the default 50 steps and 0.1 %, in 30 % less time).
-IMAGE_SETTLE = (25, 1e-2)
+# the default 50 steps and 0.1 %, in 30 % less time), and stops after 50 steps (on 15 real
+# drape tests: median IoU 0.9925 and rms 0.052 cm, against 0.9935 and 0.045 cm after up to
+# 200 steps, in 63 % of the time).
+IMAGE_FIT = dict(settle=(25, 1e-2), max_steps=50)
 
 
 def _fit_fields(result, args) -> dict:
@@ -223,14 +229,14 @@ def _fit_image(path: Path, args, t0) -> dict:
                                    disc_diameter=args.disc_diameter)
         result = _fit.fit_closed(points, n=args.n, fabric=args.fabric, ordered=True,
                                  n_range=_image_range(args, metrics.nodes), solver=args.solver,
-                                 settle=IMAGE_SETTLE)
+                                 **IMAGE_FIT)
         curve_px = np.asarray(result.curve) / unit
         row.update(n=result.n, nodes=result.n // 2, outline_nodes=metrics.nodes,
                    radius=result.radius, chord=result.chord)
     else:
         metrics = None
         result = _fit.fit_hem(points, n=args.n, fabric=args.fabric, ordered=True,
-                              settle=IMAGE_SETTLE,
+                              **IMAGE_FIT,
                               n_range=(args.n_min or 2, args.n_max or max(24, args.n_min or 2)),
                               solver=args.solver)
         curve_px = np.asarray(result.curve) / unit
@@ -353,6 +359,60 @@ def _write_summary(path: Path, rows: list) -> None:
             w.writerow(mean)
 
 
+def _fit_or_error(target: str, args) -> dict:
+    """A target's row, or a row with its `error`."""
+    path = Path(target)
+    try:
+        return _fit_one(path, args)
+    except (ValueError, OSError, RuntimeError) as err:
+        return dict(file=str(path), error=str(err))
+
+
+def _worker_start(cpus):
+    """A worker process: JAX set up as in the command line, and the process pinned to one
+    CPU of its own (taken from the queue `cpus`). Unpinned, two workers on two cores ran
+    each fit some three times slower than one alone (the scheduler moving their threads
+    about); pinned, each runs as fast as one alone."""
+    import queue
+
+    try:
+        os.sched_setaffinity(0, {cpus.get(timeout=10)})
+    except (AttributeError, OSError, queue.Empty):  # pragma: no cover (no affinity here)
+        pass
+    _setup_jax()
+
+
+def _usable_cpus() -> list:
+    try:
+        return sorted(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover (not Linux)
+        return list(range(os.cpu_count() or 1))
+
+
+def _fit_rows(args):
+    """Each target's row, in the order given: fitted here (`--jobs 1`, or a single target)
+    or by `--jobs` worker processes side by side (default: one per usable CPU). A worker is
+    a fresh process (spawned, pinned to a CPU of its own) that compiles once, or loads the
+    persistent compilation cache, and then fits target after target."""
+    cpus = _usable_cpus()
+    jobs = min(args.jobs or len(cpus), len(args.targets))
+    if jobs <= 1:
+        for target in args.targets:
+            yield _fit_or_error(target, args)
+        return
+    import itertools
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = multiprocessing.get_context("spawn")
+    queue = ctx.Queue()
+    for i in range(jobs):
+        queue.put(cpus[i % len(cpus)])
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_start,
+                             initargs=(queue,)) as pool:
+        yield from pool.map(_fit_or_error, args.targets, itertools.repeat(args))
+
+
 def _cmd_fit(args) -> int:
     import json
 
@@ -375,13 +435,9 @@ def _cmd_fit(args) -> int:
     status, rows = 0, []
     progress = _Progress(len(args.targets), args.progress or (sys.stderr.isatty() and
                                                               len(args.targets) > 1))
-    for target in args.targets:
-        path = Path(target)
-        try:
-            row = _fit_one(path, args)
-        except (ValueError, OSError, RuntimeError) as err:
-            row = dict(file=str(path), error=str(err))
-            status = 1
+    for row in _fit_rows(args):
+        path = Path(row["file"])
+        status = 1 if "error" in row else status
         rows.append(row)
         progress.step(path.name)
         if args.json:
@@ -574,6 +630,9 @@ def _parser() -> argparse.ArgumentParser:
     ft.add_argument("--disc-diameter", type=_number, default=18.0,
                     help="drape tests: the support disc's diameter, cm (default 18)")
     ft.add_argument("--summary", help="write a CSV table: one row per target and per folder")
+    ft.add_argument("--jobs", type=_positive_int,
+                    help="fit this many targets side by side in worker processes "
+                    "(default: one per usable CPU; 1: in this process)")
     ft.add_argument("--progress", action="store_true",
                     help="show a progress bar on stderr (default: on a terminal)")
     ft.set_defaults(func=_cmd_fit)

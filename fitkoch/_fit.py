@@ -36,7 +36,7 @@ __all__ = ["HemTarget", "ClosedTarget", "prepare_target", "prepare_closed_target
            "FitError", "fit_hem", "fit_closed", "fold_search", "relaxed_fold_search",
            "loss_landscape", "polyline_distance"]
 
-K_CAP = 0.45     # division shifts stay within K_CAP·chord/n
+K_CAP = 0.45     # division shifts stay within K_CAP·chord/n (open curves)
 F_CAP = 1.2      # apex turns stay within F_CAP radians
 DENSE = 4        # model samples per target sample
 LEASH = 0.1      # the prior's weight on the latents' coordinates, relative to the draws'
@@ -943,7 +943,7 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
     1. `_stage_one`, the apex turns held at zero, from the best grid starts (unless the fold
        search already did it: `seed`);
     2. open curves fitted by arc length: the turns freed, a few steps by arc length;
-    3. two fits side by side, with the final residuals (nearest-point when `polish`, and
+    3. two fits, one after the other, with the final residuals (nearest-point when `polish`, and
        always for closed curves): the turns held at zero from stage 1, and the turns fitted
        from stage 2. BIC chooses between them, so turns are fitted where they stand above
        the noise; where they do not, they would only absorb noise and pull `h` away."""
@@ -968,15 +968,21 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
         if polish:
             spec = spec._replace(loss="chamfer")
     shared = _shared(target, spec, fabric, prior)
-    per = _per(spec, [n, n], [sign, sign], dt, turns_on=[0.0, 1.0])
-    solved = _solve_until(_stack([held, free]), per, shared, spec, max_steps, 1e-6, 1e-9,
-                          labels=[0, 1], chunk=settle[0], stationary=settle[1])
+    # One after the other, not side by side: the held fit is the smaller problem (no turn
+    # coordinates at all), and each stops when it has converged.
+    specs = {0: spec._replace(turns=0), 1: spec}
+    solved = {on: _solve_until(_one(_resize(theta, specs[on])),
+                               _per(specs[on], [n], [sign], dt, turns_on=float(on)), shared,
+                               specs[on], max_steps, 1e-6, 1e-9, labels=[0], chunk=settle[0],
+                               stationary=settle[1])[0]
+              for on, theta in ((0, held), (1, free))}
     n_pts = _data_count(shared, spec) // 2
-    bic = {on: _criterion(s.rss, n_pts, _free_params(n, spec._replace(turns=3 * on)))
+    bic = {on: _criterion(s.rss, n_pts, _free_params(n, specs[on]))
            for on, s in solved.items() if np.isfinite(s.cost)}
     if not bic:
         raise FitError("the fit failed (non-finite residuals)")
-    return _result(target, solved[min(bic, key=bic.get)], spec, n, criterion)
+    on = min(bic, key=bic.get)
+    return _result(target, solved[on], specs[on], n, criterion)
 
 
 def _check_solver(solver: str):

@@ -59,7 +59,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import fitkoch as fk
-from fitkoch._cli import IMAGE_SETTLE, image_fold_range, main as fitkoch_cli
+from fitkoch._cli import IMAGE_FIT, image_fold_range, main as fitkoch_cli
 from fitkoch._image import radius_profile
 
 plt.rcParams.update({"figure.dpi": 80, "savefig.dpi": 80, "font.size": 9})
@@ -204,8 +204,9 @@ print(f"truth:   {truth_m.nodes} nodes, spacing CV {truth_m.node_spacing_cv:.3f}
 # %% [markdown]
 # ## 5.5 A batch through the command line
 #
-# `fitkoch fit DIR/*.png --scale S --summary results.csv` fits every image in one process
-# (compiled code is shared between images of similar size) and writes a table: one row per
+# `fitkoch fit DIR/*.png --scale S --summary results.csv` fits the images side by side in
+# worker processes, one per CPU (`--jobs`; within a worker, compiled code is shared between
+# images of similar size), and writes a table: one row per
 # image and one per folder with the means. Here four synthetic silhouettes (the time column
 # is left out of the print, since it differs from run to run).
 
@@ -247,7 +248,7 @@ rows = []
 for path in images:
     o = fk.image_outline(path)
     dm = fk.drape_metrics(o.points, scale=DRAPE_SCALE)
-    r = fk.fit_closed(o.points * DRAPE_SCALE, ordered=True, settle=IMAGE_SETTLE,
+    r = fk.fit_closed(o.points * DRAPE_SCALE, ordered=True, **IMAGE_FIT,
                       n_range=image_fold_range(dm.nodes))
     rows.append(dict(fabric=path.parent.name, sample=path.stem.split("_")[3], nodes=r.n // 2,
                      outline_nodes=dm.nodes, dc=dm.drape_coefficient, cv=dm.node_spacing_cv,
@@ -293,9 +294,12 @@ if rows:
 # What the real drape tests show, measured on all 240 images by `benchmarks/drape_real.py`
 # (see the project's notes for the figures): the outlines are clean (about 50 ms per image
 # from file to metrics) and the fitted closed curve covers the silhouette with a median IoU
-# of about 0.98; the fabrics separate by drape coefficient and by fold height. The fitted
-# node count agrees with the outline's own count on only a little over half of the images:
-# where a drape has one small node among large ones, the model, whose folds all share the
-# same excess fabric `(L − l)/n` (MODEL.md), pays more for a small fold than it gains, and
-# the criterion drops it. The outline's own count (`drape_metrics`) is the one to report as
-# the drape test's node count.
+# of about 0.99; the fabrics separate by drape coefficient and by fold height. The fitted
+# node count agrees with the outline's own count on about 85 % of the images. With the
+# paper's bounded jitter (every crossing within half a fold of its regular place) it agreed
+# on little more than half: real drapes bunch their nodes further than that, so closed fits
+# take the folds' widths as free latents (`_free_spacing`). Where the counts still differ,
+# the fit nearly always has one or two nodes more: it puts a narrow fold on a shoulder of
+# the outline, which fits markedly better but which the drape-test rule (a node rises by at
+# least a fifth of the largest rise) does not count. The outline's own count
+# (`drape_metrics`) is the one to report as the drape test's node count.

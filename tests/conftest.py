@@ -2,7 +2,8 @@
 
 JAX is configured before anything imports fitkoch: float64 everywhere (the oracles are compared
 to 1e-10 and tighter) and strict dtype promotion, so that an implicit float32/float64 mix in the
-library is an error rather than a silent up-cast.
+library is an error rather than a silent up-cast; synchronous CPU dispatch, as the command
+line has it (the fits' many small computations run faster).
 
 Compiles dominate the run time, so the fixtures below fix a few shapes (fold counts, sample
 counts, surface grids) that the test modules share.
@@ -17,6 +18,7 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
+jax.config.update("jax_cpu_enable_async_dispatch", False)  # as the CLI: faster small solves
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

@@ -72,7 +72,7 @@ def test_cli_fit_json_rows_and_errors(target, tmp_path, capsys, monkeypatch):
     out = tmp_path / "curves"
     out.mkdir()
     status = main(["fit", str(good), str(empty), "--n", "8", "--fabric", "150", "--json",
-                   "--curve-out", str(out)])
+                   "--curve-out", str(out), "--jobs", "1"])
     lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert status == 1 and len(lines) == 2
     row = lines[0]
