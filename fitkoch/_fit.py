@@ -12,6 +12,10 @@ Parameters are fitted through unconstrained coordinates: `h = sigmoid(u_h)`,
 `f_cap·tanh(w)`. The shifts and turns of the target (its standard draws) are latent
 parameters with a Gaussian prior; `k` and `f` are reported as the uniform-equivalent
 amplitudes `sqrt(3)·rms` of the fitted shifts and turns.
+
+Departure from the paper, closed curves only: the folds' widths are free (`z` are their
+log-widths, `_free_spacing`), not the paper's crossings jittered by less than half a fold,
+since real drapes bunch their nodes further than that (see the README).
 """
 
 from __future__ import annotations
