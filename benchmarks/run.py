@@ -23,7 +23,8 @@ device per core (`XLA_FLAGS=--xla_force_host_platform_device_count=<cores>`, a s
 `hems_per_second_sharded` are both in the output. The baseline is one Python process.
 
 Fitting (sections `fit`, `fold`, `cli`; float64, in one subprocess with `JAX_ENABLE_X64=1` and
-the caller's own `XLA_FLAGS`, after the hem figures). Top-level keys:
+the caller's own `XLA_FLAGS`, after the hem figures; synchronous CPU dispatch, as the command
+line). Top-level keys:
 
 - `fit_seconds`: one fixed-n least-squares problem (arc-length residuals, every latent free,
   capacity n: exactly the baseline's parameters) solved by optimistix Levenberg–Marquardt
@@ -41,7 +42,8 @@ the caller's own `XLA_FLAGS`, after the hem figures). Top-level keys:
   n_range=(2, 24))` on `open_n08_low_noise010_even.csv`, the median of the calls after the
   first (which compiles; `fit.fold_search_first_call_seconds`), with the n it chose.
 - `cli_100_hems_seconds`: the wall time of one `fitkoch fit <100 files> --json --fabric 150`
-  process (Python start and compilation included) with `XDG_CACHE_HOME` pointed at a fresh
+  command (its default `--jobs`: a worker process per CPU; Python start and compilation
+  included) with `XDG_CACHE_HOME` pointed at a fresh
   folder: a cold persistent compilation cache; `cli_100_hems_seconds_warm_cache`: the same
   command again with that cache, now filled. The 100 hems are made with fitkoch (n = 4..14 in
   turn, chord 100 cm, fabric 150 cm so that `--fabric` is given, h ~ U(0.4, 0.7), e1 ~
@@ -912,6 +914,9 @@ def main(argv=None):
         print(json.dumps(jax_figures(args.worker, sizes or args.batch_sizes)))
         return
     if args.fit_worker:  # see run_fit_worker
+        import jax
+
+        jax.config.update("jax_cpu_enable_async_dispatch", False)   # as the command line
         print(json.dumps(fit_figures(json.loads(args.fit_worker))))
         return
     if args.cli_hems < 1 or args.fit_targets < 1:
