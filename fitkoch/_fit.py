@@ -972,21 +972,18 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
         if polish:
             spec = spec._replace(loss="chamfer")
     shared = _shared(target, spec, fabric, prior)
-    # One after the other, not side by side: the held fit is the smaller problem (no turn
-    # coordinates at all), and each stops when it has converged.
-    specs = {0: spec._replace(turns=0), 1: spec}
-    solved = {on: _solve_until(_one(_resize(theta, specs[on])),
-                               _per(specs[on], [n], [sign], dt, turns_on=float(on)), shared,
-                               specs[on], max_steps, 1e-6, 1e-9, labels=[0], chunk=settle[0],
-                               stationary=settle[1])[0]
+    # One after the other, not side by side under vmap, so that each stops when it has
+    # converged; both are the same compiled problem (`turns_on` is data).
+    solved = {on: _solve_until(_one(theta), _per(spec, [n], [sign], dt, turns_on=float(on)),
+                               shared, spec, max_steps, 1e-6, 1e-9, labels=[0],
+                               chunk=settle[0], stationary=settle[1])[0]
               for on, theta in ((0, held), (1, free))}
     n_pts = _data_count(shared, spec) // 2
-    bic = {on: _criterion(s.rss, n_pts, _free_params(n, specs[on]))
+    bic = {on: _criterion(s.rss, n_pts, _free_params(n, spec._replace(turns=3 * on)))
            for on, s in solved.items() if np.isfinite(s.cost)}
     if not bic:
         raise FitError("the fit failed (non-finite residuals)")
-    on = min(bic, key=bic.get)
-    return _result(target, solved[on], specs[on], n, criterion)
+    return _result(target, solved[min(bic, key=bic.get)], spec, n, criterion)
 
 
 def _check_solver(solver: str):
