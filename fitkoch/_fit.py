@@ -20,6 +20,7 @@ since real drapes bunch their nodes further than that (see the README).
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -199,9 +200,28 @@ def _free_spacing(z, folds, spec: _Spec):
 def _relaxed_basis(folds, spec: _Spec, dtype):
     """The dense sampling matrix of the padded open spline for a real fold count (its knots
     move with the count; Cox–de Boor on traced knots)."""
-    u = jnp.linspace(0, 1, DENSE * spec.samples, dtype=dtype)
-    knots = relaxed_clamped_knots(4 * spec.capacity + 1, 4 * folds + 1)
+    return _moving_knot_basis(folds, spec.capacity, DENSE * spec.samples)
+
+
+def _knot_basis(folds, capacity: int, samples: int):
+    u = jnp.linspace(0, 1, samples, dtype=folds.dtype)
+    knots = relaxed_clamped_knots(4 * capacity + 1, 4 * folds + 1)
     return bspline_basis(u, knots, xp=jnp)
+
+
+_moving_knot_basis = jax.custom_jvp(_knot_basis, nondiff_argnums=(1, 2))
+
+
+@_moving_knot_basis.defjvp
+def _moving_knot_basis_jvp(capacity, samples, primals, tangents):
+    # The basis depends on the fold count alone: its derivative is one matrix, taken once
+    # (forward mode, one tangent) and scaled by each tangent. Without this rule the solver's
+    # forward-mode Jacobian pushes every one of its columns through the Cox–de Boor recursion
+    # (all but the fold count's are zero), which made a relaxed fit some 10× slower.
+    (folds,), (dfolds,) = primals, tangents
+    basis, slope = jax.jvp(lambda m: _knot_basis(m, capacity, samples), (folds,),
+                           (jnp.ones_like(folds),))
+    return basis, slope * dfolds
 
 
 def _sampling(n: int, spec: _Spec, dtype):
