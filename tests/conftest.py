@@ -11,6 +11,20 @@ counts, surface grids) that the test modules share.
 
 import os
 
+
+def _pin_xdist_worker():
+    """Under pytest-xdist, pin worker `gwN` to one CPU of its own (N modulo the usable CPUs),
+    before JAX starts its threads: unpinned, two JAX processes on two cores each run some
+    three times slower than one alone (the CLI's `--jobs` workers are pinned for the same
+    reason). Notebook kernels started by nbval inherit the worker's CPU."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    if not worker.startswith("gw") or not hasattr(os, "sched_setaffinity"):
+        return
+    cpus = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpus[int(worker[2:]) % len(cpus)]})
+
+
+_pin_xdist_worker()
 os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 os.environ.setdefault("MPLBACKEND", "Agg")
 

@@ -85,6 +85,20 @@ def test_cli_fit_json_rows_and_errors(target, tmp_path, capsys, monkeypatch):
     assert "error" in lines[1] and "empty.csv" in lines[1]["error"]
     fitted = fk.read_curve(out / "hem.csv")
     assert np.sqrt(np.mean(fk.polyline_distance(target, fitted) ** 2)) < 0.2
+    # The same targets fitted by two worker processes (spawned, pinned): the same rows, in
+    # the order given, the error row included.
+    out2 = tmp_path / "curves2"
+    out2.mkdir()
+    status = main(["fit", str(good), str(empty), "--n", "8", "--fabric", "150", "--json",
+                   "--curve-out", str(out2), "--jobs", "2"])
+    workers = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert status == 1 and len(workers) == 2
+    np.testing.assert_allclose(fk.read_curve(out2 / "hem.csv"), fitted, rtol=0, atol=1e-9)
+    assert workers[1] == lines[1]
+    for key in ("n", "steps", "converged", "file"):
+        assert workers[0][key] == row[key], key
+    for key in ("h", "e1", "k", "f", "fabric", "chord", "rms"):
+        assert workers[0][key] == pytest.approx(row[key], rel=1e-9, abs=1e-12), key
 
 
 def test_solver_status_messages():

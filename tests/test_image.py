@@ -222,21 +222,16 @@ def test_cli_fits_a_silhouette_and_summarises(drape_png, tmp_path, capsys):
     curves.mkdir()
     plots.mkdir()
     summary = tmp_path / "results.csv"
-    rc = main(["fit", str(path), str(bad), "--scale", str(SCALE), "--jobs", "2",
+    # In this process (worker processes: tests/test_fit.py's CLI test).
+    rc = main(["fit", str(path), str(bad), "--scale", str(SCALE), "--jobs", "1",
                "--json", "--curve-out", str(curves), "--plot", str(plots),
-               "--summary", str(summary)])                 # two worker processes
+               "--summary", str(summary)])
     out, err = capsys.readouterr()
     assert rc == 1                                          # the blank image failed ...
     rows = [json.loads(line) for line in out.splitlines()]
     assert "no object" in rows[1]["error"]                  # ... on its own line
     r = rows[0]
     assert "error" not in r, r
-    # A worker's fit is this process's fit.
-    assert main(["fit", str(path), "--scale", str(SCALE), "--jobs", "1", "--json"]) == 0
-    here = json.loads(capsys.readouterr().out)
-    assert here["n"] == r["n"] and here["steps"] == r["steps"]
-    for key in ("h", "e1", "k", "f", "fabric", "radius", "rms", "iou"):
-        assert here[key] == pytest.approx(r[key], rel=1e-9, abs=1e-12), key
     assert r["kind"] == "silhouette" and r["units"] == "cm"
     assert r["nodes"] == 6 and r["outline_nodes"] == 6 and r["n"] == 12
     assert r["iou"] >= 0.98
