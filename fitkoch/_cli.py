@@ -153,7 +153,8 @@ def _fit_one(path: Path, args) -> dict:
     n_max = args.n_max or max(24, n_min)
     if args.closed:
         result = _fit.fit_closed(points, n=args.n, fabric=args.fabric,
-                                 n_range=(max(4, n_min), n_max), solver=args.solver)
+                                 n_range=(max(4, n_min), n_max), solver=args.solver,
+                                 count=args.count or "bic")
         size = dict(radius=result.radius, chord=result.chord)
         nodes = result.n // 2
     else:
@@ -229,10 +230,11 @@ def _fit_image(path: Path, args, t0) -> dict:
                                    disc_diameter=args.disc_diameter)
         result = _fit.fit_closed(points, n=args.n, fabric=args.fabric, ordered=True,
                                  n_range=_image_range(args, metrics.nodes), solver=args.solver,
-                                 **IMAGE_FIT)
+                                 count=args.count or "nodes", **IMAGE_FIT)
         curve_px = np.asarray(result.curve) / unit
         row.update(n=result.n, nodes=result.n // 2, outline_nodes=metrics.nodes,
-                   radius=result.radius, chord=result.chord)
+                   radius=result.radius, chord=result.chord,
+                   node_check={str(m // 2): c for m, c in result.node_check.items()})
     else:
         metrics = None
         result = _fit.fit_hem(points, n=args.n, fabric=args.fabric, ordered=True,
@@ -608,6 +610,10 @@ def _parser() -> argparse.ArgumentParser:
                     "the outline's own count)")
     ft.add_argument("--n-max", type=_positive_int,
                     help="fold-count search to (default 24; silhouettes: 2 nodes above)")
+    ft.add_argument("--count", choices=("bic", "nodes"),
+                    help="closed curves, fold count searched: the BIC choice, or the first in "
+                    "BIC order whose fitted folds are all drape-test nodes (default: nodes "
+                    "for silhouettes, bic for point files)")
     ft.add_argument("--loss", choices=("arclength", "chamfer"), default="arclength",
                     help="residuals: arc-length (ordered points) or chamfer (unordered)")
     ft.add_argument("--solver", choices=("lm", "dogleg", "bfgs"), default="lm",

@@ -20,6 +20,7 @@ since real drapes bunch their nodes further than that (see the README).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from typing import NamedTuple
@@ -809,6 +810,16 @@ def fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "arclength"
 
     **Returns:** `(n, table, solution)`: the chosen count; for each candidate its BIC and RSS;
     the chosen candidate's best solve (the start of the full fit)."""
+    n, table, solved = _fold_search(target, fabric=fabric, n_range=n_range, loss=loss,
+                                    prior=prior, max_steps=max_steps, samples=samples,
+                                    keep=keep, solver=solver)
+    return n, table, solved[n]
+
+
+def _fold_search(target, *, fabric, n_range, loss, prior, max_steps=STAGE_ONE_STEPS,
+                 samples=STAGE_ONE_SAMPLES, keep=1, solver="lm"):
+    """`fold_search`, returning every candidate's solve (`{n: _Solved}`) in place of the
+    chosen one's."""
     ns = _candidates(isinstance(target, ClosedTarget), n_range)
     spec, shared, solved = _stage_one(target, ns, fabric=fabric, loss=loss, prior=prior,
                                       samples=samples, keep=keep, solver=solver,
@@ -819,7 +830,7 @@ def fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "arclength"
     if not table:
         raise FitError("the fold-count search failed for every candidate (non-finite residuals)")
     n = min(table, key=lambda m: table[m]["bic"])
-    return n, table, solved[n]
+    return n, table, solved
 
 
 def relaxed_fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "arclength",
@@ -932,7 +943,9 @@ class FitResult(eqx.Module):
     `(1 − e1)·h`; `unidentified` then names `fabric`, `e1` and `h`, whose values are one
     point of that line and whose standard errors are not to be trusted. `at_bound` names
     the parameters of `h`, `e1` that ended within 1e-3 of their range's ends (where the
-    Gauss–Newton standard errors collapse to zero)."""
+    Gauss–Newton standard errors collapse to zero). `node_check` (closed fits with
+    `count="nodes"`): for each fold count fitted in full, the drape-test node count of its
+    fitted curve (`drape_metrics`)."""
 
     n: int = eqx.field(static=True)
     h: float = eqx.field(static=True)
@@ -957,6 +970,7 @@ class FitResult(eqx.Module):
     second_level: float = eqx.field(static=True, default=float("nan"))
     unidentified: tuple = eqx.field(static=True, default=())
     at_bound: tuple = eqx.field(static=True, default=())
+    node_check: dict = eqx.field(static=True, default_factory=dict)
 
 
 def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: int,
@@ -1064,31 +1078,73 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
                       criterion=criterion, settle=settle)
 
 
+COUNT_RULES = ("bic", "nodes")
+NODE_TRIES = 3   # full fits tried, in BIC order, by the node rule
+
+
 def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
                prior: float = 0.05, max_steps: int = 200, samples: int = SAMPLES,
                ordered: bool | None = None, solver: str = "lm",
-               settle=(CHUNK, STATIONARY)) -> FitResult:
+               settle=(CHUNK, STATIONARY), count: str = "bic") -> FitResult:
     """Fit the closed free modified Koch curve (round a base circle) to a closed hem.
 
     The base circle's radius, the centre and the phase are fitted with `h`, `e1` (and the
     fabric length when not given) and the latent shifts and turns; residuals are nearest-point
     (chamfer) both ways, so neither the starting point nor the direction of the target
     matter. The fold count `n` (even; `n/2` outward nodes) is given, or chosen by
-    `fold_search` over the even counts of `n_range`. `settle`: as in `fit_hem`."""
+    `fold_search` over the even counts of `n_range`. `settle`: as in `fit_hem`.
+
+    `count` (when `n` is searched): `"bic"`, the search's BIC choice; or `"nodes"`, for drape
+    tests, where a fold of the model is meant to be a node: the candidates are fitted in full
+    in BIC order (up to `NODE_TRIES` of them) and the first whose fitted curve has `n/2`
+    nodes by the drape-test rule (`drape_metrics`: a node rises above its troughs by a fifth
+    of the largest rise) is taken; if none has, the BIC choice. BIC alone, on real drapes,
+    often buys a narrow extra fold on a node's shoulder, which fits the outline better but is
+    no node (`node_check` records each tried count's nodes). This rule is fitkoch's, not the
+    paper's."""
     _check_solver(solver)
+    if count not in COUNT_RULES:
+        raise ParameterError(f"count = {count!r}; valid rules: {', '.join(COUNT_RULES)}")
     target = points if isinstance(points, ClosedTarget) else prepare_closed_target(
         points, ordered=ordered, samples=samples)
     if fabric is not None and not float(fabric) > 0:
         raise ParameterError(f"fabric = {float(fabric):g} must be > 0")
-    criterion, seed = {}, None
-    if n is None:
-        n, table, seed = fold_search(target, fabric=fabric, n_range=n_range, prior=prior,
-                                     solver=solver)
-        criterion = {m: round(v["bic"], 3) for m, v in table.items()}
-    n = _check_n(n, closed=True)
-    return _fit_fixed(target, n, fabric, loss="chamfer", prior=prior, max_steps=max_steps,
-                      samples=samples, polish=False, seed=seed, solver=solver,
-                      criterion=criterion, settle=settle)
+    fit_at = functools.partial(_fit_fixed, target, fabric=fabric, loss="chamfer", prior=prior,
+                               max_steps=max_steps, samples=samples, polish=False,
+                               solver=solver, settle=settle)
+    if n is not None:
+        return fit_at(_check_n(n, closed=True), seed=None, criterion={})
+    n, table, solved = _fold_search(target, fabric=fabric, n_range=n_range, loss="chamfer",
+                                    prior=prior, solver=solver)
+    criterion = {m: round(v["bic"], 3) for m, v in table.items()}
+    if count == "bic":
+        return fit_at(n, seed=solved[n], criterion=criterion)
+    order = sorted(table, key=lambda m: table[m]["bic"])[:NODE_TRIES]
+    return _first_with_its_nodes(
+        order, lambda m: fit_at(m, seed=solved[m], criterion=criterion), _curve_nodes)
+
+
+def _curve_nodes(result: FitResult) -> int:
+    """The drape-test node count of a closed fit's curve."""
+    from ._image import drape_metrics
+
+    return drape_metrics(np.asarray(result.curve)[:-1]).nodes
+
+
+def _first_with_its_nodes(order, fit, nodes_of) -> FitResult:
+    """The node rule of `fit_closed`: fit the counts of `order` in turn, and return the first
+    fit whose curve has `n/2` nodes (`nodes_of`), else the first fit; either with
+    `node_check`, the node count of every fit made."""
+    fits, check = [], {}
+    for m in order:
+        r = fit(m)
+        fits.append(r)
+        check[m] = nodes_of(r)
+        if check[m] == m // 2:
+            break
+    else:
+        r = fits[0]
+    return dataclasses.replace(r, node_check=check)
 
 
 def polyline_distance(points, curve, closed: bool = False) -> np.ndarray:
@@ -1111,9 +1167,8 @@ def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict) -> FitResu
     params, draws, curve_model = _final_curve(s.theta, s.args, spec, index, weight)
     params, draws = _exact(params, draws, n)
     dist = polyline_distance(target.points, curve_model)
-    turns = np.asarray(params.f * draws.turn)
     k_hat = float(_shift_amplitude(params.k * draws.div, jnp.ones(n - 1, bool), spec.closed))
-    f_hat = math.sqrt(3) * float(np.sqrt(np.mean(turns**2)))
+    f_hat = float(_amplitude(params.f * draws.turn, True))
     return FitResult(
         n=n, h=float(params.h), e1=float(params.e1), k=k_hat, f=f_hat,
         chord=float(params.chord), fabric=float(params.fabric),
@@ -1135,15 +1190,20 @@ def _shift_amplitude(shifts, active, closed: bool):
     places (the uniform-equivalent amplitude). A closed curve's regular ring may turn freely
     (the phase), so there the shifts of all `n` crossings (crossing 0's is zero) are taken
     about their mean."""
+    if not closed:
+        return _amplitude(shifts, active)
     w = active.astype(shifts.dtype)
-    count = jnp.sum(w)
-    if closed:
-        mean = jnp.sum(w * shifts) / (count + 1)
-        sq = jnp.sum(w * (shifts - mean) ** 2) + mean**2
-        count = count + 1
-    else:
-        sq = jnp.sum(w * shifts**2)
-    return jnp.sqrt(3 * sq / jnp.maximum(count, 1) + 1e-30)
+    mean = jnp.sum(w * shifts) / (jnp.sum(w) + 1)
+    return _amplitude(jnp.append(shifts - mean, -mean), jnp.append(active, True))
+
+
+def _amplitude(values, active):
+    """`sqrt(3)·rms` of `values` where `active` (broadcast to them): the amplitude of a
+    uniform draw with that spread, as the reported `k` and `f` are. Zero values give 0 and a
+    zero (not NaN) derivative."""
+    w = jnp.broadcast_to(active, jnp.shape(values)).astype(values.dtype)
+    sq = 3 * jnp.sum(w * values**2) / jnp.maximum(jnp.sum(w), 1)
+    return jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
 
 
 def _fold_height(params):
@@ -1183,10 +1243,6 @@ def _jacobians(theta, args, spec: _Spec):
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
     J = jax.jacfwd(lambda x: _residuals(unravel(x), args, spec))(flat)
 
-    def rms3(values, active):  # sqrt(3)·rms over the active folds
-        w = jnp.broadcast_to(active, values.shape).astype(values.dtype)
-        return jnp.sqrt(3 * jnp.sum(w * values**2) / jnp.maximum(jnp.sum(w), 1) + 1e-30)
-
     def report(x):
         params, draws, folds = _unpack(unravel(x), args, spec)
         i = jnp.arange(spec.capacity, dtype=folds.dtype)
@@ -1195,7 +1251,8 @@ def _jacobians(theta, args, spec: _Spec):
         return jnp.stack([params.h, params.e1, params.fabric,
                           _shift_amplitude(params.k * draws.div, i[:-1] < folds - 1,
                                            spec.closed),
-                          rms3(params.f * draws.turn, (i < folds)[:, None]), params.radius,
+                          _amplitude(params.f * draws.turn, (i < folds)[:, None]),
+                          params.radius,
                           height, (1 - params.e1) * params.h])
 
     return J, jax.jacfwd(report)(flat)

@@ -248,7 +248,7 @@ rows = []
 for path in images:
     o = fk.image_outline(path)
     dm = fk.drape_metrics(o.points, scale=DRAPE_SCALE)
-    r = fk.fit_closed(o.points * DRAPE_SCALE, ordered=True, **IMAGE_FIT,
+    r = fk.fit_closed(o.points * DRAPE_SCALE, ordered=True, **IMAGE_FIT, count="nodes",
                       n_range=image_fold_range(dm.nodes))
     rows.append(dict(fabric=path.parent.name, sample=path.stem.split("_")[3], nodes=r.n // 2,
                      outline_nodes=dm.nodes, dc=dm.drape_coefficient, cv=dm.node_spacing_cv,
@@ -294,12 +294,16 @@ if rows:
 # What the real drape tests show, measured on all 240 images by `benchmarks/drape_real.py`
 # (see the project's notes for the figures): the outlines are clean (about 50 ms per image
 # from file to metrics) and the fitted closed curve covers the silhouette with a median IoU
-# of about 0.99; the fabrics separate by drape coefficient and by fold height. The fitted
-# node count agrees with the outline's own count on about 85 % of the images. With the
-# paper's bounded jitter (every crossing within half a fold of its regular place) it agreed
-# on little more than half: real drapes bunch their nodes further than that, so closed fits
-# take the folds' widths as free latents (`_free_spacing`). Where the counts still differ,
-# the fit nearly always has one or two nodes more: it puts a narrow fold on a shoulder of
-# the outline, which fits markedly better but which the drape-test rule (a node rises by at
-# least a fifth of the largest rise) does not count. The outline's own count
-# (`drape_metrics`) is the one to report as the drape test's node count.
+# of about 0.99; the fabrics separate by drape coefficient and by fold height. With the
+# paper's bounded jitter (every crossing within half a fold of its regular place) the fitted
+# node count agreed with the outline's own on little more than half of the images: real
+# drapes bunch their nodes further than that, so closed fits take the folds' widths as free
+# latents (`_free_spacing`); then BIC alone agreed on about 85 %. Where it still differed,
+# the fit nearly always had one or two nodes more: a narrow fold on a shoulder of the
+# outline, which fits markedly better but which the drape-test rule (a node rises by at
+# least a fifth of the largest rise) does not count. The node rule (`count="nodes"`, the
+# command line's default for silhouettes) takes, in BIC order, the first count whose fitted
+# folds are all nodes by that rule: then the counts agree on about 95 %. Since the rule reads
+# the fitted curve as `drape_metrics` reads the outline, this says that the model's folds are
+# the drape's nodes, not that the count was found apart from the rule; the outline's own
+# count (`drape_metrics`) stays the drape test's node count to report.

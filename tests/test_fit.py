@@ -146,3 +146,36 @@ def test_relaxed_fold_count_lands_near_the_integer_choice(target):
     out = _fit.relaxed_fold_search(t, fabric=150.0, n_range=(5, 11))
     assert 5 <= out["n"] <= 11 and abs(out["n"] - TRUTH["n"]) <= 1.0
     assert out["penalty"] > 0
+
+
+def test_node_rule_takes_the_first_count_whose_folds_are_all_nodes():
+    import dataclasses
+
+    @dataclasses.dataclass
+    class Fit:
+        n: int
+        node_check: dict = dataclasses.field(default_factory=dict)
+
+    made = []
+
+    def fit(m):
+        made.append(m)
+        return Fit(m)
+
+    # BIC prefers 18 folds (9 nodes), but that fit's curve shows 8 nodes; 16 folds show 8.
+    nodes = {18: 8, 16: 8, 20: 9}
+    r = _fit._first_with_its_nodes([18, 16, 20], fit, lambda f: nodes[f.n])
+    assert r.n == 16 and made == [18, 16] and r.node_check == {18: 8, 16: 8}
+    # The BIC choice that passes is taken at once.
+    made.clear()
+    r = _fit._first_with_its_nodes([16, 18], fit, lambda f: nodes[f.n])
+    assert r.n == 16 and made == [16] and r.node_check == {16: 8}
+    # None passes: the BIC choice, with every tried count recorded.
+    r = _fit._first_with_its_nodes([18, 20], fit, lambda f: {18: 7, 20: 8}[f.n])
+    assert r.n == 18 and r.node_check == {18: 7, 20: 8}
+
+
+def test_count_rule_is_checked():
+    with pytest.raises(fk.ParameterError, match="count = 'votes'"):
+        _fit.fit_closed(np.c_[np.cos(np.linspace(0, 6, 40)), np.sin(np.linspace(0, 6, 40))],
+                        count="votes")
