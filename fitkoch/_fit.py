@@ -1149,16 +1149,41 @@ def _first_with_its_nodes(order, fit, nodes_of) -> FitResult:
 
 def polyline_distance(points, curve, closed: bool = False) -> np.ndarray:
     """The distance from each of `points` `(N, 2)` to the polyline `curve` `(M, 2)` (to its
-    nearest segment; `closed`: with the segment back to the start), numpy."""
+    nearest segment; `closed`: with the segment back to the start), numpy.
+
+    Large problems look only at the segments that can be nearest: a segment closer to a
+    point than the point's nearest vertex (distance `d`) has both its ends within `d + L`
+    (`L` the longest segment), which a KD-tree of the vertices finds; the result is exact."""
     points, curve = np.asarray(points, dtype=float), np.asarray(curve, dtype=float)
     if closed:
         curve = np.vstack([curve, curve[:1]])
-    a, b = curve[:-1], curve[1:]
-    ab = b - a
-    t = np.clip(np.einsum("pkd,kd->pk", points[:, None] - a[None], ab) / np.maximum(
-        np.sum(ab * ab, -1), 1e-300), 0, 1)
-    proj = a[None] + t[..., None] * ab[None]
-    return np.min(np.linalg.norm(points[:, None] - proj, axis=-1), axis=1)
+    a, ab = curve[:-1], curve[1:] - curve[:-1]
+    if len(points) * len(a) <= 200_000:
+        return _segment_distance(points[:, None], a[None], ab[None]).min(axis=1)
+    import scipy.spatial
+
+    tree = scipy.spatial.cKDTree(curve)
+    nearest, _ = tree.query(points)
+    reach = nearest + np.sqrt(np.max(np.sum(ab * ab, -1))) * (1 + 1e-9) + 1e-12
+    near = tree.query_ball_point(points, reach)
+    counts = np.fromiter((len(v) for v in near), int, len(near))
+    vert = np.concatenate([np.asarray(v, int) for v in near])
+    owner = np.repeat(np.arange(len(points)), counts)
+    # the segments that end at each vertex found: before it and after it
+    seg = np.concatenate([vert - 1, vert])
+    owner = np.concatenate([owner, owner])
+    ok = (seg >= 0) & (seg < len(a))
+    seg, owner = seg[ok], owner[ok]
+    d = _segment_distance(points[owner], a[seg], ab[seg])
+    out = np.full(len(points), np.inf)
+    np.minimum.at(out, owner, d)
+    return out
+
+
+def _segment_distance(p, a, ab):
+    """The distance from points `p` to the segments `a`..`a + ab` (broadcast)."""
+    t = np.clip(np.sum((p - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-300), 0, 1)
+    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
 
 
 def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict) -> FitResult:

@@ -71,9 +71,11 @@ def drape_png(tmp_path_factory):
 
 
 @pytest.mark.parametrize("closed", [False, True])
-def test_polyline_distance_matches_shapely(closed, rng):
-    curve = np.cumsum(rng.normal(size=(40, 2)), axis=0)
-    pts = rng.normal(size=(200, 2)) * 5 + curve.mean(0)
+@pytest.mark.parametrize("size", [(40, 200), (900, 1500)])   # brute force; KD-tree pruned
+def test_polyline_distance_matches_shapely(closed, size, rng):
+    vertices, points = size
+    curve = np.cumsum(rng.normal(size=(vertices, 2)) * rng.uniform(0.05, 2, (vertices, 1)), axis=0)
+    pts = rng.normal(size=(points, 2)) * 5 + curve[rng.integers(0, vertices, points)]
     line = (shapely.LinearRing if closed else shapely.LineString)(curve)
     np.testing.assert_allclose(fk.polyline_distance(pts, curve, closed=closed),
                                shapely.distance(shapely.points(pts), line), atol=1e-9)
