@@ -576,7 +576,7 @@ def images_section(opts) -> dict:
     second pass (the first pass compiles; its time is `images_first_pass_seconds`)."""
     import fitkoch as fk
     from fitkoch import _fit
-    from fitkoch._cli import IMAGE_FIT, image_fold_range
+    from fitkoch._cli import IMAGE_COUNT, IMAGE_FIT, image_fold_range
 
     if opts.get("images_folder"):
         files = sorted(Path(opts["images_folder"]).glob("*/*.jpg"))[:: opts.get("images_every", 1)]
@@ -596,7 +596,8 @@ def images_section(opts) -> dict:
         metrics = fk.drape_metrics(o.points, scale=scales[f])
         t1 = time.perf_counter()
         r = _fit.fit_closed(o.points * scales[f], ordered=True,
-                            n_range=image_fold_range(metrics.nodes), **IMAGE_FIT)
+                            n_range=image_fold_range(metrics.nodes), count=IMAGE_COUNT,
+                            **IMAGE_FIT)
         iou = fk.outline_iou(np.asarray(r.curve) / scales[f], o.mask)
         return t1 - t0, time.perf_counter() - t1, r.n // 2 == metrics.nodes, iou
 

@@ -181,6 +181,7 @@ def _fit_one(path: Path, args) -> dict:
 # drape tests: median IoU 0.9925 and rms 0.052 cm, against 0.9935 and 0.045 cm after up to
 # 200 steps, in 63 % of the time).
 IMAGE_FIT = dict(settle=(25, 1e-2), max_steps=50)
+IMAGE_COUNT = "nodes"   # the fold-count rule of silhouettes (`fit_closed`'s `count`)
 
 
 def _fit_fields(result, args) -> dict:
@@ -230,7 +231,7 @@ def _fit_image(path: Path, args, t0) -> dict:
                                    disc_diameter=args.disc_diameter)
         result = _fit.fit_closed(points, n=args.n, fabric=args.fabric, ordered=True,
                                  n_range=_image_range(args, metrics.nodes), solver=args.solver,
-                                 count=args.count or "nodes", **IMAGE_FIT)
+                                 count=args.count or IMAGE_COUNT, **IMAGE_FIT)
         curve_px = np.asarray(result.curve) / unit
         row.update(n=result.n, nodes=result.n // 2, outline_nodes=metrics.nodes,
                    radius=result.radius, chord=result.chord,
