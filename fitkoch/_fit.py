@@ -49,6 +49,8 @@ LEASH = 0.1      # the prior's weight on the latents' coordinates, relative to t
 CHUNK = 50       # steps per round of a nearest-point fit ...
 STATIONARY = 1e-3  # ... which has converged when a round lowers its cost by less than this
 SAMPLES = 128    # arc-length samples of a target (and DENSE times as many of the model)
+STAGE_TOL = (1e-6, 1e-6)   # (rtol, atol) of the solver: the staged fits ...
+FINAL_TOL = (1e-6, 1e-9)   # ... and the final ones
 
 
 class _Target(eqx.Module):
@@ -317,13 +319,6 @@ def _at(curve, j0, j1, t):
     return (1 - t)[:, None] * curve[j0] + t[:, None] * curve[j1]
 
 
-def _nearest_on(pts, curve, closed: bool):
-    """The nearest point of the polyline `curve` to each of `pts`, moving with the curve's
-    vertices at a fixed match (the envelope theorem: the distance's gradient is the same). So
-    the Jacobian is of the matched points only, not of the N×M distance table."""
-    return _at(curve, *_match(pts, curve, closed))
-
-
 def _target_points(args, spec: _Spec):
     flip = jnp.stack([jnp.ones_like(args["sign"]), args["sign"]])
     return args["points"] if spec.closed else args["points"] * flip
@@ -332,24 +327,49 @@ def _target_points(args, spec: _Spec):
 def _matches(dense, args, spec: _Spec):
     """The nearest-point matches both ways at the model curve `dense`: each target point to
     the model's polyline, and each of `samples` model points to the target's polyline (or
-    its nearest point, unordered targets)."""
+    its nearest point, unordered targets). Each match keeps its segment's ends (fixed) and
+    its place `t` along it, for `_across`."""
     pts = _target_points(args, spec)
-    coarse = jax.lax.stop_gradient(dense[::DENSE])
+    fixed = jax.lax.stop_gradient(dense)
+    coarse = fixed[::DENSE]
     j0, j1, t = _match(pts, dense, spec.closed, stride=DENSE)
+    out = {"near_j0": j0, "near_j1": j1, "near_t": t, "near_a": fixed[j0], "near_b": fixed[j1]}
     if spec.polyline:
-        back = _nearest_on(coarse, pts, spec.closed)
+        b0, b1, tb = _match(coarse, pts, spec.closed)
+        out.update(back=_at(pts, b0, b1, tb), back_a=pts[b0], back_b=pts[b1], back_t=tb)
     else:
-        back = pts[_nearest_index(coarse, pts)]
-    return {"near_j0": j0, "near_j1": j1, "near_t": t, "back": back}
+        out["back"] = pts[_nearest_index(coarse, pts)]
+    return out
+
+
+ACROSS = True
+
+
+def _across(r, a, b, t):
+    """The residual vectors `r` (K, 2) of matches at `t` on the fixed segments `a -> b`:
+    where the match lies inside its segment, `r`'s part across the segment (the same value:
+    a nearest point inside a segment is straight across from the point); at a segment's end,
+    `r` itself. What changes is the Jacobian: a point that slides along the curve keeps its
+    distance, and the Gauss–Newton model no longer charges the solver for the slide (the
+    point-to-plane form of the matching). With plain point-to-point vectors the solver
+    crept along the curve in small steps and seldom met its tolerance."""
+    if not ACROSS:
+        return r
+    e = b - a
+    sq = jnp.sum(e * e, -1)
+    inside = (t > 0) & (t < 1) & (sq > 0)
+    normal = jnp.stack([-e[:, 1], e[:, 0]], -1) / jnp.sqrt(jnp.where(sq > 0, sq, 1.0))[:, None]
+    across = normal * jnp.sum(normal * r, -1)[:, None]
+    return jnp.where(inside[:, None], across, r)
 
 
 def _data_residuals(theta, args, spec: _Spec):
     ctrl, basis = _control(theta, args, spec)
-    dense = _place(basis @ ctrl, theta, spec)
     flip = jnp.stack([jnp.ones_like(args["sign"]), args["sign"]])
-    if spec.loss == "arclength":
-        model = resample_arclength(dense, spec.samples)
+    if spec.loss == "arclength":  # open curves (no placing)
+        model = resample_arclength(basis @ ctrl, spec.samples)
         return (model - args["resampled"] * flip).reshape(-1)
+    dense = _place(basis @ ctrl, theta, spec)
     # Nearest-point residuals both ways: from the target's points to the model curve, and
     # from `samples` points of the model to the target, matched at every evaluation. The
     # matched model points are rows of the sampling matrix times the control points (the
@@ -360,7 +380,11 @@ def _data_residuals(theta, args, spec: _Spec):
     rows = (1 - t) * basis[m["near_j0"]] + t * basis[m["near_j1"]]
     near = _place(rows @ ctrl, theta, spec)
     coarse = _place(basis[::DENSE] @ ctrl, theta, spec)
-    return jnp.concatenate([(pts - near).reshape(-1), (coarse - m["back"]).reshape(-1)])
+    fwd = _across(pts - near, m["near_a"], m["near_b"], m["near_t"])
+    back = coarse - m["back"]
+    if "back_t" in m:
+        back = _across(back, m["back_a"], m["back_b"], m["back_t"])
+    return jnp.concatenate([fwd.reshape(-1), back.reshape(-1)])
 
 
 def _prior_residuals(theta, folds, args, spec: _Spec):
@@ -784,7 +808,7 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
                  loss="chamfer" if closed else loss, fabric_free=fabric is None, turns=0,
                  closed=closed, solver=solver, polyline=target.ordered or closed)
     thetas, per, shared, labels = _best_starts(target, spec, ns, fabric, prior, keep)
-    return spec, shared, _solve(thetas, per, shared, spec, max_steps, 1e-6, 1e-8, labels)
+    return spec, shared, _solve(thetas, per, shared, spec, max_steps, *STAGE_TOL, labels)
 
 
 STAGE_ONE_SAMPLES = 64
@@ -870,11 +894,11 @@ def relaxed_fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "ar
     chosen = np.concatenate([np.flatnonzero(fr == v)[np.argsort(cost[fr == v])[:1]]
                              for v in starts])
     thetas, per = _take(thetas, chosen), _take(per, chosen)
-    out = {"unpriced": _solve(thetas, per, shared, spec, max_steps, 1e-6, 1e-8)[0]}
+    out = {"unpriced": _solve(thetas, per, shared, spec, max_steps, *STAGE_TOL)[0]}
     n_pts = _data_count(shared, spec) // 2
     price = out["unpriced"].rss / n_pts * math.log(n_pts)
     shared = _shared(target, spec, fabric, prior, penalty=price)
-    out["priced"] = _solve(thetas, per, shared, spec, max_steps, 1e-6, 1e-8)[0]
+    out["priced"] = _solve(thetas, per, shared, spec, max_steps, *STAGE_TOL)[0]
     best = out["priced"]
     n_real = float(_folds(best.theta, best.args, spec))
     return {"n": n_real, "rounded": int(round(n_real)),
@@ -1000,7 +1024,7 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
     held = free = _resize(seed.theta, spec)
     if spec.loss == "arclength":
         middle = _solve(_one(free), _per(spec, [n], [sign], dt), _shared(target, spec, fabric, prior),
-                        spec, MIDDLE_STEPS, 1e-6, 1e-8)[0]
+                        spec, MIDDLE_STEPS, *STAGE_TOL)[0]
         if np.isfinite(middle.cost):
             free = middle.theta
         if polish:
@@ -1009,7 +1033,7 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
     # One after the other, not side by side under vmap, so that each stops when it has
     # converged; both are the same compiled problem (`turns_on` is data).
     solved = {on: _solve_until(_one(theta), _per(spec, [n], [sign], dt, turns_on=float(on)),
-                               shared, spec, max_steps, 1e-6, 1e-9, labels=[0],
+                               shared, spec, max_steps, *FINAL_TOL, labels=[0],
                                chunk=settle[0], stationary=settle[1])[0]
               for on, theta in ((0, held), (1, free))}
     n_pts = _data_count(shared, spec) // 2

@@ -1,6 +1,7 @@
 """Fitting hem curves (issue: fitting; in progress): recovery on synthetic open hems."""
 
 import jax
+import jax.flatten_util
 import optimistix as optx
 import numpy as np
 import pytest
@@ -179,3 +180,60 @@ def test_count_rule_is_checked():
     with pytest.raises(fk.ParameterError, match="count = 'votes'"):
         _fit.fit_closed(np.c_[np.cos(np.linspace(0, 6, 40)), np.sin(np.linspace(0, 6, 40))],
                         count="votes")
+
+
+def test_across_keeps_the_distance_and_frees_the_slide():
+    """`_across`: a residual straight across its segment keeps its value; one matched at a
+    segment's end is left as it is; sliding the matched point along the segment changes
+    nothing to first order, moving it across does."""
+    a = np.array([[0.0, 0.0], [1.0, 1.0]])
+    b = np.array([[2.0, 0.0], [1.0, 3.0]])
+    p = np.array([[0.5, 0.7], [2.5, 2.0]])
+    t = np.array([0.25, 0.5])
+    r = p - (a + t[:, None] * (b - a))        # across the segments (the nearest points)
+    np.testing.assert_allclose(np.asarray(_fit._across(r, a, b, t)), r, atol=1e-14)
+    end = np.array([[3.0, 0.4], [1.2, 3.5]])  # beyond the segments' ends: matched at t = 1
+    r_end = end - b
+    np.testing.assert_allclose(np.asarray(_fit._across(r_end, a, b, np.ones(2))), r_end,
+                               atol=1e-14)
+    along = (b - a) / np.linalg.norm(b - a, axis=1, keepdims=True)
+    normal = np.stack([-along[:, 1], along[:, 0]], 1)
+
+    def moved(s, direction):
+        return _fit._across(r - s * direction, a, b, t)
+
+    slide = jax.jvp(lambda s: moved(s, along), (0.0,), (1.0,))[1]
+    cross = jax.jvp(lambda s: moved(s, normal), (0.0,), (1.0,))[1]
+    np.testing.assert_allclose(np.asarray(slide), 0.0, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(cross), -normal, atol=1e-14)
+
+
+def test_nearest_point_residuals_same_cost_and_gradient_across_or_not(monkeypatch):
+    """The across form changes the Gauss–Newton model only: on a closed target the cost and
+    its gradient `Jᵀr` are those of the plain residual vectors."""
+    p = fk.KochParams.round_circle(n=8, radius=20.0, fabric=1.4 * 2 * np.pi * 20.0, h=0.5,
+                                   e1=0.2, k=2.0, f=0.2)
+    pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(5), points=300).points)
+    target = _fit.prepare_closed_target(pts + np.random.default_rng(1).normal(scale=0.2,
+                                                                            size=pts.shape))
+    spec = _fit._Spec(capacity=8, samples=64, loss="chamfer", fabric_free=False, turns=3,
+                      closed=True)
+    thetas, per, shared, _ = _fit._best_starts(target, spec, [8], float(p.fabric), 0.05, 1)
+    theta = jax.tree_util.tree_map(lambda v: np.asarray(v)[0], thetas)
+    theta["turn"] = np.full_like(theta["turn"], 0.1)   # off the regular start
+    args = jax.tree_util.tree_map(jax.numpy.asarray,
+                                  {**shared, **jax.tree_util.tree_map(lambda v: v[0], per)})
+    flat, unravel = jax.flatten_util.ravel_pytree(theta)
+
+    def cost_and_gradient():
+        def res(x):  # under jit, as the solver calls it (the closed model's k is traced)
+            return _fit._residuals(unravel(x), args, spec)
+        r, jac = jax.jit(res)(flat), jax.jit(jax.jacfwd(res))(flat)
+        return float(r @ r), np.asarray(jac.T @ r), np.asarray(jac)
+
+    c_across, g_across, j_across = cost_and_gradient()
+    monkeypatch.setattr(_fit, "ACROSS", False)
+    c_plain, g_plain, j_plain = cost_and_gradient()
+    assert c_across == pytest.approx(c_plain, rel=1e-12)
+    np.testing.assert_allclose(g_across, g_plain, rtol=1e-8, atol=1e-10 * np.abs(g_plain).max())
+    assert not np.allclose(j_across, j_plain)   # the Gauss–Newton model differs

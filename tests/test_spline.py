@@ -231,3 +231,15 @@ def test_resample_arclength_closed():
     out = np.asarray(fk.resample_arclength(square, 8, closed=True))
     want = [[0, 0], [0.5, 0], [1, 0], [1, 0.5], [1, 1], [0.5, 1], [0, 1], [0, 0.5]]
     np.testing.assert_allclose(out, want, atol=1e-12)
+
+
+def test_resample_arclength_matches_np_interp(rng):
+    """Against numpy's interpolation of each coordinate over the cumulative length, with a
+    zero-length segment in the polyline."""
+    pts = np.cumsum(rng.normal(size=(40, 2)), axis=0)
+    pts[7] = pts[6]
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    t = np.linspace(0.0, s[-1], 25)
+    want = np.stack([np.interp(t, s, pts[:, 0]), np.interp(t, s, pts[:, 1])], -1)
+    np.testing.assert_allclose(np.asarray(fk.resample_arclength(jnp.asarray(pts), 25)), want,
+                               atol=1e-12)
