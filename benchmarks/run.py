@@ -377,12 +377,12 @@ def fit_section(opts) -> dict:
         points = fk.read_curve(ROOT / "data_synthetic" / "hems" / e["file"])
         target = _fit.prepare_target(points)
         thetas, per, shared, spec, starts = _lm_problems(_fit, target, n, fabric, FIT_BATCH)
-        batch = lambda: _fit._solve(thetas, per, shared, spec, 256, *_fit.STAGE_TOL,  # noqa: E731
+        batch = lambda: _fit._solve(thetas, per, shared, spec, 256, *_fit.TOL,  # noqa: E731
                                     labels=np.arange(len(starts)))
         solved, first = _timed(batch)
         times = _repeat(batch, FIT_REPEATS)
         one = _fit._take(thetas, [0]), _fit._take(per, [0])
-        single = lambda: _fit._solve(*one, shared, spec, 256, *_fit.STAGE_TOL)  # noqa: E731
+        single = lambda: _fit._solve(*one, shared, spec, 256, *_fit.TOL)  # noqa: E731
         _timed(single)
         single_times = _repeat(single, FIT_REPEATS)
         problems = {s: FitProblem(np.asarray(target.resampled), n, float(target.chord), fabric,

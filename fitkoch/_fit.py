@@ -49,8 +49,7 @@ LEASH = 0.1      # the prior's weight on the latents' coordinates, relative to t
 CHUNK = 50       # steps per round of a nearest-point fit ...
 STATIONARY = 1e-3  # ... which has converged when a round lowers its cost by less than this
 SAMPLES = 128    # arc-length samples of a target (and DENSE times as many of the model)
-STAGE_TOL = (1e-6, 1e-6)   # (rtol, atol) of the solver: the staged fits ...
-FINAL_TOL = (1e-6, 1e-9)   # ... and the final ones
+TOL = (1e-6, 1e-6)  # (rtol, atol) of the solver's Cauchy test, on the fit coordinates and cost
 
 
 class _Target(eqx.Module):
@@ -678,7 +677,7 @@ class _Solved(NamedTuple):
     index: int
 
 
-def _solve(thetas, per, shared, spec: _Spec, max_steps: int, rtol=1e-8, atol=1e-10,
+def _solve(thetas, per, shared, spec: _Spec, max_steps: int, rtol=TOL[0], atol=TOL[1],
            labels=None):
     """Solve a batch of problems at once. Without `labels`: the best solution; with `labels`
     (one per problem), the best of each label, as a dict."""
@@ -788,15 +787,15 @@ def _candidates(closed: bool, n_range) -> list[int]:
 
 
 BLOCK = 8
-BLOCK_CLOSED = 16
 
 
 def _capacity(n: int, closed: bool = False) -> int:
-    """The fold capacity of a fit: `n` rounded up to a multiple of `BLOCK` (closed curves:
-    `BLOCK_CLOSED`, since drape tests spread over many fold counts), so that fits of nearby
-    fold counts share compiled code (the padded folds have zero size)."""
-    block = BLOCK_CLOSED if closed else BLOCK
-    return block * -(-int(n) // block)
+    """The fold capacity of a fit: `n` rounded up to a multiple of `BLOCK`, so that fits of
+    nearby fold counts share compiled code (the padded folds have zero size, but each costs
+    as much as a real one: closed curves had blocks of 16, which made an 18-fold drape test
+    run at capacity 32, twice the work of 24)."""
+    del closed  # one block for open and closed curves
+    return BLOCK * -(-int(n) // BLOCK)
 
 
 def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_steps):
@@ -808,7 +807,7 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
                  loss="chamfer" if closed else loss, fabric_free=fabric is None, turns=0,
                  closed=closed, solver=solver, polyline=target.ordered or closed)
     thetas, per, shared, labels = _best_starts(target, spec, ns, fabric, prior, keep)
-    return spec, shared, _solve(thetas, per, shared, spec, max_steps, *STAGE_TOL, labels)
+    return spec, shared, _solve(thetas, per, shared, spec, max_steps, *TOL, labels)
 
 
 STAGE_ONE_SAMPLES = 64
@@ -894,11 +893,11 @@ def relaxed_fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "ar
     chosen = np.concatenate([np.flatnonzero(fr == v)[np.argsort(cost[fr == v])[:1]]
                              for v in starts])
     thetas, per = _take(thetas, chosen), _take(per, chosen)
-    out = {"unpriced": _solve(thetas, per, shared, spec, max_steps, *STAGE_TOL)[0]}
+    out = {"unpriced": _solve(thetas, per, shared, spec, max_steps, *TOL)[0]}
     n_pts = _data_count(shared, spec) // 2
     price = out["unpriced"].rss / n_pts * math.log(n_pts)
     shared = _shared(target, spec, fabric, prior, penalty=price)
-    out["priced"] = _solve(thetas, per, shared, spec, max_steps, *STAGE_TOL)[0]
+    out["priced"] = _solve(thetas, per, shared, spec, max_steps, *TOL)[0]
     best = out["priced"]
     n_real = float(_folds(best.theta, best.args, spec))
     return {"n": n_real, "rounded": int(round(n_real)),
@@ -1024,7 +1023,7 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
     held = free = _resize(seed.theta, spec)
     if spec.loss == "arclength":
         middle = _solve(_one(free), _per(spec, [n], [sign], dt), _shared(target, spec, fabric, prior),
-                        spec, MIDDLE_STEPS, *STAGE_TOL)[0]
+                        spec, MIDDLE_STEPS, *TOL)[0]
         if np.isfinite(middle.cost):
             free = middle.theta
         if polish:
@@ -1033,7 +1032,7 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
     # One after the other, not side by side under vmap, so that each stops when it has
     # converged; both are the same compiled problem (`turns_on` is data).
     solved = {on: _solve_until(_one(theta), _per(spec, [n], [sign], dt, turns_on=float(on)),
-                               shared, spec, max_steps, *FINAL_TOL, labels=[0],
+                               shared, spec, max_steps, *TOL, labels=[0],
                                chunk=settle[0], stationary=settle[1])[0]
               for on, theta in ((0, held), (1, free))}
     n_pts = _data_count(shared, spec) // 2
