@@ -29,7 +29,10 @@ line). Top-level keys:
 - `fit_seconds`: one fixed-n least-squares problem (arc-length residuals, every latent free,
   capacity n: exactly the baseline's parameters) solved by optimistix Levenberg–Marquardt
   from the `FIT_BATCH` best starts of fitkoch's grid in one vmapped call, per start, after
-  compilation (`fit_seconds_single`: one start alone); median over a few low-jitter open
+  compilation (`fit_seconds_single`: one start alone), with the library's tolerance
+  (`fitkoch._fit.TOL`, as its fits use it; scipy keeps its defaults, 1e-8, and both reach the
+  same cost to about 1e-5, the difference being fitkoch's leash on the latents' coordinates,
+  which the baseline lacks); median over a few low-jitter open
   targets of `data_synthetic/` (`--fit-targets` takes fewer). `fit_hem_seconds`: the whole
   `fit_hem` at that n (staged, nearest-point finish, standard errors).
 - `fit_compile_seconds` (`fit.compile_seconds`): the first batched call less its median.

@@ -700,8 +700,9 @@ def _solve_until(thetas, per, shared, spec: _Spec, max_steps: int, rtol, atol, l
     round's solution of every label, until every label has converged: the solver met its
     tolerance, or a round lowered the cost by less than `stationary` (relative). Nearest-point
     residuals need this: where their matches switch from one segment to the next the cost is
-    only piecewise smooth, and Levenberg–Marquardt creeps on with small steps that its own
-    tolerance never calls done."""
+    only piecewise smooth, and Levenberg–Marquardt can go on with small steps that its own
+    tolerance never calls done (far less often since the residuals are taken across their
+    segments, `_across`)."""
     labels = list(labels)
     out, steps = None, {lab: 0 for lab in labels}
     while True:

@@ -167,11 +167,12 @@ print(f"{len(fits) - len(missed)} of {len(fits)} targets meet every check")
 # point more than the noise does, so the fit keeps the turns only where BIC says that they
 # stand above the noise (on the 0.3 cm-noise hem it drops them and reports `f = 0`), and
 # where it keeps them they also absorb some noise. High jitter costs accuracy in `h` and
-# `e1` (the 8-fold high-jitter hem is off by more than 0.1 in `h`): fitted shifts and turns
+# `e1` (the 8-fold high-jitter hem is off by some 0.05 in `h`): fitted shifts and turns
 # can take over part of what `h` does to the folds' shape, and the issue sets no bound on
-# `h`, `e1` there. "200 steps" in the last column: the solver stopped at its step limit
-# (`max_steps`) before its tolerance was met; the residuals are within the allowance all
-# the same.
+# `h`, `e1` there. The last column is the solver's status: every fit here met its
+# tolerance. (Before the nearest-point residuals were taken across their segments, the
+# point-to-point form made Levenberg–Marquardt creep along the curve, and half of these
+# fits stopped at the 200-step limit.)
 
 # %% [markdown]
 # ## 4.2 Standard errors against the actual errors
@@ -227,17 +228,18 @@ for p, v in ratios.items():
           f"within 2σ on {int(np.sum(v <= 2))} of {v.size} fits")
 
 # %% [markdown]
-# **The standard errors are too small**, by a factor of several in the median and by up to
-# tens on single fits; only a few errors are within 2σ. They describe how sharply the sum
-# of squares curves at its minimum, not how far that minimum is from the truth, and the
-# textbook assumption behind them does not hold here. The noise-free targets have no noise
-# to average over, so what is left is the misfit of a model that is not quite the
-# generator: the fitted spline is sampled differently, and the prior pulls the latent
-# shifts and turns towards zero. The latent draws, a dozen or more per hem, are fitted from
-# the same data, which leaves the residuals correlated. And some fits stop at the solver's
-# step limit (the last column of the table), before the gradient is zero. Read the standard
-# errors as a lower bound on the uncertainty; the errors in the table are what the fits
-# really achieve.
+# **The standard errors are too small**, by a factor of two or three in the median and by
+# up to ten (thirty for `f`) on single fits; about half the errors in `h`, `e1` and `k`
+# are within 2σ. They describe how sharply the sum of squares curves at its minimum, not
+# how far that minimum is from the truth, and the textbook assumption behind them does not
+# hold here. The noise-free targets have no noise to average over, so what is left is the
+# misfit of a model that is not quite the generator: the fitted spline is sampled
+# differently, and the prior pulls the latent shifts and turns towards zero. The latent
+# draws, a dozen or more per hem, are fitted from the same data, which leaves the residuals
+# correlated. (Fits that stopped at the step limit, before the gradient was zero, made this
+# far worse: medians of 3 to 20 before every fit here converged.) Read the standard errors
+# as a lower bound on the uncertainty; the errors in the table are what the fits really
+# achieve.
 
 # %% [markdown]
 # ## 4.3 The loss landscape over `(h, e1)`
@@ -493,20 +495,20 @@ for name, r in free.items():
 #   hundredths of a cm), and `c = (1 - e1)·h` (to a few thousandths). These are what the hem
 #   itself shows.
 # * **not identified, on the low-jitter hem**: `L`, `e1` and `h` one by one. The fit stops
-#   somewhere along the line of constant `A` and `c`, here with about 10 % too much fabric
-#   and `h`, `e1` off by about 0.1; any point of the line fits about as well. All that the hem
+#   somewhere along the line of constant `A` and `c`, here with about 7 % too much fabric
+#   and `h`, `e1` off by 0.06 to 0.08; any point of the line fits about as well. All that the hem
 #   says about them is the range printed above, which holds the truth: a lower bound on
 #   `L` (at `e1 = 0`) and an upper bound (at `h = 1`) far above any real cloth.
 # * **weakly identified, on the high-jitter hem**: there the unequal folds tell the fabric
-#   length to within a couple of per cent, and `h`, `e1` to about 0.03. That hangs on the
+#   length to within a couple of per cent, and `h`, `e1` to about 0.04. That hangs on the
 #   jitter, which a real hem may or may not have, and on the model's rule that every fold
 #   has the same excess fabric `(L - l)/n`.
-# * **the standard errors do not show it.** They are 1.5 to 20 times smaller than the
-#   actual errors on both hems (the last column), as in 4.2. On the low-jitter hem they suggest
-#   `L` to ±10 cm when the data allow anything from about 225 to 390 cm: the degenerate
-#   direction is nearly flat but not exactly (the fold widths differ a little, and the prior
-#   on the latent draws has a preferred point), and a local curvature says nothing about
-#   how far a flat valley runs.
+# * **the standard errors do not show it.** On the high-jitter hem they are about twice
+#   too small for `L`, `e1` and `h` (the last column), as in 4.2. On the low-jitter hem they
+#   cover this fit's errors, but they suggest `L` to ±25 cm when the data allow anything
+#   from about 225 to 390 cm: the degenerate direction is nearly flat but not exactly (the
+#   fold widths differ a little, and the prior on the latent draws has a preferred point),
+#   and a local curvature says nothing about how far a flat valley runs.
 #
 # So, for a real hem whose fabric length is unknown, report `n`, `k`, `f`, `A` and `c`,
 # and the range of `L`, `e1`, `h` they allow, not the fitted `L`, `e1`, `h` with their
@@ -621,7 +623,7 @@ print(f"largest change of the length between neighbouring e1 (Δe1 = {float(e1s[
 #   exactly, `h` and `e1` of the low-jitter hems to about 0.015, and residuals within the
 #   noise allowance, on every target of the subset (4.1). High jitter leaves `h` and `e1`
 #   less well determined.
-# * The Gauss–Newton standard errors are too small, by a factor of several in the median;
+# * The Gauss–Newton standard errors are too small, by a factor of two or three in the median;
 #   treat them as a lower bound (4.2).
 # * The cost over `(h, e1)` is one smooth basin, with a valley that trades `h` against
 #   `e1`, and the starting grid lies in it (4.3).
