@@ -500,10 +500,13 @@ def cli_command() -> list:
 
 
 def _user_env(**extra) -> dict:
-    """This process's environment as a user's: the caller's XLA_FLAGS, no x64 switch, this
-    checkout's fitkoch first on the path."""
+    """This process's environment as a user's: the caller's XLA_FLAGS, no x64 switch, no
+    compilation cache folder of the caller's, this checkout's fitkoch first on the path."""
     env = dict(os.environ)
     env.pop("JAX_ENABLE_X64", None)
+    # The command line's own per-user cache (under XDG_CACHE_HOME) is what is measured, cold
+    # then warm: a cache folder of the caller's would make the "cold" run warm.
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
     if _CALLER_XLA_FLAGS is None:
         env.pop("XLA_FLAGS", None)
     else:
