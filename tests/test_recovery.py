@@ -39,8 +39,8 @@ def test_low_jitter_fold_count_exact(name):
 
 
 # Known failure, left visible (the fitting issue stays open): on this closed target the
-# criterion keeps the apex turns, which absorb the noise and pull h to 0.57 (truth 0.45).
-KNOWN = {"closed_n16_low_noise010_even.csv": "fitted apex turns pull h to 0.57 (truth 0.452)"}
+# criterion keeps the apex turns, which absorb the noise and pull h to about 0.6 (truth 0.45).
+KNOWN = {"closed_n16_low_noise010_even.csv": "fitted apex turns pull h to about 0.6 (truth 0.452)"}
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(
