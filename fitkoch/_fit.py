@@ -341,7 +341,7 @@ def _matches(dense, args, spec: _Spec):
     return out
 
 
-ACROSS = True
+ACROSS = True   # nearest-point residuals across their segments (`_across`); False: plain vectors
 
 
 def _across(r, a, b, t):
