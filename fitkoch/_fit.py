@@ -381,7 +381,7 @@ def _data_residuals(theta, args, spec: _Spec):
     coarse = _place(basis[::DENSE] @ ctrl, theta, spec)
     fwd = _across(pts - near, m["near_a"], m["near_b"], m["near_t"])
     back = coarse - m["back"]
-    if "back_t" in m:
+    if spec.polyline:
         back = _across(back, m["back_a"], m["back_b"], m["back_t"])
     return jnp.concatenate([fwd.reshape(-1), back.reshape(-1)])
 
@@ -694,8 +694,8 @@ def _solve(thetas, per, shared, spec: _Spec, max_steps: int, rtol=TOL[0], atol=T
     return out
 
 
-def _solve_until(thetas, per, shared, spec: _Spec, max_steps: int, rtol, atol, labels,
-                 chunk: int = CHUNK, stationary: float = STATIONARY):
+def _solve_until(thetas, per, shared, spec: _Spec, max_steps: int, rtol=TOL[0], atol=TOL[1],
+                 *, labels, chunk: int = CHUNK, stationary: float = STATIONARY):
     """`_solve` in rounds of `chunk` steps (up to `max_steps` in all), each from the last
     round's solution of every label, until every label has converged: the solver met its
     tolerance, or a round lowered the cost by less than `stationary` (relative). Nearest-point
@@ -790,12 +790,11 @@ def _candidates(closed: bool, n_range) -> list[int]:
 BLOCK = 8
 
 
-def _capacity(n: int, closed: bool = False) -> int:
+def _capacity(n: int) -> int:
     """The fold capacity of a fit: `n` rounded up to a multiple of `BLOCK`, so that fits of
     nearby fold counts share compiled code (the padded folds have zero size, but each costs
     as much as a real one: closed curves had blocks of 16, which made an 18-fold drape test
-    run at capacity 32, twice the work of 24)."""
-    del closed  # one block for open and closed curves
+    run at capacity 32, twice the work of 24; one block serves both now)."""
     return BLOCK * -(-int(n) // BLOCK)
 
 
@@ -804,11 +803,11 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
     (and a closed curve's size and place) settle the folds' shape before turns can absorb
     noise. **Returns:** `(spec, shared data, {n: best solve})`."""
     closed = isinstance(target, ClosedTarget)
-    spec = _Spec(capacity=_capacity(max(ns), closed), samples=samples,
+    spec = _Spec(capacity=_capacity(max(ns)), samples=samples,
                  loss="chamfer" if closed else loss, fabric_free=fabric is None, turns=0,
                  closed=closed, solver=solver, polyline=target.ordered or closed)
     thetas, per, shared, labels = _best_starts(target, spec, ns, fabric, prior, keep)
-    return spec, shared, _solve(thetas, per, shared, spec, max_steps, *TOL, labels)
+    return spec, shared, _solve(thetas, per, shared, spec, max_steps, labels=labels)
 
 
 STAGE_ONE_SAMPLES = 64
@@ -894,11 +893,11 @@ def relaxed_fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "ar
     chosen = np.concatenate([np.flatnonzero(fr == v)[np.argsort(cost[fr == v])[:1]]
                              for v in starts])
     thetas, per = _take(thetas, chosen), _take(per, chosen)
-    out = {"unpriced": _solve(thetas, per, shared, spec, max_steps, *TOL)[0]}
+    out = {"unpriced": _solve(thetas, per, shared, spec, max_steps)[0]}
     n_pts = _data_count(shared, spec) // 2
     price = out["unpriced"].rss / n_pts * math.log(n_pts)
     shared = _shared(target, spec, fabric, prior, penalty=price)
-    out["priced"] = _solve(thetas, per, shared, spec, max_steps, *TOL)[0]
+    out["priced"] = _solve(thetas, per, shared, spec, max_steps)[0]
     best = out["priced"]
     n_real = float(_folds(best.theta, best.args, spec))
     return {"n": n_real, "rounded": int(round(n_real)),
@@ -920,7 +919,7 @@ def loss_landscape(target, n: int, *, h, e1, fabric=None, loss: str = "arclength
     if hs.size == 0 or es.size == 0 or not (np.all((hs > 0) & (hs < 1)) and
                                             np.all((es > 0) & (es < 1))):
         raise ParameterError("h and e1 must be non-empty grids inside (0, 1)")
-    spec = _Spec(capacity=_capacity(n, closed), samples=samples,
+    spec = _Spec(capacity=_capacity(n), samples=samples,
                  loss="chamfer" if closed else loss, fabric_free=fabric is None, turns=0,
                  closed=closed,
                  polyline=target.ordered or closed)
@@ -1016,7 +1015,7 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
         seed = solved[n]
     closed = isinstance(target, ClosedTarget)
     dt = np.dtype(target.resampled.dtype)
-    spec = _Spec(capacity=_capacity(n, closed), samples=samples,
+    spec = _Spec(capacity=_capacity(n), samples=samples,
                  loss="chamfer" if closed else loss,
                  fabric_free=fabric is None, turns=2**FREE_DEPTH - 1, closed=closed,
                  solver=solver, polyline=target.ordered or closed)
@@ -1024,7 +1023,7 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
     held = free = _resize(seed.theta, spec)
     if spec.loss == "arclength":
         middle = _solve(_one(free), _per(spec, [n], [sign], dt), _shared(target, spec, fabric, prior),
-                        spec, MIDDLE_STEPS, *TOL)[0]
+                        spec, MIDDLE_STEPS)[0]
         if np.isfinite(middle.cost):
             free = middle.theta
         if polish:
@@ -1033,7 +1032,7 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
     # One after the other, not side by side under vmap, so that each stops when it has
     # converged; both are the same compiled problem (`turns_on` is data).
     solved = {on: _solve_until(_one(theta), _per(spec, [n], [sign], dt, turns_on=float(on)),
-                               shared, spec, max_steps, *TOL, labels=[0],
+                               shared, spec, max_steps, labels=[0],
                                chunk=settle[0], stationary=settle[1])[0]
               for on, theta in ((0, held), (1, free))}
     n_pts = _data_count(shared, spec) // 2
@@ -1255,10 +1254,11 @@ def _amplitude(values, active):
     return jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
 
 
-def _fold_height(params):
-    """The level-1 apex height of a regular fold, `(1 − e1)·½·sqrt(L² − l²)/n`."""
+def _fold_height(params, folds=None):
+    """The level-1 apex height of a regular fold, `(1 − e1)·½·sqrt(L² − l²)/n` (`n` the
+    fold count `folds`, by default `params.n`)."""
     return (1 - params.e1) * 0.5 * jnp.sqrt(jnp.maximum(
-        params.fabric**2 - params.chord**2, 0.0)) / params.n
+        params.fabric**2 - params.chord**2, 0.0)) / (params.n if folds is None else folds)
 
 
 @eqx.filter_jit
@@ -1295,8 +1295,7 @@ def _jacobians(theta, args, spec: _Spec):
     def report(x):
         params, draws, folds = _unpack(unravel(x), args, spec)
         i = jnp.arange(spec.capacity, dtype=folds.dtype)
-        height = (1 - params.e1) * 0.5 * jnp.sqrt(jnp.maximum(
-            params.fabric**2 - params.chord**2, 0.0)) / folds
+        height = _fold_height(params, folds)
         return jnp.stack([params.h, params.e1, params.fabric,
                           _shift_amplitude(params.k * draws.div, i[:-1] < folds - 1,
                                            spec.closed),
