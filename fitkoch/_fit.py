@@ -606,13 +606,67 @@ def _one(tree):
 SOLVERS = {"lm": optx.LevenbergMarquardt, "dogleg": optx.Dogleg, "bfgs": optx.BFGS}
 
 
+class _NormalState(eqx.Module):
+    y: dict          # the accepted point (its structure unravels the steps)
+    jtj: jax.Array   # JᵀJ there
+    jtr: jax.Array   # Jᵀr there
+
+
+class _NormalDampedNewton(optx.AbstractDescent):
+    """optimistix's damped Newton (Levenberg–Marquardt) descent, `−(JᵀJ + λI)⁻¹Jᵀr` with
+    `λ = 1/step_size`, solved from the normal equations formed *once per accepted point*.
+
+    optimistix's own `DampedNewtonDescent` hands lineax a matrix-free damped operator, which
+    (with `lx.Normal`) is materialised afresh at every step, accepted or not: a forward pass
+    and a transposed pass per fit coordinate. Here `query` (called by the solver only when
+    its trust-region search accepts a point) materialises `J` by forward mode (one pass per
+    coordinate) and keeps `JᵀJ` and `Jᵀr`; `step` (called at every step size the search
+    tries) only factors the small `(p, p)` system. The same step, to rounding: the search,
+    the termination test and the iterates are optimistix's."""
+
+    def init(self, y, f_info_struct):
+        flat = jax.flatten_util.ravel_pytree(y)[0]
+        return _NormalState(y, jnp.zeros((flat.size, flat.size), flat.dtype),
+                            jnp.zeros_like(flat))
+
+    def query(self, y, f_info, state):
+        flat, unravel = jax.flatten_util.ravel_pytree(y)
+        eye = jnp.eye(flat.size, dtype=flat.dtype)
+        J = jax.vmap(lambda e: f_info.jac.mv(unravel(e)), out_axes=1)(eye)
+        return _NormalState(y, J.T @ J, J.T @ f_info.residual)
+
+    def step(self, step_size, state):
+        eps = jnp.finfo(state.jtj.dtype).eps
+        lam = jnp.where(step_size > eps, 1 / jnp.where(step_size > eps, step_size, 1),
+                        jnp.finfo(state.jtj.dtype).max)
+        scale = jnp.maximum(jnp.max(jnp.abs(jnp.diag(state.jtj))), 1.0)
+        # The damping of a rejected step can be huge (up to the float maximum): solve the
+        # system scaled so that its factor stays finite.
+        a = state.jtj / scale + (lam / scale) * jnp.eye(state.jtr.size, dtype=state.jtr.dtype)
+        factor = jax.scipy.linalg.cho_factor(a)
+        diff = jax.scipy.linalg.cho_solve(factor, state.jtr / scale)
+        ok = jnp.all(jnp.isfinite(diff))
+        unravel = jax.flatten_util.ravel_pytree(state.y)[1]
+        return unravel(-jnp.where(ok, diff, 0.0)), optx.RESULTS.where(
+            ok, optx.RESULTS.successful, optx.RESULTS.singular)
+
+
 def _solver(name: str, rtol: float, atol: float):
-    """The optimistix solver. The Gauss–Newton family solve their damped steps by the normal
-    equations and Cholesky (`(JᵀJ + λI)`, a few dozen parameters): on CPU some 25 times
-    faster per step than the default QR of the materialised `[J; √λ·I]`."""
+    """The optimistix solver. Levenberg–Marquardt is `optx.LevenbergMarquardt` with its
+    damped step taken by `_NormalDampedNewton` (the normal equations, formed once per
+    accepted point: 3–4 times cheaper per step than materialising the damped operator at
+    every step, the same iterates). Dogleg solves its Newton steps by the normal equations
+    and Cholesky (`JᵀJ`, a few dozen parameters): on CPU far faster per step than the default
+    QR of the materialised Jacobian."""
     if name == "bfgs":
         return optx.BFGS(rtol=rtol, atol=atol)
-    return SOLVERS[name](rtol=rtol, atol=atol, linear_solver=lx.Normal(lx.Cholesky()))
+    solver = SOLVERS[name](rtol=rtol, atol=atol, linear_solver=lx.Normal(lx.Cholesky()))
+    if name == "lm" and NORMAL_LM:
+        solver = eqx.tree_at(lambda s: s.descent, solver, _NormalDampedNewton())
+    return solver
+
+
+NORMAL_LM = True   # False: optimistix's own damped step (for comparison)
 
 
 def _solve_one(theta0, args, spec: _Spec, max_steps: int, rtol: float, atol: float):
@@ -633,6 +687,15 @@ def _solve_batch(thetas, per, shared, spec: _Spec, max_steps: int, rtol: float, 
     is the same for all."""
     return jax.vmap(lambda th, p: _solve_one(th, {**shared, **p}, spec, max_steps, rtol, atol))(
         thetas, per)
+
+
+@eqx.filter_jit
+def _solve_single(theta, per, shared, spec: _Spec, max_steps: int, rtol: float, atol: float):
+    """`_solve_batch` for a batch of one, without `vmap`: under `vmap` the solver's loop and
+    branches run batched (both sides of every branch evaluated and selected), which costs
+    time to trace and to run for nothing when there is one problem."""
+    out = _solve_one(_take(theta, 0), {**shared, **_take(per, 0)}, spec, max_steps, rtol, atol)
+    return _one(out)
 
 
 @eqx.filter_jit
@@ -681,8 +744,9 @@ def _solve(thetas, per, shared, spec: _Spec, max_steps: int, rtol=TOL[0], atol=T
            labels=None):
     """Solve a batch of problems at once. Without `labels`: the best solution; with `labels`
     (one per problem), the best of each label, as a dict."""
-    value, code, steps, rss, cost = _solve_batch(thetas, per, shared, spec, max_steps, rtol,
-                                                 atol)
+    single = jax.tree_util.tree_leaves(per)[0].shape[0] == 1
+    value, code, steps, rss, cost = (_solve_single if single else _solve_batch)(
+        thetas, per, shared, spec, max_steps, rtol, atol)
     cost, code, steps, rss = _finite(cost), np.asarray(code), np.asarray(steps), np.asarray(rss)
     labels = np.zeros(len(cost), int) if labels is None else np.asarray(labels)
     out = {}
@@ -1212,25 +1276,23 @@ def _segment_distance(p, a, ab):
 def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict) -> FitResult:
     """The `FitResult` of a solve."""
     index, weight = _sampling(n, spec._replace(samples=2 * spec.samples), s.args["fabric"].dtype)
-    params, draws, curve_model = _final_curve(s.theta, s.args, spec, index, weight)
+    params, draws, curve_model, report = _final_curve(s.theta, s.args, spec, index, weight)
     params, draws = _exact(params, draws, n)
+    report = dict(zip(REPORTED, np.asarray(report).tolist()))
     dist = polyline_distance(target.points, curve_model)
-    k_hat = float(_shift_amplitude(params.k * draws.div, jnp.ones(n - 1, bool), spec.closed))
-    f_hat = float(_amplitude(params.f * draws.turn, True))
     return FitResult(
-        n=n, h=float(params.h), e1=float(params.e1), k=k_hat, f=f_hat,
-        chord=float(params.chord), fabric=float(params.fabric),
-        radius=float(params.radius) if spec.closed else float("nan"),
+        n=n, h=report["h"], e1=report["e1"], k=report["k"], f=report["f"],
+        chord=float(params.chord), fabric=report["fabric"],
+        radius=report["radius"] if spec.closed else float("nan"),
         rms=float(np.sqrt(np.mean(dist**2))), converged=s.code == 0, steps=s.steps,
         message=_status(s.code, s.steps), stderr=_stderr(s.theta, s.args, spec, s.rss),
         criterion=criterion, params=params, draws=draws,
         curve=target.to_target_frame(curve_model), sign=float(s.args["sign"]),
         turns_fitted=bool(s.args["turns_on"] > 0),
-        fold_height=float(_fold_height(params)), second_level=float((1 - params.e1) * params.h),
+        fold_height=report["fold_height"], second_level=report["second_level"],
         unidentified=("fabric", "e1", "h") if spec.fabric_free else (),
         at_bound=tuple(name for name in ("h", "e1")
-                       if min(float(getattr(params, name)), 1 - float(getattr(params, name)))
-                       < 1e-3))
+                       if min(report[name], 1 - report[name]) < 1e-3))
 
 
 def _shift_amplitude(shifts, active, closed: bool):
@@ -1263,7 +1325,9 @@ def _fold_height(params, folds=None):
 
 @eqx.filter_jit
 def _exact(params: KochParams, draws: StandardDraws, n: int):
-    """The first `n` folds of a padded model: the exact model of `n` folds."""
+    """The first `n` folds of a padded model: the exact model of `n` folds (built under
+    `jit`, as the padded one was: a closed fit's spacing scale `k = l/n` and its free
+    crossings lie outside the paper's jitter range that eager validation enforces)."""
     exact = KochParams(n=n, chord=params.chord, fabric=params.fabric, h=params.h, e1=params.e1,
                        k=params.k, f=params.f, closed=params.closed)
     return exact, StandardDraws(div=draws.div[: n - 1], turn=draws.turn[:n])
@@ -1272,13 +1336,29 @@ def _exact(params: KochParams, draws: StandardDraws, n: int):
 @eqx.filter_jit
 def _final_curve(theta, args, spec: _Spec, index, weight):
     """The fitted curve, densely sampled by the sampling matrix `(index, weight)` of its
-    fold count (fold counts of one capacity share this compiled code)."""
+    fold count, and the reported quantities (`_reported`); fold counts of one capacity share
+    this compiled code."""
     params, draws, folds = _unpack(theta, args, spec)
     ctrl, _ = free_control_points(params, draws, folds=folds)
     curve = _place(apply_samples(ctrl, index, weight), theta, spec)
     if spec.closed:
-        return params, draws, jnp.concatenate([curve, curve[:1]])
-    return params, draws, curve * jnp.stack([jnp.ones_like(args["sign"]), args["sign"]])
+        curve = jnp.concatenate([curve, curve[:1]])
+    else:
+        curve = curve * jnp.stack([jnp.ones_like(args["sign"]), args["sign"]])
+    return params, draws, curve, _reported(params, draws, folds, spec)
+
+
+REPORTED = ("h", "e1", "fabric", "k", "f", "radius", "fold_height", "second_level")
+
+
+def _reported(params, draws, folds, spec: _Spec):
+    """The reported quantities `REPORTED` of a padded model with `folds` active folds: `k` and
+    `f` are the amplitudes of its active shifts and turns."""
+    i = jnp.arange(spec.capacity, dtype=folds.dtype)
+    return jnp.stack([params.h, params.e1, params.fabric,
+                      _shift_amplitude(params.k * draws.div, i[:-1] < folds - 1, spec.closed),
+                      _amplitude(params.f * draws.turn, (i < folds)[:, None]),
+                      params.radius, _fold_height(params, folds), (1 - params.e1) * params.h])
 
 
 class FitError(RuntimeError):
@@ -1287,21 +1367,14 @@ class FitError(RuntimeError):
 
 @eqx.filter_jit
 def _jacobians(theta, args, spec: _Spec):
-    """Jacobians at the solution: of the residuals, and of the reported quantities (h, e1,
-    fabric, k, f, radius), with respect to the flattened fit coordinates."""
+    """Jacobians at the solution: of the residuals, and of the reported quantities
+    (`REPORTED`), with respect to the flattened fit coordinates."""
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
     J = jax.jacfwd(lambda x: _residuals(unravel(x), args, spec))(flat)
 
     def report(x):
         params, draws, folds = _unpack(unravel(x), args, spec)
-        i = jnp.arange(spec.capacity, dtype=folds.dtype)
-        height = _fold_height(params, folds)
-        return jnp.stack([params.h, params.e1, params.fabric,
-                          _shift_amplitude(params.k * draws.div, i[:-1] < folds - 1,
-                                           spec.closed),
-                          _amplitude(params.f * draws.turn, (i < folds)[:, None]),
-                          params.radius,
-                          height, (1 - params.e1) * params.h])
+        return _reported(params, draws, folds, spec)
 
     return J, jax.jacfwd(report)(flat)
 
@@ -1315,8 +1388,7 @@ def _stderr(theta, args, spec: _Spec, rss: float) -> dict:
     dof = max(_data_count(args, spec) - p, 1)
     cov = (rss / dof) * np.linalg.pinv(J.T @ J, rcond=1e-12)
     var = np.einsum("ij,jk,ik->i", G, cov, G)
-    names = ["h", "e1", "fabric", "k", "f", "radius", "fold_height", "second_level"]
-    out = {name: float(np.sqrt(max(v, 0.0))) for name, v in zip(names, var)}
+    out = {name: float(np.sqrt(max(v, 0.0))) for name, v in zip(REPORTED, var)}
     if not spec.fabric_free:
         out.pop("fabric")
     if not spec.closed:

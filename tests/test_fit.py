@@ -1,6 +1,7 @@
 """Fitting hem curves (issue: fitting; in progress): recovery on synthetic open hems."""
 
 import jax
+import equinox as eqx
 import jax.flatten_util
 import optimistix as optx
 import numpy as np
@@ -237,3 +238,35 @@ def test_nearest_point_residuals_same_cost_and_gradient_across_or_not(monkeypatc
     assert c_across == pytest.approx(c_plain, rel=1e-12)
     np.testing.assert_allclose(g_across, g_plain, rtol=1e-8, atol=1e-10 * np.abs(g_plain).max())
     assert not np.allclose(j_across, j_plain)   # the Gauss–Newton model differs
+
+
+def test_normal_equation_step_follows_optimistix_levenberg_marquardt(target):
+    """`_NormalDampedNewton` forms the normal equations once per accepted point; the iterates
+    are those of optimistix's own damped step (`NORMAL_LM = False`) to rounding, with a
+    rejected step or two on the way (the trust region shrinks, then grows again)."""
+    t = _fit.prepare_target(target)
+    spec = _fit._Spec(capacity=8, samples=64, loss="arclength", fabric_free=True, turns=0)
+    thetas, per, shared, _ = _fit._best_starts(t, spec, [7], None, 0.05, 1)
+    theta, args = _fit._take(thetas, 0), {**shared, **_fit._take(per, 0)}
+
+    def solve(normal, steps):
+        solver = optx.LevenbergMarquardt(1e-8, 1e-8, linear_solver=_fit.lx.Normal(
+            _fit.lx.Cholesky()))
+        if normal:
+            solver = eqx.tree_at(lambda s: s.descent, solver, _fit._NormalDampedNewton())
+        @jax.jit
+        def run(th):
+            sol = optx.least_squares(lambda y, a: _fit._residuals(y, a, spec), solver, th, args,
+                                     max_steps=steps, throw=False)
+            return sol.value, sol.stats["num_steps"], sol.state.num_accepted_steps
+
+        value, n, accepted = run(theta)
+        return jax.flatten_util.ravel_pytree(value)[0], int(n), int(accepted)
+
+    for steps in (3, 40):
+        y_normal, n_normal, acc_normal = solve(True, steps)
+        y_optx, n_optx, acc_optx = solve(False, steps)
+        assert (n_normal, acc_normal) == (n_optx, acc_optx)
+        np.testing.assert_allclose(y_normal, y_optx, rtol=1e-7, atol=1e-9)
+    assert acc_normal < n_normal    # some steps were rejected: the damping changed on the way
+    assert not np.allclose(y_normal, jax.flatten_util.ravel_pytree(theta)[0])
