@@ -36,15 +36,22 @@ def _setup_jax():
     # handing each to a dispatch thread cost more than the computation (8 drape tests:
     # 17.0 s with asynchronous dispatch, 10.4 s without).
     jax.config.update("jax_cpu_enable_async_dispatch", False)
-    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
-        return  # the user's own persistent cache (JAX reads the variable itself)
-    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "fitkoch" / "jax"
+    # Keep every compiled program (small ones too: each took 20-40 ms to compile again), and
+    # the traced solver programs beside them (`fitkoch._traced`: no tracing on a second run).
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    from . import _traced
+
+    own = os.environ.get("JAX_COMPILATION_CACHE_DIR")
+    if own:  # the user's own persistent cache (JAX reads the variable itself)
+        _traced.FOLDER = Path(own) / "fitkoch-traced"
+        return
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "fitkoch"
     try:
-        cache.mkdir(parents=True, exist_ok=True)
-        jax.config.update("jax_compilation_cache_dir", str(cache))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        (cache / "jax").mkdir(parents=True, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", str(cache / "jax"))
+        _traced.FOLDER = cache / "traced"
     except OSError:
-        pass  # no writable cache folder: compile every time
+        pass  # no writable cache folder: compile (and trace) every time
 
 
 def _key(seed):

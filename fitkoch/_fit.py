@@ -34,6 +34,7 @@ import numpy as np
 import optimistix as optx
 
 from ._koch import FREE_DEPTH, KochParams, StandardDraws, free_control_points
+from . import _traced
 from ._params import ParameterError
 from ._spline import (apply_samples, bspline_basis, relaxed_clamped_knots,
                       resample_arclength, sample_matrix)
@@ -124,11 +125,8 @@ def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLE
     angle = math.atan2(b[1] - a[1], b[0] - a[0])
     c, s = math.cos(angle), math.sin(angle)
     local = (p - a) @ np.array([[c, -s], [s, c]])
-    if ordered:
-        res = np.asarray(resample_arclength(jnp.asarray(local), samples))
-    else:
-        order = np.argsort(local[:, 0])
-        res = np.asarray(resample_arclength(jnp.asarray(local[order]), samples))
+    res = resample_arclength(local if ordered else local[np.argsort(local[:, 0])], samples,
+                             xp=np)
     return HemTarget(points=jnp.asarray(local), resampled=jnp.asarray(res),
                      chord=jnp.asarray(chord), origin=jnp.asarray(a), angle=jnp.asarray(angle),
                      ordered=bool(ordered))
@@ -474,7 +472,7 @@ def prepare_closed_target(points, *, ordered: bool | None = None,
         raise ParameterError("the closed hem target encloses no area")
     centre = np.array([((x + np.roll(x, -1)) * cross).sum(), ((y + np.roll(y, -1)) * cross).sum()]) / (6 * area)
     local = loop - centre
-    res = np.asarray(resample_arclength(jnp.asarray(local), samples, closed=True))
+    res = resample_arclength(local, samples, closed=True, xp=np)
     return ClosedTarget(points=jnp.asarray(p - centre), resampled=jnp.asarray(res),
                         centre=jnp.asarray(centre),
                         radius0=jnp.asarray(float(np.mean(np.linalg.norm(res, axis=1)))),
@@ -554,7 +552,7 @@ def _size_class(points, base: int = 256):
     """Pad a point set to the next power of two (at least `base`) by repeating points
     cyclically, so that targets of similar size share compiled code."""
     m = max(base, 1 << (int(points.shape[0]) - 1).bit_length())
-    return jnp.asarray(points)[jnp.arange(m) % points.shape[0]]
+    return jnp.asarray(np.asarray(points)[np.arange(m) % points.shape[0]])
 
 
 def _shared(target, spec: _Spec, fabric, prior, penalty=0.0):
@@ -566,13 +564,14 @@ def _shared(target, spec: _Spec, fabric, prior, penalty=0.0):
     if spec.relaxed:
         a["penalty"] = jnp.asarray(penalty, dt)
     resampled = target.resampled if target.resampled.shape[0] == spec.samples else \
-        resample_arclength(target.resampled, spec.samples, closed=spec.closed)
+        jnp.asarray(resample_arclength(np.asarray(target.resampled), spec.samples,
+                                       closed=spec.closed, xp=np))
     if spec.closed:
         a.update(radius0=target.radius0.astype(dt), points=resampled)
         return a
     a.update(chord=target.chord.astype(dt), resampled=resampled)
     if spec.loss == "chamfer":  # ordered points: evenly resampled (uneven sampling evened out)
-        a["points"] = resampled if target.ordered else _size_class(target.points.astype(dt))
+        a["points"] = resampled if target.ordered else _size_class(np.asarray(target.points, dt))
     return a
 
 
@@ -681,7 +680,7 @@ def _solve_one(theta0, args, spec: _Spec, max_steps: int, rtol: float, atol: flo
             jnp.sum(res ** 2))
 
 
-@eqx.filter_jit
+@_traced.program(flags=lambda: (ACROSS, NORMAL_LM))
 def _solve_batch(thetas, per, shared, spec: _Spec, max_steps: int, rtol: float, atol: float):
     """Solve every problem at once: `thetas` and `per` carry a leading batch axis, `shared`
     is the same for all."""
@@ -689,7 +688,7 @@ def _solve_batch(thetas, per, shared, spec: _Spec, max_steps: int, rtol: float, 
         thetas, per)
 
 
-@eqx.filter_jit
+@_traced.program(flags=lambda: (ACROSS, NORMAL_LM))
 def _solve_single(theta, per, shared, spec: _Spec, max_steps: int, rtol: float, atol: float):
     """`_solve_batch` for a batch of one, without `vmap`: under `vmap` the solver's loop and
     branches run batched (both sides of every branch evaluated and selected), which costs
@@ -698,7 +697,7 @@ def _solve_single(theta, per, shared, spec: _Spec, max_steps: int, rtol: float, 
     return _one(out)
 
 
-@eqx.filter_jit
+@_traced.program(flags=lambda: (ACROSS, NORMAL_LM))
 def _costs(thetas, per, shared, spec: _Spec):
     """The cost (sum of squared residuals) of every problem of a batch at its start."""
     return jax.vmap(lambda th, p: jnp.sum(_residuals(th, {**shared, **p}, spec) ** 2))(
@@ -746,7 +745,7 @@ def _solve(thetas, per, shared, spec: _Spec, max_steps: int, rtol=TOL[0], atol=T
     (one per problem), the best of each label, as a dict."""
     single = jax.tree_util.tree_leaves(per)[0].shape[0] == 1
     value, code, steps, rss, cost = (_solve_single if single else _solve_batch)(
-        thetas, per, shared, spec, max_steps, rtol, atol)
+        thetas, per, shared, spec=spec, max_steps=max_steps, rtol=rtol, atol=atol)
     cost, code, steps, rss = _finite(cost), np.asarray(code), np.asarray(steps), np.asarray(rss)
     labels = np.zeros(len(cost), int) if labels is None else np.asarray(labels)
     out = {}
@@ -816,7 +815,7 @@ def _best_starts(target, spec: _Spec, ns, fabric, prior, keep: int):
     thetas["div"] = z.astype(dt)
     per = _per(spec, m, sg, dt)
     shared = _shared(target, spec, fabric, prior)
-    cost = _finite(_costs(thetas, per, shared, spec))
+    cost = _finite(_costs(thetas, per, shared, spec=spec))
     chosen = np.concatenate([np.flatnonzero(m == k)[np.argsort(cost[m == k], kind="stable")[:keep]]
                              for k in ns])
     return _take(thetas, chosen), _take(per, chosen), shared, m[chosen]
@@ -953,7 +952,7 @@ def relaxed_fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "ar
     thetas["folds"] = np.log(fr / (1 - fr)).astype(dt)
     per = _per(spec, [(lo, hi)] * len(rows), sg, dt)
     shared = _shared(target, spec, fabric, prior)
-    cost = _finite(_costs(thetas, per, shared, spec))
+    cost = _finite(_costs(thetas, per, shared, spec=spec))
     chosen = np.concatenate([np.flatnonzero(fr == v)[np.argsort(cost[fr == v])[:1]]
                              for v in starts])
     thetas, per = _take(thetas, chosen), _take(per, chosen)
@@ -1001,7 +1000,7 @@ def loss_landscape(target, n: int, *, h, e1, fabric=None, loss: str = "arclength
         spec = spec._replace(fabric_free=False)
         thetas.pop("fabric")
     cost = np.asarray(_costs(thetas, _per(spec, np.full(H.size, n), S.ravel(), dt),
-                             _shared(target, spec, fabric, 0.0), spec)).reshape(H.shape)
+                             _shared(target, spec, fabric, 0.0), spec=spec)).reshape(H.shape)
     best = int(np.unravel_index(np.nanargmin(cost), cost.shape)[2])
     return cost[..., best], signs[best]
 
@@ -1365,7 +1364,7 @@ class FitError(RuntimeError):
     """A fit could not produce a result."""
 
 
-@eqx.filter_jit
+@_traced.program(flags=lambda: (ACROSS, NORMAL_LM))
 def _jacobians(theta, args, spec: _Spec):
     """Jacobians at the solution: of the residuals, and of the reported quantities
     (`REPORTED`), with respect to the flattened fit coordinates."""
@@ -1383,7 +1382,7 @@ def _stderr(theta, args, spec: _Spec, rss: float) -> dict:
     """Gauss–Newton standard errors of h, e1, fabric (if fitted), k, f and radius (closed)
     at the solution (the padded folds' latents have zero columns; the pseudo-inverse leaves
     them out)."""
-    J, G = (np.asarray(x) for x in _jacobians(theta, args, spec))
+    J, G = (np.asarray(x) for x in _jacobians(theta, args, spec=spec))
     p = int(np.sum(np.any(J != 0, axis=0)))
     dof = max(_data_count(args, spec) - p, 1)
     cov = (rss / dof) * np.linalg.pinv(J.T @ J, rcond=1e-12)

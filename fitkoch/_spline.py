@@ -185,12 +185,12 @@ def bezier_blend(curves, t):
     return jnp.einsum("ti,iud->tud", basis, curves)
 
 
-def _seg_lengths(points, closed: bool):
-    nxt = jnp.roll(points, -1, axis=0) if closed else points[1:]
+def _seg_lengths(points, closed: bool, xp=jnp):
+    nxt = xp.roll(points, -1, axis=0) if closed else points[1:]
     d = nxt - points[: nxt.shape[0]]
-    sq = jnp.sum(d * d, axis=-1)
-    safe = jnp.where(sq > 0, sq, 1)
-    return jnp.where(sq > 0, jnp.sqrt(safe), 0)
+    sq = xp.sum(d * d, axis=-1)
+    safe = xp.where(sq > 0, sq, 1)
+    return xp.where(sq > 0, xp.sqrt(safe), 0)
 
 
 def polyline_length(points, closed: bool = False):
@@ -198,14 +198,15 @@ def polyline_length(points, closed: bool = False):
     return jnp.sum(_seg_lengths(points, closed))
 
 
-def resample_arclength(points, m: int, closed: bool = False):
+def resample_arclength(points, m: int, closed: bool = False, xp=jnp):
     """`m` points evenly spaced by arc length along the polyline `points` (N, d).
 
     Open: from the first to the last point, both included. Closed: round the loop from the first
-    point, which is kept; the end is not repeated."""
-    seg = _seg_lengths(points, closed)
-    s = jnp.concatenate([jnp.zeros((1,), seg.dtype), jnp.cumsum(seg)])
-    pts = jnp.concatenate([points, points[:1]], axis=0) if closed else points
-    frac = jnp.arange(m, dtype=seg.dtype) / (m if closed else m - 1)
+    point, which is kept; the end is not repeated. `xp=numpy` computes it in numpy (a target's
+    points: eager JAX would compile its every operation anew for each number of points)."""
+    seg = _seg_lengths(points, closed, xp)
+    s = xp.concatenate([xp.zeros((1,), seg.dtype), xp.cumsum(seg)])
+    pts = xp.concatenate([points, points[:1]], axis=0) if closed else points
+    frac = xp.arange(m, dtype=seg.dtype) / (m if closed else m - 1)
     target = frac * s[-1]
-    return jnp.stack([jnp.interp(target, s, pts[:, c]) for c in range(pts.shape[1])], axis=-1)
+    return xp.stack([xp.interp(target, s, pts[:, c]) for c in range(pts.shape[1])], axis=-1)

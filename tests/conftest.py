@@ -75,3 +75,14 @@ def form_mesh():
 @pytest.fixture
 def rng():
     return np.random.default_rng(20240601)
+
+
+@pytest.fixture(autouse=True)
+def _traced_folder_restored():
+    """The command line's `main` sets `fitkoch._traced.FOLDER` (exported programs); a test
+    that runs it in this process leaves the library as it found it."""
+    from fitkoch import _traced
+
+    folder = _traced.FOLDER
+    yield
+    _traced.FOLDER = folder

@@ -1,0 +1,113 @@
+"""Traced programs kept across processes (`jax.export`), for the command line's start-up.
+
+JAX's persistent compilation cache spares a second run the XLA compilation, but not the
+tracing and lowering that come before it: every process traces the solver's loop (optimistix
+Levenberg–Marquardt under `vmap`) afresh, some 10 s before the first hem is fitted and a few
+more for each new size class. With `FOLDER` set (the command line sets it, beside its
+compilation cache), a `program` is traced once, exported (`jax.export`, serialized StableHLO)
+and written there; a later process reads it back and calls it, which lowers a small wrapper
+and finds the compiled code in the compilation cache. Without `FOLDER` (the library's
+default) a `program` is `equinox.filter_jit` of the function, nothing else.
+
+An exported program is named by a digest of everything that shapes it: the function, its
+static arguments, its inputs' tree, shapes and dtypes, the source of every fitkoch module,
+the versions of JAX, jaxlib, equinox, lineax and optimistix, and the JAX settings that
+change traced code (x64). A changed source or library gives new names; stale files are
+never read. A file that cannot be read back (truncated, another format) is traced again and
+rewritten.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.metadata
+import os
+import tempfile
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+FOLDER: Path | None = None   # where exported programs are kept; None: plain `jit`
+_PROGRAMS: dict = {}         # this process's callables, by digest
+_LIBRARIES = ("jax", "jaxlib", "equinox", "lineax", "optimistix")
+
+
+@functools.cache
+def _fingerprint() -> str:
+    """A digest of fitkoch's sources and the versions of the libraries it traces through."""
+    h = hashlib.sha256()
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    for lib in _LIBRARIES:
+        try:
+            h.update(f"{lib}={importlib.metadata.version(lib)}\0".encode())
+        except importlib.metadata.PackageNotFoundError:  # pragma: no cover
+            h.update(f"{lib}=?\0".encode())
+    return h.hexdigest()
+
+
+def _digest(name: str, static: dict, leaves, treedef, flags) -> str:
+    parts = [name, repr(sorted(static.items())), repr(treedef),
+             repr([(tuple(x.shape), str(x.dtype)) for x in leaves]), repr(flags),
+             f"x64={jax.config.jax_enable_x64}", jax.default_backend(), _fingerprint()]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
+
+
+def _load_or_export(fn, name: str, digest: str, args, static: dict):
+    path = FOLDER / f"{name}-{digest}.jaxexport"
+    try:
+        exported = jax.export.deserialize(bytearray(path.read_bytes()))
+    except Exception:  # absent, unreadable or of another format: trace it again
+        exported = jax.export.export(jax.jit(functools.partial(fn, **static)))(*args)
+        _write(path, exported)
+    return jax.jit(exported.call)
+
+
+def _write(path: Path, exported) -> None:
+    """Write an exported program atomically (workers side by side never read half a file);
+    where the folder cannot be written, the program serves this process only."""
+    tmp = None
+    try:
+        data = exported.serialize()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
+        with os.fdopen(fd, "wb") as out:
+            out.write(data)
+        os.replace(tmp, path)
+        tmp = None
+    except (OSError, ImportError):  # ImportError: jax.export needs flatbuffers to serialize
+        pass
+    finally:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+
+
+def program(flags=lambda: ()):
+    """Decorate `fn(*arrays, **static)`: `equinox.filter_jit` of it, or (with `FOLDER` set)
+    its exported program. Array arguments are positional pytrees of arrays; the keyword
+    arguments are static (hashable, with a stable `repr`). `flags`: a callable returning the
+    module settings that change what `fn` traces (part of the program's name)."""
+
+    def wrap(fn):
+        jitted = eqx.filter_jit(fn)
+        name = fn.__name__.lstrip("_")
+
+        @functools.wraps(fn)
+        def call(*args, **static):
+            if FOLDER is None:
+                return jitted(*args, **static)
+            args = jax.tree_util.tree_map(jnp.asarray, args)
+            leaves, treedef = jax.tree_util.tree_flatten(args)
+            digest = _digest(name, static, leaves, treedef, flags())
+            prog = _PROGRAMS.get(digest)
+            if prog is None:
+                prog = _PROGRAMS[digest] = _load_or_export(fn, name, digest, args, static)
+            return prog(*args)
+
+        call.jitted = jitted
+        return call
+
+    return wrap

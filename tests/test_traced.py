@@ -1,0 +1,90 @@
+"""Traced programs kept across processes (`fitkoch._traced`): exported once, read back
+without tracing, named by everything that shapes them."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import fitkoch as fk
+from fitkoch import _fit, _traced
+
+TRACES = []
+
+
+@_traced.program()
+def _scaled_sum(tree, *, power: int):
+    TRACES.append(power)  # runs only while JAX traces the function
+    return {"s": jnp.sum(tree["x"] ** power) * tree["w"], "x": tree["x"] * 2}
+
+
+@pytest.fixture
+def folder(tmp_path, monkeypatch):
+    monkeypatch.setattr(_traced, "FOLDER", tmp_path)
+    monkeypatch.setattr(_traced, "_PROGRAMS", {})
+    TRACES.clear()
+    return tmp_path
+
+
+def _args(n=5):
+    return {"x": np.linspace(0.0, 1.0, n), "w": np.float64(3.0)}
+
+
+def test_exported_once_then_read_back_without_tracing(folder, monkeypatch):
+    want = _scaled_sum.jitted(_args(), power=3)
+    got = _scaled_sum(_args(), power=3)
+    assert len(TRACES) == 2          # the plain jit, then the export
+    files = list(folder.glob("scaled_sum-*.jaxexport"))
+    assert len(files) == 1
+    np.testing.assert_allclose(got["s"], want["s"], rtol=1e-15)
+    np.testing.assert_allclose(got["x"], want["x"], rtol=1e-15)
+    monkeypatch.setattr(_traced, "_PROGRAMS", {})   # a fresh process: only the file is left
+    again = _scaled_sum(_args(), power=3)
+    assert len(TRACES) == 2          # read back, not traced
+    np.testing.assert_allclose(again["s"], want["s"], rtol=1e-15)
+
+
+def test_static_arguments_and_shapes_name_their_own_programs(folder):
+    _scaled_sum(_args(), power=2)
+    _scaled_sum(_args(), power=3)
+    _scaled_sum(_args(7), power=3)
+    _scaled_sum(_args(7), power=3)   # the same again: this process's program
+    assert TRACES == [2, 3, 3]
+    assert len(list(folder.glob("scaled_sum-*.jaxexport"))) == 3
+
+
+def test_an_unreadable_file_is_traced_again_and_rewritten(folder, monkeypatch):
+    _scaled_sum(_args(), power=2)
+    (path,) = folder.glob("scaled_sum-*.jaxexport")
+    path.write_bytes(b"not a program")
+    monkeypatch.setattr(_traced, "_PROGRAMS", {})
+    out = _scaled_sum(_args(), power=2)
+    assert TRACES == [2, 2]
+    assert float(out["s"]) == pytest.approx(3.0 * np.sum(np.linspace(0, 1, 5) ** 2))
+    assert path.read_bytes() != b"not a program"
+    assert not list(folder.glob("*.tmp"))
+
+
+def test_an_unwritable_folder_still_runs(tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    monkeypatch.setattr(_traced, "FOLDER", blocker / "sub")   # cannot be created
+    monkeypatch.setattr(_traced, "_PROGRAMS", {})
+    out = _scaled_sum(_args(), power=1)
+    assert float(out["s"]) == pytest.approx(3.0 * 2.5)
+
+
+def test_a_fit_through_exported_programs_is_the_plain_fit(folder):
+    p = fk.KochParams(n=4, chord=100.0, fabric=150.0, h=0.55, e1=0.2, k=1.0, f=0.1)
+    pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(2), points=200).points)
+    pts = pts + np.random.default_rng(3).normal(scale=0.05, size=pts.shape)
+    _traced.FOLDER = None
+    plain = _fit.fit_hem(pts, n=4, fabric=150.0)
+    assert not list(folder.iterdir())
+    _traced.FOLDER = folder
+    exported = _fit.fit_hem(pts, n=4, fabric=150.0)
+    assert list(folder.glob("solve_single-*.jaxexport"))
+    assert (exported.n, exported.steps) == (plain.n, plain.steps)
+    for name in ("h", "e1", "k", "f", "rms"):
+        assert getattr(exported, name) == pytest.approx(getattr(plain, name), rel=1e-9, abs=1e-12)
+    assert exported.stderr == pytest.approx(plain.stderr, rel=1e-6)
