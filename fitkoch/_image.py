@@ -242,13 +242,37 @@ def _closes(rows, cols, width: float) -> bool:
 
 def outline_iou(curve, mask) -> float:
     """Intersection over union of the filled closed `curve` (pixel coordinates, `x` = column,
-    `y` = row) and the boolean `mask`, both on the mask's pixel grid."""
-    import skimage.draw
-
+    `y` = row) and the boolean `mask`, both on the mask's pixel grid (`_fill_polygon`)."""
     c = np.asarray(curve, dtype=float)
-    filled = skimage.draw.polygon2mask(mask.shape, np.stack([c[:, 1], c[:, 0]], axis=1))
+    filled = _fill_polygon(mask.shape, c[:, 1], c[:, 0])
     union = np.logical_or(filled, mask).sum()
     return float(np.logical_and(filled, mask).sum() / union) if union else 0.0
+
+
+def _fill_polygon(shape, rows, cols) -> np.ndarray:
+    """The pixels of an image of `shape` whose centres lie inside the closed polygon with
+    vertices `(rows, cols)` (even–odd rule): the pixels of `skimage.draw.polygon2mask`
+    (which also counts a centre that lies exactly on an edge), found by scan lines. skimage tests every pixel of the bounding box against every edge, some
+    0.17 s for a 256² drape outline of 800 vertices (a third of its fit); a scan line
+    crosses few edges, and this takes a few milliseconds."""
+    r0, c0 = np.asarray(rows, float), np.asarray(cols, float)
+    r1, c1 = np.roll(r0, -1), np.roll(c0, -1)
+    out = np.zeros(shape, bool)
+    lines = np.arange(max(0, int(np.ceil(r0.min()))), min(shape[0], int(np.floor(r0.max())) + 1))
+    if lines.size == 0:
+        return out
+    y = lines[:, None].astype(float)
+    # Each edge crosses the scan lines in [min, max) of its rows (half-open: a vertex on a
+    # line counts once; a horizontal edge never).
+    crosses = (np.minimum(r0, r1) <= y) & (y < np.maximum(r0, r1))
+    t = (y - r0) / np.where(r1 != r0, r1 - r0, 1.0)
+    x = np.where(crosses, c0 + t * (c1 - c0), np.inf)
+    x.sort(axis=1)
+    centres = np.arange(shape[1], dtype=float)
+    for i, row in enumerate(lines):
+        xs = x[i][np.isfinite(x[i])]
+        out[row] = np.searchsorted(xs, centres, side="right") % 2 == 1
+    return out
 
 
 # ------------------------------------------------------------------ drape metrics

@@ -275,3 +275,33 @@ def test_cli_error_line_names_the_file_once(tmp_path, capsys):
     out, err = capsys.readouterr()
     assert rc == 1 and out == ""
     assert err == f"{blank}: error: no object: the image is uniform\n"
+
+
+def test_polygon_fill_is_skimage_polygon2mask():
+    """The scan-line fill behind `outline_iou` gives the pixels of skimage's `polygon2mask`
+    (the oracle) for star-shaped and self-intersecting polygons, cut by the border or not."""
+    from fitkoch._image import _fill_polygon
+
+    rng = np.random.default_rng(7)
+    for k in range(60):
+        m = int(rng.integers(3, 80))
+        ang = rng.uniform(0, 2 * np.pi, m)
+        ang = np.sort(ang) if k % 2 else ang          # odd: simple; even: self-intersecting
+        rad = rng.uniform(5, 45, m)
+        rows, cols = 32 + rad * np.sin(ang) + rng.uniform(-3, 3), 30 + rad * np.cos(ang)
+        want = skimage.draw.polygon2mask((64, 70), np.stack([rows, cols], 1))
+        np.testing.assert_array_equal(_fill_polygon((64, 70), rows, cols), want)
+    assert not _fill_polygon((10, 10), np.array([20.0, 30, 25]), np.array([1.0, 2, 8])).any()
+
+
+def test_outline_iou_of_a_disc_and_its_shifted_copy():
+    yy, xx = np.mgrid[:200, :200]
+    mask = (xx - 100.2) ** 2 + (yy - 99.7) ** 2 < 60.0**2
+    t = np.linspace(0, 2 * np.pi, 2000, endpoint=False)
+    disc = np.stack([100.2 + 60 * np.cos(t), 99.7 + 60 * np.sin(t)], 1)
+    assert fk.outline_iou(disc, mask) > 0.998
+    shifted = disc + [6.0, 0.0]     # two discs of radius r, centres d apart
+    d, r = 6.0, 60.0
+    lens = 2 * r**2 * np.arccos(d / (2 * r)) - d / 2 * np.sqrt(4 * r**2 - d**2)
+    assert fk.outline_iou(shifted, mask) == pytest.approx(lens / (2 * np.pi * r**2 - lens),
+                                                           abs=2e-3)
