@@ -30,9 +30,9 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
-def run_cli(images, scale: float, summary: Path, env=None):
+def run_cli(images, scale: float, summary: Path, env=None, jobs=None):
     cmd = [sys.executable, "-m", "fitkoch", "fit", *map(str, images), "--scale", str(scale),
-           "--json", "--summary", str(summary)]
+           "--json", "--summary", str(summary)] + ([f"--jobs={jobs}"] if jobs else [])
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=HERE.parent, env=env)
     seconds = time.perf_counter() - t0
@@ -84,6 +84,8 @@ def main(argv=None) -> int:
     ap.add_argument("--every", type=int, default=1, help="every K-th image only (1: all)")
     ap.add_argument("--json", help="also write the report here")
     ap.add_argument("--summary", help="keep the CLI's summary CSV here")
+    ap.add_argument("--jobs", type=int, help="the CLI's --jobs (default: its own, a worker "
+                    "per CPU)")
     args = ap.parse_args(argv)
     folder = Path(args.folder)
     images = sorted(folder.glob("*/*.jpg"))[:: max(1, args.every)]
@@ -92,7 +94,8 @@ def main(argv=None) -> int:
         return 0
     with tempfile.TemporaryDirectory() as tmp:
         summary = Path(args.summary) if args.summary else Path(tmp) / "summary.csv"
-        rows, seconds = run_cli(images, args.scale, summary, env=dict(os.environ))
+        rows, seconds = run_cli(images, args.scale, summary, env=dict(os.environ),
+                                jobs=args.jobs)
     out = report(rows, seconds)
     print(f"{len(rows)} images in {seconds:.1f} s ({seconds / max(len(rows), 1):.2f} s each, "
           "compilation included)")

@@ -29,7 +29,9 @@ line). Top-level keys:
 - `fit_seconds`: one fixed-n least-squares problem (arc-length residuals, every latent free,
   capacity n: exactly the baseline's parameters) solved by optimistix Levenberg–Marquardt
   from the `FIT_BATCH` best starts of fitkoch's grid in one vmapped call, per start, after
-  compilation (`fit_seconds_single`: one start alone), with the library's tolerance
+  compilation (`fit_seconds_single`: the first start alone; `fit_seconds_in_turn`: every
+  start solved alone, one after the other, without `vmap`, per start, and
+  `fit_speedup_in_turn` against the baseline), with the library's tolerance
   (`fitkoch._fit.TOL`, as its fits use it; scipy keeps its defaults, 1e-8, and both reach the
   same cost to about 1e-5, the difference being fitkoch's leash on the latents' coordinates,
   which the baseline lacks); median over a few low-jitter open
@@ -388,6 +390,11 @@ def fit_section(opts) -> dict:
         single = lambda: _fit._solve(*one, shared, spec, 256, *_fit.TOL)  # noqa: E731
         _timed(single)
         single_times = _repeat(single, FIT_REPEATS)
+        ones = [(_fit._take(thetas, [i]), _fit._take(per, [i])) for i in range(len(starts))]
+        in_turn = lambda: [_fit._solve(*o, shared, spec, 256, *_fit.TOL)[0]  # noqa: E731
+                           for o in ones]
+        _timed(in_turn)
+        turn_times = _repeat(in_turn, FIT_REPEATS)
         problems = {s: FitProblem(np.asarray(target.resampled), n, float(target.chord), fabric,
                                   s) for s in (1.0, -1.0)}
         base = [baseline_fit(None, n, float(target.chord), fabric, sg, start=(h, e1),
@@ -405,10 +412,12 @@ def fit_section(opts) -> dict:
                    starts=len(starts), first_call_seconds=first,
                    compile_seconds=first - statistics.median(times),
                    fit_seconds=fit_s, fit_seconds_single=statistics.median(single_times),
+                   fit_seconds_in_turn=statistics.median(turn_times) / len(starts),
                    baseline_fit_seconds=base_s,
                    baseline_seconds_per_start=[b.seconds for b in base],
                    speedup=base_s / fit_s,
                    speedup_single=base_s / statistics.median(single_times),
+                   speedup_in_turn=base_s * len(starts) / statistics.median(turn_times),
                    fit_cost=costs[i_best], baseline_cost=best.cost,
                    fit_costs=costs, baseline_costs=[b.cost for b in base],
                    fit_rms=nearest_rms(np.asarray(target.points), _curve(_fit, solved[i_best],
@@ -421,11 +430,13 @@ def fit_section(opts) -> dict:
         row["rms_rel_diff"] = abs(row["fit_rms"] - best.rms) / max(best.rms, 1e-12)
         rows.append(row)
         _say(opts, f"fit {e['file']} (n={n}): per start {fit_s:.3f} s (one alone "
-                   f"{row['fit_seconds_single']:.3f} s), baseline {base_s:.3f} s; cost "
+                   f"{row['fit_seconds_single']:.3f} s, in turn "
+                   f"{row['fit_seconds_in_turn']:.3f} s), baseline {base_s:.3f} s; cost "
                    f"{costs[i_best]:.6g} vs {best.cost:.6g}; fit_hem {row['fit_hem_seconds']:.2f} s")
     med = lambda key: statistics.median(x[key] for x in rows)  # noqa: E731
     return dict(
         fit_seconds=med("fit_seconds"), fit_seconds_single=med("fit_seconds_single"),
+        fit_seconds_in_turn=med("fit_seconds_in_turn"),
         # The first batched call of this process (the first target) less its median later
         # call: compilation of the fixed-n solve.
         compile_seconds=rows[0]["compile_seconds"],
@@ -433,6 +444,7 @@ def fit_section(opts) -> dict:
         baseline_fit_seconds=med("baseline_fit_seconds"),
         speedup=statistics.median(x["speedup"] for x in rows),
         speedup_single=statistics.median(x["speedup_single"] for x in rows),
+        speedup_in_turn=statistics.median(x["speedup_in_turn"] for x in rows),
         fit_hem_seconds=med("fit_hem_seconds"),
         rms_rel_diff_max=max(x["rms_rel_diff"] for x in rows),
         baseline_method=opts.get("baseline_method") or "lm",
@@ -725,7 +737,9 @@ def _fit_results(fit: dict) -> dict:
     if "fit_seconds" in fit:
         res.update(fit_seconds=fit["fit_seconds"], fit_compile_seconds=fit["compile_seconds"],
                    baseline_fit_seconds=fit["baseline_fit_seconds"],
-                   fit_speedup=fit["speedup"], fit_rms_rel_diff_max=fit["rms_rel_diff_max"])
+                   fit_speedup=fit["speedup"], fit_seconds_in_turn=fit["fit_seconds_in_turn"],
+                   fit_speedup_in_turn=fit["speedup_in_turn"],
+                   fit_rms_rel_diff_max=fit["rms_rel_diff_max"])
     if "fold_search_seconds" in fit:
         res["fold_search_seconds"] = fit["fold_search_seconds"]
     for key in ("images_per_second", "outline_ms_per_image", "fit_ms_per_image"):
