@@ -883,7 +883,10 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
 
 
 STAGE_ONE_SAMPLES = 64
-STAGE_ONE_STEPS = 30
+# Steps of each stage-one solve (the fold search). No search solve converges within them; 20
+# chose the same count as 30 on every synthetic target (24 of data_synthetic) and on the real
+# drape tests as often (225/240 right against 224/240), in two thirds of the time.
+STAGE_ONE_STEPS = 20
 MIDDLE_STEPS = 60
 
 
