@@ -229,7 +229,7 @@ for p, v in ratios.items():
 
 # %% [markdown]
 # **The standard errors are too small**, by a factor of two or three in the median and by
-# up to ten (thirty for `f`) on single fits; about half the errors in `h`, `e1` and `k`
+# up to ten (nearly forty for `f`) on single fits; about half the errors in `h`, `e1` and `k`
 # are within 2σ. They describe how sharply the sum of squares curves at its minimum, not
 # how far that minimum is from the truth, and the textbook assumption behind them does not
 # hold here. The noise-free targets have no noise to average over, so what is left is the
