@@ -668,6 +668,11 @@ def _solver(name: str, rtol: float, atol: float):
 NORMAL_LM = True   # False: optimistix's own damped step (for comparison)
 
 
+def _switches():
+    """The module switches that change what the solver programs trace (`_traced.program`)."""
+    return ACROSS, NORMAL_LM
+
+
 def _solve_one(theta0, args, spec: _Spec, max_steps: int, rtol: float, atol: float):
     solver = _solver(spec.solver, rtol, atol)
     sol = optx.least_squares(lambda th, a: _residuals(th, a, spec), solver, theta0, args,
@@ -680,7 +685,7 @@ def _solve_one(theta0, args, spec: _Spec, max_steps: int, rtol: float, atol: flo
             jnp.sum(res ** 2))
 
 
-@_traced.program(flags=lambda: (ACROSS, NORMAL_LM))
+@_traced.program(flags=_switches)
 def _solve_batch(thetas, per, shared, spec: _Spec, max_steps: int, rtol: float, atol: float):
     """Solve every problem at once: `thetas` and `per` carry a leading batch axis, `shared`
     is the same for all."""
@@ -688,7 +693,7 @@ def _solve_batch(thetas, per, shared, spec: _Spec, max_steps: int, rtol: float, 
         thetas, per)
 
 
-@_traced.program(flags=lambda: (ACROSS, NORMAL_LM))
+@_traced.program(flags=_switches)
 def _solve_single(theta, per, shared, spec: _Spec, max_steps: int, rtol: float, atol: float):
     """`_solve_batch` for a batch of one, without `vmap`: under `vmap` the solver's loop and
     branches run batched (both sides of every branch evaluated and selected), which costs
@@ -697,7 +702,7 @@ def _solve_single(theta, per, shared, spec: _Spec, max_steps: int, rtol: float, 
     return _one(out)
 
 
-@_traced.program(flags=lambda: (ACROSS, NORMAL_LM))
+@_traced.program(flags=_switches)
 def _costs(thetas, per, shared, spec: _Spec):
     """The cost (sum of squared residuals) of every problem of a batch at its start."""
     return jax.vmap(lambda th, p: jnp.sum(_residuals(th, {**shared, **p}, spec) ** 2))(
@@ -1327,11 +1332,11 @@ def _amplitude(values, active):
     return jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
 
 
-def _fold_height(params, folds=None):
-    """The level-1 apex height of a regular fold, `(1 − e1)·½·sqrt(L² − l²)/n` (`n` the
-    fold count `folds`, by default `params.n`)."""
+def _fold_height(params, folds):
+    """The level-1 apex height of a regular fold, `(1 − e1)·½·sqrt(L² − l²)/n`, `n` the
+    active fold count `folds` (of a padded model)."""
     return (1 - params.e1) * 0.5 * jnp.sqrt(jnp.maximum(
-        params.fabric**2 - params.chord**2, 0.0)) / (params.n if folds is None else folds)
+        params.fabric**2 - params.chord**2, 0.0)) / folds
 
 
 @eqx.filter_jit
@@ -1376,7 +1381,7 @@ class FitError(RuntimeError):
     """A fit could not produce a result."""
 
 
-@_traced.program(flags=lambda: (ACROSS, NORMAL_LM))
+@_traced.program(flags=_switches)
 def _jacobians(theta, args, spec: _Spec):
     """Jacobians at the solution: of the residuals, and of the reported quantities
     (`REPORTED`), with respect to the flattened fit coordinates."""

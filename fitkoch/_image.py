@@ -252,9 +252,10 @@ def outline_iou(curve, mask) -> float:
 def _fill_polygon(shape, rows, cols) -> np.ndarray:
     """The pixels of an image of `shape` whose centres lie inside the closed polygon with
     vertices `(rows, cols)` (even–odd rule): the pixels of `skimage.draw.polygon2mask`
-    (which also counts a centre that lies exactly on an edge), found by scan lines. skimage tests every pixel of the bounding box against every edge, some
-    0.17 s for a 256² drape outline of 800 vertices (a third of its fit); a scan line
-    crosses few edges, and this takes a few milliseconds."""
+    (which also counts a centre that lies exactly on an edge), found by scan lines. skimage
+    tests every pixel of the bounding box against every edge, some 0.17 s for a 256² drape
+    outline of 800 vertices (a third of its fit); a scan line crosses few edges, and this
+    takes a few milliseconds."""
     r0, c0 = np.asarray(rows, float), np.asarray(cols, float)
     r1, c1 = np.roll(r0, -1), np.roll(c0, -1)
     out = np.zeros(shape, bool)

@@ -1,8 +1,9 @@
 """Fitting hem curves (issue: fitting; in progress): recovery on synthetic open hems."""
 
-import jax
 import equinox as eqx
+import jax
 import jax.flatten_util
+import lineax as lx
 import optimistix as optx
 import numpy as np
 import pytest
@@ -250,8 +251,7 @@ def test_normal_equation_step_follows_optimistix_levenberg_marquardt(target):
     theta, args = _fit._take(thetas, 0), {**shared, **_fit._take(per, 0)}
 
     def solve(normal, steps):
-        solver = optx.LevenbergMarquardt(1e-8, 1e-8, linear_solver=_fit.lx.Normal(
-            _fit.lx.Cholesky()))
+        solver = optx.LevenbergMarquardt(1e-8, 1e-8, linear_solver=lx.Normal(lx.Cholesky()))
         if normal:
             solver = eqx.tree_at(lambda s: s.descent, solver, _fit._NormalDampedNewton())
         @jax.jit

@@ -243,3 +243,6 @@ def test_resample_arclength_matches_np_interp(rng):
     want = np.stack([np.interp(t, s, pts[:, 0]), np.interp(t, s, pts[:, 1])], -1)
     np.testing.assert_allclose(np.asarray(fk.resample_arclength(jnp.asarray(pts), 25)), want,
                                atol=1e-12)
+    in_numpy = fk.resample_arclength(pts, 25, xp=np)   # the same code on numpy (targets)
+    assert isinstance(in_numpy, np.ndarray)
+    np.testing.assert_allclose(in_numpy, want, atol=1e-12)
