@@ -28,15 +28,17 @@ line). Top-level keys:
 
 - `fit_seconds`: one fixed-n least-squares problem (arc-length residuals, every latent free,
   capacity n: exactly the baseline's parameters) solved by optimistix Levenberg–Marquardt
-  from the `FIT_BATCH` best starts of fitkoch's grid in one vmapped call, per start, after
-  compilation (`fit_seconds_single`: the first start alone; `fit_seconds_in_turn`: every
-  start solved alone, one after the other, without `vmap`, per start, and
-  `fit_speedup_in_turn` against the baseline), with the library's tolerance
-  (`fitkoch._fit.TOL`, as its fits use it; scipy keeps its defaults, 1e-8, and both reach the
-  same cost to about 1e-5, the difference being fitkoch's leash on the latents' coordinates,
-  which the baseline lacks); median over a few low-jitter open
-  targets of `data_synthetic/` (`--fit-targets` takes fewer). `fit_hem_seconds`: the whole
-  `fit_hem` at that n (staged, nearest-point finish, standard errors).
+  after compilation, each of the `FIT_BATCH` best starts of fitkoch's grid alone, one after
+  the other, as scipy solves them: time per start (`fit_seconds_single`: the first start
+  alone; `fit_seconds_batched`: all starts in one vmapped call, per start, and
+  `fit_speedup_batched`), with the library's tolerance (`fitkoch._fit.TOL`, as its fits use
+  it; scipy keeps its defaults, 1e-8, and both reach the same cost to about 1e-5, the
+  difference being fitkoch's leash on the latents' coordinates, which the baseline lacks);
+  median over a few low-jitter open targets of `data_synthetic/` (`--fit-targets` takes
+  fewer). The two sides are timed in turn, `FIT_ROUNDS` rounds of fitkoch's solves then
+  scipy's, medians: a shared machine's speed drifts within minutes, and both should see the
+  same. `fit_hem_seconds`: the whole `fit_hem` at that n (staged, nearest-point finish,
+  standard errors).
 - `fit_compile_seconds` (`fit.compile_seconds`): the first batched call less its median.
 - `baseline_fit_seconds`: the same problem in numpy + `scipy.optimize.least_squares` with a
   finite-difference Jacobian (`benchmarks/baseline_fit.py`, method `--baseline-method`, default
@@ -130,9 +132,9 @@ SECTIONS = ("hems", "fit", "fold", "cli", "images")   # --only picks some of the
 # run h up to ~1 and stop at different local minima, no measure of speed.)
 FIT_TARGETS = 3
 FIT_NOISE = 0.1
-FIT_SECONDS = 1.0       # timing budget per target after compilation ...
+FIT_SECONDS = 1.0       # timing budget per call after compilation (fold search)
 FIT_BATCH = 8           # starts solved together (fitkoch) or one after another (scipy)
-FIT_REPEATS = (3, 20)   # ... within at least / at most this many calls
+FIT_ROUNDS = 5          # timed rounds per target, each: fitkoch's solves, then scipy's
 FOLD_TARGET = "open_n08_low_noise010_even.csv"
 FOLD_RANGE = (2, 24)
 FOLD_REPEATS = (1, 10)  # timed calls after the first (compiling) one; FIT_SECONDS budget
@@ -385,39 +387,46 @@ def fit_section(opts) -> dict:
         batch = lambda: _fit._solve(thetas, per, shared, spec, 256, *_fit.TOL,  # noqa: E731
                                     labels=np.arange(len(starts)))
         solved, first = _timed(batch)
-        times = _repeat(batch, FIT_REPEATS)
         one = _fit._take(thetas, [0]), _fit._take(per, [0])
         single = lambda: _fit._solve(*one, shared, spec, 256, *_fit.TOL)  # noqa: E731
         _timed(single)
-        single_times = _repeat(single, FIT_REPEATS)
         ones = [(_fit._take(thetas, [i]), _fit._take(per, [i])) for i in range(len(starts))]
         in_turn = lambda: [_fit._solve(*o, shared, spec, 256, *_fit.TOL)[0]  # noqa: E731
                            for o in ones]
         _timed(in_turn)
-        turn_times = _repeat(in_turn, FIT_REPEATS)
         problems = {s: FitProblem(np.asarray(target.resampled), n, float(target.chord), fabric,
                                   s) for s in (1.0, -1.0)}
-        base = [baseline_fit(None, n, float(target.chord), fabric, sg, start=(h, e1),
-                             method=opts.get("baseline_method") or "lm", problem=problems[sg])
-                for h, e1, sg in starts]
+        scipy_all = lambda: [  # noqa: E731
+            baseline_fit(None, n, float(target.chord), fabric, sg, start=(h, e1),
+                         method=opts.get("baseline_method") or "lm", problem=problems[sg])
+            for h, e1, sg in starts]
+        # Both sides in turn, round after round, so that each sees the machine as the other
+        # does (a shared machine's speed drifts by up to 2x within minutes); medians.
+        times, single_times, turn_times, base_times = [], [], [], []
+        for _ in range(FIT_ROUNDS):
+            times.append(_timed(batch)[1])
+            single_times.append(_timed(single)[1])
+            turn_times.append(_timed(in_turn)[1])
+            base = scipy_all()
+            base_times.append(sum(b.seconds for b in base))
         costs = [solved[i].cost for i in range(len(starts))]
         pipeline = lambda: fk.fit_hem(points, n=n, fabric=fabric)  # noqa: E731
         r, pipe_first = _timed(pipeline)
         pipe_times = _repeat(pipeline, (2, 5))
-        fit_s = statistics.median(times) / len(starts)
-        base_s = sum(b.seconds for b in base) / len(starts)
+        batch_s = statistics.median(times) / len(starts)
+        fit_s = statistics.median(turn_times) / len(starts)
+        base_s = statistics.median(base_times) / len(starts)
         i_best = int(np.argmin(costs))
         best = base[int(np.argmin([b.cost for b in base]))]
         row = dict(file=e["file"], n=n, fabric=fabric, noise=e["noise"], points=len(points),
                    starts=len(starts), first_call_seconds=first,
                    compile_seconds=first - statistics.median(times),
-                   fit_seconds=fit_s, fit_seconds_single=statistics.median(single_times),
-                   fit_seconds_in_turn=statistics.median(turn_times) / len(starts),
+                   fit_seconds=fit_s, fit_seconds_batched=batch_s,
+                   fit_seconds_single=statistics.median(single_times),
                    baseline_fit_seconds=base_s,
                    baseline_seconds_per_start=[b.seconds for b in base],
-                   speedup=base_s / fit_s,
+                   speedup=base_s / fit_s, speedup_batched=base_s / batch_s,
                    speedup_single=base_s / statistics.median(single_times),
-                   speedup_in_turn=base_s * len(starts) / statistics.median(turn_times),
                    fit_cost=costs[i_best], baseline_cost=best.cost,
                    fit_costs=costs, baseline_costs=[b.cost for b in base],
                    fit_rms=nearest_rms(np.asarray(target.points), _curve(_fit, solved[i_best],
@@ -429,14 +438,14 @@ def fit_section(opts) -> dict:
                    fit_hem_h=r.h, fit_hem_e1=r.e1, truth_h=e["h"], truth_e1=e["e1"])
         row["rms_rel_diff"] = abs(row["fit_rms"] - best.rms) / max(best.rms, 1e-12)
         rows.append(row)
-        _say(opts, f"fit {e['file']} (n={n}): per start {fit_s:.3f} s (one alone "
-                   f"{row['fit_seconds_single']:.3f} s, in turn "
-                   f"{row['fit_seconds_in_turn']:.3f} s), baseline {base_s:.3f} s; cost "
+        _say(opts, f"fit {e['file']} (n={n}): per start in turn {fit_s:.3f} s (the first "
+                   f"alone {row['fit_seconds_single']:.3f} s, batched "
+                   f"{batch_s:.3f} s), baseline {base_s:.3f} s; cost "
                    f"{costs[i_best]:.6g} vs {best.cost:.6g}; fit_hem {row['fit_hem_seconds']:.2f} s")
     med = lambda key: statistics.median(x[key] for x in rows)  # noqa: E731
     return dict(
         fit_seconds=med("fit_seconds"), fit_seconds_single=med("fit_seconds_single"),
-        fit_seconds_in_turn=med("fit_seconds_in_turn"),
+        fit_seconds_batched=med("fit_seconds_batched"),
         # The first batched call of this process (the first target) less its median later
         # call: compilation of the fixed-n solve.
         compile_seconds=rows[0]["compile_seconds"],
@@ -444,7 +453,7 @@ def fit_section(opts) -> dict:
         baseline_fit_seconds=med("baseline_fit_seconds"),
         speedup=statistics.median(x["speedup"] for x in rows),
         speedup_single=statistics.median(x["speedup_single"] for x in rows),
-        speedup_in_turn=statistics.median(x["speedup_in_turn"] for x in rows),
+        speedup_batched=statistics.median(x["speedup_batched"] for x in rows),
         fit_hem_seconds=med("fit_hem_seconds"),
         rms_rel_diff_max=max(x["rms_rel_diff"] for x in rows),
         baseline_method=opts.get("baseline_method") or "lm",
@@ -737,8 +746,8 @@ def _fit_results(fit: dict) -> dict:
     if "fit_seconds" in fit:
         res.update(fit_seconds=fit["fit_seconds"], fit_compile_seconds=fit["compile_seconds"],
                    baseline_fit_seconds=fit["baseline_fit_seconds"],
-                   fit_speedup=fit["speedup"], fit_seconds_in_turn=fit["fit_seconds_in_turn"],
-                   fit_speedup_in_turn=fit["speedup_in_turn"],
+                   fit_speedup=fit["speedup"], fit_seconds_batched=fit["fit_seconds_batched"],
+                   fit_speedup_batched=fit["speedup_batched"],
                    fit_rms_rel_diff_max=fit["rms_rel_diff_max"])
     if "fold_search_seconds" in fit:
         res["fold_search_seconds"] = fit["fold_search_seconds"]

@@ -13,6 +13,7 @@ from ._spline import (
     periodic_knots as periodic_knots,
     polyline_length as polyline_length,
     resample_arclength as resample_arclength,
+    resample_spline as resample_spline,
 )
 from ._koch import (
     BucklingCurve as BucklingCurve,

@@ -37,7 +37,7 @@ from ._koch import FREE_DEPTH, KochParams, StandardDraws, free_control_points
 from . import _traced
 from ._params import ParameterError
 from ._spline import (apply_samples, bspline_basis, relaxed_clamped_knots,
-                      resample_arclength, sample_matrix)
+                      resample_arclength, resample_spline, sample_matrix)
 
 __all__ = ["HemTarget", "ClosedTarget", "prepare_target", "prepare_closed_target", "FitResult",
            "FitError", "fit_hem", "fit_closed", "fold_search", "relaxed_fold_search",
@@ -364,7 +364,7 @@ def _data_residuals(theta, args, spec: _Spec):
     ctrl, basis = _control(theta, args, spec)
     flip = jnp.stack([jnp.ones_like(args["sign"]), args["sign"]])
     if spec.loss == "arclength":  # open curves (no placing)
-        model = resample_arclength(basis @ ctrl, spec.samples)
+        model = resample_spline(ctrl, basis, spec.samples)
         return (model - args["resampled"] * flip).reshape(-1)
     dense = _place(basis @ ctrl, theta, spec)
     # Nearest-point residuals both ways: from the target's points to the model curve, and

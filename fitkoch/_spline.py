@@ -15,6 +15,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_derivatives import SymbolicZero
 
 __all__ = [
     "clamped_knots",
@@ -29,6 +30,7 @@ __all__ = [
     "bernstein",
     "bezier_blend",
     "resample_arclength",
+    "resample_spline",
     "polyline_length",
 ]
 
@@ -198,15 +200,84 @@ def polyline_length(points, closed: bool = False):
     return jnp.sum(_seg_lengths(points, closed))
 
 
+def _arclength_places(points, m: int, closed: bool, xp):
+    """Where `resample_arclength` takes its `m` points: `(a, b, w, seg, s)`, the segments'
+    ends `a -> b` (indices into `points`, the first point appended when closed), the places
+    `w` along them, the segment lengths `seg` and the running lengths `s`. As `np.interp`: the
+    segment found by `searchsorted(s, target, 'right')` kept within the polyline, a zero-length
+    segment's place 0."""
+    seg = _seg_lengths(points, closed, xp)
+    s = xp.concatenate([xp.zeros((1,), seg.dtype), xp.cumsum(seg)])
+    frac = xp.arange(m, dtype=seg.dtype) / (m if closed else m - 1)
+    target = frac * s[-1]
+    b = xp.clip(xp.searchsorted(s, target, side="right"), 1, s.shape[0] - 1)
+    a = b - 1
+    dx = s[b] - s[a]
+    flat = dx <= np.spacing(np.finfo(seg.dtype).eps)
+    w = xp.where(flat, 0.0, (target - s[a]) / xp.where(flat, 1.0, dx))
+    return a, b, w, seg, s
+
+
 def resample_arclength(points, m: int, closed: bool = False, xp=jnp):
     """`m` points evenly spaced by arc length along the polyline `points` (N, d).
 
     Open: from the first to the last point, both included. Closed: round the loop from the first
     point, which is kept; the end is not repeated. `xp=numpy` computes it in numpy (a target's
     points: eager JAX would compile its every operation anew for each number of points)."""
-    seg = _seg_lengths(points, closed, xp)
-    s = xp.concatenate([xp.zeros((1,), seg.dtype), xp.cumsum(seg)])
+    a, b, w, _, _ = _arclength_places(points, m, closed, xp)
     pts = xp.concatenate([points, points[:1]], axis=0) if closed else points
-    frac = xp.arange(m, dtype=seg.dtype) / (m if closed else m - 1)
-    target = frac * s[-1]
-    return xp.stack([xp.interp(target, s, pts[:, c]) for c in range(pts.shape[1])], axis=-1)
+    return pts[a] + w[:, None] * (pts[b] - pts[a])
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
+def resample_spline(ctrl, basis, m: int):
+    """`resample_arclength(basis @ ctrl, m)`: the open curve sampled densely by the matrix
+    `basis` (N, C) from its control points `ctrl` (C, d), resampled evenly by arc length.
+    Same values; its derivative with respect to `ctrl` is written out as one `(m, C)` matrix
+    per pair of coordinates, built once from the primal, so that a forward-mode Jacobian
+    pushes each of its columns through a few small matrix products instead of the dense
+    samples and their running lengths (a fit's Jacobian 4-5x faster)."""
+    return resample_arclength(basis @ ctrl, m)
+
+
+def _running_sum(x):
+    """The sum of the rows of `x` (K, C) and their running sums before each row (exclusive),
+    by a scan: XLA's cumulative sum on CPUs is a reduce-window of K² work, and a scan of K row
+    additions is several times faster at these sizes."""
+    return jax.lax.scan(lambda c, row: (c + row, c), jnp.zeros(x.shape[1:], x.dtype), x)
+
+
+def _resample_spline_jvp(m, primals, tangents):
+    ctrl, basis = primals[0], jnp.asarray(primals[1])
+    dctrl, dbasis = tangents
+    dense = basis @ ctrl
+    a, b, w, seg, _ = _arclength_places(dense, m, False, jnp)
+    out = dense[a] + w[:, None] * (dense[b] - dense[a])
+    d = dense[1:] - dense[:-1]
+    unit = jnp.where(seg[:, None] > 0, d / jnp.where(seg > 0, seg, 1.0)[:, None], 0.0)
+    frac = jnp.arange(m, dtype=seg.dtype) / (m - 1)
+    dx = seg[a]
+    flat = dx <= np.spacing(np.finfo(seg.dtype).eps)
+    inv = jnp.where(flat, 0.0, 1.0 / jnp.where(flat, 1.0, dx))
+    rows = (1 - w)[:, None] * basis[a] + w[:, None] * basis[b]   # (m, C)
+    span = dense[b] - dense[a]                                    # (m, d)
+    tangent_out = 0.0
+    if not isinstance(dctrl, SymbolicZero):
+        # A segment's length changes by unit·(dp[k+1] - dp[k]), linear in the control points
+        # through `grow` (N-1, d, C); a place w by the change of its distance along the curve,
+        # frac·dL - ds[a], less w times its own segment's change, over the segment's length.
+        grow = unit[:, :, None] * (basis[1:] - basis[:-1])[:, None, :]
+        total, run = _running_sum(grow.reshape(grow.shape[0], -1))
+        run, total = run[a].reshape(grow[a].shape), total.reshape(grow.shape[1:])
+        sens = inv[:, None, None] * (frac[:, None, None] * total - run - w[:, None, None] * grow[a])
+        dw = sens.reshape(m, -1) @ dctrl.T.reshape(-1)
+        tangent_out = rows @ dctrl + span * dw[:, None]
+    if not isinstance(dbasis, SymbolicZero):
+        _, extra = jax.jvp(lambda p: resample_arclength(p, m), (dense,), (dbasis @ ctrl,))
+        tangent_out = tangent_out + extra
+    if isinstance(tangent_out, float):
+        tangent_out = jnp.zeros_like(out)
+    return out, tangent_out
+
+
+resample_spline.defjvp(_resample_spline_jvp, symbolic_zeros=True)

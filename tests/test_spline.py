@@ -246,3 +246,50 @@ def test_resample_arclength_matches_np_interp(rng):
     in_numpy = fk.resample_arclength(pts, 25, xp=np)   # the same code on numpy (targets)
     assert isinstance(in_numpy, np.ndarray)
     np.testing.assert_allclose(in_numpy, want, atol=1e-12)
+
+
+def _spline_case(rng, samples=300, n_ctrl=17):
+    """A sampling matrix of a clamped spline and control points along a wavy open curve."""
+    u = np.linspace(0.0, 1.0, samples)
+    basis = np.asarray(fk.bspline_basis(u, fk.clamped_knots(n_ctrl), xp=np))
+    x = np.linspace(0.0, 50.0, n_ctrl)
+    ctrl = np.stack([x + rng.normal(size=n_ctrl), 5 * np.sin(x / 4) + rng.normal(size=n_ctrl)], 1)
+    return jnp.asarray(basis), jnp.asarray(ctrl)
+
+
+def test_resample_spline_is_resample_arclength_with_its_derivatives(rng):
+    """`resample_spline(ctrl, basis, m)` is `resample_arclength(basis @ ctrl, m)`: the same
+    values, and its written-out derivative agrees with automatic differentiation of the plain
+    composition (forward and reverse mode, with respect to the control points and the basis)
+    and with central differences."""
+    basis, ctrl = _spline_case(rng)
+    plain = lambda c, b: fk.resample_arclength(b @ c, 64)  # noqa: E731
+    fast = lambda c, b: fk.resample_spline(c, b, 64)  # noqa: E731
+    np.testing.assert_array_equal(np.asarray(fast(ctrl, basis)), np.asarray(plain(ctrl, basis)))
+    for argnum in (0, 1):
+        want = np.asarray(jax.jacfwd(plain, argnums=argnum)(ctrl, basis))
+        np.testing.assert_allclose(np.asarray(jax.jacfwd(fast, argnums=argnum)(ctrl, basis)),
+                                   want, rtol=1e-10, atol=1e-10 * np.abs(want).max())
+    weights = jnp.asarray(rng.normal(size=(64, 2)))
+    loss = lambda f: lambda c: jnp.sum(weights * jnp.sin(f(c, basis)))  # noqa: E731
+    np.testing.assert_allclose(np.asarray(jax.grad(loss(fast))(ctrl)),
+                               np.asarray(jax.grad(loss(plain))(ctrl)), rtol=1e-10, atol=1e-12)
+    # Central differences of the forward-mode Jacobian, a few control-point coordinates.
+    jac = np.asarray(jax.jacfwd(fast)(ctrl, basis))
+    for i, c in ((0, 1), (5, 0), (9, 1), (16, 0)):
+        eps = 1e-6
+        up, down = ctrl.at[i, c].add(eps), ctrl.at[i, c].add(-eps)
+        fd = (np.asarray(fast(up, basis)) - np.asarray(fast(down, basis))) / (2 * eps)
+        np.testing.assert_allclose(jac[:, :, i, c], fd, rtol=1e-5, atol=1e-7)
+
+
+def test_resample_spline_derivative_finite_at_repeated_points(rng):
+    """Control points that coincide (zero-length segments of the sampled curve) leave the
+    derivative finite and equal to the plain composition's."""
+    _, ctrl = _spline_case(rng)
+    ctrl = ctrl.at[6].set(ctrl[5]).at[7].set(ctrl[5])
+    basis = jnp.eye(ctrl.shape[0])          # the polyline of the control points themselves
+    jac = np.asarray(jax.jacfwd(fk.resample_spline)(ctrl, basis, 40))
+    want = np.asarray(jax.jacfwd(lambda c: fk.resample_arclength(basis @ c, 40))(ctrl))
+    assert np.isfinite(jac).all()
+    np.testing.assert_allclose(jac, want, rtol=1e-10, atol=1e-12)
