@@ -751,7 +751,10 @@ def _solve(thetas, per, shared, spec: _Spec, max_steps: int, rtol=TOL[0], atol=T
     single = jax.tree_util.tree_leaves(per)[0].shape[0] == 1
     value, code, steps, rss, cost = (_solve_single if single else _solve_batch)(
         thetas, per, shared, spec=spec, max_steps=max_steps, rtol=rtol, atol=atol)
-    cost, code, steps, rss = _finite(cost), np.asarray(code), np.asarray(steps), np.asarray(rss)
+    # To numpy once: picking each label's best from device arrays would dispatch an eager
+    # slice per leaf (about 1.5 ms a solve, more than a tenth of a fit).
+    value, code, steps, rss = jax.device_get((value, code, steps, rss))
+    cost = _finite(cost)
     labels = np.zeros(len(cost), int) if labels is None else np.asarray(labels)
     out = {}
     for lab in dict.fromkeys(labels.tolist()):

@@ -7,7 +7,8 @@ more for each new size class. With `FOLDER` set (the command line sets it, besid
 compilation cache), a `program` is traced once, exported (`jax.export`, serialized StableHLO)
 and written there; a later process reads it back and calls it, which lowers a small wrapper
 and finds the compiled code in the compilation cache. Without `FOLDER` (the library's
-default) a `program` is `equinox.filter_jit` of the function, nothing else.
+default) a `program` is `jax.jit` of the function (its keyword arguments static), nothing
+else.
 
 An exported program is named by a digest of everything that shapes it: the function, its
 static arguments, its inputs' tree, shapes and dtypes, the source of every fitkoch module,
@@ -26,7 +27,6 @@ import os
 import tempfile
 from pathlib import Path
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -86,13 +86,27 @@ def _write(path: Path, exported) -> None:
 
 
 def program(flags=lambda: ()):
-    """Decorate `fn(*arrays, **static)`: `equinox.filter_jit` of it, or (with `FOLDER` set)
+    """Decorate `fn(*arrays, **static)`: `jax.jit` of it, or (with `FOLDER` set)
     its exported program. Array arguments are positional pytrees of arrays; the keyword
     arguments are static (hashable, with a stable `repr`). `flags`: a callable returning the
     module settings that change what `fn` traces (part of the program's name)."""
 
     def wrap(fn):
-        jitted = eqx.filter_jit(fn)
+        jits = {}
+
+        def jitted(*args, **static):
+            # `jax.jit` with every keyword static: its dispatch costs microseconds, where
+            # `equinox.filter_jit`'s partitioning of the arguments costs about a millisecond a
+            # call (a tenth of a small fit). One per set of static names and `flags()` value,
+            # so that a changed module setting traces anew.
+            key = (tuple(sorted(static)), flags())
+            if key not in jits:
+                # A function object of its own: JAX keeps traces by function, and the same
+                # function under another setting must not find the old trace.
+                jits[key] = jax.jit(functools.wraps(fn)(lambda *a, **k: fn(*a, **k)),
+                                    static_argnames=key[0])
+            return jits[key](*args, **static)
+
         name = fn.__name__.lstrip("_")
 
         @functools.wraps(fn)

@@ -88,3 +88,28 @@ def test_a_fit_through_exported_programs_is_the_plain_fit(folder):
     for name in ("h", "e1", "k", "f", "rms"):
         assert getattr(exported, name) == pytest.approx(getattr(plain, name), rel=1e-9, abs=1e-12)
     assert exported.stderr == pytest.approx(plain.stderr, rel=1e-6)
+
+
+SETTING = {"scale": 1.0}
+
+
+@_traced.program(flags=lambda: (SETTING["scale"],))
+def _scaled_by_setting(x, *, shift: float):
+    TRACES.append(shift)
+    return x * SETTING["scale"] + shift
+
+
+def test_plain_programs_retrace_for_a_changed_setting_only(monkeypatch):
+    """Without `FOLDER` a program is `jax.jit` of the function: the same call is traced once,
+    a new static value or a changed module setting (its `flags`) traces anew."""
+    monkeypatch.setattr(_traced, "FOLDER", None)
+    TRACES.clear()
+    x = np.arange(3.0)
+    np.testing.assert_array_equal(_scaled_by_setting(x, shift=1.0), x + 1)
+    np.testing.assert_array_equal(_scaled_by_setting(x, shift=1.0), x + 1)
+    assert TRACES == [1.0]
+    _scaled_by_setting(x, shift=2.0)
+    assert TRACES == [1.0, 2.0]
+    monkeypatch.setitem(SETTING, "scale", 3.0)
+    np.testing.assert_array_equal(_scaled_by_setting(x, shift=1.0), 3 * x + 1)
+    assert TRACES == [1.0, 2.0, 1.0]
