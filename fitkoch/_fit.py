@@ -575,10 +575,11 @@ def _shared(target, spec: _Spec, fabric, prior, penalty=0.0):
     return a
 
 
-def _per(spec: _Spec, ns, signs, dtype, turns_on=1.0):
+def _per(spec: _Spec, ns, signs, dtype, turns_on=1.0, basis: bool = True):
     """What differs between the problems of a batch (numpy, leading batch axis): the fold
     count with its sampling matrix (for a relaxed count: its range), fold 1's side and
-    whether the apex turns are fitted (`turns_on`, 1) or held at zero (0)."""
+    whether the apex turns are fitted (`turns_on`, 1) or held at zero (0). `basis=False`
+    leaves the sampling matrices out (`_start_costs` takes one per block of problems)."""
     ns = np.asarray(ns)
     out = {"sign": np.asarray(signs, dtype),
            "turns_on": np.broadcast_to(np.asarray(turns_on, dtype), (len(ns),)).copy()}
@@ -586,8 +587,9 @@ def _per(spec: _Spec, ns, signs, dtype, turns_on=1.0):
         out.update(n_lo=ns[:, 0].astype(dtype), n_hi=ns[:, 1].astype(dtype))
         return out
     out["folds"] = ns.astype(dtype)
-    mats = {m: _basis_matrix(int(m), spec, dtype) for m in np.unique(ns)}
-    out["basis"] = np.stack([mats[m] for m in ns])
+    if basis:
+        mats = {m: _basis_matrix(int(m), spec, dtype) for m in np.unique(ns)}
+        out["basis"] = np.stack([mats[m] for m in ns])
     return out
 
 
@@ -703,10 +705,29 @@ def _solve_single(theta, per, shared, spec: _Spec, max_steps: int, rtol: float, 
 
 
 @_traced.program(flags=_switches)
-def _costs(thetas, per, shared, spec: _Spec):
-    """The cost (sum of squared residuals) of every problem of a batch at its start."""
-    return jax.vmap(lambda th, p: jnp.sum(_residuals(th, {**shared, **p}, spec) ** 2))(
-        thetas, per)
+def _costs(thetas, per, block, shared, spec: _Spec):
+    """The cost (sum of squared residuals) of every problem of a batch at its start, the
+    problems in blocks: `thetas` and `per` of shape `(U, S, ...)`, `block` (U, ...) what the
+    S problems of a block share (the sampling matrix of their fold count)."""
+    def one_block(ths, ps, b):
+        return jax.vmap(lambda th, p: jnp.sum(_residuals(th, {**shared, **b, **p}, spec) ** 2))(
+            ths, ps)
+
+    return jax.vmap(one_block)(thetas, per, block)
+
+
+def _start_costs(thetas, per, block, shared, spec: _Spec):
+    """`_costs` of `R = U·S` problems given flat (R, ...), `block` holding each run of S
+    consecutive problems' shared fields (U, ...): a block's problems share one sampling
+    matrix, and one matrix product for S starts is far cheaper than S products with copies
+    of the matrix (the fold search of a 300-point hem 0.22 -> 0.13 s; building the copies
+    alone took 12 ms of it)."""
+    units = jax.tree_util.tree_leaves(block)[0].shape[0] if block else 1
+    rows = jax.tree_util.tree_leaves(per)[0].shape[0]
+    fold = lambda v: np.asarray(v).reshape((units, rows // units) + np.shape(v)[1:])  # noqa: E731
+    cost = _costs(jax.tree_util.tree_map(fold, thetas), jax.tree_util.tree_map(fold, per),
+                  block, shared, spec=spec)
+    return np.asarray(cost).reshape(-1)
 
 
 def _data_count(args, spec: _Spec) -> int:
@@ -821,12 +842,13 @@ def _best_starts(target, spec: _Spec, ns, fabric, prior, keep: int):
                 z[m == k, : int(k) - 1] = start[1]
     thetas = _thetas(spec, h, e1, _fabric_ratio(target, fabric), phase, dt)
     thetas["div"] = z.astype(dt)
-    per = _per(spec, m, sg, dt)
     shared = _shared(target, spec, fabric, prior)
-    cost = _finite(_costs(thetas, per, shared, spec=spec))
+    # The rows come in one run per fold count: its grid shares the count's sampling matrix.
+    bases = {"basis": np.stack([_basis_matrix(int(k), spec, dt) for k in ns])}
+    cost = _finite(_start_costs(thetas, _per(spec, m, sg, dt, basis=False), bases, shared, spec))
     chosen = np.concatenate([np.flatnonzero(m == k)[np.argsort(cost[m == k], kind="stable")[:keep]]
                              for k in ns])
-    return _take(thetas, chosen), _take(per, chosen), shared, m[chosen]
+    return _take(thetas, chosen), _per(spec, m[chosen], sg[chosen], dt), shared, m[chosen]
 
 
 # -------------------------------------------------------------------- fold count
@@ -972,7 +994,7 @@ def relaxed_fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "ar
     thetas["folds"] = np.log(fr / (1 - fr)).astype(dt)
     per = _per(spec, [(lo, hi)] * len(rows), sg, dt)
     shared = _shared(target, spec, fabric, prior)
-    cost = _finite(_costs(thetas, per, shared, spec=spec))
+    cost = _finite(_start_costs(thetas, per, {}, shared, spec))
     chosen = np.concatenate([np.flatnonzero(fr == v)[np.argsort(cost[fr == v])[:1]]
                              for v in starts])
     thetas, per = _take(thetas, chosen), _take(per, chosen)
@@ -1019,8 +1041,9 @@ def loss_landscape(target, n: int, *, h, e1, fabric=None, loss: str = "arclength
                                                 else float(target.chord))
         spec = spec._replace(fabric_free=False)
         thetas.pop("fabric")
-    cost = np.asarray(_costs(thetas, _per(spec, np.full(H.size, n), S.ravel(), dt),
-                             _shared(target, spec, fabric, 0.0), spec=spec)).reshape(H.shape)
+    cost = _start_costs(thetas, _per(spec, np.full(H.size, n), S.ravel(), dt, basis=False),
+                        {"basis": _basis_matrix(n, spec, dt)[None]},
+                        _shared(target, spec, fabric, 0.0), spec).reshape(H.shape)
     best = int(np.unravel_index(np.nanargmin(cost), cost.shape)[2])
     return cost[..., best], signs[best]
 
