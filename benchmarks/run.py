@@ -30,7 +30,7 @@ line). Top-level keys:
   capacity n: exactly the baseline's parameters) solved by optimistix Levenberg–Marquardt
   after compilation, each of the `FIT_BATCH` best starts of fitkoch's grid alone, one after
   the other, as scipy solves them: time per start (`fit_seconds_single`: the first start
-  alone; `fit_seconds_batched`: all starts in one vmapped call, per start, and
+  alone; `fit_seconds_batched`: all starts in one compiled call, per start, and
   `fit_speedup_batched`), with the library's tolerance (`fitkoch._fit.TOL`, as its fits use
   it; scipy keeps its defaults, 1e-8, and both reach the same cost to about 1e-5, the
   difference being fitkoch's leash on the latents' coordinates, which the baseline lacks);
@@ -371,7 +371,7 @@ def fit_section(opts) -> dict:
     The compared fit is one least-squares problem solved the same way by both: the fixed-`n`
     arc-length problem (every latent free) from one start, by Levenberg–Marquardt (optimistix
     under jit, scipy's MINPACK with a finite-difference Jacobian). fitkoch solves the
-    `FIT_BATCH` best starts of its grid in one vmapped call; scipy solves them one after the
+    `FIT_BATCH` best starts of its grid in one compiled call; scipy solves them one after the
     other; both times are per start. The whole `fit_hem` pipeline (staged, with the
     nearest-point finish) is timed too (`fit_hem_seconds`)."""
     import fitkoch as fk
