@@ -184,10 +184,10 @@ def _fit_one(path: Path, args) -> dict:
 
 # Outlines of images are dense and smooth: a nearest-point fit is called settled when 25 steps
 # lower its cost by less than 1 % (on 20 real drape tests: the same median IoU, 0.9858, as
-# the default 50 steps and 0.1 %, in 30 % less time), and stops after 50 steps (on 15 real
-# drape tests: median IoU 0.9925 and rms 0.052 cm, against 0.9935 and 0.045 cm after up to
-# 200 steps, in 63 % of the time).
-IMAGE_FIT = dict(settle=(25, 1e-2), max_steps=50)
+# the default 50 steps and 0.1 %, in 30 % less time), within the library's 200 steps. (A
+# limit of 50 had stopped three fits in four while 25 steps still lowered their cost by up
+# to a half; on 12 real drape tests every fit settles within 125 steps.)
+IMAGE_FIT = dict(settle=(25, 1e-2), max_steps=200)
 IMAGE_COUNT = "nodes"   # the fold-count rule of silhouettes (`fit_closed`'s `count`)
 
 
