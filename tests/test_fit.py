@@ -3,6 +3,7 @@
 import equinox as eqx
 import jax
 import jax.flatten_util
+import jax.numpy as jnp
 import lineax as lx
 import optimistix as optx
 import numpy as np
@@ -270,3 +271,24 @@ def test_normal_equation_step_follows_optimistix_levenberg_marquardt(target):
         np.testing.assert_allclose(y_normal, y_optx, rtol=1e-7, atol=1e-9)
     assert acc_normal < n_normal    # some steps were rejected: the damping changed on the way
     assert not np.allclose(y_normal, jax.flatten_util.ravel_pytree(theta)[0])
+
+
+def test_start_costs_in_blocks_equal_each_start_alone(target):
+    """The grid's costs, evaluated in blocks that share their fold count's sampling matrix
+    (`_start_costs`), equal each start's residuals evaluated alone with its own matrix."""
+    t = _fit.prepare_target(target)
+    spec = _fit._Spec(capacity=8, samples=64, loss="arclength", fabric_free=False, turns=0)
+    ns, signs = [5, 7], (1.0, -1.0)
+    rows = [(m, sg, h, e1) for m in ns for sg in signs for h, e1 in _fit.GRID]
+    m, sg, h, e1 = (np.array(col) for col in zip(*rows))
+    thetas = _fit._thetas(spec, h, e1, 1.1, np.zeros(len(rows)), np.float64)
+    thetas["div"] = np.random.default_rng(1).normal(scale=0.3, size=(len(rows), 7))
+    shared = _fit._shared(t, spec, 150.0, 0.05)
+    blocks = {"basis": np.stack([_fit._basis_matrix(k, spec, np.float64) for k in ns])}
+    got = _fit._start_costs(thetas, _fit._per(spec, m, sg, np.float64, basis=False), blocks,
+                            shared, spec)
+    per = _fit._per(spec, m, sg, np.float64)
+    cost = jax.jit(lambda th, p: jnp.sum(_fit._residuals(th, {**shared, **p}, spec) ** 2))
+    want = [float(cost(_fit._take(thetas, i), _fit._take(per, i))) for i in range(len(rows))]
+    assert len(set(np.round(want, 6))) > len(ns)    # the starts differ
+    np.testing.assert_allclose(got, want, rtol=1e-12)
