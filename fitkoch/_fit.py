@@ -701,9 +701,7 @@ def _solve_batch(thetas, per, shared, spec: _Spec, max_steps: int, rtol: float, 
 
 @_traced.program(flags=_switches)
 def _solve_single(theta, per, shared, spec: _Spec, max_steps: int, rtol: float, atol: float):
-    """`_solve_batch` for a batch of one, without `vmap`: under `vmap` the solver's loop and
-    branches run batched (both sides of every branch evaluated and selected), which costs
-    time to trace and to run for nothing when there is one problem."""
+    """`_solve_batch` for a batch of one, without the loop over the batch."""
     out = _solve_one(_take(theta, 0), {**shared, **_take(per, 0)}, spec, max_steps, rtol, atol)
     return _one(out)
 
