@@ -55,10 +55,12 @@ TOL = (1e-6, 1e-6)  # (rtol, atol) of the solver's Cauchy test, on the fit coord
 
 class _Target(eqx.Module):
     """What every target has: its points (in the model's frame), the points resampled
-    evenly by arc length, and whether they were taken as ordered along the curve."""
+    evenly by arc length, the outline, and whether they were taken as ordered along the
+    curve."""
 
     points: jax.Array
     resampled: jax.Array
+    outline: jax.Array
     ordered: bool = eqx.field(static=True)
 
 
@@ -67,6 +69,8 @@ class HemTarget(_Target):
 
     - `points`: the target's points in the model frame, `(N, 2)`.
     - `resampled`: the ordered points resampled evenly by arc length, `(M, 2)`.
+    - `outline`: the same polyline resampled `DENSE` times as densely, `(DENSE·M, 2)`: what
+      the model's samples are matched to (`_matches`).
     - `chord`: the distance between the ends.
     - `origin`, `angle`: the model frame in the target's coordinates: a model point `q` is
       `origin + R(angle)·q` there.
@@ -125,9 +129,10 @@ def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLE
     angle = math.atan2(b[1] - a[1], b[0] - a[0])
     c, s = math.cos(angle), math.sin(angle)
     local = (p - a) @ np.array([[c, -s], [s, c]])
-    res = resample_arclength(local if ordered else local[np.argsort(local[:, 0])], samples,
-                             xp=np)
+    line = local if ordered else local[np.argsort(local[:, 0])]
+    res = resample_arclength(line, samples, xp=np)
     return HemTarget(points=jnp.asarray(local), resampled=jnp.asarray(res),
+                     outline=jnp.asarray(resample_arclength(line, DENSE * samples, xp=np)),
                      chord=jnp.asarray(chord), origin=jnp.asarray(a), angle=jnp.asarray(angle),
                      ordered=bool(ordered))
 
@@ -316,24 +321,25 @@ def _at(curve, j0, j1, t):
     return (1 - t)[:, None] * curve[j0] + t[:, None] * curve[j1]
 
 
-def _target_points(args, spec: _Spec):
+def _target_points(args, spec: _Spec, name: str = "points"):
     flip = jnp.stack([jnp.ones_like(args["sign"]), args["sign"]])
-    return args["points"] if spec.closed else args["points"] * flip
+    return args[name] if spec.closed else args[name] * flip
 
 
 def _matches(dense, args, spec: _Spec):
     """The nearest-point matches both ways at the model curve `dense`: each target point to
-    the model's polyline, and each of `samples` model points to the target's polyline (or
-    its nearest point, unordered targets). Each match keeps its segment's ends (fixed) and
-    its place `t` along it, for `_across`."""
+    the model's polyline, and each of `samples` model points to the target's outline (`DENSE`
+    times as dense as its points; or its nearest point, unordered targets). Each match keeps
+    its segment's ends (fixed) and its place `t` along it, for `_across`."""
     pts = _target_points(args, spec)
     fixed = jax.lax.stop_gradient(dense)
     coarse = fixed[::DENSE]
     j0, j1, t = _match(pts, dense, spec.closed, stride=DENSE)
     out = {"near_j0": j0, "near_j1": j1, "near_t": t, "near_a": fixed[j0], "near_b": fixed[j1]}
     if spec.polyline:
-        b0, b1, tb = _match(coarse, pts, spec.closed)
-        out.update(back=_at(pts, b0, b1, tb), back_a=pts[b0], back_b=pts[b1], back_t=tb)
+        line = _target_points(args, spec, "outline")
+        b0, b1, tb = _match(coarse, line, spec.closed)
+        out.update(back=_at(line, b0, b1, tb), back_a=line[b0], back_b=line[b1], back_t=tb)
     else:
         out["back"] = pts[_nearest_index(coarse, pts)]
     return out
@@ -474,6 +480,8 @@ def prepare_closed_target(points, *, ordered: bool | None = None,
     local = loop - centre
     res = resample_arclength(local, samples, closed=True, xp=np)
     return ClosedTarget(points=jnp.asarray(p - centre), resampled=jnp.asarray(res),
+                        outline=jnp.asarray(resample_arclength(local, DENSE * samples,
+                                                               closed=True, xp=np)),
                         centre=jnp.asarray(centre),
                         radius0=jnp.asarray(float(np.mean(np.linalg.norm(res, axis=1)))),
                         ordered=bool(ordered))
@@ -563,9 +571,15 @@ def _shared(target, spec: _Spec, fabric, prior, penalty=0.0):
          "prior": jnp.asarray(prior, dt)}
     if spec.relaxed:
         a["penalty"] = jnp.asarray(penalty, dt)
-    resampled = target.resampled if target.resampled.shape[0] == spec.samples else \
-        jnp.asarray(resample_arclength(np.asarray(target.resampled), spec.samples,
-                                       closed=spec.closed, xp=np))
+    resampled = _resampled(target.resampled, spec.samples, spec.closed)
+    if spec.loss == "chamfer" and spec.polyline:
+        # The polyline the model's samples are matched to: the target's, resampled DENSE
+        # times as densely as its points. Matched to the polyline of the `samples` points
+        # alone, a model sample at a narrow fold's tip lay outside the polyline's chord there
+        # (its sagitta, some 0.25 cm at the 1.2 cm spacing of a 16-fold skirt), and the fit
+        # bent the folds to that cut corner: on a noisy closed target it fitted apex turns of
+        # up to 1.2 rad (truth 0.1) and `h` 0.60 (truth 0.45).
+        a["outline"] = _resampled(target.outline, DENSE * spec.samples, spec.closed)
     if spec.closed:
         a.update(radius0=target.radius0.astype(dt), points=resampled)
         return a
@@ -573,6 +587,13 @@ def _shared(target, spec: _Spec, fabric, prior, penalty=0.0):
     if spec.loss == "chamfer":  # ordered points: evenly resampled (uneven sampling evened out)
         a["points"] = resampled if target.ordered else _size_class(np.asarray(target.points, dt))
     return a
+
+
+def _resampled(line, m: int, closed: bool):
+    """A target's polyline `line` (already even by arc length) at `m` points."""
+    if line.shape[0] == m:
+        return line
+    return jnp.asarray(resample_arclength(np.asarray(line), m, closed=closed, xp=np))
 
 
 def _per(spec: _Spec, ns, signs, dtype, turns_on=1.0, basis: bool = True):

@@ -38,13 +38,7 @@ def test_low_jitter_fold_count_exact(name):
     assert r.n == e["n"], r.criterion
 
 
-# Known failure, left visible (the fitting issue stays open): on this closed target the
-# criterion keeps the apex turns, which absorb the noise and pull h to about 0.6 (truth 0.45).
-KNOWN = {"closed_n16_low_noise010_even.csv": "fitted apex turns pull h to about 0.6 (truth 0.452)"}
-
-
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(
-    strict=True, reason=KNOWN[n])) if n in KNOWN else n for n in LOW])
+@pytest.mark.parametrize("name", LOW)
 def test_low_jitter_h_and_e1_within_0_05(name):
     e, r = fitted(name)
     assert abs(r.h - e["h"]) <= 0.05 and abs(r.e1 - e["e1"]) <= 0.05, (r.h, r.e1)
