@@ -161,18 +161,21 @@ print(f"{len(fits) - len(missed)} of {len(fits)} targets meet every check")
 
 # %% [markdown]
 # The fold count is exact on every target, `h` and `e1` of the low-jitter hems are within
-# about 0.015 of the truth, and the rms distance is well inside the noise allowance (for
+# about 0.02 of the truth, and the rms distance is well inside the noise allowance (for
 # the noise-free targets, a few thousandths of a cm). The realised jitter `k` is recovered
 # closely. The turns `f` less so: a turn of a few hundredths of a radian hardly moves a
 # point more than the noise does, so the fit keeps the turns only where BIC says that they
 # stand above the noise (on the 0.3 cm-noise hem it drops them and reports `f = 0`), and
 # where it keeps them they also absorb some noise. High jitter costs accuracy in `h` and
-# `e1` (the 8-fold high-jitter hem is off by some 0.05 in `h`): fitted shifts and turns
+# `e1` (the 8-fold high-jitter hem is off by some 0.08 in `h`): fitted shifts and turns
 # can take over part of what `h` does to the folds' shape, and the issue sets no bound on
 # `h`, `e1` there. The last column is the solver's status: every fit here met its
 # tolerance. (Before the nearest-point residuals were taken across their segments, the
 # point-to-point form made Levenberg–Marquardt creep along the curve, and half of these
-# fits stopped at the 200-step limit.)
+# fits stopped at the 200-step limit. And before the model's samples were matched to the
+# target's outline at four times the density of its points, they were matched to the
+# polyline of the points, which cuts the corner at each narrow fold's tip; the fits bent
+# their folds to it, and the noise-free hems fitted only to 0.006–0.026 cm.)
 
 # %% [markdown]
 # ## 4.2 Standard errors against the actual errors
@@ -228,9 +231,9 @@ for p, v in ratios.items():
           f"within 2σ on {int(np.sum(v <= 2))} of {v.size} fits")
 
 # %% [markdown]
-# **The standard errors are too small**, by a factor of two or three in the median and by
-# up to ten (nearly forty for `f`) on single fits; about half the errors in `h`, `e1` and `k`
-# are within 2σ. They describe how sharply the sum of squares curves at its minimum, not
+# **The standard errors are too small**, by a factor of two or three in the median (six
+# for `f`) and by up to ten or twenty (some thirty for `f`) on single fits; about half the
+# errors in `h` and `e1` are within 2σ, fewer in `k` and `f`. They describe how sharply the sum of squares curves at its minimum, not
 # how far that minimum is from the truth, and the textbook assumption behind them does not
 # hold here. The noise-free targets have no noise to average over, so what is left is the
 # misfit of a model that is not quite the generator: the fitted spline is sampled
@@ -495,16 +498,17 @@ for name, r in free.items():
 #   hundredths of a cm), and `c = (1 - e1)·h` (to a few thousandths). These are what the hem
 #   itself shows.
 # * **not identified, on the low-jitter hem**: `L`, `e1` and `h` one by one. The fit stops
-#   somewhere along the line of constant `A` and `c`, here with about 7 % too much fabric
-#   and `h`, `e1` off by 0.06 to 0.08; any point of the line fits about as well. All that the hem
+#   somewhere along the line of constant `A` and `c`, here close to the truth (2 % too
+#   much fabric, `h` and `e1` off by 0.01 and 0.02), but any point of the line fits about
+#   as well, and the fit's point is set by where it started and by the prior. All that the hem
 #   says about them is the range printed above, which holds the truth: a lower bound on
 #   `L` (at `e1 = 0`) and an upper bound (at `h = 1`) far above any real cloth.
 # * **weakly identified, on the high-jitter hem**: there the unequal folds tell the fabric
-#   length to within a couple of per cent, and `h`, `e1` to about 0.04. That hangs on the
-#   jitter, which a real hem may or may not have, and on the model's rule that every fold
-#   has the same excess fabric `(L - l)/n`.
-# * **the standard errors do not show it.** On the high-jitter hem they are about twice
-#   too small for `L`, `e1` and `h` (the last column), as in 4.2. On the low-jitter hem they
+#   length to a few hundredths of a cm, and `h`, `e1` to a thousandth (this hem has no
+#   noise). That hangs on the jitter, which a real hem may or may not have, and on the
+#   model's rule that every fold has the same excess fabric `(L - l)/n`.
+# * **the standard errors do not show it.** On the high-jitter hem they cover the errors
+#   of `L`, `e1` and `h` (the last column), but not of `f`. On the low-jitter hem they
 #   cover this fit's errors, but they suggest `L` to ±25 cm when the data allow anything
 #   from about 225 to 390 cm: the degenerate direction is nearly flat but not exactly (the
 #   fold widths differ a little, and the prior on the latent draws has a preferred point),
@@ -620,7 +624,7 @@ print(f"largest change of the length between neighbouring e1 (Δe1 = {float(e1s[
 # **Summary.**
 #
 # * With the fabric length given and the fold count searched, the fits recover `n`
-#   exactly, `h` and `e1` of the low-jitter hems to about 0.015, and residuals within the
+#   exactly, `h` and `e1` of the low-jitter hems to about 0.02, and residuals within the
 #   noise allowance, on every target of the subset (4.1). High jitter leaves `h` and `e1`
 #   less well determined.
 # * The Gauss–Newton standard errors are too small, by a factor of two or three in the median;
