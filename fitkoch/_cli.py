@@ -28,9 +28,29 @@ class _UsageError(Exception):
     pass
 
 
+# XLA's older CPU fusion emitters: the solver programs compile in about two thirds of the
+# time (a first in-process pass over 22 hems, one core: 54.0 -> 33.5 s, 78.9 -> 48.5 s), and
+# run as fast (its warm passes 3.07 against 2.74 s, 4.55 against 2.95 s, in the same pairs).
+# The command line is compile-bound on a cold cache. The user's own setting of the flag wins.
+COMPILE_FLAG = "--xla_cpu_use_fusion_emitters=false"
+
+
+def _compile_flags():
+    """Add `COMPILE_FLAG` to `XLA_FLAGS` where XLA has not started yet (it reads them once;
+    worker processes inherit them), unless the user's `XLA_FLAGS` already set that flag."""
+    from jax._src import xla_bridge
+
+    flags = os.environ.get("XLA_FLAGS", "")
+    name = COMPILE_FLAG.split("=")[0]
+    if name in flags or xla_bridge.backends_are_initialized():
+        return
+    os.environ["XLA_FLAGS"] = f"{flags} {COMPILE_FLAG}".strip()
+
+
 def _setup_jax():
     import jax
 
+    _compile_flags()
     jax.config.update("jax_enable_x64", True)
     # Dispatch on the CPU synchronously: a fit is thousands of small computations, and
     # handing each to a dispatch thread cost more than the computation (8 drape tests:

@@ -16,10 +16,17 @@ the versions of JAX, jaxlib, equinox, lineax and optimistix, and the JAX setting
 change traced code (x64). A changed source or library gives new names; stale files are
 never read. A file that cannot be read back (truncated, another format) is traced again and
 rewritten.
+
+Worker processes side by side (`fitkoch fit --jobs`) would trace and compile the same
+programs at the same time on a cold cache, each slowing the other. A program's first use
+in a process therefore holds a lock file beside it (`fcntl.flock`) while it is traced,
+exported and compiled; a second process that needs it meanwhile waits, then reads the
+exported program and finds the compiled code in the compilation cache.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib.metadata
@@ -85,6 +92,28 @@ def _write(path: Path, exported) -> None:
             Path(tmp).unlink(missing_ok=True)
 
 
+@contextlib.contextmanager
+def _first_use(path: Path):
+    """Hold an exclusive lock on `path` (created if need be) while the block runs; where
+    locks are not to be had (no `fcntl`, a folder that cannot be written), run unlocked."""
+    try:
+        import fcntl
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except (ImportError, OSError):
+        yield
+        return
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError:  # pragma: no cover (a file system without locks)
+            pass
+        yield
+    finally:
+        os.close(fd)  # closing the file releases the lock
+
+
 def program(flags=lambda: ()):
     """Decorate `fn(*arrays, **static)`: `jax.jit` of it, or (with `FOLDER` set)
     its exported program. Array arguments are positional pytrees of arrays; the keyword
@@ -117,9 +146,13 @@ def program(flags=lambda: ()):
             leaves, treedef = jax.tree_util.tree_flatten(args)
             digest = _digest(name, static, leaves, treedef, flags())
             prog = _PROGRAMS.get(digest)
-            if prog is None:
-                prog = _PROGRAMS[digest] = _load_or_export(fn, name, digest, args, static)
-            return prog(*args)
+            if prog is not None:
+                return prog(*args)
+            with _first_use(FOLDER / f"{name}-{digest}.lock"):
+                prog = _load_or_export(fn, name, digest, args, static)
+                out = prog(*args)  # compiled here, or read from the compilation cache
+            _PROGRAMS[digest] = prog
+            return out
 
         call.jitted = jitted
         return call

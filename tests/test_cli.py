@@ -173,3 +173,23 @@ def test_error_names_the_parameter(tmp_path, capsys):
     for case, words in cases.items():
         _, _, err = run(bad[case], capsys)
         assert words in err, (case, err)
+
+
+def test_the_compile_flag_is_added_before_xla_starts_unless_the_user_set_it(monkeypatch):
+    import os
+
+    from jax._src import xla_bridge
+
+    from fitkoch import _cli
+
+    monkeypatch.setattr(xla_bridge, "backends_are_initialized", lambda: False)
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+    _cli._compile_flags()
+    assert os.environ["XLA_FLAGS"] == f"--xla_force_host_platform_device_count=2 {_cli.COMPILE_FLAG}"
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=true")
+    _cli._compile_flags()
+    assert os.environ["XLA_FLAGS"] == "--xla_cpu_use_fusion_emitters=true"   # the user's wins
+    monkeypatch.setattr(xla_bridge, "backends_are_initialized", lambda: True)
+    monkeypatch.delenv("XLA_FLAGS")
+    _cli._compile_flags()                     # too late for this process: nothing is set
+    assert "XLA_FLAGS" not in os.environ

@@ -113,3 +113,38 @@ def test_plain_programs_retrace_for_a_changed_setting_only(monkeypatch):
     monkeypatch.setitem(SETTING, "scale", 3.0)
     np.testing.assert_array_equal(_scaled_by_setting(x, shift=1.0), 3 * x + 1)
     assert TRACES == [1.0, 2.0, 1.0]
+
+
+def test_a_first_use_waits_while_another_holds_its_lock(tmp_path):
+    """Two holders of a program's lock (here two threads; in the command line two worker
+    processes) take turns: the second enters only when the first has left."""
+    import threading
+
+    path = tmp_path / "program.lock"
+    held, release, entered = threading.Event(), threading.Event(), threading.Event()
+
+    def first():
+        with _traced._first_use(path):
+            held.set()
+            release.wait(10)
+
+    def second():
+        with _traced._first_use(path):
+            entered.set()
+
+    t1 = threading.Thread(target=first)
+    t1.start()
+    assert held.wait(10)
+    t2 = threading.Thread(target=second)
+    t2.start()
+    assert not entered.wait(0.3)     # blocked while the first holds the lock
+    release.set()
+    t1.join(10)
+    t2.join(10)
+    assert entered.is_set()
+
+
+def test_a_program_s_first_use_takes_its_lock_file(folder):
+    _scaled_sum(_args(), power=2)
+    (export,) = folder.glob("scaled_sum-*.jaxexport")
+    assert export.with_suffix(".lock").is_file()
