@@ -1350,7 +1350,8 @@ def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict) -> FitResu
         chord=float(params.chord), fabric=report["fabric"],
         radius=report["radius"] if spec.closed else float("nan"),
         rms=float(np.sqrt(np.mean(dist**2))), converged=s.code == 0, steps=s.steps,
-        message=_status(s.code, s.steps), stderr=_stderr(s.theta, s.args, spec, s.rss),
+        message=_status(s.code, s.steps),
+        stderr=_stderr(s.theta, s.args, spec, s.rss, distinct=int(target.points.shape[0])),
         criterion=criterion, params=params, draws=draws,
         curve=target.to_target_frame(curve_model), sign=float(s.args["sign"]),
         turns_fitted=bool(s.args["turns_on"] > 0),
@@ -1435,23 +1436,45 @@ def _jacobians(theta, args, spec: _Spec):
     """Jacobians at the solution: of the residuals, and of the reported quantities
     (`REPORTED`), with respect to the flattened fit coordinates."""
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
-    J = jax.jacfwd(lambda x: _residuals(unravel(x), args, spec))(flat)
+
+    def residuals(x):
+        r = _residuals(unravel(x), args, spec)
+        return r, r
 
     def report(x):
         params, draws, folds = _unpack(unravel(x), args, spec)
         return _reported(params, draws, folds, spec)
 
-    return J, jax.jacfwd(report)(flat)
+    J, r = jax.jacfwd(residuals, has_aux=True)(flat)
+    return r, J, jax.jacfwd(report)(flat)
 
 
-def _stderr(theta, args, spec: _Spec, rss: float) -> dict:
+def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -> dict:
     """Gauss–Newton standard errors of h, e1, fabric (if fitted), k, f and radius (closed)
     at the solution (the padded folds' latents have zero columns; the pseudo-inverse leaves
-    them out)."""
-    J, G = (np.asarray(x) for x in _jacobians(theta, args, spec=spec))
+    them out): `σ²·(JᵀJ)⁻¹`, the prior's rows in `J`, carried to the reported quantities.
+
+    Arc-length residuals: every data row counts, and `σ² = RSS/(rows − p)`. Nearest-point
+    residuals: only the target's points are data. The rows from the model's samples back to
+    the target measure the same noise again (they keep the model from running where the
+    target is not), and each residual across its segment is one number, not two; counted as
+    independent observations they made the standard errors two to three times too small on
+    the synthetic set. So the forward rows alone give `σ² = RSS_fwd/(N − p)` and the
+    information, `N` the target's `distinct` points (an unordered target padded with
+    repeats counts each point once)."""
+    r, J, G = (np.asarray(x) for x in _jacobians(theta, args, spec=spec))
     p = int(np.sum(np.any(J != 0, axis=0)))
-    dof = max(_data_count(args, spec) - p, 1)
-    cov = (rss / dof) * np.linalg.pinv(J.T @ J, rcond=1e-12)
+    rows = _data_count(args, spec)
+    if spec.loss == "chamfer":
+        fwd = 2 * args["points"].shape[0]
+        n = fwd // 2 if distinct is None else min(distinct, fwd // 2)
+        share = n / (fwd // 2)
+        sigma2 = float(np.sum(r[:fwd] ** 2)) / (fwd // 2) * n / max(n - p, 1)
+        info = share * J[:fwd].T @ J[:fwd] + J[rows:].T @ J[rows:]
+    else:
+        sigma2 = rss / max(rows - p, 1)
+        info = J.T @ J
+    cov = sigma2 * np.linalg.pinv(info, rcond=1e-12)
     var = np.einsum("ij,jk,ik->i", G, cov, G)
     out = {name: float(np.sqrt(max(v, 0.0))) for name, v in zip(REPORTED, var)}
     if not spec.fabric_free:

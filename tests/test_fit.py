@@ -292,3 +292,20 @@ def test_start_costs_in_blocks_equal_each_start_alone(target):
     want = [float(cost(_fit._take(thetas, i), _fit._take(per, i))) for i in range(len(rows))]
     assert len(set(np.round(want, 6))) > len(ns)    # the starts differ
     np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def test_standard_errors_match_the_spread_over_noise_draws():
+    """The same hem under 12 draws of 0.1 cm noise: the reported standard errors of `h` and
+    `e1` agree with the spread of the fitted values (within a factor 1.6 either way, where
+    12 draws put the spread's own uncertainty near ±20 %). When the nearest-point rows back
+    from the model counted as data of their own, and each across-segment residual as two,
+    they came out about two times too small."""
+    p = fk.KochParams(**TRUTH)
+    clean = np.asarray(fk.buckling_curve(p, key=jax.random.key(3), points=300).points)
+    rng = np.random.default_rng(11)
+    fits = [_fit.fit_hem(clean + rng.normal(scale=0.1, size=clean.shape), n=8, fabric=150.0)
+            for _ in range(12)]
+    for name in ("h", "e1"):
+        spread = np.std([getattr(r, name) for r in fits], ddof=1)
+        se = np.median([r.stderr[name] for r in fits])
+        assert 1 / 1.6 <= spread / se <= 1.6, (name, spread, se)
