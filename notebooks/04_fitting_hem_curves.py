@@ -231,18 +231,25 @@ for p, v in ratios.items():
           f"within 2σ on {int(np.sum(v <= 2))} of {v.size} fits")
 
 # %% [markdown]
-# **The standard errors are too small**, by a factor of two or three in the median (six
-# for `f`) and by up to ten or twenty (some thirty for `f`) on single fits; about half the
-# errors in `h` and `e1` are within 2σ, fewer in `k` and `f`. They describe how sharply the sum of squares curves at its minimum, not
-# how far that minimum is from the truth, and the textbook assumption behind them does not
-# hold here. The noise-free targets have no noise to average over, so what is left is the
-# misfit of a model that is not quite the generator: the fitted spline is sampled
-# differently, and the prior pulls the latent shifts and turns towards zero. The latent
-# draws, a dozen or more per hem, are fitted from the same data, which leaves the residuals
-# correlated. (Fits that stopped at the step limit, before the gradient was zero, made this
-# far worse: medians of 3 to 20 before every fit here converged.) Read the standard errors
-# as a lower bound on the uncertainty; the errors in the table are what the fits really
-# achieve.
+# **For `h` and `e1` the standard errors are about right**: the median error is 0.8 of
+# its standard error (0.67 for Gaussian errors of the right size), and 15 of these 20
+# errors are within 2σ. The misses are on the noise-free targets: with no noise to average
+# over, what is left is the misfit of a model that is not quite the generator (the fitted
+# spline is sampled differently, and the prior pulls the latents towards zero), which no
+# noise-based standard error describes. **The jitter amplitudes are less well served**:
+# `k` is about right in the median, `f` some two times too small. Those are bias, not
+# spread: the prior shrinks the turns and the turns absorb some noise (see 4.1's table), and
+# a curvature at the minimum says nothing about a bias.
+#
+# How the residuals are counted decides this. A nearest-point fit has residuals both ways:
+# from each target point to the model, and from the model's samples back to the target. Only
+# the first are data; the second measure the same noise again (they keep the model from
+# running where the target is not). And a residual across its segment is one number, though
+# it is stored as a vector. Counted as independent observations, both made the standard
+# errors two to four times too small (medians of 2 to 6 here, up to 30 on single fits);
+# `fitkoch` now takes `σ²` and the information from the target's points alone (and a
+# padded unordered target's repeats once). `tests/test_fit.py` checks the result against
+# the spread of fits over 12 noise draws of one hem.
 
 # %% [markdown]
 # ## 4.3 The loss landscape over `(h, e1)`
@@ -507,9 +514,9 @@ for name, r in free.items():
 #   length to a few hundredths of a cm, and `h`, `e1` to a thousandth (this hem has no
 #   noise). That hangs on the jitter, which a real hem may or may not have, and on the
 #   model's rule that every fold has the same excess fabric `(L - l)/n`.
-# * **the standard errors do not show it.** On the high-jitter hem they cover the errors
-#   of `L`, `e1` and `h` (the last column), but not of `f`. On the low-jitter hem they
-#   cover this fit's errors, but they suggest `L` to ±25 cm when the data allow anything
+# * **the standard errors show it only in part.** On the high-jitter hem they cover the
+#   errors (the last column; `f`'s only just). On the low-jitter hem they
+#   cover this fit's errors, but they suggest `L` to ±74 cm when the data allow anything
 #   from about 225 to 390 cm: the degenerate direction is nearly flat but not exactly (the
 #   fold widths differ a little, and the prior on the latent draws has a preferred point),
 #   and a local curvature says nothing about how far a flat valley runs.
@@ -627,8 +634,8 @@ print(f"largest change of the length between neighbouring e1 (Δe1 = {float(e1s[
 #   exactly, `h` and `e1` of the low-jitter hems to about 0.02, and residuals within the
 #   noise allowance, on every target of the subset (4.1). High jitter leaves `h` and `e1`
 #   less well determined.
-# * The Gauss–Newton standard errors are too small, by a factor of two or three in the median;
-#   treat them as a lower bound (4.2).
+# * The Gauss–Newton standard errors of `h` and `e1` are about the size of the actual
+#   errors; those of the jitter amplitudes (`f` above all) miss the bias of the prior (4.2).
 # * The cost over `(h, e1)` is one smooth basin, with a valley that trades `h` against
 #   `e1`, and the starting grid lies in it (4.3).
 # * The integer BIC search is the way to choose `n`; the relaxed count lands about a fold
