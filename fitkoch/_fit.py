@@ -1458,7 +1458,7 @@ def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -
     residuals: only the target's points are data. The rows from the model's samples back to
     the target measure the same noise again (they keep the model from running where the
     target is not), and each residual across its segment is one number, not two; counted as
-    independent observations they made the standard errors two to three times too small on
+    independent observations they made the standard errors two to four times too small on
     the synthetic set. So the forward rows alone give `σ² = RSS_fwd/(N − p)` and the
     information, `N` the target's `distinct` points (an unordered target padded with
     repeats counts each point once)."""
