@@ -2,8 +2,8 @@
 
 JAX's persistent compilation cache spares a second run the XLA compilation, but not the
 tracing and lowering that come before it: every process traces the solver's loop (optimistix
-Levenberg–Marquardt under `vmap`) afresh, some 10 s before the first hem is fitted and a few
-more for each new size class. With `FOLDER` set (the command line sets it, beside its
+Levenberg–Marquardt, a batch of problems one after another under `lax.map`) afresh: 4.8 s
+of tracing and 3.2 s of lowering in a cold run of the command line on 100 hems. With `FOLDER` set (the command line sets it, beside its
 compilation cache), a `program` is traced once, exported (`jax.export`, serialized StableHLO)
 and written there; a later process reads it back and calls it, which lowers a small wrapper
 and finds the compiled code in the compilation cache. Without `FOLDER` (the library's

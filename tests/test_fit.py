@@ -299,7 +299,7 @@ def test_standard_errors_match_the_spread_over_noise_draws():
     `e1` agree with the spread of the fitted values (within a factor 1.6 either way, where
     12 draws put the spread's own uncertainty near ±20 %). When the nearest-point rows back
     from the model counted as data of their own, and each across-segment residual as two,
-    they came out about two times too small."""
+    they came out about four times too small here (spread / standard error 3.96 for h)."""
     p = fk.KochParams(**TRUTH)
     clean = np.asarray(fk.buckling_curve(p, key=jax.random.key(3), points=300).points)
     rng = np.random.default_rng(11)
