@@ -1,98 +1,73 @@
 """fitkoch: the modified Koch curve model of hanging cloth (Uda, Tsuruoka, Kimura, Miyake),
-in JAX, with smooth relaxations for fitting it to data."""
+in JAX, with smooth relaxations for fitting it to data.
 
-from ._params import KochParams as KochParams, ParameterError as ParameterError
-from ._spline import (
-    bernstein as bernstein,
-    bezier_blend as bezier_blend,
-    bspline_basis as bspline_basis,
-    bspline_curve as bspline_curve,
-    bspline_eval as bspline_eval,
-    clamped_knots as clamped_knots,
-    periodic_coefficients as periodic_coefficients,
-    periodic_knots as periodic_knots,
-    polyline_length as polyline_length,
-    resample_arclength as resample_arclength,
-    resample_spline as resample_spline,
-)
-from ._koch import (
-    BucklingCurve as BucklingCurve,
-    InterferenceError as InterferenceError,
-    StandardDraws as StandardDraws,
-    buckling_curve as buckling_curve,
-    division_points as division_points,
-    draw_standard as draw_standard,
-    fold_interference as fold_interference,
-    fold_polylines as fold_polylines,
-    free_control_points as free_control_points,
-    generate_curve as generate_curve,
-    round_circle as round_circle,
-)
-from ._fourier import (
-    FourierFit as FourierFit,
-    buckling_energy as buckling_energy,
-    fourier_curve as fourier_curve,
-    fourier_fit as fourier_fit,
-    fourier_rms as fourier_rms,
-    overhang as overhang,
-    preferred_folds as preferred_folds,
-    preferred_ratio as preferred_ratio,
-    sine_amplitude as sine_amplitude,
-    sine_curve as sine_curve,
-    sine_length as sine_length,
-    sine_spectrum as sine_spectrum,
-)
-from ._cloth import (
-    ClothMesh as ClothMesh,
-    CurtainParams as CurtainParams,
-    SkirtParams as SkirtParams,
-    curtain as curtain,
-    curtain_surface as curtain_surface,
-    dress_form as dress_form,
-    form_gap as form_gap,
-    grid_faces as grid_faces,
-    skirt as skirt,
-    skirt_surface as skirt_surface,
-)
-from ._fit import (
-    ClosedTarget as ClosedTarget,
-    FitError as FitError,
-    FitResult as FitResult,
-    HemTarget as HemTarget,
-    fit_closed as fit_closed,
-    fit_hem as fit_hem,
-    fold_search as fold_search,
-    loss_landscape as loss_landscape,
-    polyline_distance as polyline_distance,
-    prepare_closed_target as prepare_closed_target,
-    prepare_target as prepare_target,
-    relaxed_fold_search as relaxed_fold_search,
-)
-from ._image import (
-    IMAGE_SUFFIXES as IMAGE_SUFFIXES,
-    DrapeMetrics as DrapeMetrics,
-    ImageError as ImageError,
-    Outline as Outline,
-    drape_metrics as drape_metrics,
-    image_outline as image_outline,
-    outline_from_image as outline_from_image,
-    outline_iou as outline_iou,
-    read_image as read_image,
-)
-from ._io import (
-    CurveFileError as CurveFileError,
-    read_curve as read_curve,
-    to_pyvista as to_pyvista,
-    write_curve as write_curve,
-    write_mesh as write_mesh,
-)
-from ._render import (
-    RenderError as RenderError,
-    check_texture as check_texture,
-    plot_curves as plot_curves,
-    render_curtain as render_curtain,
-    render_mesh as render_mesh,
-    render_skirt as render_skirt,
-)
+The public names live in small private modules and are re-exported here, each loaded on its
+first use (PEP 562): `import fitkoch` itself costs milliseconds, not the three seconds of
+importing JAX, so that the command line answers `--help` at once and starts its worker
+processes without importing JAX first."""
+
+from __future__ import annotations
+
+import importlib
 
 __version__ = "0.1.0"
+
+# Each private module and the names it exports.
+_EXPORTS = {
+    "_params": (
+        "KochParams", "ParameterError",
+    ),
+    "_spline": (
+        "bernstein", "bezier_blend", "bspline_basis", "bspline_curve", "bspline_eval",
+        "clamped_knots", "periodic_coefficients", "periodic_knots", "polyline_length",
+        "resample_arclength", "resample_spline",
+    ),
+    "_koch": (
+        "BucklingCurve", "InterferenceError", "StandardDraws", "buckling_curve",
+        "division_points", "draw_standard", "fold_interference", "fold_polylines",
+        "free_control_points", "generate_curve", "round_circle",
+    ),
+    "_fourier": (
+        "FourierFit", "buckling_energy", "fourier_curve", "fourier_fit", "fourier_rms",
+        "overhang", "preferred_folds", "preferred_ratio", "sine_amplitude",
+        "sine_curve", "sine_length", "sine_spectrum",
+    ),
+    "_cloth": (
+        "ClothMesh", "CurtainParams", "SkirtParams", "curtain", "curtain_surface",
+        "dress_form", "form_gap", "grid_faces", "skirt", "skirt_surface",
+    ),
+    "_fit": (
+        "ClosedTarget", "FitError", "FitResult", "HemTarget", "fit_closed", "fit_hem",
+        "fold_search", "loss_landscape", "polyline_distance", "prepare_closed_target",
+        "prepare_target", "relaxed_fold_search",
+    ),
+    "_image": (
+        "IMAGE_SUFFIXES", "DrapeMetrics", "ImageError", "Outline", "drape_metrics",
+        "image_outline", "outline_from_image", "outline_iou", "read_image",
+    ),
+    "_io": (
+        "CurveFileError", "read_curve", "to_pyvista", "write_curve", "write_mesh",
+    ),
+    "_render": (
+        "RenderError", "check_texture", "plot_curves", "render_curtain", "render_mesh",
+        "render_skirt",
+    ),
+}
+_HOME = {name: module for module, names in _EXPORTS.items() for name in names}
+__all__ = sorted(_HOME)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:  # a private module itself (`fitkoch._fit`)
+        return importlib.import_module(f".{name}", __name__)
+    module = _HOME.get(name)
+    if module is None:
+        raise AttributeError(f"module 'fitkoch' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
+

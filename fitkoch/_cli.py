@@ -37,12 +37,12 @@ COMPILE_FLAG = "--xla_cpu_use_fusion_emitters=false"
 
 def _compile_flags():
     """Add `COMPILE_FLAG` to `XLA_FLAGS` where XLA has not started yet (it reads them once;
-    worker processes inherit them), unless the user's `XLA_FLAGS` already set that flag."""
-    from jax._src import xla_bridge
-
+    worker processes inherit them), unless the user's `XLA_FLAGS` already set that flag.
+    Needs no JAX: where JAX is not imported yet, XLA has not started."""
+    xla_bridge = sys.modules.get("jax._src.xla_bridge")
     flags = os.environ.get("XLA_FLAGS", "")
     name = COMPILE_FLAG.split("=")[0]
-    if name in flags or xla_bridge.backends_are_initialized():
+    if name in flags or (xla_bridge is not None and xla_bridge.backends_are_initialized()):
         return
     os.environ["XLA_FLAGS"] = f"{flags} {COMPILE_FLAG}".strip()
 
@@ -427,6 +427,7 @@ def _fit_rows(args):
     cpus = _usable_cpus()
     jobs = min(args.jobs or len(cpus), len(args.targets))
     if jobs <= 1:
+        _setup_jax()
         for target in args.targets:
             yield _fit_or_error(target, args)
         return
@@ -434,6 +435,7 @@ def _fit_rows(args):
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    _compile_flags()  # for the workers; this process itself does not import JAX
     ctx = multiprocessing.get_context("spawn")
     queue = ctx.Queue()
     for i in range(jobs):
@@ -687,14 +689,26 @@ def main(argv=None) -> int:
         return 2
     except SystemExit as exit_:  # --help, --version
         return int(exit_.code or 0)
-    _setup_jax()
-    from fitkoch import InterferenceError, RenderError
-
+    if args.func is not _cmd_fit:  # `fit` sets JAX up where it fits: here or in its workers
+        _setup_jax()
     try:
         return args.func(args)
-    except (ValueError, OSError, InterferenceError, RenderError) as err:
+    except Exception as err:
+        if not isinstance(err, _user_errors()):
+            raise
         print(f"fitkoch: error: {err}", file=sys.stderr)
         return 2
+
+
+def _user_errors() -> tuple:
+    """The errors that are the user's input (one line, status 2), not fitkoch's bugs: value
+    and file errors, and fitkoch's own of the modules loaded (one not loaded raised none)."""
+    errors = [ValueError, OSError]
+    for module, name in (("fitkoch._koch", "InterferenceError"),
+                         ("fitkoch._render", "RenderError")):
+        if module in sys.modules:
+            errors.append(getattr(sys.modules[module], name))
+    return tuple(errors)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -700,7 +700,12 @@ def _solve_one(theta0, args, spec: _Spec, max_steps: int, rtol: float, atol: flo
     solver = _solver(spec.solver, rtol, atol)
     sol = optx.least_squares(lambda th, a: _residuals(th, a, spec), solver, theta0, args,
                              max_steps=max_steps, throw=False)
-    res = _residuals(sol.value, args, spec)
+    if isinstance(solver, optx.AbstractGaussNewton):
+        # The residuals at the accepted point, kept by the solver: evaluating them again
+        # would put another copy of the model into the program.
+        res = sol.state.f_info.residual
+    else:
+        res = _residuals(sol.value, args, spec)
     n_data = _data_count(args, spec)
     value = jax.tree_util.tree_map(
         lambda v: jnp.where(jnp.all(jnp.isfinite(res)), v, jnp.nan), sol.value)
@@ -739,18 +744,23 @@ def _costs(thetas, per, block, shared, spec: _Spec):
     return jax.vmap(one_block)(thetas, per, block)
 
 
-def _start_costs(thetas, per, block, shared, spec: _Spec):
-    """`_costs` of `R = U·S` problems given flat (R, ...), `block` holding each run of S
-    consecutive problems' shared fields (U, ...): a block's problems share one sampling
-    matrix, and one matrix product for S starts is far cheaper than S products with copies
-    of the matrix (the fold search of a 300-point hem 0.22 -> 0.13 s; building the copies
-    alone took 12 ms of it)."""
+def _costs_call(thetas, per, block, shared, spec: _Spec):
+    """The `_costs` call (`(program, args, static)`) of `R = U·S` problems given flat
+    (R, ...), `block` holding each run of S consecutive problems' shared fields (U, ...): a
+    block's problems share one sampling matrix, and one matrix product for S starts is far
+    cheaper than S products with copies of the matrix (the fold search of a 300-point hem
+    0.22 -> 0.13 s; building the copies alone took 12 ms of it)."""
     units = jax.tree_util.tree_leaves(block)[0].shape[0] if block else 1
     rows = jax.tree_util.tree_leaves(per)[0].shape[0]
     fold = lambda v: np.asarray(v).reshape((units, rows // units) + np.shape(v)[1:])  # noqa: E731
-    cost = _costs(jax.tree_util.tree_map(fold, thetas), jax.tree_util.tree_map(fold, per),
-                  block, shared, spec=spec)
-    return np.asarray(cost).reshape(-1)
+    return _costs, (jax.tree_util.tree_map(fold, thetas), jax.tree_util.tree_map(fold, per),
+                    block, shared), dict(spec=spec)
+
+
+def _start_costs(thetas, per, block, shared, spec: _Spec):
+    """`_costs` of the problems of `_costs_call`, flat (R,)."""
+    prog, args, static = _costs_call(thetas, per, block, shared, spec)
+    return np.asarray(prog(*args, **static)).reshape(-1)
 
 
 def _data_count(args, spec: _Spec) -> int:
@@ -788,13 +798,19 @@ class _Solved(NamedTuple):
     index: int
 
 
+def _solve_call(thetas, per, shared, spec: _Spec, max_steps: int, rtol=TOL[0], atol=TOL[1]):
+    """The program call (`(program, args, static)`) that solves a batch of problems."""
+    single = jax.tree_util.tree_leaves(per)[0].shape[0] == 1
+    return ((_solve_single if single else _solve_batch), (thetas, per, shared),
+            dict(spec=spec, max_steps=max_steps, rtol=rtol, atol=atol))
+
+
 def _solve(thetas, per, shared, spec: _Spec, max_steps: int, rtol=TOL[0], atol=TOL[1],
            labels=None):
     """Solve a batch of problems at once. Without `labels`: the best solution; with `labels`
     (one per problem), the best of each label, as a dict."""
-    single = jax.tree_util.tree_leaves(per)[0].shape[0] == 1
-    value, code, steps, rss, cost = (_solve_single if single else _solve_batch)(
-        thetas, per, shared, spec=spec, max_steps=max_steps, rtol=rtol, atol=atol)
+    prog, args, static = _solve_call(thetas, per, shared, spec, max_steps, rtol, atol)
+    value, code, steps, rss, cost = prog(*args, **static)
     # To numpy once: picking each label's best from device arrays would dispatch an eager
     # slice per leaf (about 1.5 ms a solve, more than a tenth of a fit).
     value, code, steps, rss = jax.device_get((value, code, steps, rss))
@@ -844,9 +860,35 @@ _DEBUG = False
 GRID = tuple((h, e1) for h in (0.3, 0.5, 0.7) for e1 in (0.08, 0.2, 0.4))
 
 
-def _best_starts(target, spec: _Spec, ns, fabric, prior, keep: int):
-    """The `keep` best grid starts of each fold count in `ns`, all costed in one batch.
-    **Returns:** `(thetas, per, shared, labels)` of the chosen starts."""
+class _Grid(NamedTuple):
+    """The grid starts of some fold counts (`_grid`), in one run per count."""
+
+    thetas: dict
+    per: dict      # without the sampling matrices: `bases` has one per count
+    bases: dict
+    shared: dict
+    counts: np.ndarray
+    signs: np.ndarray
+    spec: _Spec
+
+    def costs_call(self):
+        return _costs_call(self.thetas, self.per, self.bases, self.shared, self.spec)
+
+    def starts(self, chosen):
+        """`(thetas, per)` of the starts `chosen` (indices)."""
+        dt = self.signs.dtype
+        return (_take(self.thetas, chosen),
+                _per(self.spec, self.counts[chosen], self.signs[chosen], dt))
+
+    def first(self, keep: int):
+        """The first `keep` starts of each count: the shapes of any `keep` best."""
+        return np.concatenate([np.flatnonzero(self.counts == k)[:keep]
+                               for k in dict.fromkeys(self.counts.tolist())])
+
+
+def _grid(target, spec: _Spec, ns, fabric, prior) -> _Grid:
+    """The starts of the grid `GRID` (both fold-1 sides of an open curve) for each fold
+    count in `ns`."""
     dt = np.dtype(target.resampled.dtype)
     signs = (1.0,) if spec.closed else (1.0, -1.0)
     rows = [(m, sg, h, e1) for m in ns for sg in signs for h, e1 in GRID]
@@ -868,10 +910,27 @@ def _best_starts(target, spec: _Spec, ns, fabric, prior, keep: int):
     shared = _shared(target, spec, fabric, prior)
     # The rows come in one run per fold count: its grid shares the count's sampling matrix.
     bases = {"basis": np.stack([_basis_matrix(int(k), spec, dt) for k in ns])}
-    cost = _finite(_start_costs(thetas, _per(spec, m, sg, dt, basis=False), bases, shared, spec))
+    return _Grid(thetas, _per(spec, m, sg, dt, basis=False), bases, shared, m,
+                 sg.astype(dt), spec)
+
+
+def _best_starts(target, spec: _Spec, ns, fabric, prior, keep: int):
+    """The `keep` best grid starts of each fold count in `ns`, all costed in one batch.
+    **Returns:** `(thetas, per, shared, labels)` of the chosen starts."""
+    grid = _grid(target, spec, ns, fabric, prior)
+    thetas, per, labels = _chosen_starts(grid, keep)
+    return thetas, per, grid.shared, labels
+
+
+def _chosen_starts(grid: _Grid, keep: int):
+    """The `keep` best starts of each fold count of `grid`, all costed in one batch.
+    **Returns:** `(thetas, per, labels)` of the chosen starts."""
+    prog, args, static = grid.costs_call()
+    cost = _finite(np.asarray(prog(*args, **static)).reshape(-1))
+    m = grid.counts
     chosen = np.concatenate([np.flatnonzero(m == k)[np.argsort(cost[m == k], kind="stable")[:keep]]
-                             for k in ns])
-    return _take(thetas, chosen), _per(spec, m[chosen], sg[chosen], dt), shared, m[chosen]
+                             for k in dict.fromkeys(m.tolist())])
+    return (*grid.starts(chosen), m[chosen])
 
 
 # -------------------------------------------------------------------- fold count
@@ -924,15 +983,20 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
     **Returns:** `(spec, shared data, {n: best solve})`, `spec` that of the largest class
     (the classes differ in capacity alone)."""
     closed = isinstance(target, ClosedTarget)
-    solved = {}
+    grids = []
     for cap in sorted({_capacity(m) for m in ns}):
         spec = _Spec(capacity=cap, samples=samples, loss="chamfer" if closed else loss,
                      fabric_free=fabric is None, turns=0, closed=closed, solver=solver,
                      polyline=target.ordered or closed)
-        group = [m for m in ns if _capacity(m) == cap]
-        thetas, per, shared, labels = _best_starts(target, spec, group, fabric, prior, keep)
-        solved.update(_solve(thetas, per, shared, spec, max_steps, labels=labels))
-    return spec, shared, {m: solved[m] for m in ns}
+        grids.append(_grid(target, spec, [m for m in ns if _capacity(m) == cap], fabric, prior))
+    # Each class's two programs, compiled ahead where no other process is compiling them.
+    _traced.ahead([call for g in grids for call in (
+        g.costs_call(), _solve_call(*g.starts(g.first(keep)), g.shared, g.spec, max_steps))])
+    solved = {}
+    for g in grids:
+        thetas, per, labels = _chosen_starts(g, keep)
+        solved.update(_solve(thetas, per, g.shared, g.spec, max_steps, labels=labels))
+    return grids[-1].spec, grids[-1].shared, {m: solved[m] for m in ns}
 
 
 STAGE_ONE_SAMPLES = 64
@@ -1150,18 +1214,26 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
                  solver=solver, polyline=target.ordered or closed)
     sign = float(seed.args["sign"])
     held = free = _resize(seed.theta, spec)
-    if spec.loss == "arclength":
-        middle = _solve(_one(free), _per(spec, [n], [sign], dt), _shared(target, spec, fabric, prior),
-                        spec, MIDDLE_STEPS)[0]
-        if np.isfinite(middle.cost):
-            free = middle.theta
-        if polish:
-            spec = spec._replace(loss="chamfer")
-    shared = _shared(target, spec, fabric, prior)
+    per = {on: _per(spec, [n], [sign], dt, turns_on=float(on)) for on in (0, 1)}
+    middle = spec.loss == "arclength"
+    final = spec._replace(loss="chamfer") if middle and polish else spec
+    shared = _shared(target, final, fabric, prior)
+    # The programs this fit calls, compiled ahead where no other process is compiling them:
+    # the middle solve, the final solves (one program: `turns_on` is data), the Jacobians.
+    calls = [_solve_call(_one(held), per[0], shared, final, settle[0]),
+             (_jacobians, (held, {**shared, **_take(per[0], 0)}), dict(spec=final))]
+    if middle:
+        shared_middle = _shared(target, spec, fabric, prior)
+        calls.insert(0, _solve_call(_one(free), per[1], shared_middle, spec, MIDDLE_STEPS))
+    _traced.ahead(calls)
+    if middle:
+        solved = _solve(_one(free), per[1], shared_middle, spec, MIDDLE_STEPS)[0]
+        if np.isfinite(solved.cost):
+            free = solved.theta
+    spec = final
     # One after the other, not side by side under vmap, so that each stops when it has
     # converged; both are the same compiled problem (`turns_on` is data).
-    solved = {on: _solve_until(_one(theta), _per(spec, [n], [sign], dt, turns_on=float(on)),
-                               shared, spec, max_steps, labels=[0],
+    solved = {on: _solve_until(_one(theta), per[on], shared, spec, max_steps, labels=[0],
                                chunk=settle[0], stationary=settle[1])[0]
               for on, theta in ((0, held), (1, free))}
     n_pts = _data_count(shared, spec) // 2

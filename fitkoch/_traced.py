@@ -22,6 +22,13 @@ programs at the same time on a cold cache, each slowing the other. A program's f
 in a process therefore holds a lock file beside it (`fcntl.flock`) while it is traced,
 exported and compiled; a second process that needs it meanwhile waits, then reads the
 exported program and finds the compiled code in the compilation cache.
+
+Waiting is idle time, and on a cold cache every worker needs the same programs at once. So
+a fit first hands `ahead` the programs it is about to call, in order, with their arguments:
+each that is neither in this process nor held by another process is traced, exported and
+compiled there and then (`jax.jit(...).lower(...).compile()`, nothing run); each that
+another process holds is passed over, and read back when the fit reaches it. Two workers at
+the same stage so compile different programs side by side.
 """
 
 from __future__ import annotations
@@ -93,25 +100,45 @@ def _write(path: Path, exported) -> None:
 
 
 @contextlib.contextmanager
-def _first_use(path: Path):
-    """Hold an exclusive lock on `path` (created if need be) while the block runs; where
-    locks are not to be had (no `fcntl`, a folder that cannot be written), run unlocked."""
+def _first_use(path: Path, wait: bool = True):
+    """Hold an exclusive lock on `path` (created if need be) while the block runs, and yield
+    True; with `wait=False`, yield False at once where another holder has it. Where locks are
+    not to be had (no `fcntl`, a folder that cannot be written), run unlocked (True)."""
     try:
         import fcntl
 
         path.parent.mkdir(parents=True, exist_ok=True)
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     except (ImportError, OSError):
-        yield
+        yield True
         return
     try:
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX)
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
         except OSError:  # pragma: no cover (a file system without locks)
             pass
-        yield
+        yield True
     finally:
         os.close(fd)  # closing the file releases the lock
+
+
+def ahead(calls) -> list:
+    """Compile the programs of `calls` (`(program, args, static)` each, in the order they
+    will be called) that are neither in this process nor held by another process; pass over
+    the ones another process holds. With `FOLDER` unset, nothing (plain `jit` compiles on
+    the first call). **Returns:** the names (with digests) of the programs compiled or read
+    here."""
+    if FOLDER is None:
+        return []
+    return [name for prog, args, static in calls
+            if (name := prog.ahead(*args, **static)) is not None]
+
+
+def _array(x):
+    return x if hasattr(x, "shape") and hasattr(x, "dtype") else jnp.asarray(x)
 
 
 def program(flags=lambda: ()):
@@ -138,13 +165,18 @@ def program(flags=lambda: ()):
 
         name = fn.__name__.lstrip("_")
 
+        def named(args, static):
+            # Arrays as they are (numpy ones too: `jit` takes them in at a tenth of the cost
+            # of converting each leaf first), anything else as a JAX array.
+            args = jax.tree_util.tree_map(_array, args)
+            leaves, treedef = jax.tree_util.tree_flatten(args)
+            return args, _digest(name, static, leaves, treedef, flags())
+
         @functools.wraps(fn)
         def call(*args, **static):
             if FOLDER is None:
                 return jitted(*args, **static)
-            args = jax.tree_util.tree_map(jnp.asarray, args)
-            leaves, treedef = jax.tree_util.tree_flatten(args)
-            digest = _digest(name, static, leaves, treedef, flags())
+            args, digest = named(args, static)
             prog = _PROGRAMS.get(digest)
             if prog is not None:
                 return prog(*args)
@@ -154,7 +186,22 @@ def program(flags=lambda: ()):
             _PROGRAMS[digest] = prog
             return out
 
+        def compile_ahead(*args, **static):
+            """Compile (or read back) this call's program now, unless it is in this process
+            already or another process holds it; its name if so, else None."""
+            args, digest = named(args, static)
+            if digest in _PROGRAMS:
+                return None
+            with _first_use(FOLDER / f"{name}-{digest}.lock", wait=False) as mine:
+                if not mine:
+                    return None
+                prog = _load_or_export(fn, name, digest, args, static)
+                prog.lower(*args).compile()  # fills jit's own caches and the persistent one
+            _PROGRAMS[digest] = prog
+            return f"{name}-{digest}"
+
         call.jitted = jitted
+        call.ahead = compile_ahead
         return call
 
     return wrap

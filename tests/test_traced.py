@@ -148,3 +148,71 @@ def test_a_program_s_first_use_takes_its_lock_file(folder):
     _scaled_sum(_args(), power=2)
     (export,) = folder.glob("scaled_sum-*.jaxexport")
     assert export.with_suffix(".lock").is_file()
+
+
+def test_ahead_compiles_what_is_free_and_passes_over_what_another_holds(folder):
+    """`ahead` compiles a program nobody holds (traced once, nothing run, later calls find
+    it), and passes over one whose lock another holder has; without `FOLDER`, nothing."""
+    free, held = (_args(5), {"power": 2}), (_args(6), {"power": 3})
+    _scaled_sum(*held[:1], **held[1])     # leaves the held program's lock file
+    (lock,) = folder.glob("scaled_sum-*.lock")
+    _traced._PROGRAMS.clear()             # a fresh process
+    TRACES.clear()
+    with _traced._first_use(lock):        # another process is compiling it
+        with _traced._first_use(lock, wait=False) as mine:
+            assert not mine
+        done = _traced.ahead([(_scaled_sum, free[:1], free[1]),
+                              (_scaled_sum, held[:1], held[1])])
+    assert len(done) == 1 and done[0].startswith("scaled_sum-")
+    assert TRACES == [2]                  # the free one traced for its export, nothing run
+    assert _traced.ahead([(_scaled_sum, free[:1], free[1])]) == []   # in this process now
+    out = _scaled_sum(*free[:1], **free[1])
+    assert TRACES == [2]
+    assert float(out["s"]) == pytest.approx(3.0 * np.sum(np.linspace(0, 1, 5) ** 2))
+    _traced.FOLDER = None
+    assert _traced.ahead([(_scaled_sum, free[:1], free[1])]) == []
+
+
+class _Recording(dict):
+    """`_PROGRAMS` that records the digests the calls look up."""
+
+    def __init__(self):
+        super().__init__()
+        self.looked_up = []
+
+    def get(self, key, default=None):
+        self.looked_up.append(key)
+        return super().get(key, default)
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_a_fit_compiles_ahead_exactly_the_programs_it_calls(folder, monkeypatch, closed):
+    """The calls handed to `ahead` are the fit's own (a drifted list would compile programs
+    nobody calls, and leave the called ones to be compiled late): in a fresh folder, every
+    program of a fold search and a full fit is compiled ahead, none on its call, and each
+    compiled ahead is called."""
+    programs = _Recording()
+    monkeypatch.setattr(_traced, "_PROGRAMS", programs)
+    late = []
+    first_use = _traced._first_use
+
+    def recording(path, wait=True):
+        if wait:
+            late.append(path.stem)
+        return first_use(path, wait)
+
+    monkeypatch.setattr(_traced, "_first_use", recording)
+    if closed:
+        t = np.linspace(0, 2 * np.pi, 240, endpoint=False)
+        r = 20 + 1.5 * np.cos(6 * t)
+        result = _fit.fit_closed(np.c_[r * np.cos(t), r * np.sin(t)], n_range=(4, 10),
+                                 fabric=150.0, max_steps=20)
+    else:
+        p = fk.KochParams(n=5, chord=100.0, fabric=150.0, h=0.55, e1=0.2, k=1.0, f=0.1)
+        pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(2), points=200).points)
+        result = _fit.fit_hem(pts, n_range=(4, 10), fabric=150.0, max_steps=20)
+    assert np.isfinite(result.h)
+    assert late == []
+    names = {f.stem.split("-")[0] for f in folder.glob("*.jaxexport")}
+    assert names == {"costs", "solve_batch", "solve_single", "jacobians"}
+    assert set(programs) == set(programs.looked_up)

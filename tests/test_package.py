@@ -1,0 +1,48 @@
+"""The package's lazy re-exports (`fitkoch/__init__.py`): every public name resolves to its
+module's object, and importing fitkoch (or starting its command line) does not import JAX."""
+
+import importlib
+import subprocess
+import sys
+
+import pytest
+
+import fitkoch
+
+
+def test_every_public_name_is_its_module_s_object():
+    for module, names in fitkoch._EXPORTS.items():
+        mod = importlib.import_module(f"fitkoch.{module}")
+        for name in names:
+            assert getattr(fitkoch, name) is getattr(mod, name), name
+    assert sorted(fitkoch.__all__) == sorted(n for names in fitkoch._EXPORTS.values()
+                                             for n in names)
+    assert set(fitkoch.__all__) <= set(dir(fitkoch))
+    assert fitkoch._fit is importlib.import_module("fitkoch._fit")
+
+
+def test_an_unknown_name_is_an_attribute_error():
+    with pytest.raises(AttributeError, match="no attribute 'fit_everything'"):
+        fitkoch.fit_everything  # noqa: B018
+    with pytest.raises(ImportError):
+        exec("from fitkoch import fit_everything", {})
+
+
+def test_importing_fitkoch_and_starting_its_command_line_import_no_jax(tmp_path):
+    """`import fitkoch`, the parser, `--help` and a bad `fit` option (status 2) stay clear
+    of JAX: the command line's worker processes start without waiting for it."""
+    code = (
+        "import sys, contextlib, io\n"
+        "import fitkoch\n"
+        "from fitkoch import _cli\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    assert _cli.main(['--help']) == 0\n"
+        "with contextlib.redirect_stderr(io.StringIO()) as err:\n"
+        "    assert _cli.main(['fit', 'a.csv', '--fabric', '-1']) == 2\n"
+        "assert '--fabric -1 must be > 0' in err.getvalue(), err.getvalue()\n"
+        "assert 'jax' not in sys.modules, 'jax imported'\n"
+        "print('ok')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=tmp_path, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
