@@ -58,8 +58,12 @@ __all__ = sorted(_HOME)
 
 
 def __getattr__(name: str):
-    if name in _EXPORTS:  # a private module itself (`fitkoch._fit`)
-        return importlib.import_module(f".{name}", __name__)
+    if name.startswith("_") and not name.startswith("__"):  # a module (`fitkoch._fit`)
+        try:
+            return importlib.import_module(f".{name}", __name__)
+        except ModuleNotFoundError as err:
+            if err.name != f"{__name__}.{name}":
+                raise
     module = _HOME.get(name)
     if module is None:
         raise AttributeError(f"module 'fitkoch' has no attribute {name!r}")

@@ -989,9 +989,11 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
                      fabric_free=fabric is None, turns=0, closed=closed, solver=solver,
                      polyline=target.ordered or closed)
         grids.append(_grid(target, spec, [m for m in ns if _capacity(m) == cap], fabric, prior))
-    # Each class's two programs, compiled ahead where no other process is compiling them.
-    _traced.ahead([call for g in grids for call in (
-        g.costs_call(), _solve_call(*g.starts(g.first(keep)), g.shared, g.spec, max_steps))])
+    # Each class's two programs, compiled ahead where no other process is compiling them:
+    # the solves first, as they take two to three times as long to compile as the costs, so
+    # that workers side by side end their share at about the same time.
+    _traced.ahead([_solve_call(*g.starts(g.first(keep)), g.shared, g.spec, max_steps)
+                   for g in grids] + [g.costs_call() for g in grids])
     solved = {}
     for g in grids:
         thetas, per, labels = _chosen_starts(g, keep)

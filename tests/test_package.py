@@ -18,12 +18,15 @@ def test_every_public_name_is_its_module_s_object():
     assert sorted(fitkoch.__all__) == sorted(n for names in fitkoch._EXPORTS.values()
                                              for n in names)
     assert set(fitkoch.__all__) <= set(dir(fitkoch))
-    assert fitkoch._fit is importlib.import_module("fitkoch._fit")
+    for module in ("_fit", "_traced", "_cli"):
+        assert getattr(fitkoch, module) is importlib.import_module(f"fitkoch.{module}")
 
 
 def test_an_unknown_name_is_an_attribute_error():
     with pytest.raises(AttributeError, match="no attribute 'fit_everything'"):
         fitkoch.fit_everything  # noqa: B018
+    with pytest.raises(AttributeError, match="no attribute '_nothing'"):
+        fitkoch._nothing  # noqa: B018
     with pytest.raises(ImportError):
         exec("from fitkoch import fit_everything", {})
 
