@@ -1229,9 +1229,9 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
         calls.insert(0, _solve_call(_one(free), per[1], shared_middle, spec, MIDDLE_STEPS))
     _traced.ahead(calls)
     if middle:
-        solved = _solve(_one(free), per[1], shared_middle, spec, MIDDLE_STEPS)[0]
-        if np.isfinite(solved.cost):
-            free = solved.theta
+        turned = _solve(_one(free), per[1], shared_middle, spec, MIDDLE_STEPS)[0]
+        if np.isfinite(turned.cost):
+            free = turned.theta
     spec = final
     # One after the other, not side by side under vmap, so that each stops when it has
     # converged; both are the same compiled problem (`turns_on` is data).
