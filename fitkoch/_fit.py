@@ -886,9 +886,10 @@ class _Grid(NamedTuple):
                                for k in dict.fromkeys(self.counts.tolist())])
 
 
-def _grid(target, spec: _Spec, ns, fabric, prior) -> _Grid:
+def _grid(target, spec: _Spec, ns, fabric, prior, shared=None) -> _Grid:
     """The starts of the grid `GRID` (both fold-1 sides of an open curve) for each fold
-    count in `ns`."""
+    count in `ns`; `shared`: the target's `_shared` data, if already made for `spec` (it
+    does not depend on the capacity)."""
     dt = np.dtype(target.resampled.dtype)
     signs = (1.0,) if spec.closed else (1.0, -1.0)
     rows = [(m, sg, h, e1) for m in ns for sg in signs for h, e1 in GRID]
@@ -907,7 +908,7 @@ def _grid(target, spec: _Spec, ns, fabric, prior) -> _Grid:
                 z[m == k, : int(k) - 1] = start[1]
     thetas = _thetas(spec, h, e1, _fabric_ratio(target, fabric), phase, dt)
     thetas["div"] = z.astype(dt)
-    shared = _shared(target, spec, fabric, prior)
+    shared = _shared(target, spec, fabric, prior) if shared is None else shared
     # The rows come in one run per fold count: its grid shares the count's sampling matrix.
     bases = {"basis": np.stack([_basis_matrix(int(k), spec, dt) for k in ns])}
     return _Grid(thetas, _per(spec, m, sg, dt, basis=False), bases, shared, m,
@@ -925,8 +926,7 @@ def _best_starts(target, spec: _Spec, ns, fabric, prior, keep: int):
 def _chosen_starts(grid: _Grid, keep: int):
     """The `keep` best starts of each fold count of `grid`, all costed in one batch.
     **Returns:** `(thetas, per, labels)` of the chosen starts."""
-    prog, args, static = grid.costs_call()
-    cost = _finite(np.asarray(prog(*args, **static)).reshape(-1))
+    cost = _finite(_start_costs(grid.thetas, grid.per, grid.bases, grid.shared, grid.spec))
     m = grid.counts
     chosen = np.concatenate([np.flatnonzero(m == k)[np.argsort(cost[m == k], kind="stable")[:keep]]
                              for k in dict.fromkeys(m.tolist())])
@@ -983,12 +983,14 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
     **Returns:** `(spec, shared data, {n: best solve})`, `spec` that of the largest class
     (the classes differ in capacity alone)."""
     closed = isinstance(target, ClosedTarget)
-    grids = []
+    grids, shared = [], None
     for cap in sorted({_capacity(m) for m in ns}):
         spec = _Spec(capacity=cap, samples=samples, loss="chamfer" if closed else loss,
                      fabric_free=fabric is None, turns=0, closed=closed, solver=solver,
                      polyline=target.ordered or closed)
-        grids.append(_grid(target, spec, [m for m in ns if _capacity(m) == cap], fabric, prior))
+        shared = _shared(target, spec, fabric, prior) if shared is None else shared
+        grids.append(_grid(target, spec, [m for m in ns if _capacity(m) == cap], fabric, prior,
+                           shared))
     # Each class's two programs, compiled ahead where no other process is compiling them:
     # the solves first, as they take two to three times as long to compile as the costs, so
     # that workers side by side end their share at about the same time.

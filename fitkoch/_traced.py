@@ -3,12 +3,12 @@
 JAX's persistent compilation cache spares a second run the XLA compilation, but not the
 tracing and lowering that come before it: every process traces the solver's loop (optimistix
 Levenberg–Marquardt, a batch of problems one after another under `lax.map`) afresh: 4.8 s
-of tracing and 3.2 s of lowering in a cold run of the command line on 100 hems. With `FOLDER` set (the command line sets it, beside its
-compilation cache), a `program` is traced once, exported (`jax.export`, serialized StableHLO)
-and written there; a later process reads it back and calls it, which lowers a small wrapper
-and finds the compiled code in the compilation cache. Without `FOLDER` (the library's
-default) a `program` is `jax.jit` of the function (its keyword arguments static), nothing
-else.
+of tracing and 3.2 s of lowering in a cold run of the command line on 100 hems. With
+`FOLDER` set (the command line sets it, beside its compilation cache), a `program` is traced
+once, exported (`jax.export`, serialized StableHLO) and written there; a later process
+reads it back and calls it, which lowers a small wrapper and finds the compiled code in the
+compilation cache. Without `FOLDER` (the library's default) a `program` is `jax.jit` of the
+function (its keyword arguments static), nothing else.
 
 An exported program is named by a digest of everything that shapes it: the function, its
 static arguments, its inputs' tree, shapes and dtypes, the source of every fitkoch module,
@@ -70,8 +70,13 @@ def _digest(name: str, static: dict, leaves, treedef, flags) -> str:
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 
 
+def _path(name: str, digest: str, suffix: str) -> Path:
+    """A program's file in `FOLDER`: its export (`.jaxexport`) or its lock (`.lock`)."""
+    return FOLDER / f"{name}-{digest}{suffix}"
+
+
 def _load_or_export(fn, name: str, digest: str, args, static: dict):
-    path = FOLDER / f"{name}-{digest}.jaxexport"
+    path = _path(name, digest, ".jaxexport")
     try:
         exported = jax.export.deserialize(bytearray(path.read_bytes()))
     except Exception:  # absent, unreadable or of another format: trace it again
@@ -180,7 +185,7 @@ def program(flags=lambda: ()):
             prog = _PROGRAMS.get(digest)
             if prog is not None:
                 return prog(*args)
-            with _first_use(FOLDER / f"{name}-{digest}.lock"):
+            with _first_use(_path(name, digest, ".lock")):
                 prog = _load_or_export(fn, name, digest, args, static)
                 out = prog(*args)  # compiled here, or read from the compilation cache
             _PROGRAMS[digest] = prog
@@ -188,11 +193,12 @@ def program(flags=lambda: ()):
 
         def compile_ahead(*args, **static):
             """Compile (or read back) this call's program now, unless it is in this process
-            already or another process holds it; its name if so, else None."""
+            already or another process holds it. **Returns:** its name where it was
+            compiled or read here, else None."""
             args, digest = named(args, static)
             if digest in _PROGRAMS:
                 return None
-            with _first_use(FOLDER / f"{name}-{digest}.lock", wait=False) as mine:
+            with _first_use(_path(name, digest, ".lock"), wait=False) as mine:
                 if not mine:
                     return None
                 prog = _load_or_export(fn, name, digest, args, static)
