@@ -20,7 +20,7 @@ _EXPORTS = {
     "_spline": (
         "bernstein", "bezier_blend", "bspline_basis", "bspline_curve", "bspline_eval",
         "clamped_knots", "periodic_coefficients", "periodic_knots", "polyline_length",
-        "resample_arclength", "resample_spline",
+        "resample_arclength", "resample_spline", "SplineBand", "spline_band",
     ),
     "_koch": (
         "BucklingCurve", "InterferenceError", "StandardDraws", "buckling_curve",

@@ -37,7 +37,7 @@ from ._koch import FREE_DEPTH, KochParams, StandardDraws, free_control_points
 from . import _traced
 from ._params import ParameterError
 from ._spline import (apply_samples, bspline_basis, relaxed_clamped_knots,
-                      resample_arclength, resample_spline, sample_matrix)
+                      resample_arclength, resample_spline, sample_matrix, spline_band)
 
 __all__ = ["HemTarget", "ClosedTarget", "prepare_target", "prepare_closed_target", "FitResult",
            "FitError", "fit_hem", "fit_closed", "fold_search", "relaxed_fold_search",
@@ -370,7 +370,8 @@ def _data_residuals(theta, args, spec: _Spec):
     ctrl, basis = _control(theta, args, spec)
     flip = jnp.stack([jnp.ones_like(args["sign"]), args["sign"]])
     if spec.loss == "arclength":  # open curves (no placing)
-        model = resample_spline(ctrl, basis, spec.samples)
+        band = args["band"] if "band" in args else spline_band(basis)
+        model = resample_spline(ctrl, basis, spec.samples, band)
         return (model - args["resampled"] * flip).reshape(-1)
     dense = _place(basis @ ctrl, theta, spec)
     # Nearest-point residuals both ways: from the target's points to the model curve, and
@@ -698,6 +699,9 @@ def _switches():
 
 def _solve_one(theta0, args, spec: _Spec, max_steps: int, rtol: float, atol: float):
     solver = _solver(spec.solver, rtol, atol)
+    if spec.loss == "arclength" and not spec.relaxed:
+        # Where the sampling matrix's non-zeros lie: found once, not at every step.
+        args = {**args, "band": spline_band(args["basis"])}
     sol = optx.least_squares(lambda th, a: _residuals(th, a, spec), solver, theta0, args,
                              max_steps=max_steps, throw=False)
     if isinstance(solver, optx.AbstractGaussNewton):

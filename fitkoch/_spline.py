@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -31,6 +32,8 @@ __all__ = [
     "bezier_blend",
     "resample_arclength",
     "resample_spline",
+    "spline_band",
+    "SplineBand",
     "polyline_length",
 ]
 
@@ -240,51 +243,69 @@ def resample_arclength(points, m: int, closed: bool = False, xp=jnp):
     return _interpolated(points, s, target, closed, xp)
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
-def resample_spline(ctrl, basis, m: int):
+class SplineBand(NamedTuple):
+    """Where the non-zeros of a B-spline sampling matrix `basis` (N, C) lie, for
+    `resample_spline`: row `i` has them within columns `first[i] .. first[i] + DEGREE`
+    (`first` non-decreasing), and the rows with `first == k` are `lo[k] .. lo[k + 1] - 1`
+    (`lo` of length `C - DEGREE + 1`, ending at N)."""
+
+    first: jax.Array
+    lo: jax.Array
+
+
+def spline_band(basis) -> SplineBand:
+    """The `SplineBand` of a B-spline sampling matrix (JAX; the matrix may be traced): each
+    row's first non-zero column, kept within `C - DEGREE - 1`. Any cubic (or lower degree)
+    B-spline's matrix qualifies, whatever its knots: `DEGREE + 1` consecutive basis functions
+    at most are non-zero at a parameter, and they move right as it grows."""
+    basis = jnp.asarray(basis)
+    n_cols = basis.shape[1]
+    first = jnp.minimum(jnp.argmax(basis != 0, axis=1), n_cols - DEGREE - 1).astype(int)
+    runs = jnp.arange(n_cols - DEGREE, dtype=first.dtype)
+    lo = jnp.searchsorted(first, runs, side="left").astype(first.dtype)
+    return SplineBand(first, jnp.concatenate([lo, jnp.full((1,), basis.shape[0], first.dtype)]))
+
+
+def resample_spline(ctrl, basis, m: int, band: SplineBand | None = None):
     """`resample_arclength(basis @ ctrl, m)`: the open curve sampled densely by the matrix
     `basis` (N, C) from its control points `ctrl` (C, d), resampled evenly by arc length.
-    Same values; its derivative with respect to `ctrl` is written out as one `(m, C)` matrix
-    per pair of coordinates, built once from the primal, so that a forward-mode Jacobian
-    pushes each of its columns through a few small matrix products instead of the dense
-    samples and their running lengths (a fit's Jacobian 4-5x faster)."""
+
+    Same values; its derivative with respect to `ctrl` is written out from the primal, so
+    that a forward-mode Jacobian pushes each of its columns through two small matrix products
+    instead of the dense samples and their running lengths (a fit's Jacobian 4-5x faster).
+    With `band` (`spline_band(basis)`: `basis` is a B-spline's sampling matrix) the running
+    sums that this needs are taken over each row's few non-zeros, not over all its columns:
+    another third off a fit (any `basis` without it)."""
+    if band is None or basis.shape[-1] <= DEGREE + 1:
+        zeros = jnp.zeros(basis.shape[0], int)
+        band, width = SplineBand(zeros, jnp.asarray([0, basis.shape[0]], zeros.dtype)), basis.shape[-1]
+    else:
+        width = DEGREE + 1
+    return _resample_spline(ctrl, basis, band, m, width)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(3, 4))
+def _resample_spline(ctrl, basis, band, m: int, width: int):
     return resample_arclength(basis @ ctrl, m)
 
 
 def _running_sum(x):
-    """The sum of the rows of `x` (K, C) and their running sums before each row (exclusive),
-    by a scan: XLA's cumulative sum on CPUs is a reduce-window of K² work, and a scan of K row
-    additions is several times faster at these sizes."""
+    """The sum of the rows of `x` (K, ...) and their running sums before each row
+    (exclusive), by a scan: XLA's cumulative sum on CPUs is several times slower at these
+    sizes."""
     return jax.lax.scan(lambda c, row: (c + row, c), jnp.zeros(x.shape[1:], x.dtype), x)
 
 
-def _resample_spline_jvp(m, primals, tangents):
-    ctrl, basis = primals[0], jnp.asarray(primals[1])
-    dctrl, dbasis = tangents
+def _resample_spline_jvp(m, width, primals, tangents):
+    ctrl, basis, band = primals[0], jnp.asarray(primals[1]), primals[2]
+    dctrl, dbasis = tangents[0], tangents[1]
     dense = basis @ ctrl
     seg, s, frac, target = _arclength_grid(dense, m, False, jnp)
     out = _interpolated(dense, s, target, False, jnp)     # resample_arclength(dense, m)
     a, b, w = _arclength_places(s, target, jnp)
-    d = dense[1:] - dense[:-1]
-    unit = jnp.where(seg[:, None] > 0, d / jnp.where(seg > 0, seg, 1.0)[:, None], 0.0)
-    dx = seg[a]
-    flat = dx <= np.spacing(np.finfo(seg.dtype).eps)
-    inv = jnp.where(flat, 0.0, 1.0 / jnp.where(flat, 1.0, dx))
-    rows = (1 - w)[:, None] * basis[a] + w[:, None] * basis[b]   # (m, C)
-    span = dense[b] - dense[a]                                    # (m, d)
     tangent_out = 0.0
     if not isinstance(dctrl, SymbolicZero):
-        # A segment's length changes by unit·(dp[k+1] - dp[k]), linear in the control points
-        # through `grow` (N-1, d·C: coordinate-major columns, as `dctrl.T` flattened; side by
-        # side rather than an (N-1, d, C) product, a fifth faster); a place w by the change
-        # of its distance along the curve, frac·dL - ds[a], less w times its own segment's
-        # change, over the segment's length.
-        step = basis[1:] - basis[:-1]
-        grow = jnp.concatenate([unit[:, c:c + 1] * step for c in range(ctrl.shape[1])], 1)
-        total, run = _running_sum(grow)
-        sens = inv[:, None] * (frac[:, None] * total - run[a] - w[:, None] * grow[a])
-        dw = sens @ dctrl.T.reshape(-1)
-        tangent_out = rows @ dctrl + span * dw[:, None]
+        tangent_out = _ctrl_tangent(dense, seg, frac, a, b, w, basis, band, width, dctrl)
     if not isinstance(dbasis, SymbolicZero):
         _, extra = jax.jvp(lambda p: resample_arclength(p, m), (dense,), (dbasis @ ctrl,))
         tangent_out = tangent_out + extra
@@ -293,4 +314,63 @@ def _resample_spline_jvp(m, primals, tangents):
     return out, tangent_out
 
 
-resample_spline.defjvp(_resample_spline_jvp, symbolic_zeros=True)
+def _ctrl_tangent(dense, seg, frac, a, b, w, basis, band: SplineBand, width: int, dctrl):
+    """The change of the resampled points for a change `dctrl` of the control points.
+
+    A point at place `w` of segment `a -> b` moves with the dense samples it lies between
+    (`rows @ dctrl`) and slides along its segment as its distance along the curve changes:
+    `dw = (frac·dL - dS[a] - w·dl[a]) / l[a]`, with `l` the segments' lengths, `S` their
+    running sums and `L` the whole length. Each is linear in the control points:
+    `dl[i] = u[i]·(dp[i+1] - dp[i])` with `u` the segments' unit vectors, so (summed by
+    parts) `dS[a] = Σ_{r<a} κ[r]·dp[r] + u[a-1]·dp[a]`, `κ[r] = u[r-1] - u[r]`.
+
+    The matrix of `Σ_{r<a} κ[r]·dp[r]` is built from the rows' bands (`width` entries from
+    `band.first`): one running sum of the band entries `κ[r]·basis[r, first[r] + q]` down
+    the rows; the rows with the same `first` (a run) share their columns, so a run's total
+    is spread to its columns once, the runs before `a`'s are summed whole (`before`) and
+    `a`'s own run up to `a`. Coordinate-major columns, as `dctrl.T` flattened."""
+    n_cols = basis.shape[1]
+    first, lo = band
+    d = dense[1:] - dense[:-1]
+    z = jnp.zeros((1, dense.shape[1]), dense.dtype)
+    unit = jnp.concatenate(                                  # unit[r] = u[r - 1], 0 at the ends
+        [z, jnp.where(seg[:, None] > 0, d / jnp.where(seg > 0, seg, 1.0)[:, None], 0.0), z])
+    kappa = unit[:-1] - unit[1:]                                               # (N, d)
+    entries = jnp.take_along_axis(basis, first[:, None] + jnp.arange(width, dtype=first.dtype),
+                                  axis=1)                                       # (N, B)
+    total_h, run_h = _running_sum(kappa[:, :, None] * entries[:, None, :])    # (N, d, B)
+    run_h = jnp.concatenate([run_h, total_h[None]])                            # (N+1, d, B)
+    runs = n_cols - width + 1
+    whole = _spread(run_h[lo[1:]] - run_h[lo[:-1]], jnp.arange(runs, dtype=first.dtype),
+                    n_cols)                                                   # (K, d, C)
+    tri = jnp.asarray(np.tril(np.ones((runs, runs)), -1), whole.dtype)
+    before = (tri @ whole.reshape(runs, -1)).reshape(whole.shape)             # runs before
+    total = jnp.sum(whole, axis=0)
+    fa = first[a]
+    part = run_h[a] - run_h[lo[fa]] + unit[a][:, :, None] * entries[a][:, None, :]
+    run_a = before[fa] + _spread(part, fa, n_cols)                   # (m, d, C)
+    grow_a = unit[b][:, :, None] * (basis[b] - basis[a])[:, None, :]
+    dx = seg[a]
+    flat = dx <= np.spacing(np.finfo(seg.dtype).eps)
+    inv = jnp.where(flat, 0.0, 1.0 / jnp.where(flat, 1.0, dx))
+    sens = inv[:, None, None] * (frac[:, None, None] * total - run_a - w[:, None, None] * grow_a)
+    dw = sens.reshape(sens.shape[0], -1) @ dctrl.T.reshape(-1)
+    rows = (1 - w)[:, None] * basis[a] + w[:, None] * basis[b]                # (m, C)
+    span = dense[b] - dense[a]                                                 # (m, d)
+    return rows @ dctrl + span * dw[:, None]
+
+
+def _spread(vals, first, n_cols: int):
+    """Bands `vals` (..., d, B) placed at columns `first .. first + B - 1` of rows of
+    `n_cols` (zeros elsewhere); `first` (...) one per band. (A gather from the band padded
+    with a zero: three times faster on CPUs than a select per place.)"""
+    width = vals.shape[-1]
+    if width == n_cols:
+        return vals
+    at = jnp.arange(n_cols, dtype=first.dtype) - first[..., None]
+    at = jnp.where((at >= 0) & (at < width), at, width)
+    padded = jnp.concatenate([vals, jnp.zeros(vals.shape[:-1] + (1,), vals.dtype)], -1)
+    return jnp.take_along_axis(padded, jnp.broadcast_to(at[..., None, :], vals.shape[:-1] + (n_cols,)), axis=-1)
+
+
+_resample_spline.defjvp(_resample_spline_jvp, symbolic_zeros=True)

@@ -293,3 +293,83 @@ def test_resample_spline_derivative_finite_at_repeated_points(rng):
     want = np.asarray(jax.jacfwd(lambda c: fk.resample_arclength(basis @ c, 40))(ctrl))
     assert np.isfinite(jac).all()
     np.testing.assert_allclose(jac, want, rtol=1e-10, atol=1e-12)
+
+
+def _banded_cases(rng):
+    """Sampling matrices of cubic B-splines that `spline_band` must read: clamped, clamped
+    with zero columns of padding (a fit's capacity), the moving knots of a relaxed fold count
+    (a near-integer count leaves a run of at most one row), and the polyline of the control
+    points themselves (one non-zero a row)."""
+    from fitkoch._fit import _knot_basis
+
+    u = np.linspace(0.0, 1.0, 300)
+    clamped = np.asarray(fk.bspline_basis(u, fk.clamped_knots(17), xp=np))
+    padded = np.concatenate([clamped, np.zeros((300, 8))], 1)
+    cases = {"clamped": clamped, "padded": padded, "eye": np.eye(25)}
+    for folds in (3.3, 4.001):
+        cases[f"relaxed {folds}"] = np.asarray(_knot_basis(jnp.asarray(folds), 6, 400))
+    for name, basis in cases.items():
+        x = np.linspace(0.0, 50.0, basis.shape[1])
+        ctrl = np.stack([x + rng.normal(size=x.size), 5 * np.sin(x / 4) + rng.normal(size=x.size)], 1)
+        ctrl[5] = ctrl[4]          # a zero-length stretch
+        yield name, jnp.asarray(basis), jnp.asarray(ctrl)
+
+
+def test_spline_band_reads_where_the_non_zeros_lie(rng):
+    """Each row's non-zeros lie in the `DEGREE + 1` columns from its `first`, `first` never
+    falls, and the rows of each run `first == k` are `lo[k] .. lo[k + 1] - 1`: checked on the
+    numpy matrix, run by run."""
+    for name, basis, _ in _banded_cases(rng):
+        band = fk.spline_band(basis)
+        first, lo = np.asarray(band.first), np.asarray(band.lo)
+        b = np.asarray(basis)
+        cols = np.arange(b.shape[1])[None, :]
+        outside = (cols < first[:, None]) | (cols > first[:, None] + 3)
+        assert not np.any(b[outside]), name
+        assert np.all(np.diff(first) >= 0), name
+        assert lo.shape == (b.shape[1] - 2,) and lo[-1] == b.shape[0], name
+        for k in range(b.shape[1] - 3):
+            np.testing.assert_array_equal(np.flatnonzero(first == k), np.arange(lo[k], lo[k + 1]))
+
+
+def test_resample_spline_banded_derivatives_match_the_plain_composition(rng):
+    """With its band (`spline_band`) `resample_spline` keeps its values and its derivatives:
+    forward and reverse mode with respect to the control points, and with respect to the basis
+    (a relaxed fold count moves it), against automatic differentiation of
+    `resample_arclength(basis @ ctrl)`; and the band gives the general path's Jacobian."""
+    for name, basis, ctrl in _banded_cases(rng):
+        band = fk.spline_band(basis)
+        plain = jax.jit(lambda c, b: fk.resample_arclength(b @ c, 48))
+        banded = jax.jit(lambda c, b: fk.resample_spline(c, b, 48, band))
+        np.testing.assert_array_equal(np.asarray(banded(ctrl, basis)), np.asarray(plain(ctrl, basis)))
+        want = np.asarray(jax.jit(jax.jacfwd(plain))(ctrl, basis))
+        got = np.asarray(jax.jit(jax.jacfwd(banded))(ctrl, basis))
+        assert np.isfinite(got).all(), name
+        np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-10 * np.abs(want).max(),
+                                   err_msg=name)
+        # Both at once along one direction (the basis has thousands of entries).
+        direction = (jnp.asarray(rng.normal(size=ctrl.shape)),
+                     jnp.where(basis != 0, jnp.asarray(rng.normal(size=basis.shape)), 0.0))
+        jvp = lambda f: jax.jit(lambda p, t: jax.jvp(f, p, t)[1])  # noqa: E731
+        want = np.asarray(jvp(plain)((ctrl, basis), direction))
+        np.testing.assert_allclose(np.asarray(jvp(banded)((ctrl, basis), direction)),
+                                   want, rtol=1e-10, atol=1e-10 * np.abs(want).max(), err_msg=name)
+        general = np.asarray(jax.jit(jax.jacfwd(lambda c: fk.resample_spline(c, basis, 48)))(ctrl))
+        np.testing.assert_allclose(got, general,
+                                   rtol=1e-10, atol=1e-12, err_msg=name)
+        weights = jnp.asarray(rng.normal(size=(48, 2)))
+        loss = lambda f: lambda c: jnp.sum(weights * jnp.sin(f(c, basis)))  # noqa: E731
+        np.testing.assert_allclose(np.asarray(jax.jit(jax.grad(loss(banded)))(ctrl)),
+                                   np.asarray(jax.jit(jax.grad(loss(plain)))(ctrl)), rtol=1e-10,
+                                   atol=1e-12, err_msg=name)
+
+
+def test_resample_spline_band_that_lies_gives_a_different_derivative(rng):
+    """The band is trusted, not checked: a band shifted one column off gives another
+    Jacobian (so the tests above would see a band read wrongly)."""
+    _, basis, ctrl = next(_banded_cases(rng))
+    band = fk.spline_band(basis)
+    wrong = band._replace(first=jnp.maximum(band.first - 1, 0))
+    right = np.asarray(jax.jacfwd(lambda c: fk.resample_spline(c, basis, 48, band))(ctrl))
+    off = np.asarray(jax.jacfwd(lambda c: fk.resample_spline(c, basis, 48, wrong))(ctrl))
+    assert np.abs(off - right).max() > 1e-3 * np.abs(right).max()
