@@ -343,9 +343,12 @@ def _ctrl_tangent(dense, seg, frac, a, b, w, basis, band: SplineBand, width: int
     runs = n_cols - width + 1
     whole = _spread(run_h[lo[1:]] - run_h[lo[:-1]], jnp.arange(runs, dtype=first.dtype),
                     n_cols)                                                   # (K, d, C)
-    tri = jnp.asarray(np.tril(np.ones((runs, runs)), -1), whole.dtype)
-    before = (tri @ whole.reshape(runs, -1)).reshape(whole.shape)             # runs before
-    total = jnp.sum(whole, axis=0)
+    # The runs before each run, and (last row) all of them: one product with a triangle.
+    # (A sum over the runs instead gets fused into the consumers and done again for each
+    # of their entries: half the time of a fit's step at 12 folds.)
+    tri = jnp.asarray(np.tril(np.ones((runs + 1, runs)), -1), whole.dtype)
+    before = (tri @ whole.reshape(runs, -1)).reshape((runs + 1,) + whole.shape[1:])
+    total = before[runs]
     fa = first[a]
     part = run_h[a] - run_h[lo[fa]] + unit[a][:, :, None] * entries[a][:, None, :]
     run_a = before[fa] + _spread(part, fa, n_cols)                   # (m, d, C)
