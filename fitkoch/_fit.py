@@ -655,10 +655,8 @@ class _NormalDampedNewton(optx.AbstractDescent):
     def query(self, y, f_info, state):
         flat, unravel = jax.flatten_util.ravel_pytree(y)
         eye = jnp.eye(flat.size, dtype=flat.dtype)
-        # Jᵀ as the forward passes give it, one row per coordinate: `Jᵀ·(Jᵀ)ᵀ` is a third
-        # faster on CPUs than `J.T @ J` of the transposed copy.
-        jt = jax.vmap(lambda e: f_info.jac.mv(unravel(e)))(eye)
-        return _NormalState(y, jt @ jt.T, jt @ f_info.residual)
+        J = jax.vmap(lambda e: f_info.jac.mv(unravel(e)), out_axes=1)(eye)
+        return _NormalState(y, J.T @ J, J.T @ f_info.residual)
 
     def step(self, step_size, state):
         eps = jnp.finfo(state.jtj.dtype).eps
