@@ -274,11 +274,13 @@ def resample_spline(ctrl, basis, m: int, band: SplineBand | None = None):
     that a forward-mode Jacobian pushes each of its columns through two small matrix products
     instead of the dense samples and their running lengths (a fit's Jacobian 4-5x faster).
     With `band` (`spline_band(basis)`: `basis` is a B-spline's sampling matrix) the running
-    sums that this needs are taken over each row's few non-zeros, not over all its columns:
-    another third off a fit (any `basis` without it)."""
+    sums that this needs are taken over each row's few non-zeros, not over all its columns
+    (a fixed-n fit 1.15-1.2 times faster on a 2-core CPU); without it, any `basis`."""
     if band is None or basis.shape[-1] <= DEGREE + 1:
         zeros = jnp.zeros(basis.shape[0], int)
-        band, width = SplineBand(zeros, jnp.asarray([0, basis.shape[0]], zeros.dtype)), basis.shape[-1]
+        # The whole row as one band: a single run of every row.
+        band = SplineBand(zeros, jnp.asarray([0, basis.shape[0]], zeros.dtype))
+        width = basis.shape[-1]
     else:
         width = DEGREE + 1
     return _resample_spline(ctrl, basis, band, m, width)
@@ -373,7 +375,8 @@ def _spread(vals, first, n_cols: int):
     at = jnp.arange(n_cols, dtype=first.dtype) - first[..., None]
     at = jnp.where((at >= 0) & (at < width), at, width)
     padded = jnp.concatenate([vals, jnp.zeros(vals.shape[:-1] + (1,), vals.dtype)], -1)
-    return jnp.take_along_axis(padded, jnp.broadcast_to(at[..., None, :], vals.shape[:-1] + (n_cols,)), axis=-1)
+    at = jnp.broadcast_to(at[..., None, :], vals.shape[:-1] + (n_cols,))
+    return jnp.take_along_axis(padded, at, axis=-1)
 
 
 _resample_spline.defjvp(_resample_spline_jvp, symbolic_zeros=True)

@@ -310,7 +310,8 @@ def _banded_cases(rng):
         cases[f"relaxed {folds}"] = np.asarray(_knot_basis(jnp.asarray(folds), 6, 400))
     for name, basis in cases.items():
         x = np.linspace(0.0, 50.0, basis.shape[1])
-        ctrl = np.stack([x + rng.normal(size=x.size), 5 * np.sin(x / 4) + rng.normal(size=x.size)], 1)
+        ctrl = np.stack([x + rng.normal(size=x.size),
+                         5 * np.sin(x / 4) + rng.normal(size=x.size)], 1)
         ctrl[5] = ctrl[4]          # a zero-length stretch
         yield name, jnp.asarray(basis), jnp.asarray(ctrl)
 
@@ -341,7 +342,8 @@ def test_resample_spline_banded_derivatives_match_the_plain_composition(rng):
         band = fk.spline_band(basis)
         plain = jax.jit(lambda c, b: fk.resample_arclength(b @ c, 48))
         banded = jax.jit(lambda c, b: fk.resample_spline(c, b, 48, band))
-        np.testing.assert_array_equal(np.asarray(banded(ctrl, basis)), np.asarray(plain(ctrl, basis)))
+        np.testing.assert_array_equal(np.asarray(banded(ctrl, basis)),
+                                      np.asarray(plain(ctrl, basis)))
         want = np.asarray(jax.jit(jax.jacfwd(plain))(ctrl, basis))
         got = np.asarray(jax.jit(jax.jacfwd(banded))(ctrl, basis))
         assert np.isfinite(got).all(), name
