@@ -631,8 +631,17 @@ SOLVERS = {"lm": optx.LevenbergMarquardt, "dogleg": optx.Dogleg, "bfgs": optx.BF
 
 class _NormalState(eqx.Module):
     y: dict          # the accepted point (its structure unravels the steps)
+    residual: jax.Array  # the residuals there (zero before the first point, as optimistix's)
     jtj: jax.Array   # JᵀJ there
     jtr: jax.Array   # Jᵀr there
+
+
+def _cauchy_stop(rtol, atol, norm, y, y_diff, f, f_diff):
+    """optimistix's Cauchy termination test of its Gauss–Newton solvers (not public there):
+    both changes, scaled entry by entry by `atol + rtol·|value|`, of norm below 1."""
+    scaled = lambda d, v: jax.tree_util.tree_map(  # noqa: E731
+        lambda a, b: jnp.abs(a) / (atol + rtol * jnp.abs(b)), d, v)
+    return (norm(scaled(y_diff, y)) < 1) & (norm(scaled(f_diff, f)) < 1)
 
 
 class _NormalDampedNewton(optx.AbstractDescent):
@@ -645,18 +654,41 @@ class _NormalDampedNewton(optx.AbstractDescent):
     its trust-region search accepts a point) materialises `J` by forward mode (one pass per
     coordinate) and keeps `JᵀJ` and `Jᵀr`; `step` (called at every step size the search
     tries) only factors the small `(p, p)` system. The same step, to rounding: the search,
-    the termination test and the iterates are optimistix's."""
+    the termination test and the iterates are optimistix's.
+
+    The accepted point at which the solver stops needs no Jacobian: the step from it is never
+    taken. `query` makes the solver's own termination test (`optx`'s Cauchy test on the
+    change of the point and of the residuals since the last accepted point, with the
+    solver's `rtol`, `atol` and `norm`), from the same numbers, and where it says stop it
+    leaves `JᵀJ` and `Jᵀr` at zero: one Jacobian fewer a solve (of some 8-12), the same
+    iterates and the same solution."""
+
+    rtol: float = 0.0
+    atol: float = 0.0
+    norm: object = optx.max_norm
 
     def init(self, y, f_info_struct):
         flat = jax.flatten_util.ravel_pytree(y)[0]
-        return _NormalState(y, jnp.zeros((flat.size, flat.size), flat.dtype),
+        residual = jnp.zeros(f_info_struct.residual.shape, f_info_struct.residual.dtype)
+        return _NormalState(y, residual, jnp.zeros((flat.size, flat.size), flat.dtype),
                             jnp.zeros_like(flat))
 
     def query(self, y, f_info, state):
         flat, unravel = jax.flatten_util.ravel_pytree(y)
-        eye = jnp.eye(flat.size, dtype=flat.dtype)
-        J = jax.vmap(lambda e: f_info.jac.mv(unravel(e)), out_axes=1)(eye)
-        return _NormalState(y, J.T @ J, J.T @ f_info.residual)
+        r = f_info.residual
+        y_diff = jax.tree_util.tree_map(lambda a, b: a - b, y, state.y)
+        stop = _cauchy_stop(self.rtol, self.atol, self.norm, y, y_diff, r, r - state.residual)
+
+        def normal(_):
+            eye = jnp.eye(flat.size, dtype=flat.dtype)
+            J = jax.vmap(lambda e: f_info.jac.mv(unravel(e)), out_axes=1)(eye)
+            return J.T @ J, J.T @ r
+
+        def none(_):
+            return jnp.zeros((flat.size, flat.size), flat.dtype), jnp.zeros_like(flat)
+
+        jtj, jtr = jax.lax.cond(stop, none, normal, None)
+        return _NormalState(y, r, jtj, jtr)
 
     def step(self, step_size, state):
         eps = jnp.finfo(state.jtj.dtype).eps
@@ -685,7 +717,8 @@ def _solver(name: str, rtol: float, atol: float):
         return optx.BFGS(rtol=rtol, atol=atol)
     solver = SOLVERS[name](rtol=rtol, atol=atol, linear_solver=lx.Normal(lx.Cholesky()))
     if name == "lm" and NORMAL_LM:
-        solver = eqx.tree_at(lambda s: s.descent, solver, _NormalDampedNewton())
+        solver = eqx.tree_at(lambda s: s.descent, solver,
+                             _NormalDampedNewton(solver.rtol, solver.atol, solver.norm))
     return solver
 
 

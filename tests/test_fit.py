@@ -273,6 +273,40 @@ def test_normal_equation_step_follows_optimistix_levenberg_marquardt(target):
     assert not np.allclose(y_normal, jax.flatten_util.ravel_pytree(theta)[0])
 
 
+def test_normal_equation_step_skips_the_jacobian_where_the_solver_stops(target):
+    """At the accepted point where Levenberg–Marquardt stops, `_NormalDampedNewton` makes the
+    solver's own termination test and forms no normal equations (they would serve a step
+    never taken): the same steps and solution as without the test, and at the end `JᵀJ` is
+    zero, where it is not when the solve stops at its step limit instead."""
+    t = _fit.prepare_target(target)
+    spec = _fit._Spec(capacity=TRUTH["n"], samples=64, loss="arclength", fabric_free=False,
+                      turns=3)
+    thetas, per, shared, _ = _fit._best_starts(t, spec, [TRUTH["n"]], TRUTH["fabric"], 0.05, 1)
+    theta, args = _fit._take(thetas, 0), {**shared, **_fit._take(per, 0)}
+
+    def solve(skip, steps):
+        solver = _fit._solver("lm", *_fit.TOL)
+        if not skip:   # no tolerances: the test never passes, a Jacobian at every point
+            solver = eqx.tree_at(lambda s: s.descent, solver, _fit._NormalDampedNewton())
+
+        @jax.jit
+        def run(th):
+            sol = optx.least_squares(lambda y, a: _fit._residuals(y, a, spec), solver, th, args,
+                                     max_steps=steps, throw=False)
+            return (jax.flatten_util.ravel_pytree(sol.value)[0], sol.stats["num_steps"],
+                    sol.result._value, sol.state.descent_state.jtj)
+
+        return [np.asarray(x) for x in run(theta)]
+
+    y_skip, n_skip, code_skip, jtj_skip = solve(True, 256)
+    y_all, n_all, code_all, jtj_all = solve(False, 256)
+    assert code_skip == code_all == 0 and n_skip == n_all > 3
+    np.testing.assert_array_equal(y_skip, y_all)
+    assert not np.any(jtj_skip) and np.any(jtj_all)
+    *_, code_cut, jtj_cut = solve(True, int(n_skip) - 2)   # stopped short: no termination
+    assert code_cut != 0 and np.any(jtj_cut)
+
+
 def test_start_costs_in_blocks_equal_each_start_alone(target):
     """The grid's costs, evaluated in blocks that share their fold count's sampling matrix
     (`_start_costs`), equal each start's residuals evaluated alone with its own matrix."""
