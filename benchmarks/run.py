@@ -44,7 +44,9 @@ line). Top-level keys:
   finite-difference Jacobian (`benchmarks/baseline_fit.py`, method `--baseline-method`, default
   `lm`) from the same starts one after another, per start. `fit_speedup` is the median over
   the targets of baseline / fit. `fit.targets[i]` has both solutions' costs (`fit_cost`,
-  `baseline_cost`, per start in `fit_costs`, `baseline_costs`) and rms values.
+  `baseline_cost`, per start in `fit_costs`, `baseline_costs`; `cost_rel_diff`, the best fit's
+  cost over the best baseline's, less 1) and rms values (`fit_rms`, `baseline_rms`: both from
+  the target's own points to the best fit's curve).
 - `fold_search_seconds`: `fitkoch._fit.fold_search(prepare_target(points), fabric=fabric,
   n_range=(2, 24))` on `open_n08_low_noise010_even.csv`, the median of the calls after the
   first (which compiles; `fit.fold_search_first_call_seconds`), with the n it chose.
@@ -418,6 +420,9 @@ def fit_section(opts) -> dict:
         base_s = statistics.median(base_times) / len(starts)
         i_best = int(np.argmin(costs))
         best = base[int(np.argmin([b.cost for b in base]))]
+        # Both rms figures on the same points, the target's own (`baseline_fit`'s `rms` is
+        # taken on the resampled points its problem was given, a different set).
+        base_rms = nearest_rms(np.asarray(target.points), best.problem.curve(best.x))
         row = dict(file=e["file"], n=n, fabric=fabric, noise=e["noise"], points=len(points),
                    starts=len(starts), first_call_seconds=first,
                    compile_seconds=first - statistics.median(times),
@@ -431,12 +436,13 @@ def fit_section(opts) -> dict:
                    fit_costs=costs, baseline_costs=[b.cost for b in base],
                    fit_rms=nearest_rms(np.asarray(target.points), _curve(_fit, solved[i_best],
                                                                          spec, n)),
-                   baseline_rms=best.rms, fit_steps=[solved[i].steps for i in range(len(starts))],
+                   baseline_rms=base_rms, fit_steps=[solved[i].steps for i in range(len(starts))],
                    baseline_evaluations=[b.calls for b in base],
                    fit_hem_seconds=statistics.median(pipe_times),
                    fit_hem_first_call_seconds=pipe_first, fit_hem_rms=r.rms,
                    fit_hem_h=r.h, fit_hem_e1=r.e1, truth_h=e["h"], truth_e1=e["e1"])
-        row["rms_rel_diff"] = abs(row["fit_rms"] - best.rms) / max(best.rms, 1e-12)
+        row["rms_rel_diff"] = abs(row["fit_rms"] - base_rms) / max(base_rms, 1e-12)
+        row["cost_rel_diff"] = (costs[i_best] - best.cost) / max(best.cost, 1e-300)
         rows.append(row)
         _say(opts, f"fit {e['file']} (n={n}): per start in turn {fit_s:.3f} s (the first "
                    f"alone {row['fit_seconds_single']:.3f} s, batched "
@@ -847,15 +853,18 @@ def _hem_table(r: dict) -> list:
 def _fit_table(r: dict) -> list:
     fit, lines = r["fit"], []
     if "fit_seconds" in fit:
-        lines += ["fit at a given n (fit_hem(..., n, fabric, polish=False), float64) against",
-                  f"scipy least_squares ({fit['baseline_method']}, 2-point Jacobian) from "
-                  f"{fit['targets'][0]['baseline_starts']} starts, seconds per fit:",
+        lines += ["the fixed-n arc-length problem (float64), optimistix Levenberg-Marquardt "
+                  "under jit against",
+                  f"scipy least_squares ({fit['baseline_method']}, 2-point Jacobian), the same "
+                  f"{fit['targets'][0]['starts']} starts one after another; seconds per start "
+                  "(rms: cm, the target's points to the best fit's curve):",
                   f"{'target':<36} {'n':>3} {'compile s':>10} {'fit s':>8} {'scipy s':>8} "
-                  f"{'speedup':>8} {'rms fit':>8} {'rms scipy':>9}"]
+                  f"{'speedup':>8} {'rms fit':>8} {'rms scipy':>9} {'cost, fit/scipy - 1':>20}"]
         for x in fit["targets"]:
             lines.append(f"{x['file']:<36} {x['n']:>3} {x['compile_seconds']:>10.2f} "
                          f"{x['fit_seconds']:>8.3f} {x['baseline_fit_seconds']:>8.3f} "
-                         f"{x['speedup']:>8.3g} {x['fit_rms']:>8.4f} {x['baseline_rms']:>9.4f}")
+                         f"{x['speedup']:>8.3g} {x['fit_rms']:>8.4f} {x['baseline_rms']:>9.4f} "
+                         f"{x['cost_rel_diff']:>20.2e}")
         lines += [f"{'median':<36} {'':>3} {'':>10} {fit['fit_seconds']:>8.3f} "
                   f"{fit['baseline_fit_seconds']:>8.3f} {fit['speedup']:>8.3g}",
                   f"compile (first call of the process, less a later call's time): "

@@ -3,6 +3,7 @@ free hem generator, given the same standard draws (float64, open curves), and
 benchmarks/baseline_fit.py (the scipy fit at a given fold count) with the generator and with
 a known truth."""
 
+import os
 import sys
 from pathlib import Path
 
@@ -156,3 +157,22 @@ def test_nearest_rms_is_the_point_to_segment_distance():
     pts = np.array([[0.5, 0.5], [-1.0, 0.0], [2.0, 0.0]])
     d = np.array([0.5, 1.0, np.sqrt(0.5)])
     assert nearest_rms(pts, curve) == pytest.approx(np.sqrt(np.mean(d**2)), rel=1e-12)
+
+
+def test_benchmark_fit_table_shows_every_target(monkeypatch):
+    """`benchmarks/run.py`'s report of the fit section (what it prints without `--json`)
+    renders a row per target with its speedup, both rms values and the cost difference."""
+    monkeypatch.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))  # run.py sets a default
+    import run
+
+    row = dict(file="open_n08.csv", n=8, starts=8, compile_seconds=2.5, fit_seconds=0.006,
+               baseline_fit_seconds=0.066, speedup=11.0, fit_rms=0.0201, baseline_rms=0.0202,
+               cost_rel_diff=1.1e-5)
+    fit = dict(fit_seconds=0.006, compile_seconds=2.5, baseline_fit_seconds=0.066,
+               speedup=11.0, fit_seconds_batched=0.005, speedup_batched=13.2,
+               rms_rel_diff_max=0.005, baseline_method="lm", targets=[row])
+    lines = run._fit_table(run._fit_results(fit))
+    line = next(x for x in lines if x.startswith("open_n08.csv"))
+    assert line.split() == ["open_n08.csv", "8", "2.50", "0.006", "0.066", "11", "0.0201",
+                            "0.0202", "1.10e-05"]
+    assert any("8 starts" in x for x in lines)
