@@ -1474,16 +1474,20 @@ def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict) -> FitResu
                        if min(report[name], 1 - report[name]) < 1e-3))
 
 
-def _shift_amplitude(shifts, active, closed: bool):
-    """The reported `k`: `sqrt(3)·rms` of the active crossings' shifts from their regular
-    places (the uniform-equivalent amplitude). A closed curve's regular ring may turn freely
-    (the phase), so there the shifts of all `n` crossings (crossing 0's is zero) are taken
-    about their mean."""
-    if not closed:
-        return _amplitude(shifts, active)
-    w = active.astype(shifts.dtype)
-    mean = jnp.sum(w * shifts) / (jnp.sum(w) + 1)
-    return _amplitude(jnp.append(shifts - mean, -mean), jnp.append(active, True))
+def _jitter_values(params, draws, folds, spec: _Spec):
+    """What the reported `k` and `f` are amplitudes of, with where each is active (broadcast
+    to the values): `(shifts, shifts_active, turns, turns_active)`. The shifts are the
+    active crossings' shifts from their regular places. A closed curve's regular ring may
+    turn freely (the phase), so there the shifts of all `n` crossings (crossing 0's is zero)
+    are taken about their mean. The turns are every apex turn of the active folds."""
+    i = jnp.arange(spec.capacity, dtype=folds.dtype)
+    shifts, active = params.k * draws.div, i[:-1] < folds - 1
+    if spec.closed:
+        w = active.astype(shifts.dtype)
+        mean = jnp.sum(w * shifts) / (jnp.sum(w) + 1)
+        shifts, active = jnp.append(shifts - mean, -mean), jnp.append(active, True)
+    turns = params.f * draws.turn
+    return shifts, active, turns, jnp.broadcast_to((i < folds)[:, None], turns.shape)
 
 
 def _amplitude(values, active):
@@ -1533,11 +1537,10 @@ REPORTED = ("h", "e1", "fabric", "k", "f", "radius", "fold_height", "second_leve
 def _reported(params, draws, folds, spec: _Spec):
     """The reported quantities `REPORTED` of a padded model with `folds` active folds: `k` and
     `f` are the amplitudes of its active shifts and turns."""
-    i = jnp.arange(spec.capacity, dtype=folds.dtype)
-    return jnp.stack([params.h, params.e1, params.fabric,
-                      _shift_amplitude(params.k * draws.div, i[:-1] < folds - 1, spec.closed),
-                      _amplitude(params.f * draws.turn, (i < folds)[:, None]),
-                      params.radius, _fold_height(params, folds), (1 - params.e1) * params.h])
+    shifts, shifts_on, turns, turns_on = _jitter_values(params, draws, folds, spec)
+    return jnp.stack([params.h, params.e1, params.fabric, _amplitude(shifts, shifts_on),
+                      _amplitude(turns, turns_on), params.radius, _fold_height(params, folds),
+                      (1 - params.e1) * params.h])
 
 
 class FitError(RuntimeError):
@@ -1546,8 +1549,10 @@ class FitError(RuntimeError):
 
 @_traced.program(flags=_switches)
 def _jacobians(theta, args, spec: _Spec):
-    """Jacobians at the solution: of the residuals, and of the reported quantities
-    (`REPORTED`), with respect to the flattened fit coordinates."""
+    """Jacobians at the solution, with respect to the flattened fit coordinates: of the
+    residuals, of the reported quantities (`REPORTED`), and of the values whose amplitudes
+    `k` and `f` are (`_jitter_values`): `(r, J, G, ((shifts, their J, active), (turns, their
+    J, active)))`."""
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
 
     def residuals(x):
@@ -1558,8 +1563,15 @@ def _jacobians(theta, args, spec: _Spec):
         params, draws, folds = _unpack(unravel(x), args, spec)
         return _reported(params, draws, folds, spec)
 
+    def jitter(x):
+        params, draws, folds = _unpack(unravel(x), args, spec)
+        shifts, shifts_on, turns, turns_on = _jitter_values(params, draws, folds, spec)
+        return (shifts, turns.ravel()), (shifts_on, turns_on.ravel())
+
     J, r = jax.jacfwd(residuals, has_aux=True)(flat)
-    return r, J, jax.jacfwd(report)(flat)
+    values, active = jitter(flat)
+    jac = jax.jacfwd(lambda x: jitter(x)[0])(flat)
+    return r, J, jax.jacfwd(report)(flat), tuple(zip(values, jac, active))
 
 
 def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -> dict:
@@ -1574,8 +1586,19 @@ def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -
     independent observations they made the standard errors two to four times too small on
     the synthetic set. So the forward rows alone give `σ² = RSS_fwd/(N − p)` and the
     information, `N` the target's `distinct` points (an unordered target padded with
-    repeats counts each point once)."""
-    r, J, G = (np.asarray(x) for x in _jacobians(theta, args, spec=spec))
+    repeats counts each point once).
+
+    `k` and `f` are root mean squares of fitted values `v` (`_jitter_values`), and noise in
+    a value adds to its square on average (`E[v̂²] = v² + var v̂`): the amplitudes are biased
+    upwards by the noise, by a second-order amount that the first-order error above leaves
+    out. Their standard errors therefore add, in quadrature, the bias that the values'
+    variances (from the same covariance) imply: `a − sqrt(max(a² − 3·mean(var v̂), 0))`,
+    `a` the reported amplitude. (Over 12 noise draws of 0.1 cm on one hem, the first-order
+    error of `f` alone was a third of its actual error about the truth.) The amplitude
+    itself is reported as fitted: the linearised bias accounts for only part of the actual
+    one there, and subtracting it made `k` worse on some closed hems."""
+    r, J, G, jitter = _jacobians(theta, args, spec=spec)
+    r, J, G = (np.asarray(x) for x in (r, J, G))
     p = int(np.sum(np.any(J != 0, axis=0)))
     rows = _data_count(args, spec)
     if spec.loss == "chamfer":
@@ -1590,6 +1613,14 @@ def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -
     cov = sigma2 * np.linalg.pinv(info, rcond=1e-12)
     var = np.einsum("ij,jk,ik->i", G, cov, G)
     out = {name: float(np.sqrt(max(v, 0.0))) for name, v in zip(REPORTED, var)}
+    for name, (values, jac, active) in zip(("k", "f"), jitter):
+        values, w = np.asarray(values), np.asarray(active, float)
+        jac = np.asarray(jac)
+        count = max(float(np.sum(w)), 1.0)
+        noise = 3 * float(np.sum(w * np.einsum("ij,jk,ik->i", jac, cov, jac))) / count
+        square = 3 * float(np.sum(w * values**2)) / count
+        bias = math.sqrt(square) - math.sqrt(max(square - max(noise, 0.0), 0.0))
+        out[name] = math.hypot(out[name], bias)
     if not spec.fabric_free:
         out.pop("fabric")
     if not spec.closed:

@@ -236,10 +236,18 @@ for p, v in ratios.items():
 # errors are within 2σ. The misses are on the noise-free targets: with no noise to average
 # over, what is left is the misfit of a model that is not quite the generator (the fitted
 # spline is sampled differently, and the prior pulls the latents towards zero), which no
-# noise-based standard error describes. **The jitter amplitudes are less well served**:
-# `k` is about right in the median, `f` some two times too small. Those are bias, not
-# spread: the prior shrinks the turns and the turns absorb some noise (see 4.1's table), and
-# a curvature at the minimum says nothing about a bias.
+# noise-based standard error describes. **The jitter amplitudes are less well served.**
+# `k` is about right in the median. `f` is biased upwards: the turns absorb some noise (see
+# 4.1's table: the noisy hems' `f` is too large, the noise-free ones' right). The
+# amplitudes are root mean squares of fitted values, and noise in a value adds to its
+# square on average (`E[v̂²] = v² + var v̂`), a second-order bias that a first-order
+# (delta-method) error leaves out. So the standard errors of `k` and `f` add the bias that
+# the values' own variances imply, in quadrature (`_stderr`). With it `f`'s median ratio is
+# 1.4 and 7 of 9 errors are within 2σ; without it they were 2.3 and 3 of 9. What remains is
+# the 8-fold high-jitter hem, where `f` trades against `h` (its `h` is 0.08 off): no
+# linearised error describes that. `tests/test_fit.py` checks the result over 12 noise
+# draws of one hem: the root mean square error of `f` is 2.2 times its median standard error
+# there (3.3 without the bias term); those of `k`, `h` and `e1` 1.4, 1.4 and 1.6 times.
 #
 # How the residuals are counted decides this. A nearest-point fit has residuals both ways:
 # from each target point to the model, and from the model's samples back to the target. Only
@@ -515,7 +523,7 @@ for name, r in free.items():
 #   noise). That hangs on the jitter, which a real hem may or may not have, and on the
 #   model's rule that every fold has the same excess fabric `(L - l)/n`.
 # * **the standard errors show it only in part.** On the high-jitter hem they cover the
-#   errors (the last column; `f`'s only just). On the low-jitter hem they
+#   errors (the last column). On the low-jitter hem they
 #   cover this fit's errors, but they suggest `L` to ±74 cm when the data allow anything
 #   from about 225 to 390 cm: the degenerate direction is nearly flat but not exactly (the
 #   fold widths differ a little, and the prior on the latent draws has a preferred point),
@@ -635,7 +643,9 @@ print(f"largest change of the length between neighbouring e1 (Δe1 = {float(e1s[
 #   noise allowance, on every target of the subset (4.1). High jitter leaves `h` and `e1`
 #   less well determined.
 # * The Gauss–Newton standard errors of `h` and `e1` are about the size of the actual
-#   errors; those of the jitter amplitudes (`f` above all) miss the bias of the prior (4.2).
+#   errors. The jitter amplitudes are biased upwards by noise; their standard errors
+#   include the part of that bias the fit's covariance implies, which covers most fits but
+#   not one where the turns trade against `h` (4.2).
 # * The cost over `(h, e1)` is one smooth basin, with a valley that trades `h` against
 #   `e1`, and the starting grid lies in it (4.3).
 # * The integer BIC search is the way to choose `n`; the relaxed count lands about a fold

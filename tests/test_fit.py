@@ -333,9 +333,16 @@ def test_standard_errors_match_the_spread_over_noise_draws():
     `e1` agree with the spread of the fitted values (within a factor 1.6 either way, where
     12 draws put the spread's own uncertainty near ±20 %). When the nearest-point rows back
     from the model counted as data of their own, and each across-segment residual as two,
-    they came out about four times too small here (spread / standard error 3.96 for h)."""
+    they came out about four times too small here (spread / standard error 3.96 for h).
+
+    The turns' amplitude `f` is biased upwards by the noise (each fitted turn's square
+    carries its variance), here by more than its spread: its standard error includes the
+    bias that the turns' variances imply. Its root mean square error about the realised
+    amplitude is 2.2 times the median standard error (3.3 times without the bias term,
+    which fails here); `k`'s, 1.4 times."""
     p = fk.KochParams(**TRUTH)
-    clean = np.asarray(fk.buckling_curve(p, key=jax.random.key(3), points=300).points)
+    curve = fk.buckling_curve(p, key=jax.random.key(3), points=300)
+    clean = np.asarray(curve.points)
     rng = np.random.default_rng(11)
     fits = [_fit.fit_hem(clean + rng.normal(scale=0.1, size=clean.shape), n=8, fabric=150.0)
             for _ in range(12)]
@@ -343,3 +350,9 @@ def test_standard_errors_match_the_spread_over_noise_draws():
         spread = np.std([getattr(r, name) for r in fits], ddof=1)
         se = np.median([r.stderr[name] for r in fits])
         assert 1 / 1.6 <= spread / se <= 1.6, (name, spread, se)
+    realised = {"k": p.k * np.asarray(curve.draws.div), "f": p.f * np.asarray(curve.draws.turn)}
+    for name, limit in (("k", 1.6), ("f", 2.5)):
+        truth = np.sqrt(3 * np.mean(realised[name] ** 2))
+        rmse = np.sqrt(np.mean([(getattr(r, name) - truth) ** 2 for r in fits]))
+        se = np.median([r.stderr[name] for r in fits])
+        assert 1 / limit <= rmse / se <= limit, (name, rmse, se)
