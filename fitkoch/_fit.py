@@ -1185,7 +1185,8 @@ class FitResult(eqx.Module):
     `n`, `h`, `e1`, `k`, `f`, `chord` (open; a closed curve's base circumference),
     `fabric`, `radius` (closed; else NaN): the fitted model; `rms`: the distance from the
     target's points to the fitted curve (cm); `converged`, `steps`, `message`: the solver's
-    status; `stderr`: Gauss–Newton standard errors; `criterion`: the BIC of each candidate
+    status; `stderr`: Gauss–Newton standard errors (those of `k` and `f` with the noise
+    bias of an amplitude added, see `_stderr`); `criterion`: the BIC of each candidate
     fold count when it was searched; `params`, `draws`: the fitted model as the generator
     takes it; `curve`: the fitted curve in the target's coordinates; `sign`: the side of
     fold 1 (open curves, `+1` or `-1` in the model frame); `turns_fitted`: whether the
@@ -1596,7 +1597,8 @@ def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -
     `a` the reported amplitude. (Over 12 noise draws of 0.1 cm on one hem, the first-order
     error of `f` alone was a third of its actual error about the truth.) The amplitude
     itself is reported as fitted: the linearised bias accounts for only part of the actual
-    one there, and subtracting it made `k` worse on some closed hems."""
+    one there (0.07 of 0.19 rad), and subtracting it made `k` worse on a closed hem of
+    notebook 04's subset."""
     r, J, G, jitter = _jacobians(theta, args, spec=spec)
     r, J, G = (np.asarray(x) for x in (r, J, G))
     p = int(np.sum(np.any(J != 0, axis=0)))
