@@ -37,7 +37,8 @@ from ._koch import FREE_DEPTH, KochParams, StandardDraws, free_control_points
 from . import _traced
 from ._params import ParameterError
 from ._spline import (apply_samples, bspline_basis, relaxed_clamped_knots,
-                      resample_arclength, resample_spline, sample_matrix, spline_band)
+                      resample_arclength, resample_spline, sample_matrix, SplineBand,
+                      spline_band)
 
 __all__ = ["HemTarget", "ClosedTarget", "prepare_target", "prepare_closed_target", "FitResult",
            "FitError", "fit_hem", "fit_closed", "fold_search", "relaxed_fold_search",
@@ -249,6 +250,19 @@ def _basis_matrix(n: int, spec: _Spec, dtype) -> np.ndarray:
     return out
 
 
+def _sampling_args(ns, spec: _Spec, dtype) -> dict:
+    """The dense sampling matrices of the fold counts `ns` (`_basis_matrix`, numpy, one per
+    entry) and their bands (`spline_band`, for `resample_spline`'s derivative), each made
+    once per distinct count: `basis` `(len(ns), N, C)` and the band's `band_first`,
+    `band_lo` (plain arrays: the exported programs of `_traced` take no named tuples)."""
+    ns = [int(m) for m in np.asarray(ns)]
+    mats = {m: _basis_matrix(m, spec, dtype) for m in dict.fromkeys(ns)}
+    bands = {m: spline_band(b, xp=np) for m, b in mats.items()}
+    return {"basis": np.stack([mats[m] for m in ns]),
+            "band_first": np.stack([bands[m].first for m in ns]),
+            "band_lo": np.stack([bands[m].lo for m in ns])}
+
+
 def _place(curve, theta, spec: _Spec):
     """Closed curves: turn the model by the fitted phase and move it to the fitted centre."""
     if not spec.closed:
@@ -370,7 +384,9 @@ def _data_residuals(theta, args, spec: _Spec):
     ctrl, basis = _control(theta, args, spec)
     flip = jnp.stack([jnp.ones_like(args["sign"]), args["sign"]])
     if spec.loss == "arclength":  # open curves (no placing)
-        band = args["band"] if "band" in args else spline_band(basis)
+        # A relaxed count's matrix moves with the count; a fixed count's band comes with it.
+        band = (spline_band(basis) if spec.relaxed
+                else SplineBand(args["band_first"], args["band_lo"]))
         model = resample_spline(ctrl, basis, spec.samples, band)
         return (model - args["resampled"] * flip).reshape(-1)
     dense = _place(basis @ ctrl, theta, spec)
@@ -601,7 +617,8 @@ def _per(spec: _Spec, ns, signs, dtype, turns_on=1.0, basis: bool = True):
     """What differs between the problems of a batch (numpy, leading batch axis): the fold
     count with its sampling matrix (for a relaxed count: its range), fold 1's side and
     whether the apex turns are fitted (`turns_on`, 1) or held at zero (0). `basis=False`
-    leaves the sampling matrices out (`_start_costs` takes one per block of problems)."""
+    leaves the sampling matrices and their bands out (`_start_costs` takes one per block of
+    problems)."""
     ns = np.asarray(ns)
     out = {"sign": np.asarray(signs, dtype),
            "turns_on": np.broadcast_to(np.asarray(turns_on, dtype), (len(ns),)).copy()}
@@ -610,8 +627,7 @@ def _per(spec: _Spec, ns, signs, dtype, turns_on=1.0, basis: bool = True):
         return out
     out["folds"] = ns.astype(dtype)
     if basis:
-        mats = {m: _basis_matrix(int(m), spec, dtype) for m in np.unique(ns)}
-        out["basis"] = np.stack([mats[m] for m in ns])
+        out.update(_sampling_args(ns, spec, dtype))
     return out
 
 
@@ -732,9 +748,6 @@ def _switches():
 
 def _solve_one(theta0, args, spec: _Spec, max_steps: int, rtol: float, atol: float):
     solver = _solver(spec.solver, rtol, atol)
-    if spec.loss == "arclength" and not spec.relaxed:
-        # Where the sampling matrix's non-zeros lie: found once, not at every step.
-        args = {**args, "band": spline_band(args["basis"])}
     sol = optx.least_squares(lambda th, a: _residuals(th, a, spec), solver, theta0, args,
                              max_steps=max_steps, throw=False)
     if isinstance(solver, optx.AbstractGaussNewton):
@@ -901,7 +914,7 @@ class _Grid(NamedTuple):
     """The grid starts of some fold counts (`_grid`), in one run per count."""
 
     thetas: dict
-    per: dict      # without the sampling matrices: `bases` has one per count
+    per: dict      # without the sampling matrices and bands: `bases` has them, one per count
     bases: dict
     shared: dict
     counts: np.ndarray
@@ -947,7 +960,7 @@ def _grid(target, spec: _Spec, ns, fabric, prior, shared=None) -> _Grid:
     thetas["div"] = z.astype(dt)
     shared = _shared(target, spec, fabric, prior) if shared is None else shared
     # The rows come in one run per fold count: its grid shares the count's sampling matrix.
-    bases = {"basis": np.stack([_basis_matrix(int(k), spec, dt) for k in ns])}
+    bases = _sampling_args(ns, spec, dt)
     return _Grid(thetas, _per(spec, m, sg, dt, basis=False), bases, shared, m,
                  sg.astype(dt), spec)
 
@@ -1170,7 +1183,7 @@ def loss_landscape(target, n: int, *, h, e1, fabric=None, loss: str = "arclength
         spec = spec._replace(fabric_free=False)
         thetas.pop("fabric")
     cost = _start_costs(thetas, _per(spec, np.full(H.size, n), S.ravel(), dt, basis=False),
-                        {"basis": _basis_matrix(n, spec, dt)[None]},
+                        _sampling_args([n], spec, dt),
                         _shared(target, spec, fabric, 0.0), spec).reshape(H.shape)
     best = int(np.unravel_index(np.nanargmin(cost), cost.shape)[2])
     return cost[..., best], signs[best]

@@ -253,17 +253,18 @@ class SplineBand(NamedTuple):
     lo: jax.Array
 
 
-def spline_band(basis) -> SplineBand:
-    """The `SplineBand` of a B-spline sampling matrix (JAX; the matrix may be traced): each
-    row's first non-zero column, kept within `C - DEGREE - 1`. Any cubic (or lower degree)
-    B-spline's matrix qualifies, whatever its knots: `DEGREE + 1` consecutive basis functions
-    at most are non-zero at a parameter, and they move right as it grows."""
-    basis = jnp.asarray(basis)
+def spline_band(basis, xp=jnp) -> SplineBand:
+    """The `SplineBand` of a B-spline sampling matrix (JAX, the matrix may be traced; or
+    `xp=numpy`): each row's first non-zero column, kept within `C - DEGREE - 1`. Any cubic
+    (or lower degree) B-spline's matrix qualifies, whatever its knots: `DEGREE + 1`
+    consecutive basis functions at most are non-zero at a parameter, and they move right as
+    it grows."""
+    basis = xp.asarray(basis)
     n_cols = basis.shape[1]
-    first = jnp.minimum(jnp.argmax(basis != 0, axis=1), n_cols - DEGREE - 1).astype(int)
-    runs = jnp.arange(n_cols - DEGREE, dtype=first.dtype)
-    lo = jnp.searchsorted(first, runs, side="left").astype(first.dtype)
-    return SplineBand(first, jnp.concatenate([lo, jnp.full((1,), basis.shape[0], first.dtype)]))
+    first = xp.minimum(xp.argmax(basis != 0, axis=1), n_cols - DEGREE - 1).astype(int)
+    runs = xp.arange(n_cols - DEGREE, dtype=first.dtype)
+    lo = xp.searchsorted(first, runs, side="left").astype(first.dtype)
+    return SplineBand(first, xp.concatenate([lo, xp.full((1,), basis.shape[0], first.dtype)]))
 
 
 def resample_spline(ctrl, basis, m: int, band: SplineBand | None = None):

@@ -318,7 +318,7 @@ def test_start_costs_in_blocks_equal_each_start_alone(target):
     thetas = _fit._thetas(spec, h, e1, 1.1, np.zeros(len(rows)), np.float64)
     thetas["div"] = np.random.default_rng(1).normal(scale=0.3, size=(len(rows), 7))
     shared = _fit._shared(t, spec, 150.0, 0.05)
-    blocks = {"basis": np.stack([_fit._basis_matrix(k, spec, np.float64) for k in ns])}
+    blocks = _fit._sampling_args(ns, spec, np.float64)
     got = _fit._start_costs(thetas, _fit._per(spec, m, sg, np.float64, basis=False), blocks,
                             shared, spec)
     per = _fit._per(spec, m, sg, np.float64)

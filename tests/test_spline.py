@@ -319,10 +319,15 @@ def _banded_cases(rng):
 def test_spline_band_reads_where_the_non_zeros_lie(rng):
     """Each row's non-zeros lie in the `DEGREE + 1` columns from its `first`, `first` never
     falls, and the rows of each run `first == k` are `lo[k] .. lo[k + 1] - 1`: checked on the
-    numpy matrix, run by run."""
+    numpy matrix, run by run. The numpy path (`xp=numpy`, what a fit computes once per fold
+    count) gives the same band."""
     for name, basis, _ in _banded_cases(rng):
         band = fk.spline_band(basis)
         first, lo = np.asarray(band.first), np.asarray(band.lo)
+        in_numpy = fk.spline_band(np.asarray(basis), xp=np)
+        assert isinstance(in_numpy.first, np.ndarray), name
+        np.testing.assert_array_equal(in_numpy.first, first)
+        np.testing.assert_array_equal(in_numpy.lo, lo)
         b = np.asarray(basis)
         cols = np.arange(b.shape[1])[None, :]
         outside = (cols < first[:, None]) | (cols > first[:, None] + 3)
