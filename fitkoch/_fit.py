@@ -1504,13 +1504,13 @@ def _jitter_values(params, draws, folds, spec: _Spec):
     return shifts, active, turns, jnp.broadcast_to((i < folds)[:, None], turns.shape)
 
 
-def _amplitude(values, active):
+def _amplitude(values, active, xp=jnp):
     """`sqrt(3)·rms` of `values` where `active` (broadcast to them): the amplitude of a
     uniform draw with that spread, as the reported `k` and `f` are. Zero values give 0 and a
-    zero (not NaN) derivative."""
-    w = jnp.broadcast_to(active, jnp.shape(values)).astype(values.dtype)
-    sq = 3 * jnp.sum(w * values**2) / jnp.maximum(jnp.sum(w), 1)
-    return jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
+    zero (not NaN) derivative. `xp=numpy` for numpy arrays."""
+    w = xp.broadcast_to(active, xp.shape(values)).astype(values.dtype)
+    sq = 3 * xp.sum(w * values**2) / xp.maximum(xp.sum(w), 1)
+    return xp.where(sq > 0, xp.sqrt(xp.where(sq > 0, sq, 1.0)), 0.0)
 
 
 def _fold_height(params, folds):
@@ -1563,10 +1563,10 @@ class FitError(RuntimeError):
 
 @_traced.program(flags=_switches)
 def _jacobians(theta, args, spec: _Spec):
-    """Jacobians at the solution, with respect to the flattened fit coordinates: of the
-    residuals, of the reported quantities (`REPORTED`), and of the values whose amplitudes
-    `k` and `f` are (`_jitter_values`): `(r, J, G, ((shifts, their J, active), (turns, their
-    J, active)))`."""
+    """At the solution, with respect to the flattened fit coordinates: the residuals `r` and
+    their Jacobian `J`, the reported quantities (`REPORTED`) and their Jacobian `G`, and the
+    Jacobians of the values whose amplitudes `k` and `f` are (`_jitter_values`) with where
+    those are active: `(r, J, reported, G, ((J_shifts, active), (J_turns, active)))`."""
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
 
     def residuals(x):
@@ -1575,17 +1575,18 @@ def _jacobians(theta, args, spec: _Spec):
 
     def report(x):
         params, draws, folds = _unpack(unravel(x), args, spec)
-        return _reported(params, draws, folds, spec)
+        out = _reported(params, draws, folds, spec)
+        return out, out
 
-    def jitter(x):
+    def jitter(x):   # the values, and (no derivative) where they are active
         params, draws, folds = _unpack(unravel(x), args, spec)
         shifts, shifts_on, turns, turns_on = _jitter_values(params, draws, folds, spec)
         return (shifts, turns.ravel()), (shifts_on, turns_on.ravel())
 
     J, r = jax.jacfwd(residuals, has_aux=True)(flat)
-    values, active = jitter(flat)
-    jac = jax.jacfwd(lambda x: jitter(x)[0])(flat)
-    return r, J, jax.jacfwd(report)(flat), tuple(zip(values, jac, active))
+    G, reported = jax.jacfwd(report, has_aux=True)(flat)
+    jac, active = jax.jacfwd(jitter, has_aux=True)(flat)
+    return r, J, reported, G, tuple(zip(jac, active))
 
 
 def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -> dict:
@@ -1612,8 +1613,9 @@ def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -
     itself is reported as fitted: the linearised bias accounts for only part of the actual
     one there (0.07 of 0.19 rad), and subtracting it made `k` worse on a closed hem of
     notebook 04's subset."""
-    r, J, G, jitter = _jacobians(theta, args, spec=spec)
+    r, J, reported, G, jitter = _jacobians(theta, args, spec=spec)
     r, J, G = (np.asarray(x) for x in (r, J, G))
+    reported = dict(zip(REPORTED, np.asarray(reported).tolist()))
     p = int(np.sum(np.any(J != 0, axis=0)))
     rows = _data_count(args, spec)
     if spec.loss == "chamfer":
@@ -1628,13 +1630,12 @@ def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -
     cov = sigma2 * np.linalg.pinv(info, rcond=1e-12)
     var = np.einsum("ij,jk,ik->i", G, cov, G)
     out = {name: float(np.sqrt(max(v, 0.0))) for name, v in zip(REPORTED, var)}
-    for name, (values, jac, active) in zip(("k", "f"), jitter):
-        values, w = np.asarray(values), np.asarray(active, float)
+    for name, (jac, active) in zip(("k", "f"), jitter):
         jac = np.asarray(jac)
-        count = max(float(np.sum(w)), 1.0)
-        noise = 3 * float(np.sum(w * np.einsum("ij,jk,ik->i", jac, cov, jac))) / count
-        square = 3 * float(np.sum(w * values**2)) / count
-        bias = math.sqrt(square) - math.sqrt(max(square - max(noise, 0.0), 0.0))
+        spread = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", jac, cov, jac), 0.0))
+        noise = float(_amplitude(spread, np.asarray(active), xp=np))   # the amplitude of noise
+        a = reported[name]
+        bias = a - math.sqrt(max(a * a - noise * noise, 0.0))
         out[name] = math.hypot(out[name], bias)
     if not spec.fabric_free:
         out.pop("fabric")
