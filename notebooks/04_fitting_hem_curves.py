@@ -357,9 +357,13 @@ for name, rel in relaxed.items():
 # %% [markdown]
 # The integer search finds the true count on both, with a sharp minimum: too few folds
 # cannot follow the hem at all, and too many pay for parameters that add nothing. The
-# relaxed count lands about one fold too high on both (7.04 for 6, 9.25 for 8), with a
-# residual sum of squares in the thousands of cm², where the integer fits at the true count
-# leave a few cm²: the relaxed solves stop in a valley that is not the true count's.
+# relaxed count does worse on both. On the 6-fold hem it lands a fold too high (7.04), with
+# a residual sum of squares of about 3000 cm², where the integer fit at the true count
+# leaves a few cm²: the solve stops in a valley that is not the true count's. On the 8-fold
+# hem it lands at 8.37, which rounds to the true 8, but with 170 cm² it is still far from
+# the integer fit: it stops between counts. Where it stops depends on the solver's path:
+# before the solver's trust region was made to grow faster (`fitkoch._fit.LM_TRUST`), the
+# same search ended at 9.25 on this hem.
 #
 # A real-valued `n` has a harder problem than `h` or `e1`: going
 # from `n` to `n + 1` folds moves every crossing, not just the last one, so the residual
@@ -648,8 +652,9 @@ print(f"largest change of the length between neighbouring e1 (Δe1 = {float(e1s[
 #   not one where the turns trade against `h` (4.2).
 # * The cost over `(h, e1)` is one smooth basin, with a valley that trades `h` against
 #   `e1`, and the starting grid lies in it (4.3).
-# * The integer BIC search is the way to choose `n`; the relaxed count lands about a fold
-#   off, in a valley of its own: a real-valued `n` has many local minima (4.4).
+# * The integer BIC search is the way to choose `n`. The relaxed count lands a fold off
+#   (7.04 for 6), or between counts with a residual far above the integer fit's (8.37 for
+#   8): a real-valued `n` has many local minima (4.4).
 # * With the fabric length free, the hem determines `n`, `k`, `f`, the fold height `A` and
 #   `c = (1 - e1)·h`; `L`, `e1` and `h` form a one-parameter family, exactly so for regular
 #   folds and nearly so for low jitter. Report the range they allow, not the fitted values
