@@ -307,6 +307,43 @@ def test_normal_equation_step_skips_the_jacobian_where_the_solver_stops(target):
     assert code_cut != 0 and np.any(jtj_cut)
 
 
+def test_faster_growing_trust_region_takes_fewer_steps_to_the_same_cost():
+    """The library's Levenberg–Marquardt grows its trust region by `LM_TRUST` (tenfold after
+    a step whose reduction ratio is at least 0.75). On a noise-free hem, from the best grid
+    starts of the fixed-n problem with every latent free, it takes fewer steps in all than
+    optimistix's default region (0.99, 3.5), and reaches the same cost from each start.
+    (On noisy hems this problem's step counts go either way; the README has the figures.)"""
+    assert _fit.LM_TRUST == (0.75, 10.0)
+    search = _fit._solver("lm", *_fit.TOL).search
+    assert (search.high_cutoff, search.high_constant) == _fit.LM_TRUST
+    pts = np.asarray(fk.buckling_curve(fk.KochParams(**TRUTH), key=jax.random.key(3),
+                                       points=300).points)
+    t = _fit.prepare_target(pts)
+    spec = _fit._Spec(capacity=TRUTH["n"], samples=128, loss="arclength", fabric_free=False,
+                      turns=3)
+    thetas, per, shared, _ = _fit._best_starts(t, spec, [TRUTH["n"]], TRUTH["fabric"], 0.05, 4)
+
+    def solve(solver):
+        @jax.jit
+        def run(th, a):
+            sol = optx.least_squares(lambda y, b: _fit._residuals(y, b, spec), solver, th, a,
+                                     max_steps=256, throw=False)
+            cost = jnp.sum(sol.state.f_info.residual ** 2)
+            return sol.stats["num_steps"], sol.result._value, cost
+
+        out = [run(_fit._take(thetas, i), {**shared, **_fit._take(per, i)})
+               for i in range(len(per["sign"]))]
+        return [np.array([float(o[j]) for o in out]) for j in range(3)]
+
+    fast = _fit._solver("lm", *_fit.TOL)
+    default = eqx.tree_at(lambda s: s.search, fast, optx.ClassicalTrustRegion())
+    steps_fast, code_fast, cost_fast = solve(fast)
+    steps_default, code_default, cost_default = solve(default)
+    assert not np.any(code_fast) and not np.any(code_default)
+    assert steps_fast.sum() < steps_default.sum()
+    np.testing.assert_allclose(cost_fast, cost_default, rtol=1e-8)
+
+
 def test_start_costs_in_blocks_equal_each_start_alone(target):
     """The grid's costs, evaluated in blocks that share their fold count's sampling matrix
     (`_start_costs`), equal each start's residuals evaluated alone with its own matrix."""
