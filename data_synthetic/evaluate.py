@@ -1,6 +1,6 @@
 """Fit the synthetic targets against their manifest and print the recovery table.
 
-    .venv/bin/python data_synthetic/evaluate.py [--open-only] [--search] [--json]
+    .venv/bin/python data_synthetic/evaluate.py [--open-only] [--search] [--json] [--prior P]
 
 By default each target is fitted with its true fold count and fabric length given; `--search`
 chooses the fold count by the criterion instead (n = 2..24 open, 4..24 closed), the issue's
@@ -28,13 +28,15 @@ import fitkoch as fk  # noqa: E402
 from fitkoch import _fit  # noqa: E402
 
 
-def evaluate(entry: dict, search: bool) -> dict:
+def evaluate(entry: dict, search: bool, prior=0.05) -> dict:
     pts = fk.read_curve(HERE / "hems" / entry["file"])
     t0 = time.perf_counter()
     if entry["closed"]:
-        r = _fit.fit_closed(pts, n=None if search else entry["n"], fabric=entry["fabric"])
+        r = _fit.fit_closed(pts, n=None if search else entry["n"], fabric=entry["fabric"],
+                            prior=prior)
     else:
-        r = _fit.fit_hem(pts, n=None if search else entry["n"], fabric=entry["fabric"])
+        r = _fit.fit_hem(pts, n=None if search else entry["n"], fabric=entry["fabric"],
+                         prior=prior)
     seconds = time.perf_counter() - t0
     return dict(file=entry["file"], jitter=entry["jitter"], noise=entry["noise"],
                 n_true=entry["n"], n=r.n, dh=abs(r.h - entry["h"]), de1=abs(r.e1 - entry["e1"]),
@@ -48,12 +50,15 @@ def main(argv=None) -> int:
     ap.add_argument("--open-only", action="store_true")
     ap.add_argument("--search", action="store_true", help="choose n by the criterion")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--prior", default="0.05",
+                    help="the latents' prior: a weight (default 0.05) or 'fitted'")
     args = ap.parse_args(argv)
+    prior = args.prior if args.prior == "fitted" else float(args.prior)
     manifest = json.loads((HERE / "manifest.json").read_text())
     entries = [e for e in manifest["files"] if not (args.open_only and e["closed"])]
     entries.sort(key=lambda e: (e["closed"], e["n"]))
     for e in entries:
-        row = evaluate(e, args.search)
+        row = evaluate(e, args.search, prior)
         if args.json:
             print(json.dumps(row), flush=True)
         else:

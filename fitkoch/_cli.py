@@ -181,13 +181,13 @@ def _fit_one(path: Path, args) -> dict:
     if args.closed:
         result = _fit.fit_closed(points, n=args.n, fabric=args.fabric,
                                  n_range=(max(4, n_min), n_max), solver=args.solver,
-                                 count=args.count or "bic")
+                                 count=args.count or "bic", prior=args.prior)
         size = dict(radius=result.radius, chord=result.chord)
         nodes = result.n // 2
     else:
         result = _fit.fit_hem(points, n=args.n, fabric=args.fabric,
                               n_range=(n_min, n_max), loss=args.loss,
-                              solver=args.solver)
+                              solver=args.solver, prior=args.prior)
         size = dict(chord=result.chord)
         nodes = (result.n + 1) // 2
     row = dict(file=str(path), closed=bool(args.closed), n=result.n, nodes=nodes, **size,
@@ -217,8 +217,8 @@ def _fit_fields(result, args) -> dict:
                 fabric_given=args.fabric is not None, rms=result.rms,
                 fold_height=result.fold_height, second_level=result.second_level,
                 unidentified=list(result.unidentified), at_bound=list(result.at_bound),
-                turns_fitted=result.turns_fitted, converged=result.converged,
-                steps=result.steps)
+                turns_fitted=result.turns_fitted, prior=args.prior,
+                converged=result.converged, steps=result.steps)
 
 
 def image_fold_range(nodes: int) -> tuple:
@@ -258,7 +258,8 @@ def _fit_image(path: Path, args, t0) -> dict:
                                    disc_diameter=args.disc_diameter)
         result = _fit.fit_closed(points, n=args.n, fabric=args.fabric, ordered=True,
                                  n_range=_image_range(args, metrics.nodes), solver=args.solver,
-                                 count=args.count or IMAGE_COUNT, **IMAGE_FIT)
+                                 count=args.count or IMAGE_COUNT, prior=args.prior,
+                                 **IMAGE_FIT)
         curve_px = np.asarray(result.curve) / unit
         row.update(n=result.n, nodes=result.n // 2, outline_nodes=metrics.nodes,
                    radius=result.radius, chord=result.chord,
@@ -268,7 +269,7 @@ def _fit_image(path: Path, args, t0) -> dict:
         result = _fit.fit_hem(points, n=args.n, fabric=args.fabric, ordered=True,
                               **IMAGE_FIT,
                               n_range=(args.n_min or 2, args.n_max or max(24, args.n_min or 2)),
-                              solver=args.solver)
+                              solver=args.solver, prior=args.prior)
         curve_px = np.asarray(result.curve) / unit
         row.update(n=result.n, nodes=(result.n + 1) // 2, chord=result.chord)
     row.update(_fit_fields(result, args),
@@ -564,6 +565,19 @@ def _number(text):
     return v
 
 
+def _prior(text):
+    """`--prior`: `fitted`, or a weight >= 0."""
+    if text == "fitted":
+        return text
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: give a weight >= 0 or 'fitted'")
+    return v
+
+
 def _koch_options(p, *, n, fabric, h, e1, k, f):
     p.add_argument("--n", type=_positive_int, default=n, help=f"folds, half-waves (default {n})")
     if fabric is ...:
@@ -648,6 +662,10 @@ def _parser() -> argparse.ArgumentParser:
                     help="residuals: arc-length (ordered points) or chamfer (unordered)")
     ft.add_argument("--solver", choices=("lm", "dogleg", "bfgs"), default="lm",
                     help="optimistix solver: Levenberg-Marquardt (default), Dogleg or BFGS")
+    ft.add_argument("--prior", type=_prior, default=0.05,
+                    help="the latent shifts' and turns' prior: its weight (default 0.05: a "
+                    "full-range shift costs a residual of 0.05 cm), or 'fitted': scales "
+                    "k and f, estimated with the fit (empirical Bayes; about twice the time)")
     ft.add_argument("--json", action="store_true", help="one JSON object per target per line")
     ft.add_argument("--curve-out", help="folder for the fitted curves (<stem>.csv)")
     ft.add_argument("--plot", help="folder for overlays of target and fit (<stem>.png)")

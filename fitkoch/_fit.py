@@ -174,10 +174,8 @@ def _unpack(theta, args, spec: _Spec):
     e1 = jax.nn.sigmoid(theta["e1"])
     if spec.fabric_free:
         fabric = chord * (1 + jax.nn.softplus(theta["fabric"]))
-    if spec.closed:
-        kscale, div = chord / folds, _free_spacing(theta["div"], folds, spec)
-    else:
-        kscale, div = K_CAP * chord / folds, jnp.tanh(theta["div"])
+    kscale = _shift_scale(chord, folds, spec)
+    div = _free_spacing(theta["div"], folds, spec) if spec.closed else jnp.tanh(theta["div"])
     turn = jnp.tanh(theta["turn"]) * args["turns_on"]  # 0: the turns are held at zero
     if spec.turns < 2**FREE_DEPTH - 1:
         turn = jnp.concatenate(
@@ -185,6 +183,12 @@ def _unpack(theta, args, spec: _Spec):
     params = KochParams(n=spec.capacity, chord=chord, fabric=fabric, h=h, e1=e1, k=kscale,
                         f=F_CAP, closed=spec.closed)
     return params, StandardDraws(div=div, turn=turn), folds
+
+
+def _shift_scale(chord, folds, spec: _Spec):
+    """The unit of the standard draws of the shifts: the fold width `chord/n` of a closed
+    curve, the cap `K_CAP·chord/n` of an open one."""
+    return chord / folds if spec.closed else K_CAP * chord / folds
 
 
 def _free_spacing(z, folds, spec: _Spec):
@@ -408,20 +412,20 @@ def _data_residuals(theta, args, spec: _Spec):
 
 
 def _prior_residuals(theta, folds, args, spec: _Spec):
-    """Gaussian prior on the shifts and turns, as residuals (active folds only): weight
-    `prior` on the standard draws `tanh(z)`, and `prior·LEASH` on the coordinates `z`
-    themselves, which keeps a draw that runs into the cap from drifting off to infinity
-    (where its gradient vanishes and the solver never settles)."""
+    """Gaussian prior on the shifts and turns, as residuals (active folds only): weights
+    `prior = (w_shift, w_turn)` on the standard draws `tanh(z)`, and `LEASH` times those on
+    the coordinates `z` themselves, which keeps a draw that runs into the cap from drifting
+    off to infinity (where its gradient vanishes and the solver never settles)."""
     i = jnp.arange(spec.capacity, dtype=theta["div"].dtype)
     w_div = jnp.clip(folds - 1 - i[:-1], 0, 1)
     w_turn = jnp.clip(folds - i, 0, 1)[:, None]
-    scale = args["prior"]
 
-    def prior(z, w):
+    def prior(z, w, scale):
         return jnp.concatenate([(scale * w * jnp.tanh(z)).reshape(-1),
                                 (LEASH * scale * w * z).reshape(-1)])
 
-    out = [prior(theta["div"], w_div), prior(theta["turn"], w_turn)]
+    out = [prior(theta["div"], w_div, args["prior"][0]),
+           prior(theta["turn"], w_turn, args["prior"][1])]
     if spec.relaxed:  # what each fold costs in the criterion, as a residual
         out.append((jnp.sqrt(args["penalty"]) * jnp.sqrt(folds))[None])  # finite at penalty 0
     return jnp.concatenate(out)
@@ -582,10 +586,11 @@ def _size_class(points, base: int = 256):
 
 def _shared(target, spec: _Spec, fabric, prior, penalty=0.0):
     """The data every problem of a target shares: the target's points, the given fabric
-    length, the prior's weight (and, for a relaxed fold count, the criterion's price)."""
+    length, the prior's weights (one for both, or `(shifts, turns)`; and, for a relaxed fold
+    count, the criterion's price)."""
     dt = target.resampled.dtype
     a = {"fabric": jnp.asarray(fabric if fabric is not None else 0.0, dt),
-         "prior": jnp.asarray(prior, dt)}
+         "prior": jnp.broadcast_to(jnp.asarray(prior, dt), (2,))}
     if spec.relaxed:
         a["penalty"] = jnp.asarray(penalty, dt)
     resampled = _resampled(target.resampled, spec.samples, spec.closed)
@@ -1259,7 +1264,8 @@ class FitResult(eqx.Module):
 
 def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: int,
                samples: int, polish: bool, seed: _Solved | None, solver: str,
-               criterion: dict, settle=(CHUNK, STATIONARY)) -> FitResult:
+               criterion: dict, settle=(CHUNK, STATIONARY),
+               fitted_prior: bool = False) -> FitResult:
     """The staged fit at a given fold count.
 
     1. `_stage_one`, the apex turns held at zero, from the best grid starts (unless the fold
@@ -1268,7 +1274,9 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
     3. two fits, one after the other, with the final residuals (nearest-point when `polish`, and
        always for closed curves): the turns held at zero from stage 1, and the turns fitted
        from stage 2. BIC chooses between them, so turns are fitted where they stand above
-       the noise; where they do not, they would only absorb noise and pull `h` away."""
+       the noise; where they do not, they would only absorb noise and pull `h` away.
+    4. with `fitted_prior`, the chosen solve again with the prior's scales set to the
+       amplitudes it implies (`_refit_fitted_prior`)."""
     if seed is None:
         _, _, solved = _stage_one(target, [n], fabric=fabric, loss=loss, prior=prior,
                                   samples=STAGE_ONE_SAMPLES, keep=3, solver=solver,
@@ -1309,7 +1317,59 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
            for on, s in solved.items() if np.isfinite(s.cost)}
     if not bic:
         raise FitError("the fit failed (non-finite residuals)")
-    return _result(target, solved[min(bic, key=bic.get)], spec, n, criterion)
+    on = min(bic, key=bic.get)
+    best = solved[on]
+    if fitted_prior:
+        best = _refit_fitted_prior(target, best, per[on], shared, spec, max_steps, settle)
+    return _result(target, best, spec, n, criterion)
+
+
+PRIOR_ROUNDS = 4        # EM rounds of a fitted prior, at most ...
+PRIOR_SETTLED = 0.01    # ... until no weight changes by more than this fraction
+
+
+def _refit_fitted_prior(target, s: _Solved, per, shared, spec: _Spec, max_steps: int,
+                        settle) -> _Solved:
+    """Empirical Bayes for the jitter: the prior whose scales are `k` and `f`. Each round
+    sets the prior's weights from the amplitudes the solution implies (`_fitted_prior`, the
+    M-step) and solves again from the solution (with that prior, the E-step's mode); the
+    rounds stop when no weight moves by more than `PRIOR_SETTLED` (or after `PRIOR_ROUNDS`).
+    The fixed weight of the earlier stages only starts it. A round whose solve fails keeps
+    the last solution."""
+    distinct = int(target.points.shape[0])
+    steps, weights = s.steps, np.asarray(s.args["prior"], float)
+    for _ in range(PRIOR_ROUNDS):
+        new, _ = _fitted_prior(s.theta, s.args, spec, s.rss, distinct)
+        new = np.asarray(new, float)
+        if np.all(np.abs(new - weights) <= PRIOR_SETTLED * weights):
+            break
+        weights = new
+        shared = {**shared, "prior": jnp.asarray(weights, s.args["prior"].dtype)}
+        out = _solve_until(_one(s.theta), per, shared, spec, max_steps, labels=[0],
+                           chunk=settle[0], stationary=settle[1])[0]
+        if not np.isfinite(out.cost):
+            break
+        steps += out.steps
+        s = out
+    return s._replace(steps=steps)
+
+
+PRIOR_START = 0.05   # the fixed weight that starts a fitted prior
+
+
+def _check_prior(prior) -> tuple[float, bool]:
+    """`(weight, fitted)` of a `prior` argument: a weight >= 0, or `"fitted"`."""
+    if isinstance(prior, str):
+        if prior != "fitted":
+            raise ParameterError(f"prior = {prior!r}; give a weight >= 0 or 'fitted'")
+        return PRIOR_START, True
+    try:
+        weight = float(prior)
+    except (TypeError, ValueError):
+        raise ParameterError(f"prior = {prior!r}; give a weight >= 0 or 'fitted'") from None
+    if not (math.isfinite(weight) and weight >= 0):
+        raise ParameterError(f"prior = {prior!r}; give a weight >= 0 or 'fitted'")
+    return weight, False
 
 
 def _check_solver(solver: str):
@@ -1327,7 +1387,7 @@ def _check_n(n, closed: bool) -> int:
 
 
 def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
-            loss: str = "arclength", prior: float = 0.05, max_steps: int = 200,
+            loss: str = "arclength", prior: float | str = 0.05, max_steps: int = 200,
             samples: int = SAMPLES, ordered: bool | None = None, polish: bool = True,
             solver: str = "lm", settle=(CHUNK, STATIONARY)) -> FitResult:
     """Fit the free modified Koch curve to an open hem.
@@ -1341,7 +1401,9 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     - `loss`: `"arclength"` (ordered points, arc-length residuals) or `"chamfer"`
       (nearest-point residuals both ways, for unordered points).
     - `prior`: weight of the Gaussian prior on the latent shifts and turns (a full-range shift
-      costs as much as a residual of `prior` cm).
+      costs as much as a residual of `prior` cm); or `"fitted"`: the prior's scales are the
+      amplitudes `k` and `f` themselves, estimated with the fit (empirical Bayes, EM rounds
+      after the fit with weight `PRIOR_START`; see `_refit_fitted_prior`).
     - `polish`: after arc-length residuals, refine with nearest-point residuals (robust to
       noise and uneven sampling).
     - `solver`: `"lm"` (optimistix Levenberg–Marquardt), `"dogleg"` or `"bfgs"`.
@@ -1352,6 +1414,7 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     if loss not in ("arclength", "chamfer"):
         raise ParameterError(f"loss = {loss!r}; valid losses: arclength, chamfer")
     _check_solver(solver)
+    prior, fitted = _check_prior(prior)
     target = points if isinstance(points, HemTarget) else prepare_target(
         points, ordered=ordered, samples=samples)
     if loss == "arclength" and not target.ordered:
@@ -1367,7 +1430,7 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     n = _check_n(n, closed=False)
     return _fit_fixed(target, n, fabric, loss=loss, prior=prior, max_steps=max_steps,
                       samples=samples, polish=polish, seed=seed, solver=solver,
-                      criterion=criterion, settle=settle)
+                      criterion=criterion, settle=settle, fitted_prior=fitted)
 
 
 COUNT_RULES = ("bic", "nodes")
@@ -1375,7 +1438,7 @@ NODE_TRIES = 3   # full fits tried, in BIC order, by the node rule
 
 
 def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
-               prior: float = 0.05, max_steps: int = 200, samples: int = SAMPLES,
+               prior: float | str = 0.05, max_steps: int = 200, samples: int = SAMPLES,
                ordered: bool | None = None, solver: str = "lm",
                settle=(CHUNK, STATIONARY), count: str = "bic") -> FitResult:
     """Fit the closed free modified Koch curve (round a base circle) to a closed hem.
@@ -1384,7 +1447,7 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
     fabric length when not given) and the latent shifts and turns; residuals are nearest-point
     (chamfer) both ways, so neither the starting point nor the direction of the target
     matter. The fold count `n` (even; `n/2` outward nodes) is given, or chosen by
-    `fold_search` over the even counts of `n_range`. `settle`: as in `fit_hem`.
+    `fold_search` over the even counts of `n_range`. `settle`, `prior`: as in `fit_hem`.
 
     `count` (when `n` is searched): `"bic"`, the search's BIC choice; or `"nodes"`, for drape
     tests, where a fold of the model is meant to be a node: the candidates are fitted in full
@@ -1395,6 +1458,7 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
     no node (`node_check` records each tried count's nodes). This rule is fitkoch's, not the
     paper's."""
     _check_solver(solver)
+    prior, fitted = _check_prior(prior)
     if count not in COUNT_RULES:
         raise ParameterError(f"count = {count!r}; valid rules: {', '.join(COUNT_RULES)}")
     target = points if isinstance(points, ClosedTarget) else prepare_closed_target(
@@ -1403,7 +1467,7 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
         raise ParameterError(f"fabric = {float(fabric):g} must be > 0")
     fit_at = functools.partial(_fit_fixed, target, fabric=fabric, loss="chamfer", prior=prior,
                                max_steps=max_steps, samples=samples, polish=False,
-                               solver=solver, settle=settle)
+                               solver=solver, settle=settle, fitted_prior=fitted)
     if n is not None:
         return fit_at(_check_n(n, closed=True), seed=None, criterion={})
     n, table, solved = _fold_search(target, fabric=fabric, n_range=n_range, loss="chamfer",
@@ -1578,8 +1642,9 @@ class FitError(RuntimeError):
 def _jacobians(theta, args, spec: _Spec):
     """At the solution, with respect to the flattened fit coordinates: the residuals `r` and
     their Jacobian `J`, the reported quantities (`REPORTED`) and their Jacobian `G`, and the
-    Jacobians of the values whose amplitudes `k` and `f` are (`_jitter_values`) with where
-    those are active: `(r, J, reported, G, ((J_shifts, active), (J_turns, active)))`."""
+    Jacobians of the values whose amplitudes `k` and `f` are (`_jitter_values`) with the values
+    and where they are active: `(r, J, reported, G, ((J_shifts, shifts, active),
+    (J_turns, turns, active)))`."""
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
 
     def residuals(x):
@@ -1591,15 +1656,76 @@ def _jacobians(theta, args, spec: _Spec):
         out = _reported(params, draws, folds, spec)
         return out, out
 
-    def jitter(x):   # the values, and (no derivative) where they are active
+    def jitter(x):   # the values, and (no derivative) the values and where they are active
         params, draws, folds = _unpack(unravel(x), args, spec)
         shifts, shifts_on, turns, turns_on = _jitter_values(params, draws, folds, spec)
-        return (shifts, turns.ravel()), (shifts_on, turns_on.ravel())
+        return (shifts, turns.ravel()), ((shifts, shifts_on), (turns.ravel(), turns_on.ravel()))
 
     J, r = jax.jacfwd(residuals, has_aux=True)(flat)
     G, reported = jax.jacfwd(report, has_aux=True)(flat)
-    jac, active = jax.jacfwd(jitter, has_aux=True)(flat)
-    return r, J, reported, G, tuple(zip(jac, active))
+    jac, values = jax.jacfwd(jitter, has_aux=True)(flat)
+    return r, J, reported, G, tuple((j,) + v for j, v in zip(jac, values))
+
+
+class _Covariance(NamedTuple):
+    sigma2: float     # the noise variance of the data (cm²)
+    cov: np.ndarray   # σ²·(JᵀJ)⁻¹ of the fit coordinates
+    reported: dict    # the reported quantities (`REPORTED`) ...
+    G: np.ndarray     # ... and their Jacobian
+    values: tuple     # (spread, value, active) of the shifts and of the turns (numpy)
+
+
+def _covariance(theta, args, spec: _Spec, rss: float, distinct: int | None) -> _Covariance:
+    """The Gauss–Newton covariance at a solution (see `_stderr` for `σ²` and the rows that
+    count as data), the reported quantities, and each jitter value's standard deviation."""
+    r, J, reported, G, jitter = _jacobians(theta, args, spec=spec)
+    r, J, G = (np.asarray(x) for x in (r, J, G))
+    p = int(np.sum(np.any(J != 0, axis=0)))
+    rows = _data_count(args, spec)
+    if spec.loss == "chamfer":
+        fwd = 2 * args["points"].shape[0]
+        n = fwd // 2 if distinct is None else min(distinct, fwd // 2)
+        share = n / (fwd // 2)
+        sigma2 = float(np.sum(r[:fwd] ** 2)) / (fwd // 2) * n / max(n - p, 1)
+        info = share * J[:fwd].T @ J[:fwd] + J[rows:].T @ J[rows:]
+    else:
+        sigma2 = rss / max(rows - p, 1)
+        info = J.T @ J
+    cov = sigma2 * np.linalg.pinv(info, rcond=1e-12)
+    values = tuple(
+        (np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", np.asarray(jac), cov, np.asarray(jac)),
+                            0.0)), np.asarray(v), np.asarray(on)) for jac, v, on in jitter)
+    return _Covariance(sigma2, cov, dict(zip(REPORTED, np.asarray(reported).tolist())), G,
+                       values)
+
+
+def _fitted_prior(theta, args, spec: _Spec, rss: float, distinct: int | None):
+    """The prior weights `(w_shift, w_turn)` whose scales are the jitter amplitudes, each
+    estimated from the fitted values with their variances, as the M-step of an EM for a
+    Gaussian prior would: `a² = 3·mean(v̂² + var v̂)` (a uniform draw of amplitude `a` has
+    variance `a²/3`). A value `v = s·tanh(z)` (`s`: the cap `K_CAP·chord/n` of an open
+    curve's shift, `F_CAP` of a turn) with prior standard deviation `a/√3`, against data of
+    noise `σ`, is the residual `σ·√3·s/a · tanh(z)`. A closed curve's shift latents are the
+    folds' log-widths (`_free_spacing`), and a width's change is the difference of two
+    neighbouring crossings' shifts: to first order `z ≈ Δv/s` with `s = chord/n`, of
+    standard deviation `√2·(a/√3)/s`, so its weight is `1/√2` of that. **Returns:**
+    `((w_shift, w_turn), (a_shift, a_turn))`; an amplitude is floored at 1e-3 of its
+    unit `s`."""
+    c = _covariance(theta, args, spec, rss, distinct)
+    # The shifts' unit as `_unpack` makes it (not through its `KochParams`, whose check
+    # holds it against the padded capacity's fold width).
+    shift_cap = float(_shift_scale(_chord(theta, args, spec), _folds(theta, args, spec), spec))
+    sigma = math.sqrt(max(c.sigma2, 0.0))
+    weights, amps = [], []
+    for (spread, v, on), cap in zip(c.values, (shift_cap, F_CAP)):
+        w = np.broadcast_to(on, v.shape).astype(v.dtype)
+        a = math.sqrt(3 * float(np.sum(w * (v**2 + spread**2))) / max(float(np.sum(w)), 1.0))
+        a = max(a, 1e-3 * cap)
+        amps.append(a)
+        weights.append(sigma * math.sqrt(3) * cap / a)
+    if spec.closed:
+        weights[0] /= math.sqrt(2)
+    return tuple(weights), tuple(amps)
 
 
 def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -> dict:
@@ -1626,28 +1752,12 @@ def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -
     itself is reported as fitted: the linearised bias accounts for only part of the actual
     one there (0.07 of 0.19 rad), and subtracting it made `k` worse on a closed hem of
     notebook 04's subset."""
-    r, J, reported, G, jitter = _jacobians(theta, args, spec=spec)
-    r, J, G = (np.asarray(x) for x in (r, J, G))
-    reported = dict(zip(REPORTED, np.asarray(reported).tolist()))
-    p = int(np.sum(np.any(J != 0, axis=0)))
-    rows = _data_count(args, spec)
-    if spec.loss == "chamfer":
-        fwd = 2 * args["points"].shape[0]
-        n = fwd // 2 if distinct is None else min(distinct, fwd // 2)
-        share = n / (fwd // 2)
-        sigma2 = float(np.sum(r[:fwd] ** 2)) / (fwd // 2) * n / max(n - p, 1)
-        info = share * J[:fwd].T @ J[:fwd] + J[rows:].T @ J[rows:]
-    else:
-        sigma2 = rss / max(rows - p, 1)
-        info = J.T @ J
-    cov = sigma2 * np.linalg.pinv(info, rcond=1e-12)
-    var = np.einsum("ij,jk,ik->i", G, cov, G)
+    c = _covariance(theta, args, spec, rss, distinct)
+    var = np.einsum("ij,jk,ik->i", c.G, c.cov, c.G)
     out = {name: float(np.sqrt(max(v, 0.0))) for name, v in zip(REPORTED, var)}
-    for name, (jac, active) in zip(("k", "f"), jitter):
-        jac = np.asarray(jac)
-        spread = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", jac, cov, jac), 0.0))
-        noise = float(_amplitude(spread, np.asarray(active), xp=np))   # the amplitude of noise
-        a = reported[name]
+    for name, (spread, _, active) in zip(("k", "f"), c.values):
+        noise = float(_amplitude(spread, active, xp=np))   # the amplitude of noise
+        a = c.reported[name]
         bias = a - math.sqrt(max(a * a - noise * noise, 0.0))
         out[name] = math.hypot(out[name], bias)
     if not spec.fabric_free:

@@ -143,6 +143,8 @@ def _bad(tmp_path):
         "curtain_k": ["generate", "curtain", "--k", "30", "-o", str(tmp_path / "c.vtp")],
         "skirt_odd_n": ["generate", "skirt", "--n", "11", "-o", str(tmp_path / "s.vtp")],
         "unknown_option": ["generate", "curve", *good, "--bogus", "-o", csv],
+        "prior_negative": ["fit", csv, "--prior", "-1"],
+        "prior_word": ["fit", csv, "--prior", "strong"],
         "unknown_command": ["bogus"],
         "no_command": [],
         "no_subcommand": ["generate"],

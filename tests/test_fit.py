@@ -105,6 +105,35 @@ def test_cli_fit_json_rows_and_errors(target, tmp_path, capsys, monkeypatch):
         assert workers[0][key] == pytest.approx(row[key], rel=1e-9, abs=1e-12), key
 
 
+def test_cli_fit_with_the_fitted_prior(target, tmp_path, capsys, monkeypatch):
+    """`--prior fitted` fits with the prior whose scales are `k` and `f`: the same numbers
+    as `fit_hem(prior="fitted")`, and the row says which prior it used."""
+    import json
+
+    from fitkoch._cli import main
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    good = fk.write_curve(tmp_path / "hem.csv", target)
+    args = ["fit", str(good), "--n", "8", "--fabric", "150", "--json", "--jobs", "1"]
+    assert main(args + ["--prior", "fitted"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert main(args) == 0
+    plain = json.loads(capsys.readouterr().out)
+    assert row["prior"] == "fitted" and plain["prior"] == 0.05
+    r = _fit.fit_hem(fk.read_curve(good), n=8, fabric=150.0, prior="fitted")
+    for key in ("h", "e1", "k", "f"):
+        assert row[key] == pytest.approx(getattr(r, key), rel=1e-9), key
+    assert row["steps"] > plain["steps"] and row["f"] != pytest.approx(plain["f"], rel=1e-3)
+
+
+def test_prior_argument_is_checked(target):
+    for bad in ("strong", -1.0, float("nan"), None):
+        with pytest.raises(fk.ParameterError, match="prior"):
+            _fit.fit_hem(target, n=8, fabric=150.0, prior=bad)
+    with pytest.raises(fk.ParameterError, match="prior"):
+        _fit.fit_closed(target, n=8, prior="fited")
+
+
 def test_solver_status_messages():
     assert _fit._status(0, 12) == "converged"
     stopped = _fit._status(int(optx.RESULTS.max_steps_reached._value), 60)
@@ -365,7 +394,52 @@ def test_start_costs_in_blocks_equal_each_start_alone(target):
     np.testing.assert_allclose(got, want, rtol=1e-12)
 
 
-def test_standard_errors_match_the_spread_over_noise_draws():
+@pytest.fixture(scope="module")
+def noise_draws():
+    """The 8-fold hem of `TRUTH` under 12 draws of 0.1 cm noise, fitted at its fold count
+    and fabric with the fixed prior (the default) and with the fitted one:
+    `(params, curve, {"fixed": fits, "fitted": fits})`."""
+    p = fk.KochParams(**TRUTH)
+    curve = fk.buckling_curve(p, key=jax.random.key(3), points=300)
+    clean = np.asarray(curve.points)
+    rng = np.random.default_rng(11)
+    draws = [clean + rng.normal(scale=0.1, size=clean.shape) for _ in range(12)]
+    fits = {mode: [_fit.fit_hem(pts, n=8, fabric=150.0, prior=prior) for pts in draws]
+            for mode, prior in (("fixed", 0.05), ("fitted", "fitted"))}
+    return p, curve, fits
+
+
+def _realised(p, curve) -> dict:
+    """The amplitudes `k`, `f` of the draws a hem was made with (`sqrt(3)·rms`)."""
+    return {"k": float(np.sqrt(3 * np.mean((p.k * np.asarray(curve.draws.div)) ** 2))),
+            "f": float(np.sqrt(3 * np.mean((p.f * np.asarray(curve.draws.turn)) ** 2))),
+            "h": p.h, "e1": p.e1}
+
+
+def _rmse(fits, name, truth) -> float:
+    return float(np.sqrt(np.mean([(getattr(r, name) - truth) ** 2 for r in fits])))
+
+
+def test_fitted_prior_recovers_h_e1_and_f_better_over_noise_draws(noise_draws):
+    """The prior whose scales are the amplitudes `k` and `f` (`prior="fitted"`, empirical
+    Bayes) against the fixed weight, over the same 12 noise draws: the root mean square
+    errors of `h`, `e1` and `f` about the truth are smaller (measured: 0.018 against 0.029,
+    0.008 against 0.015, 0.12 against 0.19), `k`'s no more than 10 % larger, and the errors
+    of `h` and `e1` stay within 1.6 times their median standard errors. `f` keeps much of
+    its upward bias under noise (its mean 0.25 against a realised 0.15)."""
+    p, curve, fits = noise_draws
+    truth = _realised(p, curve)
+    for name in ("h", "e1", "f"):
+        assert _rmse(fits["fitted"], name, truth[name]) < _rmse(fits["fixed"], name,
+                                                                truth[name]), name
+    assert _rmse(fits["fitted"], "k", truth["k"]) <= 1.1 * _rmse(fits["fixed"], "k", truth["k"])
+    for name in ("h", "e1"):
+        se = np.median([r.stderr[name] for r in fits["fitted"]])
+        assert _rmse(fits["fitted"], name, truth[name]) <= 1.6 * se, name
+    assert all(r.converged and np.isfinite(r.f) for r in fits["fitted"])
+
+
+def test_standard_errors_match_the_spread_over_noise_draws(noise_draws):
     """The same hem under 12 draws of 0.1 cm noise: the reported standard errors of `h` and
     `e1` agree with the spread of the fitted values (within a factor 1.6 either way, where
     12 draws put the spread's own uncertainty near ±20 %). When the nearest-point rows back
@@ -377,12 +451,8 @@ def test_standard_errors_match_the_spread_over_noise_draws():
     bias that the turns' variances imply. Its root mean square error about the realised
     amplitude is 2.2 times the median standard error (3.3 times without the bias term,
     which fails here); `k`'s, 1.4 times."""
-    p = fk.KochParams(**TRUTH)
-    curve = fk.buckling_curve(p, key=jax.random.key(3), points=300)
-    clean = np.asarray(curve.points)
-    rng = np.random.default_rng(11)
-    fits = [_fit.fit_hem(clean + rng.normal(scale=0.1, size=clean.shape), n=8, fabric=150.0)
-            for _ in range(12)]
+    p, curve, by_mode = noise_draws
+    fits = by_mode["fixed"]
     for name in ("h", "e1"):
         spread = np.std([getattr(r, name) for r in fits], ddof=1)
         se = np.median([r.stderr[name] for r in fits])
