@@ -1,7 +1,7 @@
 """Evaluate fitkoch on real drape-test silhouettes (a folder of `fabric_NN/*.jpg`).
 
     .venv/bin/python benchmarks/drape_real.py ../shared/drape_real [--scale 0.137]
-        [--every K] [--json OUT.json] [--summary OUT.csv]
+        [--every K] [--json OUT.json] [--summary OUT.csv] [--prior P]
 
 Runs the command line the way a user would (`python -m fitkoch fit FOLDER/*/*.jpg --scale S
 --json --summary ...`, one command with its default worker processes, compilation included) and reports per fabric: median
@@ -30,9 +30,10 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
-def run_cli(images, scale: float, summary: Path, env=None, jobs=None):
+def run_cli(images, scale: float, summary: Path, env=None, jobs=None, prior=None):
     cmd = [sys.executable, "-m", "fitkoch", "fit", *map(str, images), "--scale", str(scale),
-           "--json", "--summary", str(summary)] + ([f"--jobs={jobs}"] if jobs else [])
+           "--json", "--summary", str(summary)] + ([f"--jobs={jobs}"] if jobs else []) + (
+           ["--prior", str(prior)] if prior is not None else [])
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=HERE.parent, env=env)
     seconds = time.perf_counter() - t0
@@ -86,6 +87,7 @@ def main(argv=None) -> int:
     ap.add_argument("--summary", help="keep the CLI's summary CSV here")
     ap.add_argument("--jobs", type=int, help="the CLI's --jobs (default: its own, a worker "
                     "per CPU)")
+    ap.add_argument("--prior", help="the CLI's --prior (default: its own)")
     args = ap.parse_args(argv)
     folder = Path(args.folder)
     images = sorted(folder.glob("*/*.jpg"))[:: max(1, args.every)]
@@ -95,7 +97,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         summary = Path(args.summary) if args.summary else Path(tmp) / "summary.csv"
         rows, seconds = run_cli(images, args.scale, summary, env=dict(os.environ),
-                                jobs=args.jobs)
+                                jobs=args.jobs, prior=args.prior)
     out = report(rows, seconds)
     print(f"{len(rows)} images in {seconds:.1f} s ({seconds / max(len(rows), 1):.2f} s each, "
           "compilation included)")

@@ -36,7 +36,8 @@
 # Sections: the recovery of the parameters (4.1), the standard errors against the actual
 # errors (4.2), the loss landscape over `(h, e1)` (4.3), the integer fold search against a
 # relaxed, real fold count (4.4), what stays identified when the fabric length is not
-# given (4.5), and the temperature that makes the constrained mode differentiable (4.6).
+# given (4.5), the temperature that makes the constrained mode differentiable (4.6), and the
+# prior whose scales are the fitted `k` and `f` (4.7).
 #
 # Fitting is the expensive part of `fitkoch`, and this notebook runs under `nbval` on a
 # small CPU machine, so it fits a subset of the 24 targets.
@@ -640,6 +641,59 @@ print(f"largest change of the length between neighbouring e1 (Δe1 = {float(e1s[
       f"tau = 0.03 {np.abs(np.diff(sweep[0.03])).max():.2f} cm")
 
 # %% [markdown]
+# ## 4.7 A prior whose scales are `k` and `f`
+#
+# The latent shifts and turns have a Gaussian prior. By default its weight is fixed
+# (`prior=0.05`: a full-range shift costs as much as a residual of 0.05 cm), whatever the
+# jitter and the noise. With `prior="fitted"` the prior's scales are the amplitudes `k` and
+# `f` themselves, estimated with the fit (empirical Bayes): after the staged fit, rounds of
+# EM set each weight to `σ·√3·s/a` (`σ` the fit's noise, `s` the latent's unit, `a` the
+# amplitude from the fitted values and their Gauss–Newton variances,
+# `a² = 3·mean(v̂² + var v̂)`) and solve again, until the weights settle.
+#
+# One 8-fold hem under 12 draws of 0.1 cm noise, fitted both ways at its fold count and
+# fabric: the errors about the truth (for `k` and `f`, about the amplitudes of the draws the
+# hem was made with).
+
+# %%
+p_nd = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.6, e1=0.2, k=1.5, f=0.15)
+clean_nd = fk.buckling_curve(p_nd, key=jax.random.key(3), points=300)
+truth_nd = {"h": 0.6, "e1": 0.2,
+            "k": float(np.sqrt(3 * np.mean((1.5 * np.asarray(clean_nd.draws.div)) ** 2))),
+            "f": float(np.sqrt(3 * np.mean((0.15 * np.asarray(clean_nd.draws.turn)) ** 2)))}
+rng_nd = np.random.default_rng(11)
+noisy_nd = [np.asarray(clean_nd.points) + rng_nd.normal(scale=0.1, size=(300, 2))
+            for _ in range(12)]
+by_prior = {label: [fk.fit_hem(q, n=8, fabric=150.0, prior=prior) for q in noisy_nd]
+            for label, prior in (("fixed 0.05", 0.05), ("fitted", "fitted"))}
+
+print(f"{'prior':11s} {'':4s} " + "  ".join(f"{name:>21s}" for name in truth_nd))
+print(f"{'':11s} {'':4s} " + "  ".join(f"{'mean':>7s} {'rmse':>6s} {'se':>6s}"
+                                        for _ in truth_nd))
+for label, fits_nd in by_prior.items():
+    cells = []
+    for name, tv in truth_nd.items():
+        v = np.array([getattr(r, name) for r in fits_nd])
+        se = np.median([r.stderr[name] for r in fits_nd])
+        cells.append(f"{v.mean():7.3f} {np.sqrt(np.mean((v - tv) ** 2)):6.3f} {se:6.3f}")
+    print(f"{label:11s} {'':4s} " + "  ".join(cells))
+print(f"{'truth':11s} {'':4s} " + "  ".join(f"{tv:7.3f} {'':6s} {'':6s}"
+                                             for tv in truth_nd.values()))
+print("mean steps:", {label: round(float(np.mean([r.steps for r in f])), 1)
+                      for label, f in by_prior.items()})
+
+# %% [markdown]
+# The fitted prior shrinks the turns that the data hardly see towards zero, and with them
+# the part of the noise they absorbed: the errors of `h` and `e1` fall by about a third and
+# a half, and `f` comes closer to the truth. It does not remove `f`'s upward bias: the turns
+# that the data do see still take up noise, more than their linearised variances say. The
+# price is time: the EM rounds about double a fit at a given count. On the 24 synthetic
+# targets both priors pass every acceptance check (`data_synthetic/evaluate.py --search
+# --prior fitted`); on the real drape set both meet its targets; with the fitted prior the
+# command line's 100 hems took 28.4 s against 22-24 s, close to its 30 s budget, which is
+# why the fixed weight stays the default.
+
+# %% [markdown]
 # **Summary.**
 #
 # * With the fabric length given and the fold count searched, the fits recover `n`
@@ -661,3 +715,6 @@ print(f"largest change of the length between neighbouring e1 (Δe1 = {float(e1s[
 #   and their standard errors (4.5).
 # * The temperature `tau` turns the constrained mode's jumps into a smooth function with a
 #   true gradient, and is exact as `tau → 0` (4.6).
+# * A prior whose scales are the fitted `k` and `f` (`prior="fitted"`) recovers `h`, `e1` and
+#   `f` better under noise, at about twice the time of a fit; `f` keeps part of its upward
+#   bias (4.7).
