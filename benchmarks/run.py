@@ -70,6 +70,16 @@ IoU) and `images_per_second`, per image over a second pass of the silhouettes of
 `data_synthetic/images` (the first pass compiles: `fit.images_first_pass_seconds`);
 `--images-folder ../shared/drape_real --images-every 8` measures real drape tests instead.
 
+The fitting sections' process is pinned to one CPU (the first of the caller's; `--fit-cpus
+all` leaves it unpinned), as the command line's workers are: both fitkoch and the scipy
+baseline then run on one core, and XLA's intra-op threads, which on a small CPU cost these
+small computations more than they gain (an unpinned process took twice the time per solve on
+the README's 2-core host), are out of the comparison. The command line it runs gets the
+caller's CPUs back. With the default, the fit figures are measured a second time unpinned, in
+a process of their own: `fit_speedup_all_cpus`, `fit_seconds_all_cpus`,
+`baseline_fit_seconds_all_cpus`, `fit_speedup_batched_all_cpus` (and `fit.all_cpus`);
+`fit.cpus` is the CPUs the fits ran on.
+
 Targets checked where measured: `fit_speedup` >= 10, `fold_search_seconds` <= 1 s,
 `cli_100_hems_seconds` <= 30 s.
 """
@@ -553,7 +563,7 @@ def _run_cli(cmd, files, cache: Path, truth: dict, options: list) -> dict:
     argv = cmd + ["fit", *files] + options
     t0 = time.perf_counter()
     proc = subprocess.run(argv, env=_user_env(XDG_CACHE_HOME=str(cache)), capture_output=True,
-                          text=True)
+                          text=True, preexec_fn=_caller_cpus)
     seconds = time.perf_counter() - t0
     rows = []
     for line in proc.stdout.splitlines():
@@ -668,8 +678,35 @@ def fit_figures(opts) -> dict:
     return out
 
 
+# The CPUs the caller gave this process, where the fitting worker pinned itself to one of
+# them (`_pin_to_one_cpu`); the command lines it runs get them back.
+_CALLER_CPUS = None
+
+
+def _pin_to_one_cpu():
+    """Pin this process to the first of its CPUs, before JAX is imported (XLA sizes its
+    thread pool by the CPUs a process may use): as the command line's workers run. On the
+    2-core host of the README, one pinned process solved the benchmark's fixed-n problems
+    in half the time of an unpinned one (XLA's intra-op threads cost more than they gain on
+    these small computations; `--xla_cpu_multi_thread_eigen=false` did not help)."""
+    global _CALLER_CPUS
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpus[0]})
+    except (AttributeError, OSError):  # pragma: no cover (not Linux)
+        return
+    _CALLER_CPUS = cpus
+
+
+def _caller_cpus():
+    """In a child about to run the command line: the caller's CPUs back (see above)."""
+    if _CALLER_CPUS is not None:
+        os.sched_setaffinity(0, set(_CALLER_CPUS))
+
+
 def run_fit_worker(opts) -> dict:
-    """`fit_figures` in a subprocess with JAX_ENABLE_X64=1 and the caller's XLA_FLAGS."""
+    """`fit_figures` in a subprocess with JAX_ENABLE_X64=1 and the caller's XLA_FLAGS (pinned
+    to one CPU with `opts["pin"]`)."""
     env = _user_env(JAX_ENABLE_X64="1")
     proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--fit-worker",
                            json.dumps(opts)], env=env, stdout=subprocess.PIPE, text=True)
@@ -806,9 +843,20 @@ def collect(batch_sizes=None, sections=SECTIONS, fit_opts=None) -> dict:
             w.close()
     fit_sections = [x for x in sections if x != "hems"]
     if fit_sections:  # after the hem figures: nothing else runs meanwhile
+        fit_opts = dict(fit_opts or {})
+        pin = fit_opts.pop("fit_cpus", "one") == "one"
         fit = phase("fitting_subprocess", run_fit_worker,
-                    dict(fit_opts or {}, sections=fit_sections))
+                    dict(fit_opts, sections=fit_sections, pin=pin))
         res.update(_fit_results(fit))
+        if pin and "fit" in fit_sections:
+            # The same fit figures unpinned (every CPU of the caller's), for comparison.
+            free = phase("fitting_subprocess_all_cpus", run_fit_worker,
+                         dict(fit_opts, sections=["fit"], pin=False))
+            res.update(fit_speedup_all_cpus=free["speedup"],
+                       fit_seconds_all_cpus=free["fit_seconds"],
+                       baseline_fit_seconds_all_cpus=free["baseline_fit_seconds"],
+                       fit_speedup_batched_all_cpus=free["speedup_batched"])
+            res["fit"]["all_cpus"] = free
     res["sections"] = list(sections)
     res["machine"] = info
     res["targets"] = {
@@ -865,10 +913,19 @@ def _fit_table(r: dict) -> list:
                          f"{x['fit_seconds']:>8.3f} {x['baseline_fit_seconds']:>8.3f} "
                          f"{x['speedup']:>8.3g} {x['fit_rms']:>8.4f} {x['baseline_rms']:>9.4f} "
                          f"{x['cost_rel_diff']:>20.2e}")
+        cpus = fit.get("cpus")
         lines += [f"{'median':<36} {'':>3} {'':>10} {fit['fit_seconds']:>8.3f} "
                   f"{fit['baseline_fit_seconds']:>8.3f} {fit['speedup']:>8.3g}",
+                  f"(on CPUs {cpus}; all starts in one call: speedup "
+                  f"{fit['speedup_batched']:.3g})",
                   f"compile (first call of the process, less a later call's time): "
-                  f"{fit['compile_seconds']:.2f} s", ""]
+                  f"{fit['compile_seconds']:.2f} s"]
+        if "all_cpus" in fit:
+            a = fit["all_cpus"]
+            lines.append(f"unpinned (CPUs {a.get('cpus')}): fit {a['fit_seconds']:.3f} s, scipy "
+                         f"{a['baseline_fit_seconds']:.3f} s, speedup {a['speedup']:.3g} "
+                         f"(one call: {a['speedup_batched']:.3g})")
+        lines.append("")
     if "fold_search_seconds" in fit:
         lines += [f"fold search n = {fit['fold_search_range'][0]}..{fit['fold_search_range'][1]}"
                   f" on {fit['fold_search_file']}: {fit['fold_search_seconds']:.3f} s after "
@@ -939,6 +996,10 @@ def main(argv=None):
                     "(fabric_NN/*.jpg, 0.137 cm/px) instead of data_synthetic/images")
     ap.add_argument("--images-every", type=int, default=1,
                     help="images section: every K-th image of --images-folder (default 1)")
+    ap.add_argument("--fit-cpus", choices=("one", "all"), default="one",
+                    help="CPUs of the fitting sections' process: one (pinned, as the command "
+                    "line's workers; default; the fit figures are then measured on all CPUs "
+                    "too, as *_all_cpus) or all of the caller's")
     ap.add_argument("-v", "--verbose", action="store_true",
                     help="progress of the fitting sections on stderr")
     ap.add_argument("--worker", choices=["float32", "float64"], help=argparse.SUPPRESS)
@@ -953,17 +1014,23 @@ def main(argv=None):
         print(json.dumps(jax_figures(args.worker, sizes or args.batch_sizes)))
         return
     if args.fit_worker:  # see run_fit_worker
+        opts = json.loads(args.fit_worker)
+        if opts.get("pin"):
+            _pin_to_one_cpu()
         import jax
 
         jax.config.update("jax_cpu_enable_async_dispatch", False)   # as the command line
-        print(json.dumps(fit_figures(json.loads(args.fit_worker))))
+        out = fit_figures(opts)
+        out["cpus"] = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+        print(json.dumps(out))
         return
     if args.cli_hems < 1 or args.fit_targets < 1:
         ap.error("--cli-hems and --fit-targets must be >= 1")
     fit_opts = dict(fit_targets=args.fit_targets, baseline_method=args.baseline_method,
                     cli_hems=args.cli_hems, cli_fit_fabric=args.cli_fit_fabric,
                     cli_extra=args.cli_extra, images_folder=args.images_folder,
-                    images_every=max(1, args.images_every), verbose=args.verbose)
+                    images_every=max(1, args.images_every), verbose=args.verbose,
+                    fit_cpus=args.fit_cpus)
     res = collect(args.batch_sizes, args.only, fit_opts)
     print(json.dumps(res, indent=1) if args.json else table(res))
 

@@ -176,3 +176,9 @@ def test_benchmark_fit_table_shows_every_target(monkeypatch):
     assert line.split() == ["open_n08.csv", "8", "2.50", "0.006", "0.066", "11", "0.0201",
                             "0.0202", "1.10e-05"]
     assert any("8 starts" in x for x in lines)
+    # Pinned to one CPU, with the unpinned figures beside (the default run).
+    fit.update(cpus=[0], all_cpus=dict(fit_seconds=0.008, baseline_fit_seconds=0.07,
+                                       speedup=8.75, speedup_batched=12.0, cpus=[0, 1]))
+    lines = run._fit_table(run._fit_results(fit))
+    assert any("on CPUs [0]" in x for x in lines)
+    assert any(x.startswith("unpinned (CPUs [0, 1])") and "speedup 8.75" in x for x in lines)
