@@ -1339,8 +1339,7 @@ def _refit_fitted_prior(target, s: _Solved, per, shared, spec: _Spec, max_steps:
     distinct = int(target.points.shape[0])
     steps, weights = s.steps, np.asarray(s.args["prior"], float)
     for _ in range(PRIOR_ROUNDS):
-        new, _ = _fitted_prior(s.theta, s.args, spec, s.rss, distinct)
-        new = np.asarray(new, float)
+        new = np.asarray(_fitted_prior(s.theta, s.args, spec, s.rss, distinct), float)
         if np.all(np.abs(new - weights) <= PRIOR_SETTLED * weights):
             break
         weights = new
@@ -1359,14 +1358,12 @@ PRIOR_START = 0.05   # the fixed weight that starts a fitted prior
 
 def _check_prior(prior) -> tuple[float, bool]:
     """`(weight, fitted)` of a `prior` argument: a weight >= 0, or `"fitted"`."""
-    if isinstance(prior, str):
-        if prior != "fitted":
-            raise ParameterError(f"prior = {prior!r}; give a weight >= 0 or 'fitted'")
+    if isinstance(prior, str) and prior == "fitted":
         return PRIOR_START, True
-    try:
-        weight = float(prior)
+    try:   # a weight, not its text
+        weight = math.nan if isinstance(prior, str) else float(prior)
     except (TypeError, ValueError):
-        raise ParameterError(f"prior = {prior!r}; give a weight >= 0 or 'fitted'") from None
+        weight = math.nan
     if not (math.isfinite(weight) and weight >= 0):
         raise ParameterError(f"prior = {prior!r}; give a weight >= 0 or 'fitted'")
     return weight, False
@@ -1709,23 +1706,20 @@ def _fitted_prior(theta, args, spec: _Spec, rss: float, distinct: int | None):
     folds' log-widths (`_free_spacing`), and a width's change is the difference of two
     neighbouring crossings' shifts: to first order `z ≈ Δv/s` with `s = chord/n`, of
     standard deviation `√2·(a/√3)/s`, so its weight is `1/√2` of that. **Returns:**
-    `((w_shift, w_turn), (a_shift, a_turn))`; an amplitude is floored at 1e-3 of its
-    unit `s`."""
+    `(w_shift, w_turn)`; an amplitude is floored at 1e-3 of its unit `s`."""
     c = _covariance(theta, args, spec, rss, distinct)
     # The shifts' unit as `_unpack` makes it (not through its `KochParams`, whose check
     # holds it against the padded capacity's fold width).
     shift_cap = float(_shift_scale(_chord(theta, args, spec), _folds(theta, args, spec), spec))
     sigma = math.sqrt(max(c.sigma2, 0.0))
-    weights, amps = [], []
+    weights = []
     for (spread, v, on), cap in zip(c.values, (shift_cap, F_CAP)):
         w = np.broadcast_to(on, v.shape).astype(v.dtype)
         a = math.sqrt(3 * float(np.sum(w * (v**2 + spread**2))) / max(float(np.sum(w)), 1.0))
-        a = max(a, 1e-3 * cap)
-        amps.append(a)
-        weights.append(sigma * math.sqrt(3) * cap / a)
+        weights.append(sigma * math.sqrt(3) * cap / max(a, 1e-3 * cap))
     if spec.closed:
         weights[0] /= math.sqrt(2)
-    return tuple(weights), tuple(amps)
+    return tuple(weights)
 
 
 def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -> dict:
