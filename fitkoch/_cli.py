@@ -187,7 +187,7 @@ def _fit_one(path: Path, args) -> dict:
     else:
         result = _fit.fit_hem(points, n=args.n, fabric=args.fabric,
                               n_range=(n_min, n_max), loss=args.loss,
-                              solver=args.solver, prior=args.prior)
+                              solver=args.solver, prior=args.prior, **_search(args))
         size = dict(chord=result.chord)
         nodes = (result.n + 1) // 2
     row = dict(file=str(path), closed=bool(args.closed), n=result.n, nodes=nodes, **size,
@@ -209,6 +209,11 @@ def _fit_one(path: Path, args) -> dict:
 # to a half; on 12 real drape tests every fit settles within 125 steps.)
 IMAGE_FIT = dict(settle=(25, 1e-2), max_steps=200)
 IMAGE_COUNT = "nodes"   # the fold-count rule of silhouettes (`fit_closed`'s `count`)
+
+
+def _search(args) -> dict:
+    """An open hem's fold search: `--full-search` fits every count (no early stop)."""
+    return {"decisive": None} if args.full_search else {}
 
 
 def _fit_fields(result, args) -> dict:
@@ -269,7 +274,7 @@ def _fit_image(path: Path, args, t0) -> dict:
         result = _fit.fit_hem(points, n=args.n, fabric=args.fabric, ordered=True,
                               **IMAGE_FIT,
                               n_range=(args.n_min or 2, args.n_max or max(24, args.n_min or 2)),
-                              solver=args.solver, prior=args.prior)
+                              solver=args.solver, prior=args.prior, **_search(args))
         curve_px = np.asarray(result.curve) / unit
         row.update(n=result.n, nodes=(result.n + 1) // 2, chord=result.chord)
     row.update(_fit_fields(result, args),
@@ -658,6 +663,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="closed curves, fold count searched: the BIC choice, or the first in "
                     "BIC order whose fitted folds are all drape-test nodes (default: nodes "
                     "for silhouettes, bic for point files)")
+    ft.add_argument("--full-search", action="store_true",
+                    help="open hems: fit every fold count of the search (by default it stops "
+                    "once a count's BIC beats every other fitted count's by 20)")
     ft.add_argument("--loss", choices=("arclength", "chamfer"), default="arclength",
                     help="residuals: arc-length (ordered points) or chamfer (unordered)")
     ft.add_argument("--solver", choices=("lm", "dogleg", "bfgs"), default="lm",

@@ -1041,15 +1041,19 @@ def _capacity(n: int) -> int:
     return BLOCK * -(-int(n) // BLOCK)
 
 
-def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_steps):
+def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_steps,
+               enough=None):
     """Fit fold counts `ns` with the apex turns held at zero: `h`, `e1`, the shifts (and a
     closed curve's size and place) settle the folds' shape before turns can absorb noise.
     The counts are solved together by capacity class (`_capacity`), one batched solve per
     class: a count padded to a larger capacity gives the same fit (the padded folds have
     zero size) at a cost that grows with the capacity (the search over n = 2..24 of a
     300-point hem: 0.45–0.50 s in one class of 24, 0.25–0.35 s in the classes 8, 16, 24).
+    The classes are solved in ascending order; `enough(spec, shared, solved)`, where given,
+    is asked after each class whether the counts solved so far settle the search, and the
+    classes left are then not solved (nor compiled).
     **Returns:** `(spec, shared data, {n: best solve})`, `spec` that of the largest class
-    (the classes differ in capacity alone)."""
+    solved (the classes differ in capacity alone), the solves of the counts solved."""
     closed = isinstance(target, ClosedTarget)
     grids, shared = [], None
     for cap in sorted({_capacity(m) for m in ns}):
@@ -1061,14 +1065,24 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
                            shared))
     # Each class's two programs, compiled ahead where no other process is compiling them:
     # the solves first, as they take two to three times as long to compile as the costs, so
-    # that workers side by side end their share at about the same time.
-    _traced.ahead([_solve_call(*g.starts(g.first(keep)), g.shared, g.spec, max_steps)
-                   for g in grids] + [g.costs_call() for g in grids])
+    # that workers side by side end their share at about the same time. A search that may
+    # stop early compiles one class at a time, as it reaches it; where another process holds
+    # one of that class's programs, the next class's are compiled meanwhile.
+    def calls(batch):
+        return ([_solve_call(*g.starts(g.first(keep)), g.shared, g.spec, max_steps)
+                 for g in batch] + [g.costs_call() for g in batch])
+
+    batches = [grids] if enough is None else [[g] for g in grids]
     solved = {}
-    for g in grids:
-        thetas, per, labels = _chosen_starts(g, keep)
-        solved.update(_solve(thetas, per, g.shared, g.spec, max_steps, labels=labels))
-    return grids[-1].spec, grids[-1].shared, {m: solved[m] for m in ns}
+    for i, batch in enumerate(batches):
+        _traced.ahead(calls(batch), spare=calls(batches[i + 1]) if i + 1 < len(batches) else ())
+        for g in batch:
+            thetas, per, labels = _chosen_starts(g, keep)
+            solved.update(_solve(thetas, per, g.shared, g.spec, max_steps, labels=labels))
+        spec = batch[-1].spec
+        if enough is not None and enough(spec, shared, solved):
+            break
+    return spec, shared, {m: solved[m] for m in ns if m in solved}
 
 
 STAGE_ONE_SAMPLES = 64
@@ -1079,10 +1093,21 @@ STAGE_ONE_STEPS = 20
 MIDDLE_STEPS = 60
 
 
+# The early stop of a fold search (`decisive`): a count is decisive when its BIC is lower
+# than every other fitted count's by at least this much, and both of its neighbours in the
+# candidate list have been fitted. 20 is a Bayes factor of e^10. On 64 generated open hems
+# (n = 9..24, low and high jitter, noise 0.05 and 0.3 cm) the best count among n = 2..8
+# (or 2..16) where the true count lay beyond them beat the other counts there by at most 7.0
+# (4.4 away from the range's top end, which the neighbour rule covers), and the true count,
+# where fitted, beat every other by 18.8-484 (20.2 and more on n <= 16); a count that is
+# not decisive only makes the search go on.
+DECISIVE = 20.0
+
+
 def fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "arclength",
                 prior: float = 0.05, max_steps: int = STAGE_ONE_STEPS,
                 samples: int = STAGE_ONE_SAMPLES, keep: int = 1,
-                solver: str = "lm"):
+                solver: str = "lm", decisive: float | None = None):
     """Choose the fold count by an information criterion over `n_range` (inclusive; even
     counts only for a closed target).
 
@@ -1092,28 +1117,64 @@ def fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "arclength"
     a grid. The criterion is BIC with the latent parameters counted, so many small jittered
     folds pay for what they add.
 
+    `decisive`: `None` fits every candidate. A number `d` (`fit_hem` passes `DECISIVE`)
+    fits the candidates by capacity class (counts up to 8, 9-16, 17-24), in ascending
+    order, and stops after a class where the best count so far has both of its neighbours
+    in the candidate list fitted (or is at the list's end) and a BIC lower than every other
+    fitted count's by at least `d`. The table then holds the counts fitted. A search that
+    does not stop is the full search; one that stops chooses what the full search would
+    unless a count beyond the classes fitted would beat the decisive one.
+
     **Arguments:** `target`, a `HemTarget` or `ClosedTarget` (closed targets use nearest-point
     residuals); the rest as in `fit_hem`.
 
-    **Returns:** `(n, table, solution)`: the chosen count; for each candidate its BIC and RSS;
-    the chosen candidate's best solve (the start of the full fit)."""
+    **Returns:** `(n, table, solution)`: the chosen count; for each candidate fitted its BIC
+    and RSS; the chosen candidate's best solve (the start of the full fit)."""
     n, table, solved = _fold_search(target, fabric=fabric, n_range=n_range, loss=loss,
                                     prior=prior, max_steps=max_steps, samples=samples,
-                                    keep=keep, solver=solver)
+                                    keep=keep, solver=solver, decisive=decisive)
     return n, table, solved[n]
 
 
+def _bic_table(solved, spec: _Spec, shared) -> dict:
+    """`{n: {"bic", "rss"}}` of the solves with a finite cost."""
+    n_pts = _data_count(shared, spec) // 2
+    return {m: {"bic": _criterion(s.rss, n_pts, _free_params(m, spec)), "rss": s.rss}
+            for m, s in solved.items() if np.isfinite(s.cost)}
+
+
+def _is_decisive(ns, table: dict, fitted, margin: float) -> bool:
+    """Whether the best count of `table` settles a search over the candidates `ns` (see
+    `fold_search`'s `decisive`), `fitted` the counts solved so far (finite or not)."""
+    if not table:
+        return False
+    best = min(table, key=lambda m: table[m]["bic"])
+    i = ns.index(best)
+    if any(m not in fitted for m in ns[max(i - 1, 0): i + 2]):
+        return False
+    others = [v["bic"] for m, v in table.items() if m != best]
+    return not others or min(others) - table[best]["bic"] >= margin
+
+
+def _check_decisive(decisive):
+    if decisive is not None and not (isinstance(decisive, (int, float))
+                                     and math.isfinite(decisive) and decisive >= 0):
+        raise ParameterError(f"decisive = {decisive!r}; give a BIC margin >= 0 or None")
+
+
 def _fold_search(target, *, fabric, n_range, loss, prior, max_steps=STAGE_ONE_STEPS,
-                 samples=STAGE_ONE_SAMPLES, keep=1, solver="lm"):
-    """`fold_search`, returning every candidate's solve (`{n: _Solved}`) in place of the
-    chosen one's."""
+                 samples=STAGE_ONE_SAMPLES, keep=1, solver="lm", decisive=None):
+    """`fold_search`, returning every fitted candidate's solve (`{n: _Solved}`) in place of
+    the chosen one's."""
+    _check_decisive(decisive)
     ns = _candidates(isinstance(target, ClosedTarget), n_range)
+    enough = None if decisive is None else (
+        lambda spec, shared, solved: _is_decisive(ns, _bic_table(solved, spec, shared),
+                                                  solved, decisive))
     spec, shared, solved = _stage_one(target, ns, fabric=fabric, loss=loss, prior=prior,
                                       samples=samples, keep=keep, solver=solver,
-                                      max_steps=max_steps)
-    n_pts = _data_count(shared, spec) // 2
-    table = {m: {"bic": _criterion(s.rss, n_pts, _free_params(m, spec)), "rss": s.rss}
-             for m, s in solved.items() if np.isfinite(s.cost)}
+                                      max_steps=max_steps, enough=enough)
+    table = _bic_table(solved, spec, shared)
     if not table:
         raise FitError("the fold-count search failed for every candidate (non-finite residuals)")
     n = min(table, key=lambda m: table[m]["bic"])
@@ -1266,7 +1327,7 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
                samples: int, polish: bool, seed: _Solved | None, solver: str,
                criterion: dict, settle=(CHUNK, STATIONARY),
                fitted_prior: bool = False) -> FitResult:
-    """The staged fit at a given fold count.
+    """The staged fit at a given fold count (at capacity `FIT_CAPACITY` at least).
 
     1. `_stage_one`, the apex turns held at zero, from the best grid starts (unless the fold
        search already did it: `seed`);
@@ -1284,7 +1345,7 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
         seed = solved[n]
     closed = isinstance(target, ClosedTarget)
     dt = np.dtype(target.resampled.dtype)
-    spec = _Spec(capacity=_capacity(n), samples=samples,
+    spec = _Spec(capacity=max(_capacity(n), FIT_CAPACITY), samples=samples,
                  loss="chamfer" if closed else loss,
                  fabric_free=fabric is None, turns=2**FREE_DEPTH - 1, closed=closed,
                  solver=solver, polyline=target.ordered or closed)
@@ -1323,6 +1384,14 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
         best = _refit_fitted_prior(target, best, per[on], shared, spec, max_steps, settle)
     return _result(target, best, spec, n, criterion)
 
+
+# The smallest capacity of a fit at a given fold count (`_fit_fixed`; the fold search keeps
+# `_capacity`): one compiled class then serves every count up to 16, where classes of 8 and
+# 16 both had to be compiled for a set of hems with counts on both sides of 8. The command
+# line on 100 hems of n = 4..14 (two workers, cold caches): 24.1-26.9 s -> 22.0-22.5 s;
+# warm, the rows' fit times summed 14.3 s against 14.2 s (a padded fold costs little
+# here), the same fits to 1e-12.
+FIT_CAPACITY = 16
 
 PRIOR_ROUNDS = 4        # EM rounds of a fitted prior, at most ...
 PRIOR_SETTLED = 0.01    # ... until no weight changes by more than this fraction
@@ -1386,7 +1455,8 @@ def _check_n(n, closed: bool) -> int:
 def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
             loss: str = "arclength", prior: float | str = 0.05, max_steps: int = 200,
             samples: int = SAMPLES, ordered: bool | None = None, polish: bool = True,
-            solver: str = "lm", settle=(CHUNK, STATIONARY)) -> FitResult:
+            solver: str = "lm", settle=(CHUNK, STATIONARY),
+            decisive: float | None = DECISIVE) -> FitResult:
     """Fit the free modified Koch curve to an open hem.
 
     **Arguments:**
@@ -1406,8 +1476,13 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     - `solver`: `"lm"` (optimistix Levenberg–Marquardt), `"dogleg"` or `"bfgs"`.
     - `settle`: `(steps, fraction)`: a nearest-point fit runs in rounds of `steps` and has
       converged when a round lowers its cost by less than `fraction` (default `(50, 1e-3)`).
+    - `decisive`: the fold search's early stop (`fold_search`): it ends once a count's BIC
+      is lower than every other fitted count's by this much (default `DECISIVE`, 20) with
+      both its neighbours fitted; `None` fits every count of `n_range`. `criterion` holds
+      the counts fitted.
 
     **Returns:** a `FitResult`."""
+    _check_decisive(decisive)
     if loss not in ("arclength", "chamfer"):
         raise ParameterError(f"loss = {loss!r}; valid losses: arclength, chamfer")
     _check_solver(solver)
@@ -1422,7 +1497,7 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     criterion, seed = {}, None
     if n is None:
         n, table, seed = fold_search(target, fabric=fabric, n_range=n_range, loss=loss,
-                                     prior=prior, solver=solver)
+                                     prior=prior, solver=solver, decisive=decisive)
         criterion = {m: round(v["bic"], 3) for m, v in table.items()}
     n = _check_n(n, closed=False)
     return _fit_fixed(target, n, fabric, loss=loss, prior=prior, max_steps=max_steps,

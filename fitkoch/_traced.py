@@ -130,16 +130,25 @@ def _first_use(path: Path, wait: bool = True):
         os.close(fd)  # closing the file releases the lock
 
 
-def ahead(calls) -> list:
+def ahead(calls, spare=()) -> list:
     """Compile the programs of `calls` (`(program, args, static)` each, in the order they
     will be called) that are neither in this process nor held by another process; pass over
-    the ones another process holds. With `FOLDER` unset, nothing (plain `jit` compiles on
-    the first call). **Returns:** the names (with digests) of the programs compiled or read
-    here."""
+    the ones another process holds. Where one was passed over (this process would wait for
+    it), go on with the programs of `spare` in the same way: ones that will probably be
+    needed later (a fold search's next class), compiled meanwhile rather than waiting idle.
+    With `FOLDER` unset, nothing (plain `jit` compiles on the first call). **Returns:** the
+    names (with digests) of the programs compiled or read here."""
     if FOLDER is None:
         return []
-    return [name for prog, args, static in calls
-            if (name := prog.ahead(*args, **static)) is not None]
+    done, passed = [], False
+    for prog, args, static in calls:
+        name = prog.ahead(*args, **static)
+        passed |= name is False
+        if name:
+            done.append(name)
+    if passed and spare:
+        done += [name for name in ahead(spare) if name]
+    return done
 
 
 def _array(x):
@@ -194,13 +203,14 @@ def program(flags=lambda: ()):
         def compile_ahead(*args, **static):
             """Compile (or read back) this call's program now, unless it is in this process
             already or another process holds it. **Returns:** its name where it was
-            compiled or read here, else None."""
+            compiled or read here, None where it is in this process already, False where
+            another process holds it."""
             args, digest = named(args, static)
             if digest in _PROGRAMS:
                 return None
             with _first_use(_path(name, digest, ".lock"), wait=False) as mine:
                 if not mine:
-                    return None
+                    return False
                 prog = _load_or_export(fn, name, digest, args, static)
                 prog.lower(*args).compile()  # fills jit's own caches and the persistent one
             _PROGRAMS[digest] = prog

@@ -195,3 +195,26 @@ def test_the_compile_flag_is_added_before_xla_starts_unless_the_user_set_it(monk
     monkeypatch.delenv("XLA_FLAGS")
     _cli._compile_flags()                     # too late for this process: nothing is set
     assert "XLA_FLAGS" not in os.environ
+
+
+@pytest.mark.parametrize("flag, decisive", [([], "default"), (["--full-search"], None)])
+def test_fit_full_search_turns_the_early_stop_off(flag, decisive, tmp_path, capsys,
+                                                  monkeypatch):
+    """`fitkoch fit` hands an open hem's search the library's early stop, or with
+    `--full-search` none (every count fitted)."""
+    import json
+
+    from fitkoch import _fit
+
+    seen = {}
+
+    def fake_fit_hem(points, **kwargs):
+        seen.update(kwargs)
+        raise RuntimeError("stopped here")
+
+    monkeypatch.setattr(_fit, "fit_hem", fake_fit_hem)
+    target = tmp_path / "hem.csv"
+    fk.write_curve(target, np.c_[np.linspace(0, 100, 50), np.sin(np.linspace(0, 20, 50))])
+    rc, out, _ = run(["fit", target, "--json", "--jobs", "1", *flag], capsys)
+    assert rc == 1 and json.loads(out)["error"] == "stopped here"
+    assert seen.get("decisive", "default") == decisive

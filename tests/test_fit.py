@@ -55,6 +55,43 @@ def test_fold_count_chosen_by_the_criterion(target):
     assert table[8]["bic"] < min(v["bic"] for m, v in table.items() if m != 8)
 
 
+def test_decisive_fold_search_stops_early_with_the_full_search_s_choice(target):
+    """With `decisive`, the classes beyond the one that settles the count are not fitted;
+    the count, and the chosen solve, are the full search's. A margin no count can meet
+    fits them all, as the full search does."""
+    t = _fit.prepare_target(target)
+    n_full, full, s_full = _fit.fold_search(t, fabric=150.0, n_range=(2, 24))
+    n_dec, dec, s_dec = _fit.fold_search(t, fabric=150.0, n_range=(2, 24),
+                                         decisive=_fit.DECISIVE)
+    assert n_full == n_dec == TRUTH["n"]
+    assert sorted(full) == list(range(2, 25))
+    assert sorted(dec) == list(range(2, 17))   # 8 needs 9, in the class 9..16; 17..24 left
+    assert s_dec.cost == pytest.approx(s_full.cost, rel=1e-12)
+    for m in dec:
+        assert dec[m]["bic"] == pytest.approx(full[m]["bic"], rel=1e-9)
+    _, every, _ = _fit.fold_search(t, fabric=150.0, n_range=(2, 24), decisive=1e9)
+    assert sorted(every) == sorted(full)
+    with pytest.raises(fk.ParameterError, match="decisive"):
+        _fit.fold_search(t, fabric=150.0, decisive=-1.0)
+    with pytest.raises(fk.ParameterError, match="decisive"):
+        _fit.fit_hem(target, fabric=150.0, decisive=float("nan"))
+
+
+def test_a_count_is_decisive_with_its_margin_and_both_neighbours():
+    ns = [2, 3, 4, 5, 6]
+    table = {m: {"bic": b} for m, b in zip(ns, [50.0, 40.0, 0.0, 30.0, 35.0])}
+    assert _fit._is_decisive(ns, table, set(ns), 20.0)
+    assert not _fit._is_decisive(ns, table, set(ns), 31.0)       # 5 is only 30 worse
+    part = {m: table[m] for m in (2, 3, 4)}
+    assert not _fit._is_decisive(ns, part, {2, 3, 4}, 20.0)     # 5, its neighbour, unfitted
+    # A neighbour that was fitted but failed (no finite cost) counts as fitted.
+    assert _fit._is_decisive(ns, part, {2, 3, 4, 5}, 20.0)
+    # The range's end has no neighbour beyond it; a lone count settles its range.
+    assert _fit._is_decisive([4, 6], {4: {"bic": 0.0}, 6: {"bic": 25.0}}, {4, 6}, 20.0)
+    assert _fit._is_decisive([4], {4: {"bic": 0.0}}, {4}, 20.0)
+    assert not _fit._is_decisive(ns, {}, set(ns), 20.0)
+
+
 def test_bad_targets_raise():
     with pytest.raises(fk.ParameterError, match="at least 4 points"):
         _fit.prepare_target(np.zeros((3, 2)))

@@ -173,6 +173,24 @@ def test_ahead_compiles_what_is_free_and_passes_over_what_another_holds(folder):
     assert _traced.ahead([(_scaled_sum, free[:1], free[1])]) == []
 
 
+def test_ahead_compiles_spare_programs_only_where_it_would_wait(folder):
+    """`spare` is compiled where a call was passed over (another process holds it), and
+    not where every call was free: a lone process compiles only what it calls."""
+    held, wanted, spare = ((_args(m), {"power": 2}) for m in (7, 8, 9))
+    _scaled_sum(*held[:1], **held[1])
+    (lock,) = folder.glob("scaled_sum-*.lock")
+    _traced._PROGRAMS.clear()
+    exports = lambda: len(list(folder.glob("scaled_sum-*.jaxexport")))  # noqa: E731
+    done = _traced.ahead([(_scaled_sum, wanted[:1], wanted[1])],
+                         spare=[(_scaled_sum, spare[:1], spare[1])])
+    assert len(done) == 1 and exports() == 2    # nothing held: the spare one is left
+    _traced._PROGRAMS.clear()
+    with _traced._first_use(lock):              # another process is compiling `held`
+        passed = _traced.ahead([(_scaled_sum, held[:1], held[1])],
+                               spare=[(_scaled_sum, spare[:1], spare[1])])
+    assert len(passed) == 1 and passed[0] not in done and exports() == 3
+
+
 class _Recording(dict):
     """`_PROGRAMS` that records the digests the calls look up."""
 
