@@ -49,7 +49,10 @@ line). Top-level keys:
   the target's own points to the best fit's curve).
 - `fold_search_seconds`: `fitkoch._fit.fold_search(prepare_target(points), fabric=fabric,
   n_range=(2, 24))` on `open_n08_low_noise010_even.csv`, the median of the calls after the
-  first (which compiles; `fit.fold_search_first_call_seconds`), with the n it chose.
+  first (which compiles; `fit.fold_search_first_call_seconds`), with the n it chose; and the
+  same search as `fit_hem` runs it, stopping once a count is decisive
+  (`fit.fold_search_decisive_seconds`, `fit.fold_search_decisive_n`, the counts it fitted
+  `fit.fold_search_decisive_counts`).
 - `cli_100_hems_seconds`: the wall time of one `fitkoch fit <100 files> --json --fabric 150`
   command (its default `--jobs`: a worker process per CPU; Python start and compilation
   included) with `XDG_CACHE_HOME` pointed at a fresh
@@ -494,10 +497,18 @@ def fold_section(opts) -> dict:
     times = _repeat(call, FOLD_REPEATS)
     _say(opts, f"fold search {e['file']}: first call {first:.2f} s, then {min(times):.3f} s, "
                f"n = {out[0]} (truth {e['n']})")
+    # The same search as `fit_hem` runs it, stopping once a count is decisive.
+    early = lambda: _fit.fold_search(target, fabric=float(e["fabric"]), n_range=FOLD_RANGE,  # noqa: E731
+                                     decisive=_fit.DECISIVE)
+    out_early, _ = _timed(early)
+    times_early = _repeat(early, FOLD_REPEATS)
     return dict(fold_search_seconds=statistics.median(times), fold_search_best=min(times),
                 fold_search_first_call_seconds=first, fold_search_repeats=len(times),
                 fold_search_n=int(out[0]), fold_search_truth_n=int(e["n"]),
-                fold_search_file=e["file"], fold_search_range=list(FOLD_RANGE))
+                fold_search_file=e["file"], fold_search_range=list(FOLD_RANGE),
+                fold_search_decisive_seconds=statistics.median(times_early),
+                fold_search_decisive_n=int(out_early[0]),
+                fold_search_decisive_counts=sorted(int(m) for m in out_early[1]))
 
 
 def make_cli_hems(folder: Path, count: int) -> list:
@@ -930,7 +941,13 @@ def _fit_table(r: dict) -> list:
         lines += [f"fold search n = {fit['fold_search_range'][0]}..{fit['fold_search_range'][1]}"
                   f" on {fit['fold_search_file']}: {fit['fold_search_seconds']:.3f} s after "
                   f"compilation (first call {fit['fold_search_first_call_seconds']:.2f} s); "
-                  f"n = {fit['fold_search_n']} (truth {fit['fold_search_truth_n']})", ""]
+                  f"n = {fit['fold_search_n']} (truth {fit['fold_search_truth_n']})"]
+        if "fold_search_decisive_seconds" in fit:
+            counts = fit["fold_search_decisive_counts"]
+            lines.append(f"  as fit_hem runs it (stopped once decisive, n = {counts[0]}.."
+                         f"{counts[-1]} fitted): {fit['fold_search_decisive_seconds']:.3f} s, "
+                         f"n = {fit['fold_search_decisive_n']}")
+        lines.append("")
     if "images_per_second" in fit:
         lines += [f"images ({fit['images_source']}, {fit['images_count']}): outline "
                   f"{fit['outline_ms_per_image']:.1f} ms, fit {fit['fit_ms_per_image']:.0f} ms "

@@ -25,8 +25,10 @@
 #
 # 1. `fk.prepare_target` puts an open hem's ends at `(0, 0)` and `(chord, 0)` and resamples
 #    it evenly by arc length (a closed one is centred instead);
-# 2. `fk.fold_search` fits every candidate fold count at once (one batched solve, the apex
-#    turns held at zero) and picks `n` by BIC;
+# 2. `fk.fold_search` fits the candidate fold counts together (one batched solve per class
+#    of counts, the apex turns held at zero) and picks `n` by BIC; within `fit_hem` it stops
+#    after the class where one count beats every other fitted count's BIC by 20 and both its
+#    neighbours have been fitted (`decisive`; `fk.fold_search` alone fits every count);
 # 3. at that `n`, the fit frees the random part too: the target's standard draws (the shifts
 #    `k·ξ` and turns `f·ξ` of notebook 1) are latent parameters with a Gaussian prior;
 # 4. the arc-length residuals are polished with nearest-point residuals, and BIC decides
@@ -320,7 +322,9 @@ print(f"cost at the grid minimum {cost[i, j]:.1f} cm²; ratio of the largest to 
 # `σ²·log N`, as BIC prices a parameter. Both solves start from three counts (20 %, 50 %
 # and 80 % of the range) and keep the best.
 #
-# Two targets: the integer search's BIC per candidate (from the fits of 4.1, `n = 2..24`),
+# Two targets: the integer search's BIC per candidate (`fk.fold_search`, every count of
+# `n = 2..24`; the fits of 4.1 stopped their searches once the count was decisive, after
+# `n = 8` on the 6-fold hem and `n = 16` on the 8-fold one, with the same choice),
 # and the relaxed count over `n = 2..12` (dashed; the relaxed search pads every fold up to
 # the top of its range, so its cost grows with it).
 
@@ -332,10 +336,12 @@ relaxed = {name: fk.relaxed_fold_search(fk.prepare_target(read(name)),
            for name in RELAXED}
 
 fig, ax = plt.subplots(figsize=(8, 3.4), layout="constrained")
+searched = {name: fk.fold_search(fk.prepare_target(read(name)), fabric=MANIFEST[name]["fabric"])
+            for name in RELAXED}
 for c, (name, rel) in enumerate(relaxed.items()):
-    crit = fits[name].criterion
+    n_best, crit, _ = searched[name]
     ns = np.array(sorted(crit))
-    bic = np.array([crit[m] for m in ns])
+    bic = np.array([crit[m]["bic"] for m in ns])
     ax.semilogy(ns, bic - bic.min() + 1, "o-", color=f"C{c}", ms=3,
                 label=f"{short(name)} (true n = {MANIFEST[name]['n']})")
     ax.axvline(rel["n"], color=f"C{c}", ls="--", lw=1.2)

@@ -182,3 +182,11 @@ def test_benchmark_fit_table_shows_every_target(monkeypatch):
     lines = run._fit_table(run._fit_results(fit))
     assert any("on CPUs [0]" in x for x in lines)
     assert any(x.startswith("unpinned (CPUs [0, 1])") and "speedup 8.75" in x for x in lines)
+    # The fold search, in full and as fit_hem runs it.
+    fit.update(fold_search_seconds=0.12, fold_search_first_call_seconds=20.5,
+               fold_search_range=[2, 24], fold_search_file="open_n08.csv", fold_search_n=8,
+               fold_search_truth_n=8, fold_search_decisive_seconds=0.05,
+               fold_search_decisive_n=8, fold_search_decisive_counts=list(range(2, 17)))
+    lines = run._fit_table(run._fit_results(fit))
+    assert any(x.startswith("fold search n = 2..24") and "0.120 s" in x for x in lines)
+    assert any("n = 2..16 fitted): 0.050 s, n = 8" in x for x in lines)
