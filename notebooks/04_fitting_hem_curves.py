@@ -695,9 +695,10 @@ print("mean steps:", {label: round(float(np.mean([r.steps for r in f])), 1)
 # that the data do see still take up noise, more than their linearised variances say. The
 # price is time: the EM rounds about double a fit at a given count. On the 24 synthetic
 # targets both priors pass every acceptance check (`data_synthetic/evaluate.py --search
-# --prior fitted`); on the real drape set both meet its targets; with the fitted prior the
-# command line's 100 hems took 28.4 s against 22-24 s, close to its 30 s budget, which is
-# why the fixed weight stays the default.
+# --prior fitted`); on the real drape set both meet its targets. The fixed weight stays the
+# default: the fitted prior doubles a fit at a given count and makes some closed targets
+# worse (README). The command line's 100 hems took 22.6 s with it against 18.9-20.0 s
+# (cold caches, on one host; its budget is 30 s).
 
 # %% [markdown]
 # **Summary.**
