@@ -1279,7 +1279,8 @@ class FitResult(eqx.Module):
     target's points to the fitted curve (cm); `converged`, `steps`, `message`: the solver's
     status; `stderr`: Gauss–Newton standard errors (those of `k` and `f` with the noise
     bias of an amplitude added, see `_stderr`); `criterion`: the BIC of each candidate
-    fold count when it was searched; `params`, `draws`: the fitted model as the generator
+    fold count the search fitted, when it was searched (an open hem's search stops once a
+    count is decisive, see `fold_search`); `params`, `draws`: the fitted model as the generator
     takes it; `curve`: the fitted curve in the target's coordinates; `sign`: the side of
     fold 1 (open curves, `+1` or `-1` in the model frame); `turns_fitted`: whether the
     criterion kept the apex turns (else they are zero and `f` is 0: no turn stands above
