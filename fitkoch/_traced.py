@@ -28,7 +28,9 @@ a fit first hands `ahead` the programs it is about to call, in order, with their
 each that is neither in this process nor held by another process is traced, exported and
 compiled there and then (`jax.jit(...).lower(...).compile()`, nothing run); each that
 another process holds is passed over, and read back when the fit reaches it. Two workers at
-the same stage so compile different programs side by side.
+the same stage so compile different programs side by side; and a worker that passed one
+over, and would wait for it, compiles the programs it is likely to need next (`spare`: a
+fold search's next class of counts) meanwhile.
 """
 
 from __future__ import annotations
@@ -147,7 +149,7 @@ def ahead(calls, spare=()) -> list:
         if name:
             done.append(name)
     if passed and spare:
-        done += [name for name in ahead(spare) if name]
+        done += ahead(spare)
     return done
 
 
