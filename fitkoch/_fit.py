@@ -1055,31 +1055,38 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
     **Returns:** `(spec, shared data, {n: best solve})`, `spec` that of the largest class
     solved (the classes differ in capacity alone), the solves of the counts solved."""
     closed = isinstance(target, ClosedTarget)
-    grids, shared = [], None
-    for cap in sorted({_capacity(m) for m in ns}):
-        spec = _Spec(capacity=cap, samples=samples, loss="chamfer" if closed else loss,
-                     fabric_free=fabric is None, turns=0, closed=closed, solver=solver,
-                     polyline=target.ordered or closed)
-        shared = _shared(target, spec, fabric, prior) if shared is None else shared
-        grids.append(_grid(target, spec, [m for m in ns if _capacity(m) == cap], fabric, prior,
-                           shared))
+    caps = sorted({_capacity(m) for m in ns})
+    specs = [_Spec(capacity=cap, samples=samples, loss="chamfer" if closed else loss,
+                   fabric_free=fabric is None, turns=0, closed=closed, solver=solver,
+                   polyline=target.ordered or closed) for cap in caps]
+    shared = _shared(target, specs[0], fabric, prior)   # the same for every capacity
+    grids = {}
+
+    def grid(i):   # class i's grid, made when first needed (a search may stop before it)
+        if i not in grids:
+            grids[i] = _grid(target, specs[i], [m for m in ns if _capacity(m) == caps[i]],
+                             fabric, prior, shared)
+        return grids[i]
+
     # Each class's two programs, compiled ahead where no other process is compiling them:
     # the solves first, as they take two to three times as long to compile as the costs, so
     # that workers side by side end their share at about the same time. A search that may
     # stop early compiles one class at a time, as it reaches it; where another process holds
     # one of that class's programs, the next class's are compiled meanwhile.
-    def calls(batch):
+    def calls(classes):
+        gs = [grid(i) for i in classes]
         return ([_solve_call(*g.starts(g.first(keep)), g.shared, g.spec, max_steps)
-                 for g in batch] + [g.costs_call() for g in batch])
+                 for g in gs] + [g.costs_call() for g in gs])
 
-    batches = [grids] if enough is None else [[g] for g in grids]
+    batches = [list(range(len(caps)))] if enough is None else [[i] for i in range(len(caps))]
     solved = {}
-    for i, batch in enumerate(batches):
-        _traced.ahead(calls(batch), spare=calls(batches[i + 1]) if i + 1 < len(batches) else ())
-        for g in batch:
-            thetas, per, labels = _chosen_starts(g, keep)
-            solved.update(_solve(thetas, per, g.shared, g.spec, max_steps, labels=labels))
-        spec = batch[-1].spec
+    for k, batch in enumerate(batches):
+        later = batches[k + 1] if k + 1 < len(batches) else []
+        _traced.ahead(calls(batch), spare=lambda later=later: calls(later))
+        for i in batch:
+            thetas, per, labels = _chosen_starts(grid(i), keep)
+            solved.update(_solve(thetas, per, shared, specs[i], max_steps, labels=labels))
+        spec = specs[batch[-1]]
         if enough is not None and enough(spec, shared, solved):
             break
     return spec, shared, {m: solved[m] for m in ns if m in solved}

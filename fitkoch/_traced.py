@@ -132,12 +132,13 @@ def _first_use(path: Path, wait: bool = True):
         os.close(fd)  # closing the file releases the lock
 
 
-def ahead(calls, spare=()) -> list:
+def ahead(calls, spare=None) -> list:
     """Compile the programs of `calls` (`(program, args, static)` each, in the order they
     will be called) that are neither in this process nor held by another process; pass over
     the ones another process holds. Where one was passed over (this process would wait for
-    it), go on with the programs of `spare` in the same way: ones that will probably be
-    needed later (a fold search's next class), compiled meanwhile rather than waiting idle.
+    it), go on in the same way with the programs of `spare()` (a callable, so that the calls
+    are made only then): ones that will probably be needed later (a fold search's next
+    class), compiled meanwhile rather than waiting idle.
     With `FOLDER` unset, nothing (plain `jit` compiles on the first call). **Returns:** the
     names (with digests) of the programs compiled or read here."""
     if FOLDER is None:
@@ -148,8 +149,8 @@ def ahead(calls, spare=()) -> list:
         passed |= name is False
         if name:
             done.append(name)
-    if passed and spare:
-        done += ahead(spare)
+    if passed and spare is not None:
+        done += ahead(spare())
     return done
 
 

@@ -182,12 +182,12 @@ def test_ahead_compiles_spare_programs_only_where_it_would_wait(folder):
     _traced._PROGRAMS.clear()
     exports = lambda: len(list(folder.glob("scaled_sum-*.jaxexport")))  # noqa: E731
     done = _traced.ahead([(_scaled_sum, wanted[:1], wanted[1])],
-                         spare=[(_scaled_sum, spare[:1], spare[1])])
+                         spare=lambda: [(_scaled_sum, spare[:1], spare[1])])
     assert len(done) == 1 and exports() == 2    # nothing held: the spare one is left
     _traced._PROGRAMS.clear()
     with _traced._first_use(lock):              # another process is compiling `held`
         passed = _traced.ahead([(_scaled_sum, held[:1], held[1])],
-                               spare=[(_scaled_sum, spare[:1], spare[1])])
+                               spare=lambda: [(_scaled_sum, spare[:1], spare[1])])
     assert len(passed) == 1 and passed[0] not in done and exports() == 3
 
 
