@@ -1303,7 +1303,10 @@ class FitResult(eqx.Module):
     the parameters of `h`, `e1` that ended within 1e-3 of their range's ends (where the
     Gauss–Newton standard errors collapse to zero). `node_check` (closed fits with
     `count="nodes"`): for each fold count fitted in full, the drape-test node count of its
-    fitted curve (`drape_metrics`)."""
+    fitted curve (`drape_metrics`). `outliers`: the indices (into the points given) of the
+    points the fit treated as outliers and left out. `warnings`: why the row is not to be
+    taken as a measurement of the cloth (`fitkoch._diagnose`), each `"code: text"`; empty
+    when all is well."""
 
     n: int = eqx.field(static=True)
     h: float = eqx.field(static=True)
@@ -1329,6 +1332,8 @@ class FitResult(eqx.Module):
     unidentified: tuple = eqx.field(static=True, default=())
     at_bound: tuple = eqx.field(static=True, default=())
     node_check: dict = eqx.field(static=True, default_factory=dict)
+    outliers: tuple = eqx.field(static=True, default=())
+    warnings: tuple = eqx.field(static=True, default=())
 
 
 def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: int,
