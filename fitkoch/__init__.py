@@ -52,6 +52,9 @@ _EXPORTS = {
         "RenderError", "check_texture", "plot_curves", "render_curtain", "render_mesh",
         "render_skirt",
     ),
+    "_diagnose": (
+        "fit_warnings", "residuals_along",
+    ),
 }
 _HOME = {name: module for module, names in _EXPORTS.items() for name in names}
 __all__ = sorted(_HOME)

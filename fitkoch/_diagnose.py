@@ -1,0 +1,325 @@
+"""Diagnostics of a finished fit: is a row a measurement of the cloth, or a fit gone wrong?
+
+A fit that went wrong can still look confident (a hem whose ends were cut by a few points
+gets `h` at its bound, apex turns of 1.6 rad, `converged: true`). `fit_warnings` looks at a
+finished fit (a `FitResult`, or any object with its fields) and the points it was fitted to,
+and says in plain words what is wrong, each warning `"code: sentence with the numbers"`.
+numpy only: nothing here is traced.
+
+The codes and their thresholds (module constants, never reassigned):
+
+- `not_converged`: the solver did not converge (`result.message` says why).
+- `at_bound`: `h` or `e1` ended within 1e-3 of 0 or 1 (`result.at_bound`): the data pushed
+  the parameter to the end of its range, where no cloth is, and its standard error collapses.
+- `latents_at_cap`: the latent draws crowd their caps. The fit's standard draws of the apex
+  turns (`tanh` of their coordinates, in [-1, 1]; zero when the turns were not fitted) and,
+  for open curves, of the division shifts (shift / cap, in [-1, 1]) should look like
+  uniform draws, of which 5 % lie beyond `CAP_LEVEL` = 0.95 in absolute value. A group
+  (turns, shifts) with more than `CAP_SHARE` = 25 % of its values beyond it is pinned at
+  its caps: the latents absorb a misfit. A closed curve's shift draws are unbounded
+  log-width spacings and are not looked at.
+- `large_turns`: the apex-turn amplitude `f` exceeds `MAX_TURN` = 1.0 rad (some 57°, not
+  what cloth folds do: the jitter is absorbing a misfit), or, open curves, the shift
+  amplitude `k` exceeds `MAX_SHIFT` = 0.3 of the fold width `chord / n` (beyond the
+  synthetic sets' largest jitter, three fifths of the paper's limit `chord / (2n)`).
+- `outliers`: some points were treated as outliers and left out of the fit.
+- `misfit`: the residuals are not noise. Both must hold: the rms of the inlier points'
+  residuals exceeds `MISFIT_RATIO` = 1.5 times the noise estimated from the target itself
+  (`noise_estimate`) plus a floor of `MISFIT_FLOOR` = 5e-4 of the curve's length scale
+  (the chord of an open curve, the base circumference `2π·radius` of a closed one: a
+  noise-free target still leaves the model's own small misfit), and the residuals are
+  correlated along the curve (lag-1 autocorrelation above `MAX_AUTOCORRELATION` = 0.5, or
+  the runs test of their signs below `MIN_RUNS_Z` = -3: too few sign changes for white
+  noise, at some 0.1 % false alarms).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ["Residuals", "residuals_along", "lag1_autocorrelation", "runs_z", "noise_estimate",
+           "fit_warnings"]
+
+CAP_LEVEL = 0.95          # a standard draw this close to its cap (absolute value) ...
+CAP_SHARE = 0.25          # ... in more than this share of a group: latents_at_cap
+MAX_TURN = 1.0            # large_turns: f above this (radians)
+MAX_SHIFT = 0.3           # large_turns: open curves' k above this times chord / n
+MISFIT_RATIO = 1.5        # misfit: rms above this times the noise estimate ...
+MISFIT_FLOOR = 5e-4       # ... plus this times the length scale (chord, 2π·radius) ...
+MAX_AUTOCORRELATION = 0.5  # ... and a lag-1 autocorrelation above this ...
+MIN_RUNS_Z = -3.0         # ... or a runs-test z below this
+CHUNK = 2_000_000         # point-segment pairs per block of the nearest-segment search
+
+
+class Residuals(NamedTuple):
+    """The target's points seen from the fitted curve (`residuals_along`).
+
+    - `position`: `(N,)` each point's position along the curve: the arc length of its
+      nearest point on the curve from the curve's start (the curve's units).
+    - `residual`: `(N,)` its signed distance to the curve: positive on the left of the
+      curve's direction, negative on the right.
+    - `order`: `(N,)` the indices that sort the points along the curve."""
+
+    position: np.ndarray
+    residual: np.ndarray
+    order: np.ndarray
+
+
+def _nearest_segments(points: np.ndarray, curve: np.ndarray):
+    """The nearest segment of the polyline `curve` `(M, 2)` to each of `points` `(N, 2)`,
+    in blocks of at most `CHUNK` point-segment pairs. **Returns:** `(index, t, distance)`:
+    the segment, the fraction along it of the nearest point, the distance."""
+    a, ab = curve[:-1], curve[1:] - curve[:-1]
+    ab2 = np.maximum(np.sum(ab * ab, -1), 1e-300)
+    index = np.empty(len(points), int)
+    t_out, dist = np.empty(len(points)), np.empty(len(points))
+    step = max(1, CHUNK // max(len(a), 1))
+    for lo in range(0, len(points), step):
+        p = points[lo:lo + step, None]
+        t = np.clip(np.sum((p - a) * ab, -1) / ab2, 0.0, 1.0)
+        d2 = np.sum((p - (a + t[..., None] * ab)) ** 2, -1)
+        j = np.argmin(d2, axis=1)
+        rows = np.arange(len(j))
+        index[lo:lo + step], t_out[lo:lo + step] = j, t[rows, j]
+        dist[lo:lo + step] = np.sqrt(d2[rows, j])
+    return index, t_out, dist
+
+
+def _closed_curve(curve: np.ndarray, closed: bool | None) -> np.ndarray:
+    """The curve as a polyline: a closed one with its first point repeated at the end
+    (`closed=None`: closed when it already ends where it starts)."""
+    joined = np.allclose(curve[0], curve[-1])
+    if closed and not joined:
+        curve = np.vstack([curve, curve[:1]])
+    elif closed is False and joined and len(curve) > 2:
+        curve = curve[:-1]
+    return curve
+
+
+def residuals_along(result, points, *, closed: bool | None = None) -> Residuals:
+    """The signed distance of each target point to the fitted curve, and its position
+    along it.
+
+    **Arguments:**
+
+    - `result`: a `FitResult` (or any object with a `curve`: the fitted curve `(M, 2)`, a
+      dense polyline in the points' frame; a closed one's first point repeated at its end).
+    - `points`: `(N, 2)` the target's points, in the frame of `result.curve`.
+    - `closed`: whether the curve is closed; `None`: when its ends coincide.
+
+    **Returns:** a `Residuals` (`position`, `residual`, `order`). The sign is the side of
+    the nearest segment (positive on its left)."""
+    curve = _closed_curve(np.asarray(result.curve, dtype=float).reshape(-1, 2), closed)
+    position, residual, _ = _project(np.asarray(points, dtype=float).reshape(-1, 2), curve)
+    return Residuals(position, residual, np.argsort(position, kind="stable"))
+
+
+def _project(points: np.ndarray, curve: np.ndarray):
+    """The points on the polyline `curve`: `(position, residual, segment)` of each (see
+    `residuals_along`)."""
+    if len(curve) < 2:
+        raise ValueError(f"the fitted curve has {len(curve)} point(s); it needs 2 or more")
+    j, t, dist = _nearest_segments(points, curve)
+    ab = curve[1:] - curve[:-1]
+    rel = points - curve[j]
+    cross = ab[j, 0] * rel[:, 1] - ab[j, 1] * rel[:, 0]
+    start = np.concatenate([[0.0], np.cumsum(np.linalg.norm(ab, axis=1))])
+    position = start[j] + t * np.linalg.norm(ab[j], axis=1)
+    return position, np.where(cross < 0, -dist, dist), j
+
+
+def lag1_autocorrelation(values) -> float:
+    """The lag-1 autocorrelation of `values` (in their order), about their mean: near 0 for
+    white noise, near 1 for a smooth misfit. NaN for fewer than 3 values or constant ones."""
+    x = np.asarray(values, dtype=float).ravel()
+    if len(x) < 3:
+        return float("nan")
+    x = x - x.mean()
+    ss = float(np.sum(x * x))
+    return float(np.sum(x[:-1] * x[1:]) / ss) if ss > 0 else float("nan")
+
+
+def runs_z(values) -> float:
+    """The Wald–Wolfowitz runs test of the signs of `values` (in their order; zeros left
+    out): `(R − μ)/σ` for `R` runs of one sign, `μ = 2·n₊·n₋/N + 1`,
+    `σ² = (μ − 1)(μ − 2)/(N − 1)`. Near 0 for white noise; strongly negative (too few
+    runs) when the residuals keep their sign along stretches of the curve. NaN when there
+    are no values of one sign."""
+    s = np.sign(np.asarray(values, dtype=float).ravel())
+    s = s[s != 0]
+    pos, neg = int(np.sum(s > 0)), int(np.sum(s < 0))
+    total = pos + neg
+    if pos == 0 or neg == 0 or total < 3:
+        return float("nan")
+    runs = 1 + int(np.sum(s[1:] != s[:-1]))
+    mu = 2.0 * pos * neg / total + 1
+    var = (mu - 1) * (mu - 2) / (total - 1)
+    return float((runs - mu) / math.sqrt(var)) if var > 0 else float("nan")
+
+
+def _mad_scale(x: np.ndarray) -> float:
+    """The MAD-based scale of `x` (the standard deviation of normal values)."""
+    return float(1.4826 * np.median(np.abs(x - np.median(x))))
+
+
+def noise_estimate(points, tangents=None) -> float:
+    """The noise of a target estimated from its own points, ordered along the curve: the
+    scale of the component across the curve of the second differences
+    `p[i-1] − 2·p[i] + p[i+1]` (MAD-based), over `sqrt(6)`. White noise `σ` on each
+    coordinate gives `σ` (a second difference's noise has variance `6σ²`); a smooth
+    curve's own curvature adds `κ·Δs²/2`, small for dense points, and unevenly spaced
+    points add nothing across the curve.
+
+    **Arguments:**
+
+    - `points`: `(N, 2)` the points in their order along the curve.
+    - `tangents`: `(N, 2)` optional directions of the curve at the points (the fitted
+      curve's, free of the noise); default the chord `p[i+1] − p[i-1]` about each point.
+
+    **Returns:** the noise estimate (the points' units); NaN for fewer than 3 points."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(p) < 3:
+        return float("nan")
+    d2 = p[:-2] - 2 * p[1:-1] + p[2:]
+    tan = p[2:] - p[:-2] if tangents is None else np.asarray(tangents, float)[1:-1]
+    norm = np.linalg.norm(tan, axis=1)
+    ok = norm > 0
+    if not np.any(ok):
+        return float("nan")
+    across = (tan[ok, 0] * d2[ok, 1] - tan[ok, 1] * d2[ok, 0]) / norm[ok]
+    return _mad_scale(across) / math.sqrt(6)
+
+
+# ----------------------------------------------------------------------- warnings
+
+
+def _inliers(count: int, outliers) -> np.ndarray:
+    """A mask of the points not among `outliers` (indices into the points)."""
+    keep = np.ones(count, bool)
+    idx = np.asarray(tuple(outliers), dtype=int)
+    keep[idx[(idx >= -count) & (idx < count)]] = False
+    return keep
+
+
+def _length_scale(result, closed: bool) -> float:
+    """The curve's length scale: the chord of an open curve, `2π·radius` of a closed one."""
+    return 2 * math.pi * float(result.radius) if closed else float(result.chord)
+
+
+def _cap_share(values) -> tuple[float, int]:
+    """The share of `values` beyond `CAP_LEVEL` in absolute value, and their count."""
+    v = np.abs(np.asarray(values, dtype=float).ravel())
+    return (float(np.mean(v > CAP_LEVEL)) if v.size else 0.0), int(v.size)
+
+
+def _warn_converged(result) -> list:
+    if result.converged:
+        return []
+    return [f"not_converged: the solver did not converge ({result.message})."]
+
+
+def _warn_at_bound(result) -> list:
+    names = tuple(result.at_bound)
+    if not names:
+        return []
+    values = ", ".join(f"{name} = {float(getattr(result, name)):.4f}" for name in names)
+    return [f"at_bound: {values} ended at the end of the range [0, 1] (within 1e-3), where "
+            f"no cloth is and the standard errors collapse."]
+
+
+def _warn_caps(result, closed: bool) -> list:
+    groups = []
+    if result.turns_fitted:
+        groups.append(("apex turns", result.draws.turn))
+    if not closed:
+        groups.append(("division shifts", result.draws.div))
+    out = []
+    for what, values in groups:
+        share, count = _cap_share(values)
+        if share > CAP_SHARE:
+            out.append(f"latents_at_cap: {share:.0%} of the {count} fitted {what} lie within "
+                       f"{1 - CAP_LEVEL:.2f} of their caps (uniform draws: 5 %); the jitter "
+                       f"is absorbing a misfit.")
+    return out
+
+
+def _warn_large(result, closed: bool) -> list:
+    out = []
+    if float(result.f) > MAX_TURN:
+        out.append(f"large_turns: the apex turns' amplitude f = {float(result.f):.3f} rad "
+                   f"({math.degrees(float(result.f)):.0f}°) exceeds {MAX_TURN:g} rad; cloth "
+                   f"folds do not turn so much, the jitter is absorbing a misfit.")
+    if not closed:
+        width = float(result.chord) / int(result.n)
+        if float(result.k) > MAX_SHIFT * width:
+            out.append(f"large_turns: the shifts' amplitude k = {float(result.k):.3g} exceeds "
+                       f"{MAX_SHIFT:g} of the fold width chord/n = {width:.3g} "
+                       f"({MAX_SHIFT * width:.3g}).")
+    return out
+
+
+def _warn_outliers(count: int, outliers) -> list:
+    k = len(tuple(outliers))
+    if k == 0:
+        return []
+    return [f"outliers: {k} points ({100 * k / max(count, 1):.1f} %) were treated as outliers "
+            f"and left out."]
+
+
+class _Stats(NamedTuple):
+    rms: float      # of the residuals
+    noise: float    # the target's own (`noise_estimate`)
+    rho: float      # lag-1 autocorrelation of the residuals along the curve
+    z: float        # runs test of their signs
+
+
+def _residual_stats(result, points: np.ndarray, closed: bool) -> _Stats:
+    """The statistics of the residuals of `points` (in curve order) that `misfit` tests."""
+    curve = _closed_curve(np.asarray(result.curve, dtype=float).reshape(-1, 2), closed)
+    position, residual, segment = _project(points, curve)
+    order = np.argsort(position, kind="stable")
+    r = residual[order]
+    tangents = (curve[1:] - curve[:-1])[segment[order]]
+    return _Stats(float(np.sqrt(np.mean(r**2))), noise_estimate(points[order], tangents),
+                  lag1_autocorrelation(r), runs_z(r))
+
+
+def _warn_misfit(result, points: np.ndarray, closed: bool, outliers) -> list:
+    keep = _inliers(len(points), outliers)
+    if keep.sum() < 5:
+        return []
+    s = _residual_stats(result, points[keep], closed)
+    noise = s.noise if math.isfinite(s.noise) else 0.0
+    limit = MISFIT_RATIO * noise + MISFIT_FLOOR * _length_scale(result, closed)
+    if s.rms > limit and (s.rho > MAX_AUTOCORRELATION or s.z < MIN_RUNS_Z):
+        return [f"misfit: the residuals' rms {s.rms:.3g} exceeds {MISFIT_RATIO:g} × the "
+                f"target's own noise {noise:.3g} plus a floor ({limit:.3g}), and they are "
+                f"correlated along the curve (lag-1 autocorrelation {s.rho:.2f}, runs test "
+                f"z = {s.z:.1f}): the curve does not follow the target."]
+    return []
+
+
+def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...]:
+    """Why a fit is not to be taken as a measurement of the cloth.
+
+    **Arguments:**
+
+    - `result`: a `FitResult`, or any object with its fields `n`, `k`, `f`, `chord`,
+      `radius`, `converged`, `message`, `at_bound`, `turns_fitted`, `draws` (`div`,
+      `turn`) and `curve` (in the frame of `points`).
+    - `points`: `(N, 2)` the points fitted, in the input frame (the curve's).
+    - `closed`: whether the fit is of a closed curve.
+    - `outliers`: indices into `points` of the points the fit left out; they are left out
+      of the residual statistics too.
+
+    **Returns:** a tuple of warnings, each `"code: sentence"` (codes: see the module's
+    documentation), in the order `not_converged`, `at_bound`, `latents_at_cap`,
+    `large_turns`, `outliers`, `misfit`; `()` when all is well."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    closed = bool(closed)
+    return tuple(_warn_converged(result) + _warn_at_bound(result) + _warn_caps(result, closed)
+                 + _warn_large(result, closed) + _warn_outliers(len(points), outliers)
+                 + _warn_misfit(result, points, closed, outliers))
