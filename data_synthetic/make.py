@@ -3,7 +3,9 @@
     .venv/bin/python data_synthetic/make.py [OUTDIR]
 
 writes `OUTDIR/hems/*.csv` (CSV `x,y`, cm, via `fitkoch.write_curve`) and
-`OUTDIR/manifest.json` (default OUTDIR: this folder). Every number comes from fixed seeds:
+`OUTDIR/manifest.json` (default OUTDIR: this folder), then the defects set (`DEFECTS`: hems
+with cut ends, a gap, stray points; see "the defects set" below) into `OUTDIR/defects/*.csv`
+and `OUTDIR/defects/manifest.json`. Every number comes from fixed seeds:
 the parameter table from `numpy.random.default_rng(MASTER_SEED)`, each curve's standard draws
 from `jax.random.key(seed)`, its sampling and noise from `numpy.random.default_rng(seed)`;
 with float64 on, a rerun gives byte-identical files (same library versions, same machine type).
@@ -243,5 +245,257 @@ def main(outdir=HERE) -> list[dict]:
     return manifest
 
 
+# ------------------------------------------------------------------ the defects set
+#
+# Hems with the defects of real tracings, applied to the noisy points of an even-sampled
+# target (`generate` with `sampling = "even"`, never reversed), in this order along the curve:
+# - `cut`: the tracing starts and/or ends a little inside the hem: 1-3 % of the points removed
+#   at the start, the end or both (`defects.cut = {"start": rows, "end": rows}`);
+# - `gap`: part of the hem hidden: one contiguous 5-15 % of the points removed, within the
+#   middle 80 % of the curve (`defects.gap = {"start": i, "stop": j}`: the full curve's points
+#   `i <= index < j`, the full curve being the `curve_points` samples before any removal);
+# - `stray`: dust, a speck: 1-2 % of the remaining rows (never the first or the last)
+#   displaced, open hems by 2-5 cm in a random direction, closed hems 1-3 cm radially outward
+#   or inward; each is redrawn until its distance to the clean curve (no noise) lies in that
+#   range (`defects.stray = {"rows": rows of the OUTPUT file, "index": the full curve's
+#   points, "displacement": [dx, dy] cm, "distance": to the clean curve, cm}`).
+# The defect draws come from `default_rng([seed, DEFECT_STREAM])`.
+
+DEFECT_MASTER_SEED = 20240917
+DEFECT_SEED0 = 2000
+DEFECT_STREAM = 7
+DEFECT_POINTS = 400
+CUT_FRACTION = (0.01, 0.03)      # of the curve's points, at each cut end
+GAP_FRACTION = (0.05, 0.15)      # of the curve's points
+GAP_WITHIN = (0.1, 0.9)          # the gap lies within this part of the curve
+STRAY_FRACTION = (0.01, 0.02)    # of the rows left
+STRAY_OPEN_CM = (2.0, 5.0)       # displacement, and distance to the clean curve
+STRAY_CLOSED_CM = (1.0, 3.0)
+STRAY_TRIES = 1000
+
+# (closed, n, jitter, noise in cm, defect): jitter "free" is k = 0, f = 0; defect is "none"
+# or "+"-joined kinds, a cut named by its ends: cut-start, cut-end, cut-both.
+DEFECTS = [
+    (False, 6, "free", 0.0, "none"),
+    (False, 10, "free", 0.1, "none"),
+    (False, 8, "low", 0.05, "none"),
+    (False, 12, "high", 0.2, "none"),
+    (False, 8, "free", 0.05, "cut-both"),
+    (False, 12, "free", 0.2, "cut-start"),
+    (False, 10, "low", 0.0, "cut-end"),
+    (False, 14, "high", 0.1, "cut-both"),
+    (False, 10, "free", 0.0, "gap"),
+    (False, 14, "free", 0.1, "gap"),
+    (False, 6, "low", 0.2, "gap"),
+    (False, 8, "high", 0.05, "gap"),
+    (False, 12, "free", 0.05, "stray"),
+    (False, 6, "free", 0.2, "stray"),
+    (False, 14, "low", 0.1, "stray"),
+    (False, 10, "high", 0.0, "stray"),
+    (False, 14, "free", 0.0, "cut-end+gap"),
+    (False, 8, "free", 0.2, "cut-both+gap"),
+    (False, 12, "low", 0.05, "cut-start+gap"),
+    (False, 6, "high", 0.1, "cut-both+gap"),
+    (False, 6, "free", 0.1, "cut-start+stray"),
+    (False, 10, "free", 0.05, "cut-both+stray"),
+    (False, 8, "low", 0.2, "cut-both+stray"),
+    (False, 12, "high", 0.0, "cut-end+stray"),
+    (False, 8, "free", 0.1, "gap+stray"),
+    (False, 12, "free", 0.0, "gap+stray"),
+    (False, 10, "low", 0.1, "gap+stray"),
+    (False, 14, "high", 0.2, "gap+stray"),
+    (False, 10, "free", 0.2, "cut-both+gap+stray"),
+    (False, 14, "free", 0.05, "cut-start+gap+stray"),
+    (False, 6, "low", 0.0, "cut-end+gap+stray"),
+    (False, 10, "high", 0.05, "cut-both+gap+stray"),
+    (True, 12, "free", 0.05, "stray"),
+    (True, 16, "free", 0.1, "stray"),
+    (True, 14, "low", 0.2, "stray"),
+    (True, 16, "high", 0.0, "stray"),
+]
+
+
+def defect_kinds(defect: str) -> list[str]:
+    """The kinds of a design's defect string: `cut-both+gap` -> `["cut", "gap"]`."""
+    return [] if defect == "none" else [d.split("-")[0] for d in defect.split("+")]
+
+
+def defect_file_name(closed, n, jitter, noise, defect) -> str:
+    kind = "closed" if closed else "open"
+    return f"{kind}_n{n:02d}_{jitter}_noise{round(noise * 100):03d}_{defect.replace('+', '_')}.csv"
+
+
+def defect_specs() -> list[dict]:
+    """The defects set's parameter table (its manifest's entries without `standard_draws`,
+    `defects`, `points`, `inliers`), drawn from `default_rng(DEFECT_MASTER_SEED)` as `specs`
+    draws the main set's; the seeds are the first try (see `resolve_seed`)."""
+    rng = np.random.default_rng(DEFECT_MASTER_SEED)
+    out = []
+    for i, (closed, n, jitter, noise, defect) in enumerate(DEFECTS):
+        kk, f = (0.0, 0.0) if jitter == "free" else JITTER[jitter]
+        e = {"file": defect_file_name(closed, n, jitter, noise, defect), "closed": closed,
+             "n": n, "nodes": n // 2 if closed else math.ceil(n / 2)}
+        if closed:
+            radius = round(float(rng.uniform(10.0, 14.0)), 2)
+            ratio = float(rng.uniform(1.4, 2.0))
+            chord = 2 * math.pi * radius
+            e["radius"] = radius
+            e["fabric"] = round(chord * ratio, 2)
+        else:
+            chord = round(float(rng.uniform(80.0, 150.0)), 1)
+            ratio = float(rng.uniform(1.3, 1.8))
+            e["chord"] = chord
+            e["fabric"] = round(chord * ratio, 2)
+        e["h"] = round(float(rng.uniform(0.35, 0.75)), 3)
+        e["e1"] = round(float(rng.uniform(0.05, 0.4)), 3)
+        e["k"] = kk * chord / (2 * n)
+        e["f"] = f
+        e["seed"] = DEFECT_SEED0 + i
+        e["noise"] = noise
+        e["jitter"] = jitter
+        e["sampling"] = "even"
+        e["reversed"] = False
+        if closed:
+            e["rotation"] = float(rng.uniform(0.0, 2 * math.pi))
+            e["shift"] = [round(float(v), 3) for v in rng.uniform(-20.0, 20.0, 2)]
+        else:
+            e["rotation"] = float(rng.uniform(-math.pi, math.pi))
+            e["shift"] = [round(float(v), 3) for v in rng.uniform(-100.0, 100.0, 2)]
+        e["curve_points"] = DEFECT_POINTS
+        e["defect"] = defect
+        out.append(e)
+    names = [e["file"] for e in out]
+    assert len(set(names)) == len(names), "file names must be unique"
+    return out
+
+
+def clean_curve(entry: dict) -> np.ndarray:
+    """The noise-free target of a defects entry: all `curve_points`, before any defect."""
+    pts, _ = generate({**entry, "points": entry["curve_points"], "noise": 0.0})
+    return pts
+
+
+def apply_defects(points, clean, entry: dict):
+    """The rows of a defects target and its `defects` record, from the full noisy `points`
+    and the `clean` curve (both `curve_points` long), with `default_rng([seed, DEFECT_STREAM])`."""
+    rng = np.random.default_rng([entry["seed"], DEFECT_STREAM])
+    m = len(points)
+    keep = np.ones(m, bool)
+    defects = {}
+    parts = {d.split("-")[0]: d for d in entry["defect"].split("+")} if entry["defect"] != "none" else {}
+    if "cut" in parts:
+        ends = parts["cut"].split("-")[1]
+        cut = {"start": 0, "end": 0}
+        for end in ("start", "end"):
+            if ends in (end, "both"):
+                cut[end] = max(1, round(float(rng.uniform(*CUT_FRACTION)) * m))
+        keep[:cut["start"]] = False
+        keep[m - cut["end"]:] = False
+        defects["cut"] = cut
+    if "gap" in parts:
+        g = round(float(rng.uniform(*GAP_FRACTION)) * m)
+        lo, hi = round(GAP_WITHIN[0] * m), round(GAP_WITHIN[1] * m) - g
+        start = int(rng.integers(lo, hi + 1))
+        keep[start:start + g] = False
+        defects["gap"] = {"start": start, "stop": start + g}
+    index = np.flatnonzero(keep)
+    rows = np.asarray(points, float)[keep].copy()
+    if "stray" in parts:
+        count = max(1, round(float(rng.uniform(*STRAY_FRACTION)) * len(rows)))
+        which = np.sort(rng.choice(np.arange(1, len(rows) - 1), count, replace=False))
+        lo, hi = STRAY_CLOSED_CM if entry["closed"] else STRAY_OPEN_CM
+        centre = np.asarray(entry["shift"], float)
+        disp, dist = [], []
+        for r in which:
+            for _ in range(STRAY_TRIES):
+                size = float(rng.uniform(lo, hi))
+                if entry["closed"]:   # radially, outward or inward
+                    u = rows[r] - centre
+                    u = u / np.hypot(*u) * (1.0 if rng.uniform() < 0.5 else -1.0)
+                else:
+                    a = float(rng.uniform(0.0, 2 * math.pi))
+                    u = np.array([math.cos(a), math.sin(a)])
+                p = rows[r] + size * u
+                d = float(fk.polyline_distance(p[None], clean, closed=entry["closed"])[0])
+                if lo <= d <= hi:
+                    break
+            else:
+                raise RuntimeError(f"{entry['file']}: no stray displacement found for row {r}")
+            rows[r] = p
+            disp.append((size * u).tolist())
+            dist.append(round(d, 4))
+        defects["stray"] = {"rows": which.tolist(), "index": index[which].tolist(),
+                            "displacement": disp, "distance": dist}
+    return rows, defects
+
+
+def generate_defects(entry: dict):
+    """The rows, the `defects` record and the standard draws of one defects entry (its `seed`
+    as given). **Raises:** `fitkoch.InterferenceError` as `generate` does."""
+    full = {**entry, "points": entry["curve_points"]}
+    points, draws = generate(full)
+    clean = points if entry["noise"] == 0 else clean_curve(entry)
+    rows, defects = apply_defects(points, clean, entry)
+    return rows, defects, draws
+
+
+def resolve_defect_seed(entry: dict):
+    """`generate_defects`, replacing the seed by `seed + SEED_STEP` while the folds interfere."""
+    entry = dict(entry)
+    for _ in range(MAX_SEED_TRIES):
+        try:
+            return (entry, *generate_defects(entry))
+        except fk.InterferenceError:
+            entry["seed"] += SEED_STEP
+    raise RuntimeError(f"{entry['file']}: folds interfere for every seed tried")
+
+
+def defect_entry(entry: dict, rows, defects, draws) -> dict:
+    """The manifest entry: the spec with `points`, `inliers`, `defects`, `standard_draws`."""
+    strays = len(defects.get("stray", {}).get("rows", []))
+    return {**entry, "points": len(rows), "inliers": len(rows) - strays, "defects": defects,
+            "standard_draws": draws}
+
+
+def write_defect_entry(entry: dict, folder: Path) -> dict:
+    """Generate one defects entry with its seed, write its CSV into `folder`; returns its
+    manifest entry."""
+    spec = {k: v for k, v in entry.items()
+            if k not in ("points", "inliers", "defects", "standard_draws")}
+    rows, defects, draws = generate_defects(spec)
+    fk.write_curve(Path(folder) / entry["file"], rows)
+    return defect_entry(spec, rows, defects, draws)
+
+
+def main_defects(outdir=HERE) -> list[dict]:
+    """Write `outdir/defects/*.csv` and `outdir/defects/manifest.json`; returns the entries."""
+    folder = Path(outdir) / "defects"
+    folder.mkdir(parents=True, exist_ok=True)
+    for old in folder.glob("*.csv"):
+        old.unlink()
+    manifest = []
+    for spec in defect_specs():
+        entry, rows, defects, draws = resolve_defect_seed(spec)
+        fk.write_curve(folder / entry["file"], rows)
+        manifest.append(defect_entry(entry, rows, defects, draws))
+    doc = {
+        "description": "Synthetic hem targets with the defects of real tracings (cut ends, a "
+                       "gap, stray points) and known parameters; made by data_synthetic/make.py "
+                       "(main_defects).",
+        "units": "cm, radians",
+        "transform": "as the main set (data_synthetic/manifest.json), even sampling of "
+                     "curve_points samples, never reversed; jitter 'free': k = 0, f = 0. Then "
+                     "the defects, in this order: cut (rows removed at the start/end), gap "
+                     "(the full curve's points start <= i < stop removed), stray (rows of the "
+                     "output file displaced by displacement; distance: to the clean curve)",
+        "points": "rows in the file; inliers: rows that are not stray",
+        "files": manifest,
+    }
+    (folder / "manifest.json").write_text(json.dumps(doc, indent=1) + "\n")
+    return manifest
+
+
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else HERE)
+    _out = sys.argv[1] if len(sys.argv) > 1 else HERE
+    main(_out)
+    main_defects(_out)
