@@ -1,0 +1,227 @@
+"""Diagnostics of a finished fit (`fitkoch._diagnose`): residuals along the fitted curve
+(against shapely), the runs test and autocorrelation, the target's own noise, and each
+warning of `fit_warnings` on stub results; one real fit of a clean and of a cut hem."""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fitkoch as fk
+from fitkoch import _diagnose
+
+shapely = pytest.importorskip("shapely")
+
+DATA = Path(__file__).resolve().parent.parent / "data_synthetic"
+
+
+@dataclasses.dataclass
+class Draws:
+    div: np.ndarray
+    turn: np.ndarray
+
+
+@dataclasses.dataclass
+class Stub:
+    """The fields of a `FitResult` that `fit_warnings` reads."""
+
+    curve: np.ndarray
+    n: int = 8
+    h: float = 0.5
+    e1: float = 0.2
+    k: float = 1.0
+    f: float = 0.2
+    chord: float = 100.0
+    fabric: float = 150.0
+    radius: float = float("nan")
+    rms: float = 0.05
+    converged: bool = True
+    message: str = "converged in 40 steps"
+    draws: Draws = None
+    turns_fitted: bool = True
+    at_bound: tuple = ()
+    outliers: tuple = ()
+    warnings: tuple = ()
+
+
+def wave(count=2000, amplitude=8.0):
+    """A smooth open test curve over a chord of 100."""
+    x = np.linspace(0, 100, count)
+    return np.c_[x, amplitude * np.sin(x / 100 * 8 * np.pi)]
+
+
+def clean(rng, sigma=0.05, **fields):
+    """A stub of a good fit: the curve, points on it with white noise, uniform small draws."""
+    curve = wave()
+    points = wave(400) + rng.normal(0, sigma, (400, 2))
+    draws = Draws(div=rng.uniform(-0.3, 0.3, 7), turn=rng.uniform(-0.2, 0.2, (8, 3)))
+    return Stub(curve=curve, draws=draws, **fields), points
+
+
+def codes(warnings):
+    return [w.split(":", 1)[0] for w in warnings]
+
+
+# ------------------------------------------------------------------------ residuals
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_residuals_along_match_shapely(closed, rng):
+    vertices = np.cumsum(rng.normal(0, 1, (30, 2)), axis=0)
+    if closed:
+        vertices = np.vstack([vertices, vertices[:1]])
+    points = vertices.mean(0) + rng.normal(0, 3, (300, 2))
+    seen = fk.residuals_along(Stub(curve=vertices), points, closed=None)
+    line = shapely.LineString(vertices)
+    dist = np.array([line.distance(shapely.Point(p)) for p in points])
+    along = np.array([line.project(shapely.Point(p)) for p in points])
+    np.testing.assert_allclose(np.abs(seen.residual), dist, atol=1e-9)
+    if closed:  # the start is also the end: positions 0 and the length are one place
+        gap = np.abs(seen.position - along)
+        gap = np.minimum(gap, abs(line.length - gap))
+        np.testing.assert_allclose(gap, 0, atol=1e-7)
+    else:
+        np.testing.assert_allclose(seen.position, along, atol=1e-7)
+    assert np.all(np.diff(seen.position[seen.order]) >= 0)
+
+
+def test_residual_signs_and_positions_on_a_line():
+    line = Stub(curve=np.array([[0.0, 0.0], [4.0, 0.0], [10.0, 0.0]]))
+    seen = fk.residuals_along(line, np.array([[5.0, 1.0], [2.0, -2.0], [-1.0, 0.5]]))
+    np.testing.assert_allclose(seen.residual, [1.0, -2.0, np.hypot(1, 0.5)])
+    np.testing.assert_allclose(seen.position, [5.0, 2.0, 0.0])
+    assert list(seen.order) == [2, 1, 0]
+
+
+def test_the_nearest_segment_search_in_blocks_is_the_same(rng, monkeypatch):
+    curve, points = wave(500), rng.uniform(0, 100, (1000, 2))
+    whole = fk.residuals_along(Stub(curve=curve), points)
+    monkeypatch.setattr(_diagnose, "CHUNK", 3000)   # 6 points per block
+    blocks = fk.residuals_along(Stub(curve=curve), points)
+    np.testing.assert_array_equal(whole.residual, blocks.residual)
+    np.testing.assert_array_equal(whole.position, blocks.position)
+
+
+# ----------------------------------------------------------------------- statistics
+
+
+def test_runs_and_autocorrelation_tell_white_from_smooth(rng):
+    white = rng.normal(size=600)
+    smooth = np.sin(np.linspace(0, 12 * np.pi, 600)) + 0.1 * white
+    assert abs(_diagnose.lag1_autocorrelation(white)) < 0.15
+    assert abs(_diagnose.runs_z(white)) < 3
+    assert _diagnose.lag1_autocorrelation(smooth) > 0.9
+    assert _diagnose.runs_z(smooth) < -10
+    alternating = np.tile([1.0, -1.0], 50)   # too many runs: positive z
+    assert _diagnose.runs_z(alternating) > 5
+    assert np.isnan(_diagnose.runs_z(np.ones(10)))
+
+
+@pytest.mark.parametrize("sigma", [0.05, 0.2])
+@pytest.mark.parametrize("uneven", [False, True])
+def test_noise_estimate_of_a_smooth_curve_with_white_noise(sigma, uneven, rng):
+    s = np.sort(rng.uniform(0, 100, 1500)) if uneven else np.linspace(0, 100, 1500)
+    truth = np.c_[s, 5 * np.sin(s / 8)]
+    points = truth + rng.normal(0, sigma, truth.shape)
+    assert _diagnose.noise_estimate(points) == pytest.approx(sigma, rel=0.25)
+    tangents = np.c_[np.ones_like(s), 5 / 8 * np.cos(s / 8)]
+    assert _diagnose.noise_estimate(points, tangents) == pytest.approx(sigma, rel=0.25)
+
+
+# ------------------------------------------------------------------------- warnings
+
+
+def test_a_good_fit_has_no_warnings(rng):
+    stub, points = clean(rng)
+    assert fk.fit_warnings(stub, points, closed=False) == ()
+
+
+def test_not_converged_carries_the_message(rng):
+    stub, points = clean(rng, converged=False, message="the step limit (200) was reached")
+    (w,) = fk.fit_warnings(stub, points, closed=False)
+    assert w.startswith("not_converged: ") and "step limit (200)" in w
+
+
+def test_at_bound_names_the_parameter(rng):
+    stub, points = clean(rng, h=0.99995, at_bound=("h",))
+    (w,) = fk.fit_warnings(stub, points, closed=False)
+    assert w.startswith("at_bound: ") and "h = 1.0000" in w
+
+
+def test_latents_at_cap(rng):
+    stub, points = clean(rng)
+    stub.draws.turn[:3] = 0.99                      # 9 of 24 turns (38 %) at their caps
+    (w,) = fk.fit_warnings(stub, points, closed=False)
+    assert w.startswith("latents_at_cap: ") and "apex turns" in w and "38%" in w
+    stub, points = clean(rng)
+    stub.draws.div[:3] = -0.97                      # 3 of 7 shifts (43 %)
+    assert codes(fk.fit_warnings(stub, points, closed=False)) == ["latents_at_cap"]
+    # closed curves: the shifts' draws are unbounded spacings, not looked at
+    closed = Stub(curve=np.vstack([stub.curve, stub.curve[:1]]), draws=stub.draws,
+                  radius=100 / (2 * np.pi))
+    assert "latents_at_cap" not in codes(fk.fit_warnings(closed, points, closed=True))
+    # turns not fitted: their (zero) draws are not looked at either
+    stub.draws.div[:3] = 0.0
+    stub.draws.turn[:] = 1.0
+    stub.turns_fitted = False
+    assert fk.fit_warnings(stub, points, closed=False) == ()
+
+
+def test_large_turns_and_shifts(rng):
+    stub, points = clean(rng, f=1.65)
+    (w,) = fk.fit_warnings(stub, points, closed=False)
+    assert w.startswith("large_turns: ") and "f = 1.650 rad" in w
+    stub, points = clean(rng, k=0.31 * 100 / 8)
+    assert codes(fk.fit_warnings(stub, points, closed=False)) == ["large_turns"]
+    stub, points = clean(rng, k=0.29 * 100 / 8)
+    assert fk.fit_warnings(stub, points, closed=False) == ()
+
+
+def test_outliers_are_counted_and_left_out_of_the_residuals(rng):
+    stub, points = clean(rng)
+    points[100:140, 1] += 3.0                       # a stretch of 40 points off the curve
+    assert codes(fk.fit_warnings(stub, points, closed=False)) == ["misfit"]
+    (w,) = fk.fit_warnings(stub, points, closed=False, outliers=tuple(range(100, 140)))
+    assert w == "outliers: 40 points (10.0 %) were treated as outliers and left out."
+
+
+def test_misfit_needs_both_a_large_rms_and_correlated_residuals(rng):
+    stub, points = clean(rng)
+    bent = points + np.c_[np.zeros(len(points)), 0.4 * np.sin(points[:, 0] / 7)]
+    (w,) = fk.fit_warnings(stub, bent, closed=False)
+    assert w.startswith("misfit: ") and "autocorrelation" in w and "runs test" in w
+    # white noise of any size is noise, not a misfit
+    stub, noisy = clean(rng, sigma=1.0)
+    assert fk.fit_warnings(stub, noisy, closed=False) == ()
+    # a correlated misfit below the floor (5e-4 of the chord: 0.05) is not reported
+    exact = wave(400) + np.c_[np.zeros(400), 0.02 * np.sin(np.linspace(0, 20, 400))]
+    assert fk.fit_warnings(stub, exact, closed=False) == ()
+
+
+def test_warnings_come_in_their_order(rng):
+    stub, points = clean(rng, converged=False, at_bound=("e1",), e1=1e-4, f=1.3)
+    stub.draws.turn[:] = 0.99
+    got = codes(fk.fit_warnings(stub, points + 0.5 * np.sin(points[:, :1] / 5), closed=False,
+                                outliers=(0,)))
+    assert got == ["not_converged", "at_bound", "latents_at_cap", "large_turns", "outliers",
+                   "misfit"]
+
+
+# ------------------------------------------------------------------------- real fit
+
+
+@pytest.mark.slow
+def test_a_clean_hem_fits_without_warnings_and_a_cut_one_warns():
+    """The synthetic hem fitted with its fabric length: no warnings. The same hem with 3 % of
+    its points cut from each end goes wrong (h at its bound, large turns): it warns."""
+    name = "open_n08_low_noise010_even.csv"
+    fabric = next(f["fabric"] for f in json.loads((DATA / "manifest.json").read_text())["files"]
+                  if f["file"] == name)
+    points = fk.read_curve(DATA / "hems" / name)
+    good = fk.fit_hem(points, fabric=fabric)
+    assert fk.fit_warnings(good, points, closed=False) == ()
+    cut = points[len(points) * 3 // 100: -(len(points) * 3 // 100)]
+    bad = fk.fit_hem(cut, fabric=fabric)
+    assert fk.fit_warnings(bad, cut, closed=False) != ()
