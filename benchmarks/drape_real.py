@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/drape_real.py ../shared/drape_real [--scale 0.137]
         [--every K] [--json OUT.json] [--summary OUT.csv] [--prior P]
+        [--save-rows ROWS.json | --rows ROWS.json]
 
 Runs the command line the way a user would (`python -m fitkoch fit FOLDER/*/*.jpg --scale S
 --json --summary ...`, one command with its default worker processes, compilation included) and reports per fabric: median
@@ -9,6 +10,30 @@ IoU, the fitted node count (mode and spread) against the outline's own, the drap
 coefficient, the fitted fold height and (1 - e1)·h (identified with the fabric free; h and e1
 alone are not, they are in the JSON), k, f, and the time per image; then the issue's targets
 (median IoU >= 0.98, node count right on >= 90 % of images, the whole set <= 120 s).
+
+Does the fit tell fabrics apart? For every quantity, the model's (`n`, fold height, (1-e1)h,
+k, f, radius) and the drape test's (drape coefficient, outline nodes, node spacing CV, mean
+node amplitude):
+
+- re-drape difference: the median over samples of |capture 1 - capture 2| (the same face of
+  one specimen draped twice), beside the spread of the fabrics (the standard deviation, n - 1,
+  of the fabrics' means over all their images) and their ratio (re-drape / spread: small means
+  the quantity separates fabrics well);
+- the fabric named from one image: leave-one-sample-out nearest centroid on z-scored features.
+  For each image the four captures of its own sample (its fabric's sample S) are left out; the
+  z-scores (mean and standard deviation) and the fabrics' centroids come from the images of all
+  the other samples; the image is given the nearest centroid's fabric (Euclidean distance).
+  Accuracy with the drape-test metrics alone, the model's quantities alone and both (chance
+  1/5 with five fabrics), on all images, on samples 1-9 and on the hold-out samples.
+
+Hold-out: samples 10, 11 and 12 of every fabric are held out. No choice (thresholds, feature
+sets, fitting options) is tuned on them; their accuracy is reported apart (their centroids
+are still leave-one-sample-out over all samples, hold-out ones included, like every image's).
+The project's target: both together at least 10 points above the metrics alone on the hold-out
+samples.
+
+`--save-rows FILE.json` keeps the CLI's JSON rows; `--rows FILE.json` reuses them instead of
+fitting again (the folder may then be left out).
 
 The images have no licence: they are read from the folder given, never copied. Without the
 folder the script says so and exits with status 0 (nothing to evaluate).
@@ -18,7 +43,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -28,6 +55,159 @@ from collections import Counter, defaultdict
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+
+MODEL = ("n", "fold_height", "second_level", "k", "f", "radius")
+METRICS = ("drape_coefficient", "outline_nodes", "node_spacing_cv", "mean_amplitude")
+QUANTITIES = MODEL + METRICS
+FEATURE_SETS = {"metrics": METRICS, "model": MODEL, "both": MODEL + METRICS}
+HOLDOUT = frozenset({10, 11, 12})
+_NAME = re.compile(r"fabric_0*(\d+)_sample_0*(\d+)_capture_0*(\d+)", re.IGNORECASE)
+
+
+def parse_name(path):
+    """(fabric, sample, capture) from a name `.../Fabric_N_Sample_S_Capture_C.jpg`, or None."""
+    m = _NAME.search(Path(str(path)).stem)
+    return tuple(int(g) for g in m.groups()) if m else None
+
+
+def value(row, key):
+    """A row's quantity as a finite float, or None (failed row, missing or not finite);
+    `mean_amplitude` is the mean of the row's `node_amplitudes`."""
+    if "error" in row:
+        return None
+    if key == "mean_amplitude":
+        amps = row.get("node_amplitudes")
+        v = statistics.fmean(amps) if amps else None
+    else:
+        v = row.get(key)
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def _labelled(rows):
+    """(fabric, sample, capture, row) for the rows whose file name parses."""
+    out = []
+    for r in rows:
+        name = parse_name(r.get("file", ""))
+        if name is not None:
+            out.append((*name, r))
+    return out
+
+
+def redrape_table(rows, quantities=QUANTITIES) -> dict:
+    """Per quantity: `redrape`, the median over samples of |capture 1 - capture 2|; `spread`,
+    the standard deviation (n - 1) of the fabrics' means (each over all the fabric's images);
+    `ratio` = redrape / spread; and the counts (`pairs`, `fabrics`). None where undefined."""
+    labelled = _labelled(rows)
+    out = {}
+    for q in quantities:
+        by_fabric = defaultdict(list)
+        caps = defaultdict(dict)
+        for fabric, sample, capture, r in labelled:
+            v = value(r, q)
+            if v is None:
+                continue
+            by_fabric[fabric].append(v)
+            caps[(fabric, sample)][capture] = v
+        diffs = [abs(c[1] - c[2]) for c in caps.values() if 1 in c and 2 in c]
+        means = [statistics.fmean(v) for _, v in sorted(by_fabric.items())]
+        redrape = statistics.median(diffs) if diffs else None
+        spread = statistics.stdev(means) if len(means) >= 2 else None
+        ratio = (redrape / spread if redrape is not None and spread else None)
+        out[q] = {"redrape": redrape, "spread": spread, "ratio": ratio,
+                  "pairs": len(diffs), "fabrics": len(means)}
+    return out
+
+
+def nearest_centroid_predictions(rows, features):
+    """[(fabric, sample, capture, predicted fabric)] by leave-one-sample-out nearest centroid:
+    for each (fabric, sample) its images are left out, the other images give the z-scores
+    (mean, std; a constant feature keeps std 1) and the fabrics' centroids, and each of its
+    images gets the nearest centroid's fabric. Rows lacking a feature (or failed) are left out."""
+    import numpy as np
+
+    data = []
+    for fabric, sample, capture, r in _labelled(rows):
+        vals = [value(r, q) for q in features]
+        if None not in vals:
+            data.append((fabric, sample, capture, vals))
+    if not data:
+        return []
+    fab = np.array([d[0] for d in data])
+    grp = np.array([d[0] * 100_000 + d[1] for d in data])
+    x = np.array([d[3] for d in data], dtype=float).reshape(len(data), len(features))
+    preds = [None] * len(data)
+    for g in np.unique(grp):
+        test, train = grp == g, grp != g
+        fabrics = np.unique(fab[train])
+        if fabrics.size == 0:
+            continue
+        mu, sd = x[train].mean(axis=0), x[train].std(axis=0)
+        sd = np.where(sd > 0, sd, 1.0)
+        z = (x - mu) / sd
+        centroids = np.stack([z[train & (fab == f)].mean(axis=0) for f in fabrics])
+        dist = ((z[test][:, None, :] - centroids[None]) ** 2).sum(axis=-1)
+        for i, k in zip(np.flatnonzero(test), dist.argmin(axis=1)):
+            preds[i] = int(fabrics[k])
+    return [(d[0], d[1], d[2], p) for d, p in zip(data, preds) if p is not None]
+
+
+def nearest_centroid_accuracy(rows, features, holdout=HOLDOUT) -> dict:
+    """Accuracy of `nearest_centroid_predictions` on all images, on the samples not in
+    `holdout` (`samples_1_9` for the default hold-out) and on the hold-out samples, each
+    {accuracy, correct, images}; with the chance level (1 / fabrics)."""
+    preds = nearest_centroid_predictions(rows, features)
+    holdout = frozenset(holdout)
+
+    def acc(keep):
+        sel = [(f, p) for f, s, _, p in preds if keep(s)]
+        right = sum(f == p for f, p in sel)
+        return {"accuracy": right / len(sel) if sel else None, "correct": right,
+                "images": len(sel)}
+
+    fabrics = {f for f, *_ in preds}
+    return {"features": list(features), "all": acc(lambda s: True),
+            "samples_1_9": acc(lambda s: s not in holdout),
+            "holdout": acc(lambda s: s in holdout),
+            "chance": 1 / len(fabrics) if fabrics else None}
+
+
+def separation(rows, holdout=HOLDOUT) -> dict:
+    """The re-drape table and the three accuracies (metrics, model, both) of `rows`; the
+    accuracies on the images that have every quantity, so that the three are comparable."""
+    usable = [r for r in rows if all(value(r, q) is not None for q in QUANTITIES)]
+    acc = {name: nearest_centroid_accuracy(usable, feats, holdout=holdout)
+           for name, feats in FEATURE_SETS.items()}
+    gain = None
+    if acc["both"]["holdout"]["accuracy"] is not None and \
+            acc["metrics"]["holdout"]["accuracy"] is not None:
+        gain = acc["both"]["holdout"]["accuracy"] - acc["metrics"]["holdout"]["accuracy"]
+    return {"redrape": redrape_table(rows), "accuracy": acc, "holdout_samples": sorted(holdout),
+            "holdout_gain_both_over_metrics": gain}
+
+
+def print_separation(sep: dict):
+    print("\nre-drape (median |capture 1 - capture 2|) against the spread of the fabric means "
+          "(std); ratio small: separates fabrics")
+    print(f"{'quantity':18s} {'kind':7s} {'re-drape':>9s} {'spread':>9s} {'ratio':>7s} "
+          f"{'pairs':>5s}")
+    fmt = lambda v, w, p: f"{v:{w}.{p}f}" if v is not None else f"{'-':>{w}s}"  # noqa: E731
+    for q, t in sep["redrape"].items():
+        kind = "model" if q in MODEL else "metric"
+        print(f"{q:18s} {kind:7s} {fmt(t['redrape'], 9, 4)} {fmt(t['spread'], 9, 4)} "
+              f"{fmt(t['ratio'], 7, 3)} {t['pairs']:5d}")
+    acc = sep["accuracy"]
+    chance = acc["both"]["chance"]
+    print("\nfabric from one image (leave-one-sample-out nearest centroid, z-scored; chance "
+          f"{chance:.2f}):" if chance else "\nfabric from one image: no usable images")
+    print(f"{'features':9s} {'all':>13s} {'samples 1-9':>13s} {'hold-out':>13s}")
+    for name, a in acc.items():
+        cells = [f"{a[k]['accuracy']:.3f} ({a[k]['images']:3d})" if a[k]["accuracy"] is not None
+                 else f"{'-':>13s}" for k in ("all", "samples_1_9", "holdout")]
+        print(f"{name:9s} " + " ".join(f"{c:>13s}" for c in cells))
 
 
 def run_cli(images, scale: float, summary: Path, env=None, jobs=None, prior=None):
@@ -47,7 +227,8 @@ def report(rows, seconds: float) -> dict:
     by = defaultdict(list)
     for r in rows:
         by[Path(r["file"]).parent.name].append(r)
-    out = {"fabrics": {}, "images": len(rows), "seconds": round(seconds, 1)}
+    out = {"fabrics": {}, "images": len(rows),
+           "seconds": round(seconds, 1) if seconds is not None else None}
     for fabric, group in sorted(by.items()):
         ok = [r for r in group if "error" not in r]
         nodes = Counter(r["nodes"] for r in ok)
@@ -73,14 +254,20 @@ def report(rows, seconds: float) -> dict:
                        "met": out["median_iou"] is not None and out["median_iou"] >= 0.98},
         "nodes_right_fraction": {"target": 0.9, "value": out["nodes_right_fraction"],
                                  "met": (out["nodes_right_fraction"] or 0) >= 0.9},
-        "set_seconds": {"target": 120, "value": out["seconds"], "met": seconds <= 120},
+        "set_seconds": {"target": 120, "value": out["seconds"],
+                        "met": seconds is not None and seconds <= 120},
     }
+    out["separation"] = sep = separation(rows)
+    gain = sep["holdout_gain_both_over_metrics"]
+    out["targets"]["holdout_both_over_metrics"] = {
+        "target": 0.1, "value": round(gain, 4) if gain is not None else None,
+        "met": gain is not None and gain >= 0.1 - 1e-9}
     return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("folder", help="the drape_real folder (fabric_NN/*.jpg)")
+    ap.add_argument("folder", nargs="?", help="the drape_real folder (fabric_NN/*.jpg)")
     ap.add_argument("--scale", type=float, default=0.137, help="cm per pixel (0.137)")
     ap.add_argument("--every", type=int, default=1, help="every K-th image only (1: all)")
     ap.add_argument("--json", help="also write the report here")
@@ -88,19 +275,34 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, help="the CLI's --jobs (default: its own, a worker "
                     "per CPU)")
     ap.add_argument("--prior", help="the CLI's --prior (default: its own)")
+    ap.add_argument("--rows", help="reuse the JSON rows of an earlier run (--save-rows) "
+                    "instead of fitting")
+    ap.add_argument("--save-rows", help="write the CLI's JSON rows (and the time) here")
     args = ap.parse_args(argv)
-    folder = Path(args.folder)
-    images = sorted(folder.glob("*/*.jpg"))[:: max(1, args.every)]
-    if not images:
-        print(f"{folder}: no drape-test images here; nothing to evaluate")
-        return 0
-    with tempfile.TemporaryDirectory() as tmp:
-        summary = Path(args.summary) if args.summary else Path(tmp) / "summary.csv"
-        rows, seconds = run_cli(images, args.scale, summary, env=dict(os.environ),
-                                jobs=args.jobs, prior=args.prior)
+    if args.rows:
+        saved = json.loads(Path(args.rows).read_text())
+        rows, seconds = (saved, None) if isinstance(saved, list) else (saved["rows"],
+                                                                       saved.get("seconds"))
+    else:
+        if args.folder is None:
+            ap.error("a folder or --rows is needed")
+        folder = Path(args.folder)
+        images = sorted(folder.glob("*/*.jpg"))[:: max(1, args.every)]
+        if not images:
+            print(f"{folder}: no drape-test images here; nothing to evaluate")
+            return 0
+        with tempfile.TemporaryDirectory() as tmp:
+            summary = Path(args.summary) if args.summary else Path(tmp) / "summary.csv"
+            rows, seconds = run_cli(images, args.scale, summary, env=dict(os.environ),
+                                    jobs=args.jobs, prior=args.prior)
+    if args.save_rows:
+        Path(args.save_rows).write_text(json.dumps({"rows": rows, "seconds": seconds}))
     out = report(rows, seconds)
-    print(f"{len(rows)} images in {seconds:.1f} s ({seconds / max(len(rows), 1):.2f} s each, "
-          "compilation included)")
+    if seconds is None:
+        print(f"{len(rows)} images (rows of {args.rows}: time not saved)")
+    else:
+        print(f"{len(rows)} images in {seconds:.1f} s ({seconds / max(len(rows), 1):.2f} s "
+              "each, compilation included)")
     print("(the fabric length is free, so h, e1 and the fabric trade off: the table gives the "
           "identified fold height A and (1-e1)h; the JSON has h and e1 too)")
     print(f"{'fabric':10s} {'imgs':>4s} {'IoU':>6s} {'nodes':>8s} {'right':>6s} {'DC':>6s} "
@@ -115,6 +317,7 @@ def main(argv=None) -> int:
               f"{f['median_fold_height']:6.3f} {f['median_second_level']:7.3f} "
               f"{f['median_k']:6.2f} {f['median_f']:6.2f} "
               f"{f['median_seconds']:6.2f}")
+    print_separation(out["separation"])
     for name, t in out["targets"].items():
         print(f"target {name}: {t['value']} ({'met' if t['met'] else 'NOT met'}; {t['target']})")
     if args.json:
