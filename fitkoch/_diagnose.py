@@ -11,6 +11,10 @@ The codes and their thresholds (module constants, never reassigned):
 - `not_converged`: the solver did not converge (`result.message` says why).
 - `at_bound`: `h` or `e1` ended within 1e-3 of 0 or 1 (`result.at_bound`): the data pushed
   the parameter to the end of its range, where no cloth is, and its standard error collapses.
+  Not for a parameter the fit names `unidentified` (the fabric length free): there the
+  value is one point of a line along which the fitted curve hardly changes, and that line
+  often runs into `e1 = 0` on correct fits (6 of the 14 open synthetic hems), which says
+  nothing the row's `unidentified` does not.
 - `latents_at_cap`: the latent draws crowd their caps. The fit's standard draws of the apex
   turns (`tanh` of their coordinates, in [-1, 1]; zero when the turns were not fitted) and,
   for open curves, of the division shifts (shift / cap, in [-1, 1]) should look like
@@ -20,8 +24,11 @@ The codes and their thresholds (module constants, never reassigned):
   log-width spacings and are not looked at.
 - `large_turns`: the apex-turn amplitude `f` exceeds `MAX_TURN` = 1.0 rad (some 57°, not
   what cloth folds do: the jitter is absorbing a misfit), or, open curves, the shift
-  amplitude `k` exceeds `MAX_SHIFT` = 0.3 of the fold width `chord / n` (beyond the
-  synthetic sets' largest jitter, three fifths of the paper's limit `chord / (2n)`).
+  amplitude `k` exceeds `MAX_SHIFT` = 0.5 of the fold width `chord / n`: the paper's limit
+  `k < chord / (2n)`. (Not lower: `k` is the amplitude `sqrt(3)·rms` of the fold's actual
+  shifts, which scatters about the jitter the cloth was made with; the synthetic hems of
+  the largest jitter, `0.3·chord/n`, have actual amplitudes up to `0.38·chord/n`, and
+  correct fits report them.)
 - `outliers`: some points were treated as outliers and left out of the fit.
 - `misfit`: the residuals are not noise. Both must hold: the rms of the inlier points'
   residuals exceeds `MISFIT_RATIO` = 1.5 times the noise estimated from the target itself
@@ -46,7 +53,7 @@ __all__ = ["Residuals", "residuals_along", "lag1_autocorrelation", "runs_z", "no
 CAP_LEVEL = 0.95          # a standard draw this close to its cap (absolute value) ...
 CAP_SHARE = 0.25          # ... in more than this share of a group: latents_at_cap
 MAX_TURN = 1.0            # large_turns: f above this (radians)
-MAX_SHIFT = 0.3           # large_turns: open curves' k above this times chord / n
+MAX_SHIFT = 0.5           # large_turns: open curves' k above this times chord / n
 MISFIT_RATIO = 1.5        # misfit: rms above this times the noise estimate ...
 MISFIT_FLOOR = 5e-4       # ... plus this times the length scale (chord, 2π·radius) ...
 MAX_AUTOCORRELATION = 0.5  # ... and a lag-1 autocorrelation above this ...
@@ -222,7 +229,8 @@ def _warn_converged(result) -> list:
 
 
 def _warn_at_bound(result) -> list:
-    names = tuple(result.at_bound)
+    free = set(getattr(result, "unidentified", ()))
+    names = tuple(name for name in result.at_bound if name not in free)
     if not names:
         return []
     values = ", ".join(f"{name} = {float(getattr(result, name)):.4f}" for name in names)
@@ -309,7 +317,8 @@ def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...
 
     - `result`: a `FitResult`, or any object with its fields `n`, `k`, `f`, `chord`,
       `radius`, `converged`, `message`, `at_bound`, `turns_fitted`, `draws` (`div`,
-      `turn`) and `curve` (in the frame of `points`).
+      `turn`) and `curve` (in the frame of `points`); `unidentified` and the values of
+      the names in `at_bound` where those are given.
     - `points`: `(N, 2)` the points fitted, in the input frame (the curve's).
     - `closed`: whether the fit is of a closed curve.
     - `outliers`: indices into `points` of the points the fit left out; they are left out

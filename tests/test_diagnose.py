@@ -42,6 +42,7 @@ class Stub:
     draws: Draws = None
     turns_fitted: bool = True
     at_bound: tuple = ()
+    unidentified: tuple = ()
     outliers: tuple = ()
     warnings: tuple = ()
 
@@ -150,6 +151,12 @@ def test_at_bound_names_the_parameter(rng):
     assert w.startswith("at_bound: ") and "h = 1.0000" in w
 
 
+def test_at_bound_leaves_out_the_unidentified(rng):
+    """With the fabric free, `e1` and `h` are one point of a line; its end is no warning."""
+    stub, points = clean(rng, e1=0.0, at_bound=("e1",), unidentified=("fabric", "e1", "h"))
+    assert fk.fit_warnings(stub, points, closed=False) == ()
+
+
 def test_latents_at_cap(rng):
     stub, points = clean(rng)
     stub.draws.turn[:3] = 0.99                      # 9 of 24 turns (38 %) at their caps
@@ -173,9 +180,9 @@ def test_large_turns_and_shifts(rng):
     stub, points = clean(rng, f=1.65)
     (w,) = fk.fit_warnings(stub, points, closed=False)
     assert w.startswith("large_turns: ") and "f = 1.650 rad" in w
-    stub, points = clean(rng, k=0.31 * 100 / 8)
+    stub, points = clean(rng, k=0.51 * 100 / 8)
     assert codes(fk.fit_warnings(stub, points, closed=False)) == ["large_turns"]
-    stub, points = clean(rng, k=0.29 * 100 / 8)
+    stub, points = clean(rng, k=0.49 * 100 / 8)
     assert fk.fit_warnings(stub, points, closed=False) == ()
 
 
