@@ -72,3 +72,100 @@ def test_undone_transform_matches_the_model(closed):
     draws = fk.StandardDraws(div=jnp.asarray(d["div"]), turn=jnp.asarray(d["turn"]))
     model = fk.buckling_curve(make.params_of(e), draws=draws, points=e["points"], arclength=True)
     np.testing.assert_allclose(curve, np.asarray(model.points), rtol=0, atol=1e-9)
+
+
+# ------------------------------------------------------------------ the defects set
+
+DEFECTS = ROOT / "defects"
+DEFECT_MANIFEST = json.loads((DEFECTS / "manifest.json").read_text())["files"]
+DEFECT_BY_FILE = {e["file"]: e for e in DEFECT_MANIFEST}
+ADDED = ("points", "inliers", "defects", "standard_draws")
+
+
+def _defect_first(**want):
+    return next(e for e in DEFECT_MANIFEST if all(e[k] == v for k, v in want.items()))
+
+
+def test_defects_manifest_lists_exactly_the_files():
+    assert len(DEFECT_BY_FILE) == len(DEFECT_MANIFEST)
+    assert sorted(p.name for p in DEFECTS.iterdir()) == sorted([*DEFECT_BY_FILE, "manifest.json"])
+
+
+def test_defects_manifest_matches_the_generator_table():
+    table = make.defect_specs()
+    assert [s["file"] for s in table] == [e["file"] for e in DEFECT_MANIFEST]
+    for s, e in zip(table, DEFECT_MANIFEST):
+        assert {k: v for k, v in e.items() if k not in ("seed", *ADDED)} == \
+            {k: v for k, v in s.items() if k != "seed"}
+
+
+def test_defects_design_covers_every_kind_with_and_without_jitter():
+    kinds = {(e["closed"], e["jitter"] == "free", tuple(make.defect_kinds(e["defect"])))
+             for e in DEFECT_MANIFEST}
+    for combo in [(), ("cut",), ("gap",), ("stray",), ("cut", "gap"), ("cut", "stray"),
+                  ("gap", "stray"), ("cut", "gap", "stray")]:
+        assert (False, True, combo) in kinds and (False, False, combo) in kinds, combo
+    closed = [e for e in DEFECT_MANIFEST if e["closed"]]
+    assert len(closed) == 4 and all(e["defect"] == "stray" and 12 <= e["n"] <= 16 for e in closed)
+    free = [e for e in DEFECT_MANIFEST if e["jitter"] == "free"]
+    assert all(e["k"] == 0.0 and e["f"] == 0.0 for e in free)
+
+
+@pytest.mark.parametrize("name", sorted(DEFECT_BY_FILE))
+def test_defect_file_matches_its_manifest(name):
+    e = DEFECT_BY_FILE[name]
+    pts = fk.read_curve(DEFECTS / name)
+    d = e["defects"]
+    m = e["curve_points"]
+    assert sorted(d) == sorted(make.defect_kinds(e["defect"]))
+    cut = d.get("cut", {"start": 0, "end": 0})
+    gap = d.get("gap", {"start": 0, "stop": 0})
+    stray = d.get("stray", {"rows": []})
+    if "cut" in d:
+        for end in ("start", "end"):
+            want = end in e["defect"] or "cut-both" in e["defect"]
+            assert (0.01 * m - 1 <= cut[end] <= 0.03 * m + 1) if want else cut[end] == 0
+    if "gap" in d:
+        assert 0.05 * m - 1 <= gap["stop"] - gap["start"] <= 0.15 * m + 1
+        assert cut["start"] < 0.1 * m <= gap["start"] and gap["stop"] <= 0.9 * m < m - cut["end"]
+    assert e["points"] == pts.shape[0] == m - cut["start"] - cut["end"] - (gap["stop"] - gap["start"])
+    rows = stray["rows"]
+    assert e["inliers"] == e["points"] - len(rows)
+    if "stray" in d:
+        assert rows == sorted(set(rows)) and 0 < rows[0] and rows[-1] < e["points"] - 1
+        assert 0.01 * e["points"] - 1 <= len(rows) <= 0.02 * e["points"] + 1
+        assert len(stray["index"]) == len(stray["displacement"]) == len(rows)
+        size = np.hypot(*np.asarray(stray["displacement"]).T)
+        lo, hi = (1.0, 3.0) if e["closed"] else (2.0, 5.0)
+        assert np.all((size >= lo) & (size <= hi))
+    assert len(e["standard_draws"]["div"]) == e["n"] - 1
+    make.params_of(e)  # valid parameters
+
+
+@pytest.mark.parametrize("name", sorted(n for n, e in DEFECT_BY_FILE.items()
+                                        if "stray" in e["defects"]))
+def test_stray_rows_lie_off_the_clean_curve(name):
+    """The stray rows lie 2-5 cm (closed: 1-3 cm) off the clean curve made again from the
+    manifest's parameters and seed, the inliers within a few noise levels of it, and the
+    rows are the full curve's points (`index`) less the cut and the gap."""
+    e = DEFECT_BY_FILE[name]
+    pts = fk.read_curve(DEFECTS / name)
+    clean = make.clean_curve(e)
+    dist = fk.polyline_distance(pts, clean, closed=e["closed"])
+    rows = e["defects"]["stray"]["rows"]
+    lo, hi = (1.0, 3.0) if e["closed"] else (2.0, 5.0)
+    assert np.all((dist[rows] >= lo) & (dist[rows] <= hi))
+    np.testing.assert_allclose(dist[rows], e["defects"]["stray"]["distance"], atol=1e-4)
+    inliers = np.delete(dist, rows)
+    assert inliers.max() <= 5 * e["noise"] + 1e-9
+    index = np.asarray(e["defects"]["stray"]["index"])
+    moved = pts[rows] - np.asarray(e["defects"]["stray"]["displacement"])
+    assert np.all(np.hypot(*(moved - clean[index]).T) <= 5 * e["noise"] + 1e-9)
+
+
+@pytest.mark.parametrize("name", [_defect_first(defect="cut-both+gap+stray", jitter="high")["file"],
+                                  _defect_first(closed=True, jitter="free")["file"]])
+def test_defects_regenerate_byte_identical(name, tmp_path):
+    e = DEFECT_BY_FILE[name]
+    assert make.write_defect_entry(e, tmp_path) == e
+    assert (tmp_path / name).read_bytes() == (DEFECTS / name).read_bytes()
