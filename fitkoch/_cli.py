@@ -191,10 +191,8 @@ def _fit_one(path: Path, args) -> dict:
         size = dict(chord=result.chord)
         nodes = (result.n + 1) // 2
     row = dict(file=str(path), closed=bool(args.closed), n=result.n, nodes=nodes, **size,
-               **_fit_fields(result, args), seconds=round(time.perf_counter() - t0, 3),
-               stderr=result.stderr)
-    if not result.converged:
-        row["warning"] = result.message
+               **_fit_fields(result, args, _row_warnings(result, points, bool(args.closed))),
+               seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
     if args.curve_out:
         fk.write_curve(Path(args.curve_out) / f"{path.stem}.csv", np.asarray(result.curve))
     if args.plot:
@@ -216,14 +214,28 @@ def _search(args) -> dict:
     return {"decisive": None} if args.full_search else {}
 
 
-def _fit_fields(result, args) -> dict:
-    """The fields of a fit's JSON row that every kind of target has."""
+def _fit_fields(result, args, warnings) -> dict:
+    """The fields of a fit's JSON row that every kind of target has. `warnings`: the fit's
+    (`_row_warnings`); `ok`: converged, and no warnings."""
+    outliers = [int(i) for i in result.outliers]
     return dict(h=result.h, e1=result.e1, k=result.k, f=result.f, fabric=result.fabric,
                 fabric_given=args.fabric is not None, rms=result.rms,
                 fold_height=result.fold_height, second_level=result.second_level,
                 unidentified=list(result.unidentified), at_bound=list(result.at_bound),
                 turns_fitted=result.turns_fitted, prior=args.prior,
-                converged=result.converged, steps=result.steps)
+                converged=result.converged, steps=result.steps,
+                ok=bool(result.converged) and not warnings, warnings=list(warnings),
+                outliers=dict(count=len(outliers), indices=outliers))
+
+
+def _row_warnings(result, points, closed: bool) -> tuple:
+    """The fit's warnings (`fitkoch._diagnose`): `result.warnings`, or, where the fit left
+    them empty, `fit_warnings` of `points` (the fit's own units) here."""
+    if result.warnings:
+        return tuple(result.warnings)
+    from fitkoch._diagnose import fit_warnings
+
+    return fit_warnings(result, points, closed=closed, outliers=result.outliers)
 
 
 def image_fold_range(nodes: int) -> tuple:
@@ -277,7 +289,7 @@ def _fit_image(path: Path, args, t0) -> dict:
                               solver=args.solver, prior=args.prior, **_search(args))
         curve_px = np.asarray(result.curve) / unit
         row.update(n=result.n, nodes=(result.n + 1) // 2, chord=result.chord)
-    row.update(_fit_fields(result, args),
+    row.update(_fit_fields(result, args, _row_warnings(result, points, outline.closed)),
                iou=fk.outline_iou(curve_px, outline.mask) if outline.closed else None)
     if metrics is not None:
         m = metrics.as_dict()
@@ -285,8 +297,6 @@ def _fit_image(path: Path, args, t0) -> dict:
                    node_amplitudes=m["node_amplitudes"], node_spacing_cv=m["node_spacing_cv"],
                    area=m["area"])
     row.update(seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
-    if not result.converged:
-        row["warning"] = result.message
     if args.curve_out:
         fk.write_curve(Path(args.curve_out) / f"{path.stem}.csv", curve_px)
     if args.plot:
@@ -365,7 +375,8 @@ class _Progress:
 SUMMARY_COLUMNS = ("file", "folder", "row", "kind", "units", "n", "nodes", "outline_nodes",
                    "h", "e1", "k", "f", "fabric", "radius", "chord", "fold_height",
                    "second_level", "rms", "iou",
-                   "drape_coefficient", "node_spacing_cv", "converged", "seconds", "error")
+                   "drape_coefficient", "node_spacing_cv", "converged", "outliers", "seconds",
+                   "warnings", "error")
 
 
 def _write_summary(path: Path, rows: list) -> None:
@@ -383,9 +394,12 @@ def _write_summary(path: Path, rows: list) -> None:
         w = csv.DictWriter(fh, fieldnames=SUMMARY_COLUMNS, extrasaction="ignore")
         w.writeheader()
         for r in rows:
-            w.writerow({**r, "folder": str(Path(r["file"]).parent), "row": "target"})
+            w.writerow(_summary_row(r))
         for folder, group in by_folder.items():
+            group = [_summary_row(r) for r in group]
             mean = {"file": folder, "folder": folder, "row": "folder mean",
+                    "warnings": f"{sum(bool(r.get('warnings')) for r in group)} of "
+                                f"{len(group)} warned",
                     "error": f"{sum('error' in r for r in group)} of {len(group)} failed"}
             for col in SUMMARY_COLUMNS[5:-1]:
                 vals = [r[col] for r in group if isinstance(r.get(col), (int, float))
@@ -393,6 +407,17 @@ def _write_summary(path: Path, rows: list) -> None:
                 if vals:
                     mean[col] = round(float(np.mean(vals)), 6)
             w.writerow(mean)
+
+
+def _summary_row(row: dict) -> dict:
+    """A JSON row as the summary writes it: its warnings' codes joined by `;`, its outliers'
+    count."""
+    out = {**row, "folder": str(Path(row["file"]).parent), "row": "target"}
+    if "warnings" in row:
+        out["warnings"] = ";".join(w.split(":", 1)[0] for w in row["warnings"])
+    if "outliers" in row:
+        out["outliers"] = row["outliers"]["count"]
+    return out
 
 
 def _fit_or_error(target: str, args) -> dict:
@@ -478,6 +503,8 @@ def _cmd_fit(args) -> int:
         status = 1 if "error" in row else status
         rows.append(row)
         progress.step(path.name)
+        for warning in row.get("warnings", ()):
+            print(f"fitkoch: {path}: warning: {warning}", file=sys.stderr)
         if args.json:
             print(json.dumps(row), flush=True)
         elif "error" in row:  # messages that already name the file do not name it twice

@@ -218,3 +218,57 @@ def test_fit_full_search_turns_the_early_stop_off(flag, decisive, tmp_path, caps
     rc, out, _ = run(["fit", target, "--json", "--jobs", "1", *flag], capsys)
     assert rc == 1 and json.loads(out)["error"] == "stopped here"
     assert seen.get("decisive", "default") == decisive
+
+
+def _stub_fit(**fields):
+    """A stand-in for `fit_hem`'s result: a good fit of the hem `_stub_hem`, or with
+    `fields` changed."""
+    from types import SimpleNamespace
+
+    x = np.linspace(0, 100, 800)
+    result = dict(n=8, h=0.5, e1=0.2, k=1.0, f=0.2, chord=100.0, fabric=150.0,
+                  radius=float("nan"), rms=0.0, converged=True, steps=30,
+                  message="converged in 30 steps", stderr={"h": 0.01, "e1": 0.01},
+                  criterion={}, curve=np.c_[x, 8 * np.sin(x / 10)], sign=1.0,
+                  draws=SimpleNamespace(div=np.full(7, 0.1), turn=np.full((8, 3), 0.1)),
+                  turns_fitted=True, fold_height=5.0, second_level=0.4, unidentified=(),
+                  at_bound=(), node_check={}, outliers=(), warnings=())
+    return SimpleNamespace(**{**result, **fields})
+
+
+def _stub_hem(tmp_path):
+    x = np.linspace(0, 100, 200)
+    return fk.write_curve(tmp_path / "hem.csv", np.c_[x, 8 * np.sin(x / 10)])
+
+
+@pytest.mark.parametrize("fields, codes", [
+    ({}, []),
+    ({"h": 1.0, "at_bound": ("h",), "f": 1.6}, ["at_bound", "large_turns"]),
+    ({"converged": False, "message": "the step limit (200) was reached"}, ["not_converged"]),
+    ({"warnings": ("misfit: given by the fit.",), "outliers": (3, 5)}, ["misfit"]),
+])
+def test_fit_rows_carry_warnings_ok_and_outliers(fields, codes, tmp_path, capsys,
+                                                 monkeypatch):
+    """Each JSON row has `warnings` (the fit's, else `fit_warnings` of the points), `ok`
+    and `outliers`; each warning is a line on stderr; the summary has their columns."""
+    import csv
+    import json
+
+    from fitkoch import _fit
+
+    monkeypatch.setattr(_fit, "fit_hem", lambda points, **kwargs: _stub_fit(**fields))
+    target, summary = _stub_hem(tmp_path), tmp_path / "summary.csv"
+    rc, out, err = run(["fit", target, "--json", "--jobs", "1", "--summary", summary], capsys)
+    row = json.loads(out)
+    assert rc == 0 and "warning" not in row
+    assert [w.split(":")[0] for w in row["warnings"]] == codes
+    assert row["ok"] == (not codes)
+    count = len(fields.get("outliers", ()))
+    assert row["outliers"] == {"count": count, "indices": list(fields.get("outliers", ()))}
+    lines = [line for line in err.splitlines() if ": warning: " in line]
+    assert lines == [f"fitkoch: {target}: warning: {w}" for w in row["warnings"]]
+    if "message" in fields:
+        assert "step limit (200)" in row["warnings"][0]
+    table = list(csv.DictReader(summary.open()))
+    assert table[0]["warnings"] == ";".join(codes) and table[0]["outliers"] == str(count)
+    assert table[1]["warnings"] == f"{int(bool(codes))} of 1 warned"

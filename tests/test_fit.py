@@ -118,10 +118,11 @@ def test_cli_fit_json_rows_and_errors(target, tmp_path, capsys, monkeypatch):
     assert status == 1 and len(lines) == 2
     row = lines[0]
     for key in ("file", "closed", "n", "nodes", "h", "e1", "k", "f", "chord", "fabric", "rms",
-                "converged", "steps", "seconds", "stderr"):
+                "converged", "steps", "seconds", "stderr", "warnings", "ok", "outliers"):
         assert key in row
     assert row["n"] == 8 and row["nodes"] == 4
-    assert row["converged"] or "step limit" in row["warning"]
+    assert row["converged"] or any("step limit" in w for w in row["warnings"])
+    assert row["ok"] == (row["converged"] and not row["warnings"])
     assert abs(row["h"] - TRUTH["h"]) <= 0.05
     assert "error" in lines[1] and "empty.csv" in lines[1]["error"]
     fitted = fk.read_curve(out / "hem.csv")
