@@ -50,7 +50,8 @@ TOL_K = 0.05          # of chord / n
 def fit_row(entry: dict, curve_dir: Path) -> dict:
     """The command line's JSON row of one hem (or `{"error": ...}` when it printed none)."""
     argv = ["fit", str(DEFECTS / entry["file"]), "--fabric", repr(entry["fabric"]), "--json",
-            "--jobs", "1", "--curve-out", str(curve_dir)] + (["--closed"] if entry["closed"] else [])
+            "--jobs", "1", "--curve-out", str(curve_dir)]
+    argv += ["--closed"] if entry["closed"] else []
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         status = _cli.main(argv)
@@ -161,8 +162,9 @@ def main(argv=None) -> int:
             dh = abs(r["h"] - r["h_true"]) if r["h"] is not None else None
             de1 = abs(r["e1"] - r["e1_true"]) if r["e1"] is not None else None
             n = f"{r['n']}/{r['n_true']}" if r["n"] is not None else f"-/{r['n_true']}"
-            note = r["status"] + (f" [{', '.join(r['missed'])}]" if r["missed"] else "") \
-                + (f" warn: {', '.join(dict.fromkeys(_tag(w) for w in r['warnings']))}" if r["warnings"] else "")
+            note = r["status"] + (f" [{', '.join(r['missed'])}]" if r["missed"] else "")
+            if r["warnings"]:
+                note += f" warn: {', '.join(dict.fromkeys(_tag(w) for w in r['warnings']))}"
             print(f"{r['file']:46s} {r['defect']:20s} {n:>5s} {_fmt(dh, '6.3f')} "
                   f"{_fmt(de1, '6.3f')} {_fmt(r['k'], '5.2f')} {_fmt(r['f'], '5.2f')} "
                   f"{_fmt(r['rms_inliers'], '7.3f')} {r['rms_limit']:6.3f} "
@@ -174,8 +176,9 @@ def main(argv=None) -> int:
     alarms = sum(r["passed"] and bool(r["warnings"]) for r in results)
     summary = dict(hems=len(results), passes=passes, passes_warned=alarms, misses_warned=warned,
                    misses_unwarned=garbage, seconds=round(total, 1))
-    print(f"{len(results)} hems: {passes} pass ({alarms} of them with a warning), {warned} miss with a warning, {garbage} miss "
-          f"without a warning (confident garbage; must be 0), {total:.1f} s")
+    print(f"{len(results)} hems: {passes} pass ({alarms} of them with a warning), {warned} miss "
+          f"with a warning, {garbage} miss without a warning (confident garbage; must be 0), "
+          f"{total:.1f} s")
     if args.json:
         Path(args.json).write_text(json.dumps({"summary": summary, "hems": results}, indent=1)
                                    + "\n")

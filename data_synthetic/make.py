@@ -382,7 +382,8 @@ def apply_defects(points, clean, entry: dict):
     m = len(points)
     keep = np.ones(m, bool)
     defects = {}
-    parts = {d.split("-")[0]: d for d in entry["defect"].split("+")} if entry["defect"] != "none" else {}
+    parts = {} if entry["defect"] == "none" else \
+        {d.split("-")[0]: d for d in entry["defect"].split("+")}
     if "cut" in parts:
         ends = parts["cut"].split("-")[1]
         cut = {"start": 0, "end": 0}

@@ -128,7 +128,8 @@ def test_defect_file_matches_its_manifest(name):
     if "gap" in d:
         assert 0.05 * m - 1 <= gap["stop"] - gap["start"] <= 0.15 * m + 1
         assert cut["start"] < 0.1 * m <= gap["start"] and gap["stop"] <= 0.9 * m < m - cut["end"]
-    assert e["points"] == pts.shape[0] == m - cut["start"] - cut["end"] - (gap["stop"] - gap["start"])
+    removed = cut["start"] + cut["end"] + gap["stop"] - gap["start"]
+    assert e["points"] == pts.shape[0] == m - removed
     rows = stray["rows"]
     assert e["inliers"] == e["points"] - len(rows)
     if "stray" in d:
