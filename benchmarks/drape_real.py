@@ -100,7 +100,9 @@ def _labelled(rows):
 def redrape_table(rows, quantities=QUANTITIES) -> dict:
     """Per quantity: `redrape`, the median over samples of |capture 1 - capture 2|; `spread`,
     the standard deviation (n - 1) of the fabrics' means (each over all the fabric's images);
-    `ratio` = redrape / spread; and the counts (`pairs`, `fabrics`). None where undefined."""
+    `ratio` = redrape / spread; `mean_redrape` (the mean of the differences) and `changed`
+    (the fraction of pairs that differ at all: a count's median difference is mostly 0); and
+    the counts (`pairs`, `fabrics`). None where undefined."""
     labelled = _labelled(rows)
     out = {}
     for q in quantities:
@@ -118,6 +120,8 @@ def redrape_table(rows, quantities=QUANTITIES) -> dict:
         spread = statistics.stdev(means) if len(means) >= 2 else None
         ratio = (redrape / spread if redrape is not None and spread else None)
         out[q] = {"redrape": redrape, "spread": spread, "ratio": ratio,
+                  "mean_redrape": statistics.fmean(diffs) if diffs else None,
+                  "changed": sum(d > 0 for d in diffs) / len(diffs) if diffs else None,
                   "pairs": len(diffs), "fabrics": len(means)}
     return out
 
@@ -193,12 +197,13 @@ def print_separation(sep: dict):
     print("\nre-drape (median |capture 1 - capture 2|) against the spread of the fabric means "
           "(std); ratio small: separates fabrics")
     print(f"{'quantity':18s} {'kind':7s} {'re-drape':>9s} {'spread':>9s} {'ratio':>7s} "
-          f"{'pairs':>5s}")
+          f"{'pairs':>5s} {'mean':>9s} {'changed':>7s}")
     fmt = lambda v, w, p: f"{v:{w}.{p}f}" if v is not None else f"{'-':>{w}s}"  # noqa: E731
     for q, t in sep["redrape"].items():
         kind = "model" if q in MODEL else "metric"
         print(f"{q:18s} {kind:7s} {fmt(t['redrape'], 9, 4)} {fmt(t['spread'], 9, 4)} "
-              f"{fmt(t['ratio'], 7, 3)} {t['pairs']:5d}")
+              f"{fmt(t['ratio'], 7, 3)} {t['pairs']:5d} {fmt(t['mean_redrape'], 9, 4)} "
+              f"{fmt(t['changed'], 7, 2)}")
     acc = sep["accuracy"]
     chance = acc["both"]["chance"]
     print("\nfabric from one image (leave-one-sample-out nearest centroid, z-scored; chance "

@@ -75,6 +75,11 @@ def test_redrape_hand_made():
     m2 = statistics.fmean(q[2, 1] + q[2, 2])
     assert t["spread"] == pytest.approx(abs(m1 - m2) / math.sqrt(2))    # stdev, n - 1
     assert t["ratio"] == pytest.approx(t["redrape"] / t["spread"])
+    assert t["mean_redrape"] == pytest.approx(0.275) and t["changed"] == 1.0
+    rows = [_row(f, s, c, n=8 + (f == 2 and s == 1 and c == 2)) for f in (1, 2)
+            for s in (1, 2) for c in (1, 2, 3)]
+    t = redrape_table(rows, ["n"])["n"]
+    assert (t["redrape"], t["mean_redrape"], t["changed"]) == (0.0, 0.25, 0.25)
 
 
 def test_redrape_mean_amplitude_and_undefined():
@@ -83,7 +88,8 @@ def test_redrape_mean_amplitude_and_undefined():
     t = redrape_table(rows, ["mean_amplitude", "k"])
     assert t["mean_amplitude"]["redrape"] == pytest.approx(0.5)
     assert t["mean_amplitude"]["spread"] == pytest.approx(statistics.stdev([2.25, 4.0]))
-    assert t["k"] == {"redrape": None, "spread": None, "ratio": None, "pairs": 0, "fabrics": 0}
+    assert t["k"] == {"redrape": None, "spread": None, "ratio": None, "mean_redrape": None,
+                      "changed": None, "pairs": 0, "fabrics": 0}
 
 
 def test_separated_fabrics_are_named():
