@@ -130,6 +130,8 @@ plt.show()
 # of at most `1.5·noise + 0.05` cm on all.
 
 # %%
+# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
+# assertions at the end check what is meaningful, with tolerances)
 def status(r):
     return "converged" if r.converged else f"{r.steps} steps"
 
@@ -145,6 +147,7 @@ for name, r in fits.items():
           f"{r.e1:.3f} ({e['e1']:.3f})  {abs(r.h - e['h']):.3f} {abs(r.e1 - e['e1']):.3f}  "
           f"{r.rms:.3f} ({limit:.3f})   {r.k:4.2f}/{k_real:4.2f}   {r.f:4.2f}/{f_real:4.2f}  "
           f"{'yes' if r.turns_fitted else 'no ':5s}  {status(r)}")
+assert all(r.n == MANIFEST[name]["n"] for name, r in fits.items())
 
 # %% [markdown]
 # Against the acceptance targets, per target:
@@ -194,6 +197,8 @@ print(f"{len(fits) - len(missed)} of {len(fits)} targets meet every check")
 # panel.
 
 # %%
+# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
+# assertions at the end check what is meaningful, with tolerances)
 SYMBOLS = {"h": "o", "e1": "s", "k": "^", "f": "v"}
 ratios = {p: [] for p in SYMBOLS}
 fig, axes = plt.subplots(1, 2, figsize=(10, 4), layout="constrained")
@@ -232,6 +237,8 @@ for p, v in ratios.items():
     v = np.asarray(v)
     print(f"  {p:2s}: median {np.median(v):5.1f}, largest {v.max():6.1f}, "
           f"within 2σ on {int(np.sum(v <= 2))} of {v.size} fits")
+assert np.median(ratios["h"]) < 2 and np.median(ratios["e1"]) < 2
+assert np.median(ratios["k"]) < 3 and np.median(ratios["f"]) < 3
 
 # %% [markdown]
 # **For `h` and `e1` the standard errors are about right**: the median error is 0.8 of
@@ -273,6 +280,8 @@ for p, v in ratios.items():
 # the best. Here the target is the 8-fold hem with low jitter and 0.1 cm of noise.
 
 # %%
+# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
+# assertions at the end check what is meaningful, with tolerances)
 LAND = "open_n08_low_noise010_even.csv"
 e_land = MANIFEST[LAND]
 target = fk.prepare_target(read(LAND))
@@ -299,6 +308,8 @@ print(f"grid minimum h = {H[i]:.3f}, e1 = {E1[j]:.3f}; truth h = {e_land['h']:.3
       f"e1 = {e_land['e1']:.3f}; fit h = {r_land.h:.3f}, e1 = {r_land.e1:.3f}")
 print(f"cost at the grid minimum {cost[i, j]:.1f} cm²; ratio of the largest to the smallest "
       f"cost on the grid {cost.max() / cost.min():.0f}")
+assert abs(H[i] - e_land["h"]) < 0.06 and abs(E1[j] - e_land["e1"]) < 0.06
+assert abs(r_land.h - e_land["h"]) < 0.03 and abs(r_land.e1 - e_land["e1"]) < 0.03
 
 # %% [markdown]
 # The landscape is one smooth basin with a long, gently curved valley. Along the valley,
@@ -329,6 +340,8 @@ print(f"cost at the grid minimum {cost[i, j]:.1f} cm²; ratio of the largest to 
 # the top of its range, so its cost grows with it).
 
 # %%
+# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
+# assertions at the end check what is meaningful, with tolerances)
 RELAXED = ["open_n06_low_noise005_even_rev.csv", "open_n08_low_noise010_even.csv"]
 RANGE = (2, 12)
 relaxed = {name: fk.relaxed_fold_search(fk.prepare_target(read(name)),
@@ -360,6 +373,8 @@ for name, rel in relaxed.items():
     print(f"{short(name):32s} {MANIFEST[name]['n']:4d}  {fits[name].n:7d}  {rel['n']:9.3f}  "
           f"{rel['rounded']:7d}  {rel['unpriced']:10.3f}  {rel['penalty']:10.2f}  "
           f"{rel['rss']:9.2f}")
+for name, rel in relaxed.items():
+    assert fits[name].n == MANIFEST[name]["n"] and abs(rel["n"] - MANIFEST[name]["n"]) < 1.5
 
 # %% [markdown]
 # The integer search finds the true count on both, with a sharp minimum: too few folds
@@ -404,6 +419,8 @@ for name, rel in relaxed.items():
 # `A` and `c` through the true parameters.
 
 # %%
+# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
+# assertions at the end check what is meaningful, with tolerances)
 l, n_l = float(target.chord), e_land["n"]
 
 
@@ -448,6 +465,8 @@ print(f"A = {A0:.3f} cm, c = {c0:.3f}: the least fabric that makes these folds i
 print(" L / L_true   minimum cost (cm²)   at h     e1")
 for s, cmin, hb, eb in best:
     print(f"  {s:5.2f}       {cmin:10.2f}         {hb:.3f}  {eb:.3f}")
+costs = np.array([b[1] for b in best])
+assert costs.max() < 1.25 * costs.min()   # about as good a minimum at every fabric length
 
 # %% [markdown]
 # From 0.95 to 1.2 times the true fabric length, every length has its own basin with the
@@ -460,6 +479,8 @@ for s, cmin, hb, eb in best:
 # truth, both with regular folds (one `(h, e1)` point per fabric length):
 
 # %%
+# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
+# assertions at the end check what is meaningful, with tolerances)
 Lgrid = np.linspace(0.95, 1.2, 26) * e_land["fabric"]
 e1_line, h_line = along(A0, c0, Lgrid, l, n_l)
 on_line, held = [], []
@@ -478,6 +499,7 @@ ax.set_title(f"{short(LAND)}: the fabric length alone is sharp, with e1 and h it
 plt.show()
 print(f"along the line: cost from {min(on_line):.3f} to {max(on_line):.3f} cm²; "
       f"with h, e1 held: from {min(held):.2f} to {max(held):.2f} cm²")
+assert max(on_line) < 1.01 * min(on_line) and max(held) > 5 * min(held)
 
 # %% [markdown]
 # Along the line the cost does not change at all: with regular folds the model's curve *is*
@@ -493,6 +515,8 @@ print(f"along the line: cost from {min(on_line):.3f} to {max(on_line):.3f} cm²;
 # fitted `A` and `c`.
 
 # %%
+# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
+# assertions at the end check what is meaningful, with tolerances)
 FREE = ["open_n06_low_noise005_even_rev.csv", "open_n06_high_noise000_even.csv"]
 free = {name: fk.fit_hem(read(name), n=MANIFEST[name]["n"], fabric=None) for name in FREE}
 
@@ -515,6 +539,7 @@ for name, r in free.items():
     print(f"  {'c=(1-e1)h':12s} {c_f:10.3f} {'':9s} {c_t:9.3f} {abs(c_f - c_t):8.3f}")
     print(f"  the same A and c: fabric {L_min:.1f} to {L_max:.1f} cm, e1 0 to {1 - c_f:.2f}, "
           f"h {c_f:.2f} to 1")
+    assert abs(A_f - A_t) < 0.05 * A_t and abs(c_f - c_t) < 0.05
 
 # %% [markdown]
 # With the fabric length free:
@@ -594,7 +619,8 @@ axes[1].set_ylabel("max distance to the exact curve (cm)")
 axes[1].set_title("the relaxation error")
 plt.show()
 for t, d in zip(taus[::2], err[::2]):
-    print(f"tau = {t:8.1e}: max distance {d:.2e} cm")
+    # below 1e-12 cm the distance is rounding, which differs between CPUs
+    print(f"tau = {t:8.1e}: max distance " + ("below 1e-12 cm" if d < 1e-12 else f"{d:.2e} cm"))
 
 # %% [markdown]
 # Up to `tau = 10⁻³` the relaxed curve is the exact one to rounding. From `tau ≈ 0.01` the
@@ -662,6 +688,8 @@ print(f"largest change of the length between neighbouring e1 (Δe1 = {float(e1s[
 # hem was made with).
 
 # %%
+# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
+# assertions at the end check what is meaningful, with tolerances)
 p_nd = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.6, e1=0.2, k=1.5, f=0.15)
 clean_nd = fk.buckling_curve(p_nd, key=jax.random.key(3), points=300)
 truth_nd = {"h": 0.6, "e1": 0.2,
@@ -687,6 +715,12 @@ print(f"{'truth':11s} {'':4s} " + "  ".join(f"{tv:7.3f} {'':6s} {'':6s}"
                                              for tv in truth_nd.values()))
 print("mean steps:", {label: round(float(np.mean([r.steps for r in f])), 1)
                       for label, f in by_prior.items()})
+rmse = {label: {name: float(np.sqrt(np.mean([(getattr(r, name) - tv) ** 2 for r in f])))
+                for name, tv in truth_nd.items()} for label, f in by_prior.items()}
+# the fitted prior: smaller errors of h, e1 and f than the fixed weight, at more steps
+assert all(rmse["fitted"][p] < rmse["fixed 0.05"][p] for p in ("h", "e1", "f"))
+assert np.mean([r.steps for r in by_prior["fitted"]]) > np.mean(
+    [r.steps for r in by_prior["fixed 0.05"]])
 
 # %% [markdown]
 # The fitted prior shrinks the turns that the data hardly see towards zero, and with them

@@ -147,6 +147,8 @@ for e in MANIFEST["bad"]:
 # identified: the fold height `(1 − e1)·½·sqrt(L² − l²)/n` and the level-2 ratio `(1 − e1)·h`.
 
 # %%
+# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
+# assertions at the end check what is meaningful, with tolerances)
 e = TRUTH[SHADED]
 s = e["scale_cm_per_px"]
 m = fk.drape_metrics(outline.points, scale=s)
@@ -165,6 +167,8 @@ for label, r in (("fabric free", free), ("fabric given", given)):
     print(f"{label:14s} {r.n:3d} {r.h:6.3f} {r.e1:6.3f} {r.fabric:7.2f} {r.fold_height:11.3f} "
           f"{r.second_level:8.3f} {r.k:5.2f} {r.f:5.2f} {r.rms:7.3f} {iou:6.4f}  "
           f"{', '.join(r.unidentified) or '-'}")
+    assert r.n == e["n"] and iou > 0.99 and abs(r.fold_height - true_height) < 0.1
+assert abs(given.h - e["h"]) < 0.05 and abs(given.e1 - e["e1"]) < 0.05
 
 # %%
 fig, ax = plt.subplots(figsize=(5, 5), layout="constrained")
@@ -211,6 +215,8 @@ print(f"truth:   {truth_m.nodes} nodes, spacing CV {truth_m.node_spacing_cv:.3f}
 # is left out of the print, since it differs from run to run).
 
 # %%
+# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
+# assertions at the end check what is meaningful, with tolerances)
 batch = ["silhouette_raster_n10_low_clean.png", "silhouette_raster_n12_high_noise6_blur10.jpg",
          "silhouette_raster_n16_low_noise8_blur15.png", SHADED]
 with tempfile.TemporaryDirectory() as tmp:
@@ -228,6 +234,10 @@ for row in table:
     print(f"{row['row']:12s} {name:44s} "
           + " ".join(f"{float(row[c]):14.3f}" if row[c] else f"{'':14s}" for c in cols)
           + f"  {TRUTH[name]['nodes'] if name in TRUTH else ''}")
+targets = [row for row in table if row["row"] == "target"]
+assert status == 0 and len(targets) == len(batch)
+assert all(int(float(row["nodes"])) == TRUTH[Path(row["file"]).name]["nodes"] for row in targets)
+assert all(float(row["iou"]) > 0.99 for row in targets)
 
 # %% [markdown]
 # ## 5.6 Real drape tests
