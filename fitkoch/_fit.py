@@ -76,11 +76,17 @@ class HemTarget(_Target):
     - `origin`, `angle`: the model frame in the target's coordinates: a model point `q` is
       `origin + R(angle)·q` there.
     - `ordered`: whether the points were taken as ordered along the curve.
+    - `gaps`: the stretches of the ordered polyline that bridge a gap in the points
+      (`_gaps`), as `(G, 2)` fractions of its arc length: no residual is taken there.
+    - `dropped`: the indices (into the points given) of the stray points left out
+      (`_strays`); `points` holds the others.
     """
 
     chord: jax.Array
     origin: jax.Array
     angle: jax.Array
+    gaps: np.ndarray = eqx.field(static=False, default_factory=lambda: np.zeros((0, 2)))
+    dropped: tuple = eqx.field(static=True, default=())
 
     def to_target_frame(self, q):
         c, s = jnp.cos(self.angle), jnp.sin(self.angle)
@@ -108,15 +114,108 @@ def _checked_points(points, minimum: int, what: str, ordered):
     return p, _looks_ordered(p) if ordered is None else ordered
 
 
-def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLES) -> HemTarget:
+STRAY_RATIO = 1.0   # a stray point stands off its neighbours' chord by this many chord lengths ...
+STRAY_SIGMAS = 6.0  # ... and by this many robust standard deviations of those distances
+
+
+def _strays(p: np.ndarray, closed: bool) -> np.ndarray:
+    """The stray points of an ordered curve (dust, a loose thread, a speck): a point that
+    stands off the chord between its two neighbours by more than `STRAY_RATIO` times the
+    chord's length (a smooth curve, however sparsely sampled, stands off it by a fraction of
+    it) and by `STRAY_SIGMAS` robust standard deviations (`1.4826·MAD`) of those distances
+    above their median (noise).
+    Removed one at a time, worst first, and the distances made again, so that a stray's
+    neighbours (which stand off their chord through it) are not taken with it. The chords
+    are those of the neighbours one and two places away (the larger distance), so that two
+    strays side by side are found too. The ends of an open curve are kept.
+    **Returns:** the indices of the strays (sorted)."""
+    keep = np.arange(len(p))
+    out = []
+    while len(keep) > 8:
+        q = p[keep]
+        (d1, c1), (d2, c2) = _off_chord(q, 1, closed), _off_chord(q, 2, closed)
+        d = np.maximum(d1, d2)
+        sigma = 1.4826 * float(np.median(np.abs(d - np.median(d))))
+        score = np.maximum(d1 / np.maximum(c1, 1e-300), d2 / np.maximum(c2, 1e-300))
+        score = np.where(d > STRAY_SIGMAS * sigma + np.median(d), score, 0.0)
+        i = int(np.argmax(score))
+        if not score[i] > STRAY_RATIO:
+            break
+        j = i if closed else i + 1
+        out.append(int(keep[j]))
+        keep = np.delete(keep, j)
+    return np.sort(np.asarray(out, int))
+
+
+def _off_chord(q: np.ndarray, w: int, closed: bool) -> np.ndarray:
+    """The distance of each point of `q` (an open curve's interior points) from the chord
+    between its neighbours `w` places before and after (an open curve's points within `w`
+    of an end: from the chord between the end and the point `w` beyond), and the chord's
+    length: `(distance, length)`."""
+    idx = np.arange(len(q))
+    if closed:
+        lo, hi = (idx - w) % len(q), (idx + w) % len(q)
+    else:
+        lo, hi = np.maximum(idx - w, 0), np.minimum(idx + w, len(q) - 1)
+        lo = np.where(lo == idx, 0, lo)
+        hi = np.where(hi == idx, len(q) - 1, hi)
+    a, ab = q[lo], q[hi] - q[lo]
+    t = np.clip(np.sum((q - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-300), 0, 1)
+    d = np.linalg.norm(q - (a + t[:, None] * ab), axis=1)
+    c = np.linalg.norm(ab, axis=1)
+    return (d, c) if closed else (d[1:-1], c[1:-1])
+
+
+GAP_STEPS = 4.0   # a gap: a step this many times its neighbourhood's median step ...
+GAP_WINDOW = 10   # ... (the steps within this many places either side) ...
+GAP_GLOBAL = 3.0  # ... and this many times the curve's median step
+
+
+def _gaps(line: np.ndarray) -> np.ndarray:
+    """The gaps of an ordered open polyline (part of the hem hidden, or cut from an image):
+    steps much longer than the steps about them (`GAP_STEPS`, `GAP_WINDOW`) and than the
+    curve's median step (`GAP_GLOBAL`), so that sampling whose spacing varies smoothly is
+    no gap. **Returns:** `(G, 2)`, each gap's start and end as fractions of the polyline's
+    arc length."""
+    step = np.linalg.norm(np.diff(line, axis=0), axis=1)
+    if step.size < 3:
+        return np.zeros((0, 2))
+    pad = np.pad(step, GAP_WINDOW, mode="edge")
+    win = np.lib.stride_tricks.sliding_window_view(pad, 2 * GAP_WINDOW + 1)
+    local = np.median(win, axis=1)
+    gap = (step > GAP_STEPS * local) & (step > GAP_GLOBAL * np.median(step))
+    cum = np.concatenate([[0.0], np.cumsum(step)]) / max(float(step.sum()), 1e-300)
+    i = np.flatnonzero(gap)
+    return np.stack([cum[i], cum[i + 1]], axis=1) if i.size else np.zeros((0, 2))
+
+
+def _live(gaps, m: int, dtype=float) -> np.ndarray:
+    """Weights of `m` points spread evenly by arc length along a polyline with `gaps`
+    (fractions): 0 for a point strictly inside a gap, else 1."""
+    t = np.linspace(0.0, 1.0, m)
+    gaps = np.asarray(gaps, float).reshape(-1, 2)
+    inside = np.any((t[:, None] > gaps[None, :, 0] + 1e-9)
+                    & (t[:, None] < gaps[None, :, 1] - 1e-9), axis=1)
+    return (~inside).astype(dtype)
+
+
+def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLES,
+                   drop=None) -> HemTarget:
     """Align an open hem target: chord from its end points, the first end at the origin, the
     other on the +x axis.
 
+    Ordered points are cleaned first: stray points (`_strays`) are left out, and gaps
+    (`_gaps`) are marked so that no residual is taken across them.
+
     **Arguments:** `points` `(N, 2)`; `ordered` (default: decide from the spacing) — ordered
     points run along the curve (either direction); unordered ones take as ends the two
-    extremes along their principal axis; `samples`, the arc-length resampling size.
+    extremes along their principal axis; `samples`, the arc-length resampling size; `drop`,
+    indices of points to leave out as well (a robust fit's outliers), or `False`: keep every
+    point (no stray search).
     """
     p, ordered = _checked_points(points, 4, "a hem target", ordered)
+    dropped = _dropped(p, ordered, False, drop)
+    p = np.delete(p, dropped, axis=0)
     if ordered:
         a, b = p[0], p[-1]
     else:
@@ -135,7 +234,21 @@ def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLE
     return HemTarget(points=jnp.asarray(local), resampled=jnp.asarray(res),
                      outline=jnp.asarray(resample_arclength(line, DENSE * samples, xp=np)),
                      chord=jnp.asarray(chord), origin=jnp.asarray(a), angle=jnp.asarray(angle),
-                     ordered=bool(ordered))
+                     ordered=bool(ordered), gaps=_gaps(line) if ordered else np.zeros((0, 2)),
+                     dropped=tuple(int(i) for i in dropped))
+
+
+def _dropped(p: np.ndarray, ordered: bool, closed: bool, drop) -> np.ndarray:
+    """The indices of `p` to leave out: its strays (ordered points) and `drop`."""
+    if drop is False:
+        return np.zeros(0, int)
+    out = _strays(p, closed) if ordered else np.zeros(0, int)
+    if drop is not None:
+        out = np.union1d(out, np.asarray(drop, int))
+    if len(p) - out.size < (8 if closed else 4):
+        raise ParameterError(f"too few points are left ({len(p) - out.size} of {len(p)}) "
+                             "once the stray points are left out")
+    return out.astype(int)
 
 
 class _Spec(NamedTuple):
@@ -150,13 +263,17 @@ class _Spec(NamedTuple):
     relaxed: bool = False   # the fold count is a fitted real number (open curves)
     solver: str = "lm"
     polyline: bool = True   # the target's points are ordered (chamfer: match to segments)
+    ends_free: bool = False  # open curves: the target's ends lie somewhere on the model hem
 
 
 def _chord(theta, args, spec: _Spec):
-    """The chord: given by an open target's ends; a closed curve's base circumference is fitted
-    as `2π·R0·exp(u_R)`."""
+    """The chord: given by an open target's ends (free ends: fitted as `chord·exp(u_span)`,
+    the whole hem's span); a closed curve's base circumference is fitted as
+    `2π·R0·exp(u_R)`."""
     if spec.closed:
         return 2 * math.pi * args["radius0"] * jnp.exp(theta["radius"])
+    if spec.ends_free:
+        return args["chord"] * jnp.exp(theta["span"])
     return args["chord"]
 
 
@@ -268,8 +385,9 @@ def _sampling_args(ns, spec: _Spec, dtype) -> dict:
 
 
 def _place(curve, theta, spec: _Spec):
-    """Closed curves: turn the model by the fitted phase and move it to the fitted centre."""
-    if not spec.closed:
+    """Closed curves and open ones with free ends: turn the model by the fitted phase and move
+    it by the fitted centre (open: the model's first end from the target's)."""
+    if not (spec.closed or spec.ends_free):
         return curve
     c, s = jnp.cos(theta["phase"]), jnp.sin(theta["phase"])
     return curve @ jnp.stack([jnp.stack([c, s]), jnp.stack([-s, c])]) + theta["centre"]
@@ -357,11 +475,17 @@ def _matches(dense, args, spec: _Spec):
     if spec.polyline:
         line = _target_points(args, spec, "outline")
         b0, b1, tb = _match(coarse, line, spec.closed)
-        out.update(back=_at(line, b0, b1, tb), back_a=line[b0], back_b=line[b1], back_t=tb)
+        out.update(back=_at(line, b0, b1, tb), back_a=line[b0], back_b=line[b1], back_t=tb,
+                   back_j0=b0, back_j1=b1)
     else:
         out["back"] = pts[_nearest_index(coarse, pts)]
     return out
 
+
+# Free ends: the weight (cm) of the prior that pulls the whole hem's span, turn and shift
+# towards the target's own, per 5 % of the chord (or 0.05 rad): a ridge that keeps a model
+# hem reaching past the target's ends from drifting, far below what the data say.
+PLACE_WEIGHT = 0.01
 
 ACROSS = True   # nearest-point residuals across their segments (`_across`); False: plain vectors
 
@@ -404,11 +528,31 @@ def _data_residuals(theta, args, spec: _Spec):
     rows = (1 - t) * basis[m["near_j0"]] + t * basis[m["near_j1"]]
     near = _place(rows @ ctrl, theta, spec)
     coarse = _place(basis[::DENSE] @ ctrl, theta, spec)
-    fwd = _across(pts - near, m["near_a"], m["near_b"], m["near_t"])
+    fwd = _across(pts - near, m["near_a"], m["near_b"], m["near_t"]) * args["live"][:, None]
     back = coarse - m["back"]
     if spec.polyline:
         back = _across(back, m["back_a"], m["back_b"], m["back_t"])
-    return jnp.concatenate([fwd.reshape(-1), back.reshape(-1)])
+    return jnp.concatenate([fwd.reshape(-1), (back * _back_weights(m, args, spec)[:, None]
+                                              ).reshape(-1)])
+
+
+def _back_weights(m, args, spec: _Spec):
+    """Which of the model's `samples` points are matched back to the target: not those
+    matched into a gap of the target's outline (its bridging segments), and, with free
+    ends, only those between the model places that the target's live points match (the
+    rest of the model hem lies beyond the target's ends). Piecewise constant: no
+    derivative."""
+    w = jnp.ones(m["back"].shape[0], m["back"].dtype)
+    if spec.polyline and not spec.closed:
+        w = w * args["outline_live"][m["back_j0"]] * args["outline_live"][m["back_j1"]]
+    if spec.ends_free:
+        j = jnp.arange(w.shape[0]) * DENSE
+        live = args["live"] > 0
+        big = jnp.iinfo(m["near_j0"].dtype).max
+        lo = jnp.min(jnp.where(live, m["near_j0"], big))
+        hi = jnp.max(jnp.where(live, m["near_j1"], -1))
+        w = w * ((j >= lo) & (j <= hi)).astype(w.dtype)
+    return jax.lax.stop_gradient(w)
 
 
 def _prior_residuals(theta, folds, args, spec: _Spec):
@@ -426,6 +570,10 @@ def _prior_residuals(theta, folds, args, spec: _Spec):
 
     out = [prior(theta["div"], w_div, args["prior"][0]),
            prior(theta["turn"], w_turn, args["prior"][1])]
+    if spec.ends_free:  # a weak pull of the hem's ends towards the target's (a ridge)
+        out.append(PLACE_WEIGHT * jnp.concatenate([
+            theta["span"][None] / 0.05, theta["phase"][None] / 0.05,
+            theta["centre"] / (0.05 * args["chord"])]))
     if spec.relaxed:  # what each fold costs in the criterion, as a residual
         out.append((jnp.sqrt(args["penalty"]) * jnp.sqrt(folds))[None])  # finite at penalty 0
     return jnp.concatenate(out)
@@ -453,6 +601,9 @@ def _thetas(spec: _Spec, h, e1, fabric_ratio: float, phase, dtype):
         theta["fabric"] = np.full(b, math.log(math.expm1(fabric_ratio - 1)), dtype)
     if spec.closed:
         theta.update(radius=np.zeros(b, dtype), phase=phase, centre=np.zeros((b, 2), dtype))
+    elif spec.ends_free:
+        theta.update(span=np.zeros(b, dtype), phase=np.zeros(b, dtype),
+                     centre=np.zeros((b, 2), dtype))
     return theta
 
 
@@ -478,16 +629,21 @@ class ClosedTarget(_Target):
 
     centre: jax.Array
     radius0: jax.Array
+    dropped: tuple = eqx.field(static=True, default=())
 
     def to_target_frame(self, q):
         return q + self.centre
 
 
 def prepare_closed_target(points, *, ordered: bool | None = None,
-                          samples: int = SAMPLES) -> ClosedTarget:
+                          samples: int = SAMPLES, drop=None) -> ClosedTarget:
     """Centre a closed hem target (the centroid of its outline) and resample it by arc length
-    round the loop; unordered points are put in order of their angle about the centre."""
+    round the loop; unordered points are put in order of their angle about the centre.
+    Stray points of ordered ones (`_strays`) and the points `drop` are left out (`dropped`);
+    `drop=False` keeps every point."""
     p, ordered = _checked_points(points, 8, "a closed hem target", ordered)
+    dropped = _dropped(p, ordered, True, drop)
+    p = np.delete(p, dropped, axis=0)
     loop = p
     if not ordered:
         m = p.mean(0)
@@ -505,7 +661,7 @@ def prepare_closed_target(points, *, ordered: bool | None = None,
                                                                closed=True, xp=np)),
                         centre=jnp.asarray(centre),
                         radius0=jnp.asarray(float(np.mean(np.linalg.norm(res, axis=1)))),
-                        ordered=bool(ordered))
+                        ordered=bool(ordered), dropped=tuple(int(i) for i in dropped))
 
 
 def _node_phase(resampled: np.ndarray, n: int) -> float:
@@ -603,11 +759,16 @@ def _shared(target, spec: _Spec, fabric, prior, penalty=0.0):
         # up to 1.2 rad (truth 0.1) and `h` 0.60 (truth 0.45).
         a["outline"] = _resampled(target.outline, DENSE * spec.samples, spec.closed)
     if spec.closed:
-        a.update(radius0=target.radius0.astype(dt), points=resampled)
+        a.update(radius0=target.radius0.astype(dt), points=resampled,
+                 live=jnp.ones(resampled.shape[0], dt))
         return a
     a.update(chord=target.chord.astype(dt), resampled=resampled)
     if spec.loss == "chamfer":  # ordered points: evenly resampled (uneven sampling evened out)
         a["points"] = resampled if target.ordered else _size_class(np.asarray(target.points, dt))
+        gaps = target.gaps if target.ordered else np.zeros((0, 2))
+        a["live"] = jnp.asarray(_live(gaps, a["points"].shape[0], dt))
+        if spec.polyline:
+            a["outline_live"] = jnp.asarray(_live(gaps, a["outline"].shape[0], dt))
     return a
 
 
@@ -1005,7 +1166,7 @@ def _chosen_starts(grid: _Grid, keep: int):
 
 
 def _free_params(n: int, spec: _Spec) -> int:
-    extra = 4 if spec.closed else 0  # radius, phase, centre
+    extra = 4 if spec.closed or spec.ends_free else 0  # radius (span), phase, centre
     return 2 + int(spec.fabric_free) + extra + (n - 1) + spec.turns * n
 
 
@@ -1042,7 +1203,7 @@ def _capacity(n: int) -> int:
 
 
 def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_steps,
-               enough=None):
+               enough=None, ends_free=False):
     """Fit fold counts `ns` with the apex turns held at zero: `h`, `e1`, the shifts (and a
     closed curve's size and place) settle the folds' shape before turns can absorb noise.
     The counts are solved together by capacity class (`_capacity`), one batched solve per
@@ -1056,9 +1217,11 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
     solved (the classes differ in capacity alone), the solves of the counts solved."""
     closed = isinstance(target, ClosedTarget)
     caps = sorted({_capacity(m) for m in ns})
-    specs = [_Spec(capacity=cap, samples=samples, loss="chamfer" if closed else loss,
+    ends_free = ends_free and not closed
+    specs = [_Spec(capacity=cap, samples=samples,
+                   loss="chamfer" if closed or ends_free else loss,
                    fabric_free=fabric is None, turns=0, closed=closed, solver=solver,
-                   polyline=target.ordered or closed) for cap in caps]
+                   polyline=target.ordered or closed, ends_free=ends_free) for cap in caps]
     shared = _shared(target, specs[0], fabric, prior)   # the same for every capacity
     grids = {}
 
@@ -1114,7 +1277,7 @@ DECISIVE = 20.0
 def fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "arclength",
                 prior: float = 0.05, max_steps: int = STAGE_ONE_STEPS,
                 samples: int = STAGE_ONE_SAMPLES, keep: int = 1,
-                solver: str = "lm", decisive: float | None = None):
+                solver: str = "lm", decisive: float | None = None, whole: bool = True):
     """Choose the fold count by an information criterion over `n_range` (inclusive; even
     counts only for a closed target).
 
@@ -1133,13 +1296,15 @@ def fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "arclength"
     unless a count beyond the classes fitted would beat the decisive one.
 
     **Arguments:** `target`, a `HemTarget` or `ClosedTarget` (closed targets use nearest-point
-    residuals); the rest as in `fit_hem`.
+    residuals); `whole` (open targets): `False` fits free ends (nearest-point residuals, as
+    `fit_hem` does by default); the rest as in `fit_hem`.
 
     **Returns:** `(n, table, solution)`: the chosen count; for each candidate fitted its BIC
     and RSS; the chosen candidate's best solve (the start of the full fit)."""
     n, table, solved = _fold_search(target, fabric=fabric, n_range=n_range, loss=loss,
                                     prior=prior, max_steps=max_steps, samples=samples,
-                                    keep=keep, solver=solver, decisive=decisive)
+                                    keep=keep, solver=solver, decisive=decisive,
+                                    ends_free=not whole)
     return n, table, solved[n]
 
 
@@ -1170,7 +1335,8 @@ def _check_decisive(decisive):
 
 
 def _fold_search(target, *, fabric, n_range, loss, prior, max_steps=STAGE_ONE_STEPS,
-                 samples=STAGE_ONE_SAMPLES, keep=1, solver="lm", decisive=None):
+                 samples=STAGE_ONE_SAMPLES, keep=1, solver="lm", decisive=None,
+                 ends_free=False):
     """`fold_search`, returning every fitted candidate's solve (`{n: _Solved}`) in place of
     the chosen one's."""
     _check_decisive(decisive)
@@ -1180,7 +1346,8 @@ def _fold_search(target, *, fabric, n_range, loss, prior, max_steps=STAGE_ONE_ST
                                                   solved, decisive))
     spec, shared, solved = _stage_one(target, ns, fabric=fabric, loss=loss, prior=prior,
                                       samples=samples, keep=keep, solver=solver,
-                                      max_steps=max_steps, enough=enough)
+                                      max_steps=max_steps, enough=enough,
+                                      ends_free=ends_free)
     table = _bic_table(solved, spec, shared)
     if not table:
         raise FitError("the fold-count search failed for every candidate (non-finite residuals)")
@@ -1339,7 +1506,7 @@ class FitResult(eqx.Module):
 def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: int,
                samples: int, polish: bool, seed: _Solved | None, solver: str,
                criterion: dict, settle=(CHUNK, STATIONARY),
-               fitted_prior: bool = False) -> FitResult:
+               fitted_prior: bool = False, ends_free: bool = False) -> FitResult:
     """The staged fit at a given fold count (at capacity `FIT_CAPACITY` at least).
 
     1. `_stage_one`, the apex turns held at zero, from the best grid starts (unless the fold
@@ -1354,14 +1521,15 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
     if seed is None:
         _, _, solved = _stage_one(target, [n], fabric=fabric, loss=loss, prior=prior,
                                   samples=STAGE_ONE_SAMPLES, keep=3, solver=solver,
-                                  max_steps=STAGE_ONE_STEPS)
+                                  max_steps=STAGE_ONE_STEPS, ends_free=ends_free)
         seed = solved[n]
     closed = isinstance(target, ClosedTarget)
+    ends_free = ends_free and not closed
     dt = np.dtype(target.resampled.dtype)
     spec = _Spec(capacity=max(_capacity(n), FIT_CAPACITY), samples=samples,
-                 loss="chamfer" if closed else loss,
+                 loss="chamfer" if closed or ends_free else loss,
                  fabric_free=fabric is None, turns=2**FREE_DEPTH - 1, closed=closed,
-                 solver=solver, polyline=target.ordered or closed)
+                 solver=solver, polyline=target.ordered or closed, ends_free=ends_free)
     sign = float(seed.args["sign"])
     held = free = _resize(seed.theta, spec)
     per = {on: _per(spec, [n], [sign], dt, turns_on=float(on)) for on in (0, 1)}
@@ -1469,8 +1637,9 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
             loss: str = "arclength", prior: float | str = 0.05, max_steps: int = 200,
             samples: int = SAMPLES, ordered: bool | None = None, polish: bool = True,
             solver: str = "lm", settle=(CHUNK, STATIONARY),
-            decisive: float | None = DECISIVE) -> FitResult:
-    """Fit the free modified Koch curve to an open hem.
+            decisive: float | None = DECISIVE, whole: bool = False,
+            robust: bool = True) -> FitResult:
+    """Fit the free modified Koch curve to an open hem, or to a piece of one.
 
     **Arguments:**
 
@@ -1493,15 +1662,42 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
       is lower than every other fitted count's by this much (default `DECISIVE`, 20) with
       both its neighbours fitted; `None` fits every count of `n_range`. `criterion` holds
       the counts fitted.
+    - `whole`: the target is the whole hem, its end points the hem's ends (held, as the
+      chord's ends). By default (`False`) the target may be a piece of the hem, as a
+      tracing that starts a little inside the ends or a cropped photo is: the whole hem's
+      span, turn and place are fitted with it (nearest-point residuals throughout, only
+      the part of the model between the target's ends matched back to it).
+    - `robust`: leave out stray points (`prepare_target`) and, after the fit, the points
+      that lie far off the fitted curve (`_residual_outliers`), and fit again without them;
+      `outliers` names them. `False`: every point counts.
 
-    **Returns:** a `FitResult`."""
+    Gaps in an ordered target (a stretch hidden) are found by `prepare_target` and carry
+    no residual. **Returns:** a `FitResult`, with its `warnings` (`fitkoch._diagnose`)."""
     _check_decisive(decisive)
     if loss not in ("arclength", "chamfer"):
         raise ParameterError(f"loss = {loss!r}; valid losses: arclength, chamfer")
     _check_solver(solver)
     prior, fitted = _check_prior(prior)
-    target = points if isinstance(points, HemTarget) else prepare_target(
-        points, ordered=ordered, samples=samples)
+    opts = dict(n=n, fabric=fabric, n_range=n_range, loss=loss, prior=prior, fitted=fitted,
+                max_steps=max_steps, samples=samples, polish=polish, solver=solver,
+                settle=settle, decisive=decisive, whole=bool(whole))
+    if isinstance(points, HemTarget):
+        return _fit_hem_target(points, **opts)
+    raw = _checked_points(points, 4, "a hem target", ordered)[0]
+    prepare = functools.partial(prepare_target, raw, ordered=ordered, samples=samples)
+    target = prepare(drop=None if robust else False)
+    result = _fit_hem_target(target, **opts)
+    if robust:
+        far = _residual_outliers(result, raw, target.dropped, closed=False)
+        if far.size:
+            target = prepare(drop=np.union1d(far, target.dropped))
+            result = _fit_hem_target(target, **opts)
+    return _finished(result, raw, target.dropped, closed=False)
+
+
+def _fit_hem_target(target: HemTarget, *, n, fabric, n_range, loss, prior, fitted,
+                    max_steps, samples, polish, solver, settle, decisive, whole) -> FitResult:
+    """`fit_hem` on a prepared target."""
     if loss == "arclength" and not target.ordered:
         loss = "chamfer"
     if fabric is not None and not float(fabric) > float(target.chord):
@@ -1510,12 +1706,41 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     criterion, seed = {}, None
     if n is None:
         n, table, seed = fold_search(target, fabric=fabric, n_range=n_range, loss=loss,
-                                     prior=prior, solver=solver, decisive=decisive)
+                                     prior=prior, solver=solver, decisive=decisive,
+                                     whole=whole)
         criterion = {m: round(v["bic"], 3) for m, v in table.items()}
     n = _check_n(n, closed=False)
     return _fit_fixed(target, n, fabric, loss=loss, prior=prior, max_steps=max_steps,
                       samples=samples, polish=polish, seed=seed, solver=solver,
-                      criterion=criterion, settle=settle, fitted_prior=fitted)
+                      criterion=criterion, settle=settle, fitted_prior=fitted,
+                      ends_free=not whole)
+
+
+OUTLIER_SIGMAS = 5.0    # a point off the fitted curve by this many robust sigmas ...
+OUTLIER_FLOOR = 0.01    # ... and by this fraction of the chord (open) or circumference
+
+
+def _residual_outliers(result: FitResult, raw: np.ndarray, dropped, closed: bool):
+    """The points (indices into `raw`, not among `dropped`) that lie far off the fitted
+    curve: further than `OUTLIER_SIGMAS` robust standard deviations (`1.4826·median` of
+    the distances) and `OUTLIER_FLOOR` of the curve's size. One round of a hard-redescending
+    (Tukey-like: zero weight beyond the cut) reweighting; the floor keeps a misfit stretch
+    of the curve, which is not an outlier but a warning (`misfit`), from being cut away."""
+    keep = np.setdiff1d(np.arange(len(raw)), np.asarray(dropped, int))
+    d = polyline_distance(raw[keep], np.asarray(result.curve), closed=closed)
+    sigma = 1.4826 * float(np.median(d))
+    size = 2 * math.pi * result.radius if closed else result.chord
+    far = d > max(OUTLIER_SIGMAS * sigma, OUTLIER_FLOOR * size)
+    return keep[far]
+
+
+def _finished(result: FitResult, raw: np.ndarray, dropped, closed: bool) -> FitResult:
+    """A fit's result with its outliers and warnings."""
+    from ._diagnose import fit_warnings
+
+    result = dataclasses.replace(result, outliers=tuple(int(i) for i in dropped))
+    return dataclasses.replace(result, warnings=tuple(
+        fit_warnings(result, raw, closed=closed, outliers=result.outliers)))
 
 
 COUNT_RULES = ("bic", "nodes")
@@ -1525,7 +1750,8 @@ NODE_TRIES = 3   # full fits tried, in BIC order, by the node rule
 def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
                prior: float | str = 0.05, max_steps: int = 200, samples: int = SAMPLES,
                ordered: bool | None = None, solver: str = "lm",
-               settle=(CHUNK, STATIONARY), count: str = "bic") -> FitResult:
+               settle=(CHUNK, STATIONARY), count: str = "bic",
+               robust: bool = True) -> FitResult:
     """Fit the closed free modified Koch curve (round a base circle) to a closed hem.
 
     The base circle's radius, the centre and the phase are fitted with `h`, `e1` (and the
@@ -1541,13 +1767,31 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
     of the largest rise) is taken; if none has, the BIC choice. BIC alone, on real drapes,
     often buys a narrow extra fold on a node's shoulder, which fits the outline better but is
     no node (`node_check` records each tried count's nodes). This rule is fitkoch's, not the
-    paper's."""
+    paper's. `robust`: as in `fit_hem` (stray points and points far off the fit left out)."""
     _check_solver(solver)
     prior, fitted = _check_prior(prior)
     if count not in COUNT_RULES:
         raise ParameterError(f"count = {count!r}; valid rules: {', '.join(COUNT_RULES)}")
-    target = points if isinstance(points, ClosedTarget) else prepare_closed_target(
-        points, ordered=ordered, samples=samples)
+    opts = dict(n=n, fabric=fabric, n_range=n_range, prior=prior, fitted=fitted,
+                max_steps=max_steps, samples=samples, solver=solver, settle=settle,
+                count=count)
+    if isinstance(points, ClosedTarget):
+        return _fit_closed_target(points, **opts)
+    raw = _checked_points(points, 8, "a closed hem target", ordered)[0]
+    prepare = functools.partial(prepare_closed_target, raw, ordered=ordered, samples=samples)
+    target = prepare(drop=None if robust else False)
+    result = _fit_closed_target(target, **opts)
+    if robust:
+        far = _residual_outliers(result, raw, target.dropped, closed=True)
+        if far.size:
+            target = prepare(drop=np.union1d(far, target.dropped))
+            result = _fit_closed_target(target, **opts)
+    return _finished(result, raw, target.dropped, closed=True)
+
+
+def _fit_closed_target(target: ClosedTarget, *, n, fabric, n_range, prior, fitted, max_steps,
+                       samples, solver, settle, count) -> FitResult:
+    """`fit_closed` on a prepared target."""
     if fabric is not None and not float(fabric) > 0:
         raise ParameterError(f"fabric = {float(fabric):g} must be > 0")
     fit_at = functools.partial(_fit_fixed, target, fabric=fabric, loss="chamfer", prior=prior,
