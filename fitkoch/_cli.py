@@ -181,7 +181,8 @@ def _fit_one(path: Path, args) -> dict:
     if args.closed:
         result = _fit.fit_closed(points, n=args.n, fabric=args.fabric,
                                  n_range=(max(4, n_min), n_max), solver=args.solver,
-                                 count=args.count or "bic", prior=args.prior)
+                                 count=args.count or "bic", prior=args.prior,
+                                 robust=not args.keep_all)
         size = dict(radius=result.radius, chord=result.chord)
         nodes = result.n // 2
     else:
@@ -191,7 +192,7 @@ def _fit_one(path: Path, args) -> dict:
         size = dict(chord=result.chord)
         nodes = (result.n + 1) // 2
     row = dict(file=str(path), closed=bool(args.closed), n=result.n, nodes=nodes, **size,
-               **_fit_fields(result, args, _row_warnings(result, points, bool(args.closed))),
+               **_fit_fields(result, args),
                seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
     if args.curve_out:
         fk.write_curve(Path(args.curve_out) / f"{path.stem}.csv", np.asarray(result.curve))
@@ -210,14 +211,16 @@ IMAGE_COUNT = "nodes"   # the fold-count rule of silhouettes (`fit_closed`'s `co
 
 
 def _search(args) -> dict:
-    """An open hem's fold search: `--full-search` fits every count (no early stop)."""
-    return {"decisive": None} if args.full_search else {}
+    """An open hem's fit options: `--full-search` fits every count (no early stop),
+    `--whole` holds the target's ends as the hem's, `--keep-all` keeps every point."""
+    return dict(whole=args.whole, robust=not args.keep_all,
+                **({"decisive": None} if args.full_search else {}))
 
 
-def _fit_fields(result, args, warnings) -> dict:
+def _fit_fields(result, args) -> dict:
     """The fields of a fit's JSON row that every kind of target has. `warnings`: the fit's
-    (`_row_warnings`); `ok`: converged, and no warnings."""
-    outliers = [int(i) for i in result.outliers]
+    (`fitkoch._diagnose`); `ok`: converged, and no warnings."""
+    outliers, warnings = [int(i) for i in result.outliers], list(result.warnings)
     return dict(h=result.h, e1=result.e1, k=result.k, f=result.f, fabric=result.fabric,
                 fabric_given=args.fabric is not None, rms=result.rms,
                 fold_height=result.fold_height, second_level=result.second_level,
@@ -226,16 +229,6 @@ def _fit_fields(result, args, warnings) -> dict:
                 converged=result.converged, steps=result.steps,
                 ok=bool(result.converged) and not warnings, warnings=list(warnings),
                 outliers=dict(count=len(outliers), indices=outliers))
-
-
-def _row_warnings(result, points, closed: bool) -> tuple:
-    """The fit's warnings (`fitkoch._diagnose`): `result.warnings`, or, where the fit left
-    them empty, `fit_warnings` of `points` (the fit's own units) here."""
-    if result.warnings:
-        return tuple(result.warnings)
-    from fitkoch._diagnose import fit_warnings
-
-    return fit_warnings(result, points, closed=closed, outliers=result.outliers)
 
 
 def image_fold_range(nodes: int) -> tuple:
@@ -276,7 +269,7 @@ def _fit_image(path: Path, args, t0) -> dict:
         result = _fit.fit_closed(points, n=args.n, fabric=args.fabric, ordered=True,
                                  n_range=_image_range(args, metrics.nodes), solver=args.solver,
                                  count=args.count or IMAGE_COUNT, prior=args.prior,
-                                 **IMAGE_FIT)
+                                 robust=not args.keep_all, **IMAGE_FIT)
         curve_px = np.asarray(result.curve) / unit
         row.update(n=result.n, nodes=result.n // 2, outline_nodes=metrics.nodes,
                    radius=result.radius, chord=result.chord,
@@ -289,7 +282,7 @@ def _fit_image(path: Path, args, t0) -> dict:
                               solver=args.solver, prior=args.prior, **_search(args))
         curve_px = np.asarray(result.curve) / unit
         row.update(n=result.n, nodes=(result.n + 1) // 2, chord=result.chord)
-    row.update(_fit_fields(result, args, _row_warnings(result, points, outline.closed)),
+    row.update(_fit_fields(result, args),
                iou=fk.outline_iou(curve_px, outline.mask) if outline.closed else None)
     if metrics is not None:
         m = metrics.as_dict()
@@ -693,6 +686,13 @@ def _parser() -> argparse.ArgumentParser:
     ft.add_argument("--full-search", action="store_true",
                     help="open hems: fit every fold count of the search (by default it stops "
                     "once a count's BIC beats every other fitted count's by 20)")
+    ft.add_argument("--whole", action="store_true",
+                    help="open hems: the target is the whole hem, its end points the hem's "
+                    "ends (held); by default the target may be a piece of the hem (a tracing "
+                    "that starts inside the ends, a cropped photo) and the ends are fitted")
+    ft.add_argument("--keep-all", action="store_true",
+                    help="keep every point: no stray points or outliers left out (by default "
+                    "they are, and the row's outliers and warnings name them)")
     ft.add_argument("--loss", choices=("arclength", "chamfer"), default="arclength",
                     help="residuals: arc-length (ordered points) or chamfer (unordered)")
     ft.add_argument("--solver", choices=("lm", "dogleg", "bfgs"), default="lm",

@@ -1341,9 +1341,17 @@ def _fold_search(target, *, fabric, n_range, loss, prior, max_steps=STAGE_ONE_ST
     the chosen one's."""
     _check_decisive(decisive)
     ns = _candidates(isinstance(target, ClosedTarget), n_range)
-    enough = None if decisive is None else (
-        lambda spec, shared, solved: _is_decisive(ns, _bic_table(solved, spec, shared),
-                                                  solved, decisive))
+    def enough(spec, shared, solved):
+        table = _bic_table(solved, spec, shared)
+        if not _is_decisive(ns, table, solved, decisive):
+            return False
+        # Nearest-point criteria (free ends) are steeper: a wrong count among 2..8 can beat
+        # its class by more than the margin (on a 12-fold hem, 7 by 41). There the search
+        # also fits the class after the best count's, and stops only if it stays best.
+        best = min(table, key=lambda m: table[m]["bic"])
+        return not ends_free or _capacity(best) < spec.capacity
+
+    enough = None if decisive is None else enough
     spec, shared, solved = _stage_one(target, ns, fabric=fabric, loss=loss, prior=prior,
                                       samples=samples, keep=keep, solver=solver,
                                       max_steps=max_steps, enough=enough,

@@ -249,14 +249,21 @@ def _stub_hem(tmp_path):
 ])
 def test_fit_rows_carry_warnings_ok_and_outliers(fields, codes, tmp_path, capsys,
                                                  monkeypatch):
-    """Each JSON row has `warnings` (the fit's, else `fit_warnings` of the points), `ok`
-    and `outliers`; each warning is a line on stderr; the summary has their columns."""
+    """Each JSON row has the fit's `warnings` (the stand-in makes them as `fit_hem` does,
+    by `fit_warnings`, unless given), `ok` and `outliers`; each warning is a line on
+    stderr; the summary has their columns."""
     import csv
     import json
 
     from fitkoch import _fit
 
-    monkeypatch.setattr(_fit, "fit_hem", lambda points, **kwargs: _stub_fit(**fields))
+    def fake_fit_hem(points, **kwargs):
+        r = _stub_fit(**fields)
+        r.warnings = r.warnings or fk.fit_warnings(r, points, closed=False,
+                                                   outliers=r.outliers)
+        return r
+
+    monkeypatch.setattr(_fit, "fit_hem", fake_fit_hem)
     target, summary = _stub_hem(tmp_path), tmp_path / "summary.csv"
     rc, out, err = run(["fit", target, "--json", "--jobs", "1", "--summary", summary], capsys)
     row = json.loads(out)

@@ -222,7 +222,9 @@ def test_warnings_come_in_their_order(rng):
 @pytest.mark.slow
 def test_a_clean_hem_fits_without_warnings_and_a_cut_one_warns():
     """The synthetic hem fitted with its fabric length: no warnings. The same hem with 3 % of
-    its points cut from each end goes wrong (h at its bound, large turns): it warns."""
+    its points cut from each end, fitted with its ends held as the hem's (`whole=True`),
+    goes wrong (h at its bound, large turns): it warns. (Its ends free, the default, the
+    cut hem fits right: tests/test_robust.py.)"""
     name = "open_n08_low_noise010_even.csv"
     fabric = next(f["fabric"] for f in json.loads((DATA / "manifest.json").read_text())["files"]
                   if f["file"] == name)
@@ -230,5 +232,6 @@ def test_a_clean_hem_fits_without_warnings_and_a_cut_one_warns():
     good = fk.fit_hem(points, fabric=fabric)
     assert fk.fit_warnings(good, points, closed=False) == ()
     cut = points[len(points) * 3 // 100: -(len(points) * 3 // 100)]
-    bad = fk.fit_hem(cut, fabric=fabric)
-    assert fk.fit_warnings(bad, cut, closed=False) != ()
+    bad = fk.fit_hem(cut, fabric=fabric, whole=True)
+    assert abs(bad.h - 0.472) > 0.05 or bad.f > 0.5
+    assert fk.fit_warnings(bad, cut, closed=False) != () and bad.warnings

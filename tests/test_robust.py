@@ -1,0 +1,108 @@
+"""Targets as users bring them: ends cut, gaps, stray points (`fit_hem`, `fit_closed`).
+
+The hem is made here with known parameters (jitter-free, so that `k` and `f` must come out
+small); each defect is applied to its points, and the fit must be right or say why not.
+"""
+
+import jax
+import numpy as np
+import pytest
+
+import fitkoch as fk
+from fitkoch import _fit
+
+TRUTH = dict(n=8, chord=120.0, fabric=180.0, h=0.5, e1=0.2)
+
+
+@pytest.fixture(scope="module")
+def hem():
+    """A jitter-free 8-fold hem of 400 points with 0.05 cm noise, rotated and shifted."""
+    p = fk.KochParams(**TRUTH, k=0.0, f=0.0)
+    pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(5), points=400,
+                                       arclength=True).points)
+    c, s = np.cos(0.4), np.sin(0.4)
+    pts = pts @ np.array([[c, s], [-s, c]]) + [30.0, -12.0]
+    return pts + np.random.default_rng(3).normal(scale=0.05, size=pts.shape)
+
+
+def _measures_the_cloth(r):
+    assert r.n == TRUTH["n"]
+    assert abs(r.h - TRUTH["h"]) <= 0.05 and abs(r.e1 - TRUTH["e1"]) <= 0.05
+    assert r.f <= 0.15 and r.k <= 0.05 * TRUTH["chord"] / TRUTH["n"]
+
+
+def test_stray_points_are_found_and_their_neighbours_kept(hem):
+    q = hem.copy()
+    strays = [40, 41, 150, 260, 398]            # a pair side by side, and one next to an end
+    q[strays] += [[0, 3.0], [0.5, 2.5], [-2.0, 2.0], [0, -4.0], [3.0, 0]]
+    assert fk.prepare_target(q).dropped == tuple(strays)
+    assert fk.prepare_target(hem).dropped == ()
+    assert fk.prepare_target(q, drop=False).dropped == ()
+
+
+def test_a_gap_is_marked_and_even_sampling_is_no_gap(hem):
+    cut = np.delete(hem, np.arange(180, 230), axis=0)      # an eighth of the points hidden
+    gaps = fk.prepare_target(cut).gaps
+    assert gaps.shape == (1, 2)
+    # the gap lies where the points are missing: about 180/400 .. 230/400 of the length
+    assert 0.40 < gaps[0, 0] < 0.5 and 0.5 < gaps[0, 1] < 0.6
+    assert fk.prepare_target(hem).gaps.shape == (0, 2)
+    live = _fit._live(gaps, 101)
+    t = np.linspace(0, 1, 101)
+    assert np.all(live[(t > gaps[0, 0] + 0.01) & (t < gaps[0, 1] - 0.01)] == 0)
+    assert np.all(live[(t < gaps[0, 0]) | (t > gaps[0, 1])] == 1)
+
+
+@pytest.mark.parametrize("defect", ["cut", "gap", "stray", "cut+gap+stray"])
+def test_a_defective_tracing_still_measures_the_cloth(hem, defect):
+    q, strays = hem, []
+    if "gap" in defect:
+        q = np.delete(q, np.arange(200, 240), axis=0)
+    if "stray" in defect:
+        q = q.copy()
+        strays = [60, 170, 300]
+        q[strays] += [[0, 3.0], [2.5, -2.5], [0, -4.0]]
+    if "cut" in defect:
+        q = q[8:-5]                                # 2 % and 1 % of the points cut off
+        strays = [i - 8 for i in strays]
+    r = fk.fit_hem(q, fabric=TRUTH["fabric"])
+    _measures_the_cloth(r)
+    assert set(r.outliers) == set(strays)
+    codes = {w.split(":")[0] for w in r.warnings}
+    assert codes == ({"outliers"} if strays else set())
+    if "cut" in defect:   # the whole hem's span, from a piece of it
+        assert abs(r.chord - TRUTH["chord"]) < 0.02 * TRUTH["chord"]
+
+
+def test_cut_ends_held_as_the_hem_s_ends_go_wrong_and_say_so(hem):
+    r = fk.fit_hem(hem[8:-5], fabric=TRUTH["fabric"], whole=True)
+    wrong = (r.n != TRUTH["n"] or abs(r.h - TRUTH["h"]) > 0.05 or r.f > 0.15)
+    assert wrong and r.warnings
+
+
+def test_a_whole_hem_fits_with_its_ends_free_as_well_as_held(hem):
+    free = fk.fit_hem(hem, fabric=TRUTH["fabric"])
+    held = fk.fit_hem(hem, fabric=TRUTH["fabric"], whole=True)
+    _measures_the_cloth(free)
+    assert not free.warnings
+    # held ends (the former default): the same folds, though its turns take up more noise
+    assert held.n == free.n and abs(held.h - free.h) < 0.03 and abs(held.e1 - free.e1) < 0.03
+    assert held.f >= free.f
+    assert abs(free.chord - held.chord) < 0.005 * TRUTH["chord"]
+
+
+def test_a_speck_on_a_closed_outline_is_left_out():
+    p = fk.KochParams.round_circle(12, radius=12.0, fabric=110.0, h=0.5, e1=0.2)
+    pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(2), points=300,
+                                       arclength=True).points)
+    pts = pts + np.random.default_rng(4).normal(scale=0.05, size=pts.shape)
+    specks = [30, 31, 200]
+    pts[specks] *= 1.15                             # 1.5-2.5 cm outward
+    r = fk.fit_closed(pts, fabric=110.0)
+    assert r.n == 12 and abs(r.h - 0.5) <= 0.05 and abs(r.e1 - 0.2) <= 0.05
+    assert set(r.outliers) == set(specks)
+
+
+def test_too_few_points_left_is_a_clear_error():
+    with pytest.raises(fk.ParameterError, match="too few points"):
+        fk.prepare_target(np.c_[np.arange(6.0), np.zeros(6)], drop=[0, 1, 2])
