@@ -14,14 +14,30 @@ An exported program is named by a digest of everything that shapes it: the funct
 static arguments, its inputs' tree, shapes and dtypes, the source of every fitkoch module,
 the versions of JAX, jaxlib, equinox, lineax and optimistix, and the JAX settings that
 change traced code (x64). A changed source or library gives new names; stale files are
-never read. A file that cannot be read back (truncated, another format) is traced again and
-rewritten.
+never read. The names hold no path: a cache folder moved elsewhere is found as it was.
+
+A program file begins with a header: a magic line, the program's own digest (a file that
+holds another program, two files swapped, is known as such) and a SHA-256 of the serialized
+program after it (a truncated file, a flipped byte). A file that fails these checks, does not
+deserialize, takes other inputs (tree, shapes, dtypes) than the call's, or does not lower
+and compile, is set aside (renamed `*.bad`) and the program traced, exported and written
+anew; the command line says once, at the end of a run, how many it rebuilt (`notes`).
+Programs are written to a temporary file and renamed into place (`os.replace`): no reader
+sees half a file, and a writer killed half way leaves only its `*.tmp`, removed later.
 
 Worker processes side by side (`fitkoch fit --jobs`) would trace and compile the same
 programs at the same time on a cold cache, each slowing the other. A program's first use
 in a process therefore holds a lock file beside it (`fcntl.flock`) while it is traced,
 exported and compiled; a second process that needs it meanwhile waits, then reads the
-exported program and finds the compiled code in the compilation cache.
+exported program and finds the compiled code in the compilation cache. The kernel releases
+a lock when its holder dies (`kill -9` included): a lock file left behind holds nothing, and
+the holder's pid written in it is for people only. A holder that lives but makes no progress
+(stopped, hung) is waited for `WAIT_LIMIT` seconds at most; then the waiter builds the
+program itself (a duplicate compile, never a wrong result).
+
+Whatever the cache holds, a run finishes: what it had to skip or redo (damaged programs,
+files or compilation-cache entries that could not be written or read, a lock waited out)
+is counted in `NOTES`, and the command line prints each kind once per run (`note_lines`).
 
 Waiting is idle time, and on a cold cache every worker needs the same programs at once. So
 a fit first hands `ahead` the programs it is about to call, in order, with their arguments:
@@ -41,22 +57,106 @@ import hashlib
 import importlib.metadata
 import os
 import tempfile
+import time
+import warnings
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
+# JAX is imported where it is used: the command line's parent process, which starts the
+# workers and prints their notes, never imports it (three seconds).
 
 FOLDER: Path | None = None   # where exported programs are kept; None: plain `jit`
+WRITABLE = True              # False: `FOLDER` is read from, nothing is written to it
 _PROGRAMS: dict = {}         # this process's callables, by digest
 _LIBRARIES = ("jax", "jaxlib", "equinox", "lineax", "optimistix")
+MAGIC = b"fitkoch traced program 1\n"   # a program file's first line
+WAIT_LIMIT = 300.0           # seconds a first use waits for another holder of its lock
+STALE_TMP = 600.0            # seconds after which another writer's `*.tmp` is left over
+NOTES: dict = {}             # kind -> [count, detail]: what this process skipped or redid
+
+
+def note(kind: str, detail: str = "", count: int = 1) -> None:
+    """Count one event of `kind` (see `note_lines`), keeping the first `detail`."""
+    entry = NOTES.setdefault(kind, [0, detail])
+    entry[0] += count
+
+
+def take_notes() -> dict:
+    """This process's notes since the last take (a worker hands them to its parent)."""
+    notes = {kind: list(entry) for kind, entry in NOTES.items()}
+    NOTES.clear()
+    return notes
+
+
+def merge_notes(into: dict, notes: dict) -> dict:
+    """Add `notes` (from `take_notes`, of another process) to `into`."""
+    for kind, (count, detail) in notes.items():
+        entry = into.setdefault(kind, [0, detail])
+        entry[0] += count
+    return into
+
+
+def note_lines(notes: dict) -> list:
+    """One line per kind of note: what a run skipped or redid, for stderr."""
+    def s(n, word):
+        return f"{n} {word}" + ("" if n == 1 else "s")
+
+    text = {
+        "damaged": lambda n, d: f"{s(n, 'cached program')} {'was' if n == 1 else 'were'} "
+                                f"damaged and {'was' if n == 1 else 'were'} rebuilt "
+                                f"(set aside as *.bad; {d})",
+        "unwritten": lambda n, d: f"{s(n, 'traced program')} could not be kept in the cache "
+                                  f"({d}); traced again on the next run",
+        "cache_write": lambda n, d: f"{s(n, 'compiled program')} could not be written to the "
+                                    f"compilation cache ({d}); compiled again on the next run",
+        "cache_read": lambda n, d: f"{s(n, 'compilation cache entry')} could not be read and "
+                                   f"{'was' if n == 1 else 'were'} compiled again ({d})",
+        "read_only": lambda n, d: f"the cache folder cannot be written ({d}): programs are "
+                                  "read from it, new ones are not kept",
+        "no_cache": lambda n, d: f"no cache folder ({d}): every program is compiled anew",
+        "lock_wait": lambda n, d: f"{s(n, 'program')} held by another process for over "
+                                  f"{WAIT_LIMIT:g} s {'was' if n == 1 else 'were'} built "
+                                  f"here instead ({d})",
+    }
+    return [f"fitkoch: note: {text.get(kind, lambda n, d: f'{kind}: {d}')(count, detail)}"
+            for kind, (count, detail) in notes.items()]
+
+
+_JAX_CACHE_WARNINGS = (("Error writing persistent compilation cache entry", "cache_write"),
+                       ("Error reading persistent compilation cache entry", "cache_read"))
+
+
+def watch_cache_warnings() -> None:
+    """Count JAX's warnings of compilation-cache entries it could not write or read (one
+    per program: a read-only folder or a full disk filled stderr with them) as notes
+    instead of printing them. Other warnings are shown as before."""
+    shown = warnings.showwarning
+    if getattr(shown, "_fitkoch", False):
+        return
+
+    def showwarning(message, category, filename, lineno, file=None, line=None):
+        text = str(message)
+        for start, kind in _JAX_CACHE_WARNINGS:
+            if text.startswith(start):
+                import jax
+
+                # "Error writing ... entry for 'jit_f': OSError: [Errno 28] No space left"
+                reason = text.split("': ", 1)[-1] if "': " in text else text
+                note(kind, f"{reason} in {jax.config.jax_compilation_cache_dir}")
+                return
+        shown(message, category, filename, lineno, file, line)
+
+    showwarning._fitkoch = True
+    warnings.showwarning = showwarning
 
 
 @functools.cache
 def _fingerprint() -> str:
     """A digest of fitkoch's sources and the versions of the libraries it traces through."""
     h = hashlib.sha256()
-    for path in sorted(Path(__file__).parent.glob("*.py")):
-        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    package = Path(__file__).parent
+    for path in sorted(package.rglob("*.py")):  # subpackages too; paths relative, no folder
+        h.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes()
+                 + b"\0")
     for lib in _LIBRARIES:
         try:
             h.update(f"{lib}={importlib.metadata.version(lib)}\0".encode())
@@ -66,6 +166,8 @@ def _fingerprint() -> str:
 
 
 def _digest(name: str, static: dict, leaves, treedef, flags) -> str:
+    import jax
+
     parts = [name, repr(sorted(static.items())), repr(treedef),
              repr([(tuple(x.shape), str(x.dtype)) for x in leaves]), repr(flags),
              f"x64={jax.config.jax_enable_x64}", jax.default_backend(), _fingerprint()]
@@ -77,40 +179,126 @@ def _path(name: str, digest: str, suffix: str) -> Path:
     return FOLDER / f"{name}-{digest}{suffix}"
 
 
+def _read(path: Path, digest: str, args):
+    """The exported program in `path`, checked, or None where there is no file; raises
+    `_Damaged` (with the reason) where the file is not this program's, or is damaged."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    except OSError as err:  # unreadable: not worth setting aside, trace it again
+        raise _Damaged(f"unreadable: {err}", set_aside=False) from None
+    import jax
+
+    head = MAGIC + digest.encode() + b"\n"
+    if not data.startswith(MAGIC):
+        raise _Damaged("not a fitkoch program file")
+    if not data.startswith(head):
+        raise _Damaged("holds another program")
+    check, payload = data[len(head):len(head) + 65], data[len(head) + 65:]
+    if check != hashlib.sha256(payload).hexdigest().encode() + b"\n":
+        raise _Damaged("checksum mismatch (truncated or altered)")
+    try:
+        exported = jax.export.deserialize(bytearray(payload))
+    except Exception as err:
+        raise _Damaged(f"does not deserialize: {_first_line(err)}") from None
+    leaves, tree = jax.tree_util.tree_flatten((tuple(args), {}))
+    if (exported.in_tree != tree
+            or [(tuple(a.shape), str(a.dtype)) for a in exported.in_avals]
+            != [(tuple(x.shape), str(x.dtype)) for x in leaves]):
+        raise _Damaged("takes other inputs than the call's")
+    return exported
+
+
+class _Damaged(Exception):
+    def __init__(self, why: str, set_aside: bool = True):
+        super().__init__(why)
+        self.set_aside = set_aside
+
+
+def _first_line(err) -> str:
+    text = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {text[0] if text else ''}"[:200]
+
+
+def _set_aside(path: Path, why: str) -> None:
+    """Rename a damaged program file `*.bad` (kept to look at; never read) and note it."""
+    try:
+        os.replace(path, path.with_name(path.name + ".bad"))
+    except OSError:
+        with contextlib.suppress(OSError):
+            path.unlink()
+    note("damaged", f"first: {path.name}: {why}")
+
+
 def _load_or_export(fn, name: str, digest: str, args, static: dict):
+    """The program, ready to call on `args`: read back from its file, checked, lowered and
+    compiled (the compiled code, as a rule, from the compilation cache); or, where there is
+    no file or it is damaged, traced, exported and written anew."""
+    import jax
+
     path = _path(name, digest, ".jaxexport")
     try:
-        exported = jax.export.deserialize(bytearray(path.read_bytes()))
-    except Exception:  # absent, unreadable or of another format: trace it again
-        exported = jax.export.export(jax.jit(functools.partial(fn, **static)))(*args)
-        _write(path, exported)
+        exported = _read(path, digest, args)
+        if exported is not None:
+            prog = jax.jit(exported.call)
+            try:
+                prog.lower(*args).compile()   # a later call finds it compiled
+            except Exception as err:
+                raise _Damaged(f"does not compile: {_first_line(err)}") from None
+            return prog
+    except _Damaged as err:
+        if err.set_aside:
+            _set_aside(path, str(err))
+    exported = jax.export.export(jax.jit(functools.partial(fn, **static)))(*args)
+    _write(path, exported, digest)
     return jax.jit(exported.call)
 
 
-def _write(path: Path, exported) -> None:
-    """Write an exported program atomically (workers side by side never read half a file);
-    where the folder cannot be written, the program serves this process only."""
+def _write(path: Path, exported, digest: str) -> None:
+    """Write an exported program with its header, atomically (workers side by side never
+    read half a file); where the folder cannot be written, the program serves this process
+    only (noted)."""
+    if not WRITABLE:   # the command line found the folder read-only, and said so
+        return
     tmp = None
     try:
-        data = exported.serialize()
+        payload = bytes(exported.serialize())
+        data = (MAGIC + digest.encode() + b"\n" + hashlib.sha256(payload).hexdigest().encode()
+                + b"\n" + payload)
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
         with os.fdopen(fd, "wb") as out:
             out.write(data)
         os.replace(tmp, path)
         tmp = None
-    except (OSError, ImportError):  # ImportError: jax.export needs flatbuffers to serialize
+        _remove_stale_tmp(path)
+    except ImportError:  # jax.export needs flatbuffers to serialize
         pass
+    except OSError as err:
+        note("unwritten", f"{type(err).__name__}: {err.strerror or err} in {path.parent}")
     finally:
         if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
+            with contextlib.suppress(OSError):
+                Path(tmp).unlink()
+
+
+def _remove_stale_tmp(path: Path) -> None:
+    """Remove the temporary files of `path`'s program that writers killed half way left."""
+    now = time.time()
+    for tmp in path.parent.glob(f"{path.stem}*.tmp"):
+        with contextlib.suppress(OSError):
+            if now - tmp.stat().st_mtime > STALE_TMP:
+                tmp.unlink()
 
 
 @contextlib.contextmanager
 def _first_use(path: Path, wait: bool = True):
     """Hold an exclusive lock on `path` (created if need be) while the block runs, and yield
     True; with `wait=False`, yield False at once where another holder has it. Where locks are
-    not to be had (no `fcntl`, a folder that cannot be written), run unlocked (True)."""
+    not to be had (no `fcntl`, a folder that cannot be written), run unlocked (True). A lock
+    whose holder died is free (the kernel releases `flock`s); one held longer than
+    `WAIT_LIMIT` seconds is waited out: the block runs unlocked (noted)."""
     try:
         import fcntl
 
@@ -120,16 +308,36 @@ def _first_use(path: Path, wait: bool = True):
         yield True
         return
     try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
-        except BlockingIOError:
-            yield False
-            return
-        except OSError:  # pragma: no cover (a file system without locks)
-            pass
+        deadline, pause = time.monotonic() + WAIT_LIMIT, 0.005
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                if not wait:
+                    yield False
+                    return
+                if time.monotonic() > deadline:
+                    note("lock_wait", f"first: {path.name}, held by pid {_holder(fd)}")
+                    break
+                time.sleep(pause)
+                pause = min(2 * pause, 0.1)
+                continue
+            except OSError:  # pragma: no cover (a file system without locks)
+                break
+            with contextlib.suppress(OSError):   # the holder's pid, for people to read
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            break
         yield True
     finally:
         os.close(fd)  # closing the file releases the lock
+
+
+def _holder(fd) -> str:
+    try:
+        return os.pread(fd, 32, 0).decode().strip() or "?"
+    except (OSError, UnicodeDecodeError):
+        return "?"
 
 
 def ahead(calls, spare=None) -> list:
@@ -155,7 +363,11 @@ def ahead(calls, spare=None) -> list:
 
 
 def _array(x):
-    return x if hasattr(x, "shape") and hasattr(x, "dtype") else jnp.asarray(x)
+    if hasattr(x, "shape") and hasattr(x, "dtype"):
+        return x
+    import jax.numpy as jnp
+
+    return jnp.asarray(x)
 
 
 def program(flags=lambda: ()):
@@ -165,6 +377,8 @@ def program(flags=lambda: ()):
     module settings that change what `fn` traces (part of the program's name)."""
 
     def wrap(fn):
+        import jax
+
         jits = {}
 
         def jitted(*args, **static):
