@@ -130,8 +130,9 @@ plt.show()
 # of at most `1.5·noise + 0.05` cm on all.
 
 # %%
-# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
-# assertions at the end check what is meaningful, with tolerances)
+# NBVAL_IGNORE_OUTPUT
+# (fitted digits differ between CPUs in the last places; the assertions at the end
+# check what is meaningful, with tolerances)
 def status(r):
     return "converged" if r.converged else f"{r.steps} steps"
 
@@ -197,8 +198,9 @@ print(f"{len(fits) - len(missed)} of {len(fits)} targets meet every check")
 # panel.
 
 # %%
-# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
-# assertions at the end check what is meaningful, with tolerances)
+# NBVAL_IGNORE_OUTPUT
+# (fitted digits differ between CPUs in the last places; the assertions at the end
+# check what is meaningful, with tolerances)
 SYMBOLS = {"h": "o", "e1": "s", "k": "^", "f": "v"}
 ratios = {p: [] for p in SYMBOLS}
 fig, axes = plt.subplots(1, 2, figsize=(10, 4), layout="constrained")
@@ -280,8 +282,9 @@ assert np.median(ratios["k"]) < 3 and np.median(ratios["f"]) < 3
 # the best. Here the target is the 8-fold hem with low jitter and 0.1 cm of noise.
 
 # %%
-# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
-# assertions at the end check what is meaningful, with tolerances)
+# NBVAL_IGNORE_OUTPUT
+# (fitted digits differ between CPUs in the last places; the assertions at the end
+# check what is meaningful, with tolerances)
 LAND = "open_n08_low_noise010_even.csv"
 e_land = MANIFEST[LAND]
 target = fk.prepare_target(read(LAND))
@@ -340,8 +343,9 @@ assert abs(r_land.h - e_land["h"]) < 0.03 and abs(r_land.e1 - e_land["e1"]) < 0.
 # the top of its range, so its cost grows with it).
 
 # %%
-# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
-# assertions at the end check what is meaningful, with tolerances)
+# NBVAL_IGNORE_OUTPUT
+# (fitted digits differ between CPUs in the last places; the assertions at the end
+# check what is meaningful, with tolerances)
 RELAXED = ["open_n06_low_noise005_even_rev.csv", "open_n08_low_noise010_even.csv"]
 RANGE = (2, 12)
 relaxed = {name: fk.relaxed_fold_search(fk.prepare_target(read(name)),
@@ -419,8 +423,9 @@ for name, rel in relaxed.items():
 # `A` and `c` through the true parameters.
 
 # %%
-# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
-# assertions at the end check what is meaningful, with tolerances)
+# NBVAL_IGNORE_OUTPUT
+# (fitted digits differ between CPUs in the last places; the assertions at the end
+# check what is meaningful, with tolerances)
 l, n_l = float(target.chord), e_land["n"]
 
 
@@ -479,8 +484,9 @@ assert costs.max() < 1.25 * costs.min()   # about as good a minimum at every fab
 # truth, both with regular folds (one `(h, e1)` point per fabric length):
 
 # %%
-# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
-# assertions at the end check what is meaningful, with tolerances)
+# NBVAL_IGNORE_OUTPUT
+# (fitted digits differ between CPUs in the last places; the assertions at the end
+# check what is meaningful, with tolerances)
 Lgrid = np.linspace(0.95, 1.2, 26) * e_land["fabric"]
 e1_line, h_line = along(A0, c0, Lgrid, l, n_l)
 on_line, held = [], []
@@ -515,8 +521,9 @@ assert max(on_line) < 1.01 * min(on_line) and max(held) > 5 * min(held)
 # fitted `A` and `c`.
 
 # %%
-# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
-# assertions at the end check what is meaningful, with tolerances)
+# NBVAL_IGNORE_OUTPUT
+# (fitted digits differ between CPUs in the last places; the assertions at the end
+# check what is meaningful, with tolerances)
 FREE = ["open_n06_low_noise005_even_rev.csv", "open_n06_high_noise000_even.csv"]
 free = {name: fk.fit_hem(read(name), n=MANIFEST[name]["n"], fabric=None) for name in FREE}
 
@@ -688,8 +695,9 @@ print(f"largest change of the length between neighbouring e1 (Δe1 = {float(e1s[
 # hem was made with).
 
 # %%
-# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
-# assertions at the end check what is meaningful, with tolerances)
+# NBVAL_IGNORE_OUTPUT
+# (fitted digits differ between CPUs in the last places; the assertions at the end
+# check what is meaningful, with tolerances)
 p_nd = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.6, e1=0.2, k=1.5, f=0.15)
 clean_nd = fk.buckling_curve(p_nd, key=jax.random.key(3), points=300)
 truth_nd = {"h": 0.6, "e1": 0.2,
@@ -733,6 +741,67 @@ assert np.mean([r.steps for r in by_prior["fitted"]]) > np.mean(
 # default: the fitted prior doubles a fit at a given count and makes some closed targets
 # worse (README). The command line's 100 hems took 22.6 s with it against 18.9-20.0 s
 # (cold caches, on one host; its budget is 30 s).
+
+# %% [markdown]
+# ## 4.8 Tracings as people make them: cut ends, gaps, stray points
+#
+# A tracing starts a little inside the hem's ends, misses a stretch hidden by a hand, or
+# picks up a speck. `data_synthetic/defects/` holds jitter-free and jittered hems with such
+# defects and known truth. By default `fit_hem` treats the target as a piece of its hem (the
+# whole hem's span, turn and place are fitted), leaves out stray points before the fit and
+# points far off the fit after it, and gives a gap no residual; `whole=True` holds the
+# target's end points as the hem's ends, as fitkoch used to. Each fit carries `warnings`:
+# a row with any is not to be read as a measurement of the cloth. Below, three defective
+# tracings fitted both ways: the fit on the target (the outliers circled), and the signed
+# residuals along the fitted curve (`fk.residuals_along`).
+
+# %%
+# NBVAL_IGNORE_OUTPUT
+# (fitted digits differ between CPUs in the last places; the assertions at the end
+# check what is meaningful, with tolerances)
+DEFECTS = {e["file"]: e for e in
+           json.loads((DATA / "defects" / "manifest.json").read_text())["files"]}
+SHOWN = ["open_n08_free_noise005_cut-both.csv", "open_n10_free_noise000_gap.csv",
+         "open_n12_free_noise005_stray.csv"]
+fig, axes = plt.subplots(2, 3, figsize=(13, 5.6), layout="constrained",
+                         gridspec_kw={"height_ratios": [1.6, 1]})
+for col, name in enumerate(SHOWN):
+    e = DEFECTS[name]
+    pts = fk.read_curve(DATA / "defects" / name)
+    ways = {"piece (default)": fk.fit_hem(pts, fabric=e["fabric"]),
+            "whole=True": fk.fit_hem(pts, fabric=e["fabric"], whole=True)}
+    ax = axes[0, col]
+    ax.plot(*pts.T, ".", color="0.6", ms=2, label="target")
+    for c, (label, r) in enumerate(ways.items()):
+        ax.plot(*np.asarray(r.curve).T, color=f"C{3 * c}", lw=1, label=f"{label}: n = {r.n}")
+        res = fk.residuals_along(r, np.delete(pts, r.outliers, axis=0))
+        axes[1, col].plot(res.position[res.order], res.residual[res.order], color=f"C{3 * c}",
+                          lw=0.8, label=label)
+    out = np.asarray(ways["piece (default)"].outliers, int)
+    ax.plot(*pts[out].T, "o", mfc="none", mec="C1", ms=7, label=f"outliers ({out.size})")
+    ax.set_aspect("equal")
+    ax.set_title(name.removesuffix(".csv"), fontsize="small")
+    ax.legend(fontsize="x-small", loc="best")
+    axes[1, col].set_xlabel("position along the fitted curve (cm)")
+    axes[1, col].set_ylabel("signed residual (cm)")
+    print(f"{name}  truth: n = {e['n']}, h = {e['h']:.3f}, e1 = {e['e1']:.3f}, k = f = 0")
+    for label, r in ways.items():
+        codes = sorted({w.split(':')[0] for w in r.warnings}) or ["none"]
+        print(f"  {label:16s} n = {r.n:2d}  h = {r.h:.3f}  e1 = {r.e1:.3f}  k = {r.k:.2f}  "
+              f"f = {r.f:.2f}  rms = {r.rms:.3f}  warnings: {', '.join(codes)}")
+        if label.startswith("piece"):   # the default fit measures the cloth
+            assert r.n == e["n"] and abs(r.h - e["h"]) <= 0.05 and abs(r.e1 - e["e1"]) <= 0.05
+            assert r.f <= 0.15 and all(w.startswith("outliers") for w in r.warnings)
+        else:                            # held ends: right, or it says it is not
+            assert r.warnings or (r.n == e["n"] and abs(r.h - e["h"]) <= 0.05)
+plt.show()
+
+# %% [markdown]
+# On the cut hem the held ends force the model's ends onto points part-way up a fold: the
+# fit bends its turns and `h` to get there, and its warnings say so. With the ends free the
+# same points give the truth back. On the whole defects set (`python
+# data_synthetic/evaluate_defects.py`) every miss carries a warning (the figures are in the
+# closing notes and `docs/benchmarks.md`).
 
 # %% [markdown]
 # **Summary.**
