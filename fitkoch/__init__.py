@@ -37,9 +37,9 @@ _EXPORTS = {
         "dress_form", "form_gap", "grid_faces", "skirt", "skirt_surface",
     ),
     "_fit": (
-        "ClosedTarget", "FitError", "FitResult", "HemTarget", "fit_closed", "fit_hem",
-        "fold_search", "loss_landscape", "polyline_distance", "prepare_closed_target",
-        "prepare_target", "relaxed_fold_search",
+        "ClosedTarget", "FitError", "FitOptions", "FitResult", "HemTarget", "fit_closed",
+        "fit_hem", "fold_search", "loss_landscape", "polyline_distance",
+        "prepare_closed_target", "prepare_target", "relaxed_fold_search",
     ),
     "_image": (
         "IMAGE_SUFFIXES", "DrapeMetrics", "ImageError", "Outline", "drape_metrics",

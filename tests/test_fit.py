@@ -11,6 +11,13 @@ import pytest
 
 import fitkoch as fk
 from fitkoch import _fit
+from fitkoch._fit import (batch, coords, lm, problems, report, residuals, sampling, search,
+                          starts)
+from fitkoch._fit.coords import _Spec
+from fitkoch._fit.fits import _first_with_its_nodes
+from fitkoch._fit.problems import _take
+from fitkoch._fit.residuals import _residuals
+from fitkoch._fit.starts import _best_starts
 
 TRUTH = dict(n=8, chord=100.0, fabric=150.0, h=0.6, e1=0.2, k=1.5, f=0.15)
 
@@ -62,7 +69,7 @@ def test_decisive_fold_search_stops_early_with_the_full_search_s_choice(target):
     t = _fit.prepare_target(target)
     n_full, full, s_full = _fit.fold_search(t, fabric=150.0, n_range=(2, 24))
     n_dec, dec, s_dec = _fit.fold_search(t, fabric=150.0, n_range=(2, 24),
-                                         decisive=_fit.DECISIVE)
+                                         decisive=search.DECISIVE)
     assert n_full == n_dec == TRUTH["n"]
     assert sorted(full) == list(range(2, 25))
     assert sorted(dec) == list(range(2, 17))   # 8 needs 9, in the class 9..16; 17..24 left
@@ -80,16 +87,16 @@ def test_decisive_fold_search_stops_early_with_the_full_search_s_choice(target):
 def test_a_count_is_decisive_with_its_margin_and_both_neighbours():
     ns = [2, 3, 4, 5, 6]
     table = {m: {"bic": b} for m, b in zip(ns, [50.0, 40.0, 0.0, 30.0, 35.0])}
-    assert _fit._is_decisive(ns, table, set(ns), 20.0)
-    assert not _fit._is_decisive(ns, table, set(ns), 31.0)       # 5 is only 30 worse
+    assert search._is_decisive(ns, table, set(ns), 20.0)
+    assert not search._is_decisive(ns, table, set(ns), 31.0)       # 5 is only 30 worse
     part = {m: table[m] for m in (2, 3, 4)}
-    assert not _fit._is_decisive(ns, part, {2, 3, 4}, 20.0)     # 5, its neighbour, unfitted
+    assert not search._is_decisive(ns, part, {2, 3, 4}, 20.0)     # 5, its neighbour, unfitted
     # A neighbour that was fitted but failed (no finite cost) counts as fitted.
-    assert _fit._is_decisive(ns, part, {2, 3, 4, 5}, 20.0)
+    assert search._is_decisive(ns, part, {2, 3, 4, 5}, 20.0)
     # The range's end has no neighbour beyond it; a lone count settles its range.
-    assert _fit._is_decisive([4, 6], {4: {"bic": 0.0}, 6: {"bic": 25.0}}, {4, 6}, 20.0)
-    assert _fit._is_decisive([4], {4: {"bic": 0.0}}, {4}, 20.0)
-    assert not _fit._is_decisive(ns, {}, set(ns), 20.0)
+    assert search._is_decisive([4, 6], {4: {"bic": 0.0}, 6: {"bic": 25.0}}, {4, 6}, 20.0)
+    assert search._is_decisive([4], {4: {"bic": 0.0}}, {4}, 20.0)
+    assert not search._is_decisive(ns, {}, set(ns), 20.0)
 
 
 def test_bad_targets_raise():
@@ -173,23 +180,24 @@ def test_prior_argument_is_checked(target):
 
 
 def test_solver_status_messages():
-    assert _fit._status(0, 12) == "converged"
-    stopped = _fit._status(int(optx.RESULTS.max_steps_reached._value), 60)
+    assert batch._status(0, 12) == "converged"
+    stopped = batch._status(int(optx.RESULTS.max_steps_reached._value), 60)
     assert "step limit" in stopped and "60" in stopped
-    failed = _fit._status(int(optx.RESULTS.nonlinear_divergence._value), 7)
+    failed = batch._status(int(optx.RESULTS.nonlinear_divergence._value), 7)
     assert failed.startswith("the solver failed after 7 steps") and "\n" not in failed
 
 
 def test_a_second_fit_of_the_same_size_class_does_not_retrace(target, monkeypatch):
     _fit.fit_hem(target, n=8, fabric=150.0)
     traced = []
-    real = _fit._residuals
+    real = _residuals
 
     def counting(*args, **kwargs):  # runs only while JAX traces a function that calls it
         traced.append(1)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(_fit, "_residuals", counting)
+    for module in (batch, report):   # the traced programs' modules
+        monkeypatch.setattr(module, "_residuals", counting)
     other = target[::-1] * 0.98 + np.array([5.0, 2.0])  # other points, same size class
     r = _fit.fit_hem(other, n=7, fabric=150.0)  # n = 7 shares n = 8's capacity class
     assert traced == [] and np.isfinite(r.rms)
@@ -235,14 +243,14 @@ def test_node_rule_takes_the_first_count_whose_folds_are_all_nodes():
 
     # BIC prefers 18 folds (9 nodes), but that fit's curve shows 8 nodes; 16 folds show 8.
     nodes = {18: 8, 16: 8, 20: 9}
-    r = _fit._first_with_its_nodes([18, 16, 20], fit, lambda f: nodes[f.n])
+    r = _first_with_its_nodes([18, 16, 20], fit, lambda f: nodes[f.n])
     assert r.n == 16 and made == [18, 16] and r.node_check == {18: 8, 16: 8}
     # The BIC choice that passes is taken at once.
     made.clear()
-    r = _fit._first_with_its_nodes([16, 18], fit, lambda f: nodes[f.n])
+    r = _first_with_its_nodes([16, 18], fit, lambda f: nodes[f.n])
     assert r.n == 16 and made == [16] and r.node_check == {16: 8}
     # None passes: the BIC choice, with every tried count recorded.
-    r = _fit._first_with_its_nodes([18, 20], fit, lambda f: {18: 7, 20: 8}[f.n])
+    r = _first_with_its_nodes([18, 20], fit, lambda f: {18: 7, 20: 8}[f.n])
     assert r.n == 18 and r.node_check == {18: 7, 20: 8}
 
 
@@ -261,16 +269,16 @@ def test_across_keeps_the_distance_and_frees_the_slide():
     p = np.array([[0.5, 0.7], [2.5, 2.0]])
     t = np.array([0.25, 0.5])
     r = p - (a + t[:, None] * (b - a))        # across the segments (the nearest points)
-    np.testing.assert_allclose(np.asarray(_fit._across(r, a, b, t)), r, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(residuals._across(r, a, b, t)), r, atol=1e-14)
     end = np.array([[3.0, 0.4], [1.2, 3.5]])  # beyond the segments' ends: matched at t = 1
     r_end = end - b
-    np.testing.assert_allclose(np.asarray(_fit._across(r_end, a, b, np.ones(2))), r_end,
+    np.testing.assert_allclose(np.asarray(residuals._across(r_end, a, b, np.ones(2))), r_end,
                                atol=1e-14)
     along = (b - a) / np.linalg.norm(b - a, axis=1, keepdims=True)
     normal = np.stack([-along[:, 1], along[:, 0]], 1)
 
     def moved(s, direction):
-        return _fit._across(r - s * direction, a, b, t)
+        return residuals._across(r - s * direction, a, b, t)
 
     slide = jax.jvp(lambda s: moved(s, along), (0.0,), (1.0,))[1]
     cross = jax.jvp(lambda s: moved(s, normal), (0.0,), (1.0,))[1]
@@ -278,7 +286,7 @@ def test_across_keeps_the_distance_and_frees_the_slide():
     np.testing.assert_allclose(np.asarray(cross), -normal, atol=1e-14)
 
 
-def test_nearest_point_residuals_same_cost_and_gradient_across_or_not(monkeypatch):
+def test_nearest_point_residuals_same_cost_and_gradient_across_or_not():
     """The across form changes the Gauss–Newton model only: on a closed target the cost and
     its gradient `Jᵀr` are those of the plain residual vectors."""
     p = fk.KochParams.round_circle(n=8, radius=20.0, fabric=1.4 * 2 * np.pi * 20.0, h=0.5,
@@ -286,24 +294,24 @@ def test_nearest_point_residuals_same_cost_and_gradient_across_or_not(monkeypatc
     pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(5), points=300).points)
     target = _fit.prepare_closed_target(pts + np.random.default_rng(1).normal(scale=0.2,
                                                                             size=pts.shape))
-    spec = _fit._Spec(capacity=8, samples=64, loss="chamfer", fabric_free=False, turns=3,
-                      closed=True)
-    thetas, per, shared, _ = _fit._best_starts(target, spec, [8], float(p.fabric), 0.05, 1)
+    spec = _Spec(capacity=8, samples=64, loss="chamfer", fabric_free=False, turns=3,
+                 closed=True)
+    thetas, per, shared, _ = _best_starts(target, spec, [8], float(p.fabric), 0.05, 1)
     theta = jax.tree_util.tree_map(lambda v: np.asarray(v)[0], thetas)
     theta["turn"] = np.full_like(theta["turn"], 0.1)   # off the regular start
     args = jax.tree_util.tree_map(jax.numpy.asarray,
                                   {**shared, **jax.tree_util.tree_map(lambda v: v[0], per)})
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
 
-    def cost_and_gradient():
+    def cost_and_gradient(spec):
         def res(x):  # under jit, as the solver calls it (the closed model's k is traced)
-            return _fit._residuals(unravel(x), args, spec)
+            return _residuals(unravel(x), args, spec)
         r, jac = jax.jit(res)(flat), jax.jit(jax.jacfwd(res))(flat)
         return float(r @ r), np.asarray(jac.T @ r), np.asarray(jac)
 
-    c_across, g_across, j_across = cost_and_gradient()
-    monkeypatch.setattr(_fit, "ACROSS", False)
-    c_plain, g_plain, j_plain = cost_and_gradient()
+    c_across, g_across, j_across = cost_and_gradient(spec)
+    plain = spec._replace(options=fk.FitOptions(across=False))
+    c_plain, g_plain, j_plain = cost_and_gradient(plain)
     assert c_across == pytest.approx(c_plain, rel=1e-12)
     np.testing.assert_allclose(g_across, g_plain, rtol=1e-8, atol=1e-10 * np.abs(g_plain).max())
     assert not np.allclose(j_across, j_plain)   # the Gauss–Newton model differs
@@ -311,20 +319,20 @@ def test_nearest_point_residuals_same_cost_and_gradient_across_or_not(monkeypatc
 
 def test_normal_equation_step_follows_optimistix_levenberg_marquardt(target):
     """`_NormalDampedNewton` forms the normal equations once per accepted point; the iterates
-    are those of optimistix's own damped step (`NORMAL_LM = False`) to rounding, with a
-    rejected step or two on the way (the trust region shrinks, then grows again)."""
+    are those of optimistix's own damped step (`FitOptions(normal_lm=False)`) to rounding,
+    with a rejected step or two on the way (the trust region shrinks, then grows again)."""
     t = _fit.prepare_target(target)
-    spec = _fit._Spec(capacity=8, samples=64, loss="arclength", fabric_free=True, turns=0)
-    thetas, per, shared, _ = _fit._best_starts(t, spec, [7], None, 0.05, 1)
-    theta, args = _fit._take(thetas, 0), {**shared, **_fit._take(per, 0)}
+    spec = _Spec(capacity=8, samples=64, loss="arclength", fabric_free=True, turns=0)
+    thetas, per, shared, _ = _best_starts(t, spec, [7], None, 0.05, 1)
+    theta, args = _take(thetas, 0), {**shared, **_take(per, 0)}
 
     def solve(normal, steps):
         solver = optx.LevenbergMarquardt(1e-8, 1e-8, linear_solver=lx.Normal(lx.Cholesky()))
         if normal:
-            solver = eqx.tree_at(lambda s: s.descent, solver, _fit._NormalDampedNewton())
+            solver = eqx.tree_at(lambda s: s.descent, solver, lm._NormalDampedNewton())
         @jax.jit
         def run(th):
-            sol = optx.least_squares(lambda y, a: _fit._residuals(y, a, spec), solver, th, args,
+            sol = optx.least_squares(lambda y, a: _residuals(y, a, spec), solver, th, args,
                                      max_steps=steps, throw=False)
             return sol.value, sol.stats["num_steps"], sol.state.num_accepted_steps
 
@@ -346,19 +354,19 @@ def test_normal_equation_step_skips_the_jacobian_where_the_solver_stops(target):
     never taken): the same steps and solution as without the test, and at the end `JᵀJ` is
     zero, where it is not when the solve stops at its step limit instead."""
     t = _fit.prepare_target(target)
-    spec = _fit._Spec(capacity=TRUTH["n"], samples=64, loss="arclength", fabric_free=False,
-                      turns=3)
-    thetas, per, shared, _ = _fit._best_starts(t, spec, [TRUTH["n"]], TRUTH["fabric"], 0.05, 1)
-    theta, args = _fit._take(thetas, 0), {**shared, **_fit._take(per, 0)}
+    spec = _Spec(capacity=TRUTH["n"], samples=64, loss="arclength", fabric_free=False,
+                 turns=3)
+    thetas, per, shared, _ = _best_starts(t, spec, [TRUTH["n"]], TRUTH["fabric"], 0.05, 1)
+    theta, args = _take(thetas, 0), {**shared, **_take(per, 0)}
 
     def solve(skip, steps):
-        solver = _fit._solver("lm", *_fit.TOL)
+        solver = lm._solver("lm", fk.FitOptions())
         if not skip:   # no tolerances: the test never passes, a Jacobian at every point
-            solver = eqx.tree_at(lambda s: s.descent, solver, _fit._NormalDampedNewton())
+            solver = eqx.tree_at(lambda s: s.descent, solver, lm._NormalDampedNewton())
 
         @jax.jit
         def run(th):
-            sol = optx.least_squares(lambda y, a: _fit._residuals(y, a, spec), solver, th, args,
+            sol = optx.least_squares(lambda y, a: _residuals(y, a, spec), solver, th, args,
                                      max_steps=steps, throw=False)
             return (jax.flatten_util.ravel_pytree(sol.value)[0], sol.stats["num_steps"],
                     sol.result._value, sol.state.descent_state.jtj)
@@ -380,29 +388,29 @@ def test_faster_growing_trust_region_takes_fewer_steps_to_the_same_cost():
     starts of the fixed-n problem with every latent free, it takes fewer steps in all than
     optimistix's default region (0.99, 3.5), and reaches the same cost from each start.
     (On noisy hems this problem's step counts go either way; the README has the figures.)"""
-    assert _fit.LM_TRUST == (0.75, 10.0)
-    search = _fit._solver("lm", *_fit.TOL).search
-    assert (search.high_cutoff, search.high_constant) == _fit.LM_TRUST
+    assert fk.FitOptions().lm_trust == (0.75, 10.0)
+    region = lm._solver("lm", fk.FitOptions()).search
+    assert (region.high_cutoff, region.high_constant) == fk.FitOptions().lm_trust
     pts = np.asarray(fk.buckling_curve(fk.KochParams(**TRUTH), key=jax.random.key(3),
                                        points=300).points)
     t = _fit.prepare_target(pts)
-    spec = _fit._Spec(capacity=TRUTH["n"], samples=128, loss="arclength", fabric_free=False,
-                      turns=3)
-    thetas, per, shared, _ = _fit._best_starts(t, spec, [TRUTH["n"]], TRUTH["fabric"], 0.05, 4)
+    spec = _Spec(capacity=TRUTH["n"], samples=128, loss="arclength", fabric_free=False,
+                 turns=3)
+    thetas, per, shared, _ = _best_starts(t, spec, [TRUTH["n"]], TRUTH["fabric"], 0.05, 4)
 
     def solve(solver):
         @jax.jit
         def run(th, a):
-            sol = optx.least_squares(lambda y, b: _fit._residuals(y, b, spec), solver, th, a,
+            sol = optx.least_squares(lambda y, b: _residuals(y, b, spec), solver, th, a,
                                      max_steps=256, throw=False)
             cost = jnp.sum(sol.state.f_info.residual ** 2)
             return sol.stats["num_steps"], sol.result._value, cost
 
-        out = [run(_fit._take(thetas, i), {**shared, **_fit._take(per, i)})
+        out = [run(_take(thetas, i), {**shared, **_take(per, i)})
                for i in range(len(per["sign"]))]
         return [np.array([float(o[j]) for o in out]) for j in range(3)]
 
-    fast = _fit._solver("lm", *_fit.TOL)
+    fast = lm._solver("lm", fk.FitOptions())
     default = eqx.tree_at(lambda s: s.search, fast, optx.ClassicalTrustRegion())
     steps_fast, code_fast, cost_fast = solve(fast)
     steps_default, code_default, cost_default = solve(default)
@@ -415,19 +423,19 @@ def test_start_costs_in_blocks_equal_each_start_alone(target):
     """The grid's costs, evaluated in blocks that share their fold count's sampling matrix
     (`_start_costs`), equal each start's residuals evaluated alone with its own matrix."""
     t = _fit.prepare_target(target)
-    spec = _fit._Spec(capacity=8, samples=64, loss="arclength", fabric_free=False, turns=0)
+    spec = _Spec(capacity=8, samples=64, loss="arclength", fabric_free=False, turns=0)
     ns, signs = [5, 7], (1.0, -1.0)
-    rows = [(m, sg, h, e1) for m in ns for sg in signs for h, e1 in _fit.GRID]
+    rows = [(m, sg, h, e1) for m in ns for sg in signs for h, e1 in starts.GRID]
     m, sg, h, e1 = (np.array(col) for col in zip(*rows))
-    thetas = _fit._thetas(spec, h, e1, 1.1, np.zeros(len(rows)), np.float64)
+    thetas = coords._thetas(spec, h, e1, 1.1, np.zeros(len(rows)), np.float64)
     thetas["div"] = np.random.default_rng(1).normal(scale=0.3, size=(len(rows), 7))
-    shared = _fit._shared(t, spec, 150.0, 0.05)
-    blocks = _fit._sampling_args(ns, spec, np.float64)
-    got = _fit._start_costs(thetas, _fit._per(spec, m, sg, np.float64, basis=False), blocks,
-                            shared, spec)
-    per = _fit._per(spec, m, sg, np.float64)
-    cost = jax.jit(lambda th, p: jnp.sum(_fit._residuals(th, {**shared, **p}, spec) ** 2))
-    want = [float(cost(_fit._take(thetas, i), _fit._take(per, i))) for i in range(len(rows))]
+    shared = problems._shared(t, spec, 150.0, 0.05)
+    blocks = sampling._sampling_args(ns, spec, np.float64)
+    got = batch._start_costs(thetas, problems._per(spec, m, sg, np.float64, basis=False),
+                             blocks, shared, spec)
+    per = problems._per(spec, m, sg, np.float64)
+    cost = jax.jit(lambda th, p: jnp.sum(_residuals(th, {**shared, **p}, spec) ** 2))
+    want = [float(cost(_take(thetas, i), _take(per, i))) for i in range(len(rows))]
     assert len(set(np.round(want, 6))) > len(ns)    # the starts differ
     np.testing.assert_allclose(got, want, rtol=1e-12)
 

@@ -126,13 +126,13 @@ def test_moving_knot_basis_derivative(folds):
     # The fit's moving-knot basis carries its own derivative rule (one matrix for the fold
     # count, not every Jacobian column through Cox–de Boor): it must equal plain autodiff of
     # the same function and central finite differences.
-    from fitkoch import _fit
+    from fitkoch._fit import sampling
 
     m = jnp.asarray(folds)
-    ruled = jax.jacfwd(lambda x: _fit._moving_knot_basis(x, 8, 120))(m)
-    plain = jax.jacfwd(lambda x: _fit._knot_basis(x, 8, 120))(m)
+    ruled = jax.jacfwd(lambda x: sampling._moving_knot_basis(x, 8, 120))(m)
+    plain = jax.jacfwd(lambda x: sampling._knot_basis(x, 8, 120))(m)
     eps = 1e-6
-    fd = (_fit._knot_basis(m + eps, 8, 120) - _fit._knot_basis(m - eps, 8, 120)) / (2 * eps)
+    fd = (sampling._knot_basis(m + eps, 8, 120) - sampling._knot_basis(m - eps, 8, 120)) / (2 * eps)
     assert float(jnp.max(jnp.abs(ruled))) > 0.1
     assert float(jnp.max(jnp.abs(ruled - plain))) < 1e-12
     # The last row (u = 1) is left out: there the padded spline's end switches between
@@ -141,7 +141,7 @@ def test_moving_knot_basis_derivative(folds):
     ruled, fd = ruled[:-1], fd[:-1]
     assert float(jnp.max(jnp.abs(ruled - fd))) < 1e-5 * float(jnp.max(jnp.abs(fd)))
     # Under vmap over tangents (the solver's Jacobian), each column is scaled by its tangent.
-    cols = jax.vmap(lambda t: jax.jvp(lambda x: _fit._moving_knot_basis(x, 8, 120), (m,),
+    cols = jax.vmap(lambda t: jax.jvp(lambda x: sampling._moving_knot_basis(x, 8, 120), (m,),
                                       (t,))[1])(jnp.asarray([0.0, 1.0, -2.5]))
     assert float(jnp.max(jnp.abs(cols[0]))) == 0.0
     assert float(jnp.max(jnp.abs(cols[2] + 2.5 * cols[1]))) < 1e-12

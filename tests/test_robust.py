@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import fitkoch as fk
-from fitkoch import _fit
+from fitkoch._fit import targets
 
 TRUTH = dict(n=8, chord=120.0, fabric=180.0, h=0.5, e1=0.2)
 
@@ -47,7 +47,7 @@ def test_a_gap_is_marked_and_even_sampling_is_no_gap(hem):
     # the gap lies where the points are missing: about 180/400 .. 230/400 of the length
     assert 0.40 < gaps[0, 0] < 0.5 and 0.5 < gaps[0, 1] < 0.6
     assert fk.prepare_target(hem).gaps.shape == (0, 2)
-    live = _fit._live(gaps, 101)
+    live = targets._live(gaps, 101)
     t = np.linspace(0, 1, 101)
     assert np.all(live[(t > gaps[0, 0] + 0.01) & (t < gaps[0, 1] - 0.01)] == 0)
     assert np.all(live[(t < gaps[0, 0]) | (t > gaps[0, 1])] == 1)

@@ -300,7 +300,7 @@ def _banded_cases(rng):
     with zero columns of padding (a fit's capacity), the moving knots of a relaxed fold count
     (a near-integer count leaves a run of at most one row), and the polyline of the control
     points themselves (one non-zero a row)."""
-    from fitkoch._fit import _knot_basis
+    from fitkoch._fit.sampling import _knot_basis
 
     u = np.linspace(0.0, 1.0, 300)
     clamped = np.asarray(fk.bspline_basis(u, fk.clamped_knots(17), xp=np))

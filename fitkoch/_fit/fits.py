@@ -1,0 +1,247 @@
+"""The fits: `fit_hem` and `fit_closed`, from the points to a `FitResult` with its warnings:
+the target prepared, the fold count searched (or given), the staged fit, and (robust fits)
+the points far off the fitted curve left out and the fit made again; the node rule of
+drape tests.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+
+from .._params import ParameterError
+from .batch import CHUNK, STATIONARY
+from .lm import SOLVERS
+from .options import FitOptions, _checked
+from .report import FitResult, polyline_distance
+from .search import DECISIVE, _check_decisive, _check_n, _fold_search, fold_search
+from .staged import _fit_fixed
+from .targets import (SAMPLES, ClosedTarget, HemTarget, _checked_points, prepare_closed_target,
+                      prepare_target)
+
+__all__ = ["fit_hem", "fit_closed"]
+
+PRIOR_START = 0.05   # the fixed weight that starts a fitted prior
+OUTLIER_SIGMAS = 5.0    # a point off the fitted curve by this many robust sigmas ...
+OUTLIER_FLOOR = 0.01    # ... and by this fraction of the chord (open) or circumference
+COUNT_RULES = ("bic", "nodes")
+NODE_TRIES = 3   # full fits tried, in BIC order, by the node rule
+
+
+def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
+            loss: str = "arclength", prior: float | str = 0.05, max_steps: int = 200,
+            samples: int = SAMPLES, ordered: bool | None = None, polish: bool = True,
+            solver: str = "lm", settle=(CHUNK, STATIONARY),
+            decisive: float | None = DECISIVE, whole: bool = False,
+            robust: bool = True, options: FitOptions | None = None) -> FitResult:
+    """Fit the free modified Koch curve to an open hem, or to a piece of one.
+
+    **Arguments:**
+
+    - `points`: `(N, 2)` target points (any position, rotation, spacing; either direction),
+      or a `HemTarget`.
+    - `n`: the fold count; `None` chooses it by `fold_search` over `n_range`.
+    - `fabric`: the fabric length, if known (cm); `None` fits it.
+    - `loss`: `"arclength"` (ordered points, arc-length residuals) or `"chamfer"`
+      (nearest-point residuals both ways, for unordered points).
+    - `prior`: weight of the Gaussian prior on the latent shifts and turns (a full-range shift
+      costs as much as a residual of `prior` cm); or `"fitted"`: the prior's scales are the
+      amplitudes `k` and `f` themselves, estimated with the fit (empirical Bayes, EM rounds
+      after the fit with weight `PRIOR_START`; see `_refit_fitted_prior`).
+    - `polish`: after arc-length residuals, refine with nearest-point residuals (robust to
+      noise and uneven sampling).
+    - `solver`: `"lm"` (optimistix Levenberg–Marquardt), `"dogleg"` or `"bfgs"`.
+    - `settle`: `(steps, fraction)`: a nearest-point fit runs in rounds of `steps` and has
+      converged when a round lowers its cost by less than `fraction` (default `(50, 1e-3)`).
+    - `decisive`: the fold search's early stop (`fold_search`): it ends once a count's BIC
+      is lower than every other fitted count's by this much (default `DECISIVE`, 20) with
+      both its neighbours fitted; `None` fits every count of `n_range`. `criterion` holds
+      the counts fitted.
+    - `whole`: the target is the whole hem, its end points the hem's ends (held, as the
+      chord's ends). By default (`False`) the target may be a piece of the hem, as a
+      tracing that starts a little inside the ends or a cropped photo is: the whole hem's
+      span, turn and place are fitted with it (nearest-point residuals throughout, only
+      the part of the model between the target's ends matched back to it).
+    - `robust`: leave out stray points (`prepare_target`) and, after the fit, the points
+      that lie far off the fitted curve (`_residual_outliers`), and fit again without them;
+      `outliers` names them. `False`: every point counts.
+    - `options`: how the solves compute (`FitOptions`: the residuals' form, the
+      Levenberg–Marquardt step and trust region, the tolerances); `None`: the defaults.
+
+    Gaps in an ordered target (a stretch hidden) are found by `prepare_target` and carry
+    no residual. **Returns:** a `FitResult`, with its `warnings` (`fitkoch._diagnose`)."""
+    _check_decisive(decisive)
+    if loss not in ("arclength", "chamfer"):
+        raise ParameterError(f"loss = {loss!r}; valid losses: arclength, chamfer")
+    _check_solver(solver)
+    prior, fitted = _check_prior(prior)
+    opts = dict(n=n, fabric=fabric, n_range=n_range, loss=loss, prior=prior, fitted=fitted,
+                max_steps=max_steps, samples=samples, polish=polish, solver=solver,
+                settle=settle, decisive=decisive, whole=bool(whole),
+                options=_checked(options))
+    if isinstance(points, HemTarget):
+        return _fit_hem_target(points, **opts)
+    raw = _checked_points(points, 4, "a hem target", ordered)[0]
+    prepare = functools.partial(prepare_target, raw, ordered=ordered, samples=samples)
+    target = prepare(drop=None if robust else False)
+    result = _fit_hem_target(target, **opts)
+    if robust:
+        far = _residual_outliers(result, raw, target.dropped, closed=False)
+        if far.size:
+            target = prepare(drop=np.union1d(far, target.dropped))
+            result = _fit_hem_target(target, **opts)
+    return _finished(result, raw, target.dropped, closed=False)
+
+
+def _fit_hem_target(target: HemTarget, *, n, fabric, n_range, loss, prior, fitted,
+                    max_steps, samples, polish, solver, settle, decisive, whole,
+                    options) -> FitResult:
+    """`fit_hem` on a prepared target."""
+    if loss == "arclength" and not target.ordered:
+        loss = "chamfer"
+    if fabric is not None and not float(fabric) > float(target.chord):
+        raise ParameterError(f"fabric = {float(fabric):g} must exceed the target's chord "
+                             f"{float(target.chord):g}")
+    criterion, seed = {}, None
+    if n is None:
+        n, table, seed = fold_search(target, fabric=fabric, n_range=n_range, loss=loss,
+                                     prior=prior, solver=solver, decisive=decisive,
+                                     whole=whole, options=options)
+        criterion = {m: round(v["bic"], 3) for m, v in table.items()}
+    n = _check_n(n, closed=False)
+    return _fit_fixed(target, n, fabric, loss=loss, prior=prior, max_steps=max_steps,
+                      samples=samples, polish=polish, seed=seed, solver=solver,
+                      criterion=criterion, settle=settle, fitted_prior=fitted,
+                      ends_free=not whole, options=options)
+
+
+def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
+               prior: float | str = 0.05, max_steps: int = 200, samples: int = SAMPLES,
+               ordered: bool | None = None, solver: str = "lm",
+               settle=(CHUNK, STATIONARY), count: str = "bic",
+               robust: bool = True, options: FitOptions | None = None) -> FitResult:
+    """Fit the closed free modified Koch curve (round a base circle) to a closed hem.
+
+    The base circle's radius, the centre and the phase are fitted with `h`, `e1` (and the
+    fabric length when not given) and the latent shifts and turns; residuals are nearest-point
+    (chamfer) both ways, so neither the starting point nor the direction of the target
+    matter. The fold count `n` (even; `n/2` outward nodes) is given, or chosen by
+    `fold_search` over the even counts of `n_range`. `settle`, `prior`, `options`: as in
+    `fit_hem`.
+
+    `count` (when `n` is searched): `"bic"`, the search's BIC choice; or `"nodes"`, for drape
+    tests, where a fold of the model is meant to be a node: the candidates are fitted in full
+    in BIC order (up to `NODE_TRIES` of them) and the first whose fitted curve has `n/2`
+    nodes by the drape-test rule (`drape_metrics`: a node rises above its troughs by a fifth
+    of the largest rise) is taken; if none has, the BIC choice. BIC alone, on real drapes,
+    often buys a narrow extra fold on a node's shoulder, which fits the outline better but is
+    no node (`node_check` records each tried count's nodes). This rule is fitkoch's, not the
+    paper's. `robust`: as in `fit_hem` (stray points and points far off the fit left out)."""
+    _check_solver(solver)
+    prior, fitted = _check_prior(prior)
+    if count not in COUNT_RULES:
+        raise ParameterError(f"count = {count!r}; valid rules: {', '.join(COUNT_RULES)}")
+    opts = dict(n=n, fabric=fabric, n_range=n_range, prior=prior, fitted=fitted,
+                max_steps=max_steps, samples=samples, solver=solver, settle=settle,
+                count=count, options=_checked(options))
+    if isinstance(points, ClosedTarget):
+        return _fit_closed_target(points, **opts)
+    raw = _checked_points(points, 8, "a closed hem target", ordered)[0]
+    prepare = functools.partial(prepare_closed_target, raw, ordered=ordered, samples=samples)
+    target = prepare(drop=None if robust else False)
+    result = _fit_closed_target(target, **opts)
+    if robust:
+        far = _residual_outliers(result, raw, target.dropped, closed=True)
+        if far.size:
+            target = prepare(drop=np.union1d(far, target.dropped))
+            result = _fit_closed_target(target, **opts)
+    return _finished(result, raw, target.dropped, closed=True)
+
+
+def _fit_closed_target(target: ClosedTarget, *, n, fabric, n_range, prior, fitted, max_steps,
+                       samples, solver, settle, count, options) -> FitResult:
+    """`fit_closed` on a prepared target."""
+    if fabric is not None and not float(fabric) > 0:
+        raise ParameterError(f"fabric = {float(fabric):g} must be > 0")
+    fit_at = functools.partial(_fit_fixed, target, fabric=fabric, loss="chamfer", prior=prior,
+                               max_steps=max_steps, samples=samples, polish=False,
+                               solver=solver, settle=settle, fitted_prior=fitted,
+                               options=options)
+    if n is not None:
+        return fit_at(_check_n(n, closed=True), seed=None, criterion={})
+    n, table, solved = _fold_search(target, fabric=fabric, n_range=n_range, loss="chamfer",
+                                    prior=prior, solver=solver, options=options)
+    criterion = {m: round(v["bic"], 3) for m, v in table.items()}
+    if count == "bic":
+        return fit_at(n, seed=solved[n], criterion=criterion)
+    order = sorted(table, key=lambda m: table[m]["bic"])[:NODE_TRIES]
+    return _first_with_its_nodes(
+        order, lambda m: fit_at(m, seed=solved[m], criterion=criterion), _curve_nodes)
+
+
+def _check_prior(prior) -> tuple[float, bool]:
+    """`(weight, fitted)` of a `prior` argument: a weight >= 0, or `"fitted"`."""
+    if isinstance(prior, str) and prior == "fitted":
+        return PRIOR_START, True
+    try:   # a weight, not its text
+        weight = math.nan if isinstance(prior, str) else float(prior)
+    except (TypeError, ValueError):
+        weight = math.nan
+    if not (math.isfinite(weight) and weight >= 0):
+        raise ParameterError(f"prior = {prior!r}; give a weight >= 0 or 'fitted'")
+    return weight, False
+
+
+def _check_solver(solver: str):
+    """`solver` names one of `SOLVERS`."""
+    if solver not in SOLVERS:
+        raise ParameterError(f"solver = {solver!r}; valid solvers: {', '.join(SOLVERS)}")
+
+
+def _residual_outliers(result: FitResult, raw: np.ndarray, dropped, closed: bool):
+    """The points (indices into `raw`, not among `dropped`) that lie far off the fitted
+    curve: further than `OUTLIER_SIGMAS` robust standard deviations (`1.4826·median` of
+    the distances) and `OUTLIER_FLOOR` of the curve's size. One round of a hard-redescending
+    (Tukey-like: zero weight beyond the cut) reweighting; the floor keeps a misfit stretch
+    of the curve, which is not an outlier but a warning (`misfit`), from being cut away."""
+    keep = np.setdiff1d(np.arange(len(raw)), np.asarray(dropped, int))
+    d = polyline_distance(raw[keep], np.asarray(result.curve), closed=closed)
+    sigma = 1.4826 * float(np.median(d))
+    size = 2 * math.pi * result.radius if closed else result.chord
+    far = d > max(OUTLIER_SIGMAS * sigma, OUTLIER_FLOOR * size)
+    return keep[far]
+
+
+def _finished(result: FitResult, raw: np.ndarray, dropped, closed: bool) -> FitResult:
+    """A fit's result with its outliers and warnings."""
+    from .._diagnose import fit_warnings
+
+    result = dataclasses.replace(result, outliers=tuple(int(i) for i in dropped))
+    return dataclasses.replace(result, warnings=tuple(
+        fit_warnings(result, raw, closed=closed, outliers=result.outliers)))
+
+
+def _curve_nodes(result: FitResult) -> int:
+    """The drape-test node count of a closed fit's curve."""
+    from .._image import drape_metrics
+
+    return drape_metrics(np.asarray(result.curve)[:-1]).nodes
+
+
+def _first_with_its_nodes(order, fit, nodes_of) -> FitResult:
+    """The node rule of `fit_closed`: fit the counts of `order` in turn, and return the first
+    fit whose curve has `n/2` nodes (`nodes_of`), else the first fit; either with
+    `node_check`, the node count of every fit made."""
+    fits, check = [], {}
+    for m in order:
+        r = fit(m)
+        fits.append(r)
+        check[m] = nodes_of(r)
+        if check[m] == m // 2:
+            break
+    else:
+        r = fits[0]
+    return dataclasses.replace(r, node_check=check)

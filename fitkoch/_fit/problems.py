@@ -1,0 +1,92 @@
+"""A batch of problems as arrays: what every problem of a target shares (`_shared`: the
+target's points, outline, live weights, the given fabric and the prior's weights) and what
+differs between them (`_per`: the fold count with its sampling matrix, fold 1's side,
+whether the apex turns are fitted); `args` of one problem is the two merged.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._spline import resample_arclength
+from .coords import _Spec
+from .sampling import _sampling_args
+from .targets import DENSE, _live
+
+
+def _shared(target, spec: _Spec, fabric, prior, penalty=0.0):
+    """The data every problem of a target shares: the target's points, the given fabric
+    length, the prior's weights (one for both, or `(shifts, turns)`; and, for a relaxed fold
+    count, the criterion's price)."""
+    dt = target.resampled.dtype
+    a = {"fabric": jnp.asarray(fabric if fabric is not None else 0.0, dt),
+         "prior": jnp.broadcast_to(jnp.asarray(prior, dt), (2,))}
+    if spec.relaxed:
+        a["penalty"] = jnp.asarray(penalty, dt)
+    resampled = _resampled(target.resampled, spec.samples, spec.closed)
+    if spec.loss == "chamfer" and spec.polyline:
+        # The polyline the model's samples are matched to: the target's, resampled DENSE
+        # times as densely as its points, so that a narrow fold's tip is not cut off by the
+        # chord between two of its points (docs/design.md).
+        a["outline"] = _resampled(target.outline, DENSE * spec.samples, spec.closed)
+    if spec.closed:
+        a.update(radius0=target.radius0.astype(dt), points=resampled,
+                 live=jnp.ones(resampled.shape[0], dt))
+        return a
+    a.update(chord=target.chord.astype(dt), resampled=resampled)
+    if spec.loss == "chamfer":  # ordered points: evenly resampled (uneven sampling evened out)
+        a["points"] = resampled if target.ordered else _size_class(np.asarray(target.points, dt))
+        gaps = target.gaps if target.ordered else np.zeros((0, 2))
+        a["live"] = jnp.asarray(_live(gaps, a["points"].shape[0], dt))
+        if spec.polyline:
+            a["outline_live"] = jnp.asarray(_live(gaps, a["outline"].shape[0], dt))
+    return a
+
+
+def _resampled(line, m: int, closed: bool):
+    """A target's polyline `line` (already even by arc length) at `m` points."""
+    if line.shape[0] == m:
+        return line
+    return jnp.asarray(resample_arclength(np.asarray(line), m, closed=closed, xp=np))
+
+
+def _size_class(points, base: int = 256):
+    """Pad a point set to the next power of two (at least `base`) by repeating points
+    cyclically, so that targets of similar size share compiled code."""
+    m = max(base, 1 << (int(points.shape[0]) - 1).bit_length())
+    return jnp.asarray(np.asarray(points)[np.arange(m) % points.shape[0]])
+
+
+def _per(spec: _Spec, ns, signs, dtype, turns_on=1.0, basis: bool = True):
+    """What differs between the problems of a batch (numpy, leading batch axis): the fold
+    count with its sampling matrix (for a relaxed count: its range), fold 1's side and
+    whether the apex turns are fitted (`turns_on`, 1) or held at zero (0). `basis=False`
+    leaves the sampling matrices and their bands out (`_start_costs` takes one per block of
+    problems)."""
+    ns = np.asarray(ns)
+    out = {"sign": np.asarray(signs, dtype),
+           "turns_on": np.broadcast_to(np.asarray(turns_on, dtype), (len(ns),)).copy()}
+    if spec.relaxed:
+        out.update(n_lo=ns[:, 0].astype(dtype), n_hi=ns[:, 1].astype(dtype))
+        return out
+    out["folds"] = ns.astype(dtype)
+    if basis:
+        out.update(_sampling_args(ns, spec, dtype))
+    return out
+
+
+def _take(tree, i):
+    """Entry (or entries) `i` of a batch's tree."""
+    return jax.tree_util.tree_map(lambda v: v[i], tree)
+
+
+def _one(tree):
+    """A single problem's tree as a batch of one."""
+    return jax.tree_util.tree_map(lambda v: jnp.asarray(v)[None], tree)
+
+
+def _stack(trees):
+    """Trees of single problems stacked into a batch."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)

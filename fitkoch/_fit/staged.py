@@ -1,0 +1,148 @@
+"""The staged fit at a given fold count (`_fit_fixed`): turns held at zero, turns freed,
+the final residuals, BIC between the two; and the fitted prior (empirical Bayes rounds).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from .. import _traced
+from .._koch import FREE_DEPTH
+from .batch import CHUNK, STATIONARY, FitError, _Solved, _solve, _solve_call, _solve_until
+from .coords import F_CAP, _Spec, _chord, _folds, _free_params, _resize, _shift_scale
+from .options import FitOptions
+from .problems import _one, _per, _shared, _take
+from .report import FitResult, _covariance, _jacobians, _result
+from .residuals import _data_count
+from .search import STAGE_ONE_SAMPLES, STAGE_ONE_STEPS, _capacity, _criterion, _stage_one
+from .targets import ClosedTarget
+
+MIDDLE_STEPS = 60       # steps of the arc-length solve with the turns freed (stage 2)
+# The smallest capacity of a fit at a given fold count (the fold search keeps `_capacity`):
+# one compiled class then serves every count up to 16, where classes of 8 and 16 both had to
+# be compiled for a set of hems with counts on both sides of 8 (docs/design.md).
+FIT_CAPACITY = 16
+PRIOR_ROUNDS = 4        # EM rounds of a fitted prior, at most ...
+PRIOR_SETTLED = 0.01    # ... until no weight changes by more than this fraction
+
+
+def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: int,
+               samples: int, polish: bool, seed: _Solved | None, solver: str,
+               criterion: dict, settle=(CHUNK, STATIONARY),
+               fitted_prior: bool = False, ends_free: bool = False,
+               options: FitOptions) -> FitResult:
+    """The staged fit at a given fold count (at capacity `FIT_CAPACITY` at least).
+
+    1. `_stage_one`, the apex turns held at zero, from the best grid starts (unless the fold
+       search already did it: `seed`);
+    2. open curves fitted by arc length: the turns freed, a few steps by arc length;
+    3. two fits, one after the other, with the final residuals (nearest-point when `polish`, and
+       always for closed curves): the turns held at zero from stage 1, and the turns fitted
+       from stage 2. BIC chooses between them, so turns are fitted where they stand above
+       the noise; where they do not, they would only absorb noise and pull `h` away.
+    4. with `fitted_prior`, the chosen solve again with the prior's scales set to the
+       amplitudes it implies (`_refit_fitted_prior`).
+
+    Every solve runs with `options`."""
+    if seed is None:
+        _, _, solved = _stage_one(target, [n], fabric=fabric, loss=loss, prior=prior,
+                                  samples=STAGE_ONE_SAMPLES, keep=3, solver=solver,
+                                  max_steps=STAGE_ONE_STEPS, ends_free=ends_free,
+                                  options=options)
+        seed = solved[n]
+    closed = isinstance(target, ClosedTarget)
+    ends_free = ends_free and not closed
+    dt = np.dtype(target.resampled.dtype)
+    spec = _Spec(capacity=max(_capacity(n), FIT_CAPACITY), samples=samples,
+                 loss="chamfer" if closed or ends_free else loss,
+                 fabric_free=fabric is None, turns=2**FREE_DEPTH - 1, closed=closed,
+                 solver=solver, polyline=target.ordered or closed, ends_free=ends_free,
+                 options=options)
+    sign = float(seed.args["sign"])
+    held = free = _resize(seed.theta, spec)
+    per = {on: _per(spec, [n], [sign], dt, turns_on=float(on)) for on in (0, 1)}
+    middle = spec.loss == "arclength"
+    final = spec._replace(loss="chamfer") if middle and polish else spec
+    shared = _shared(target, final, fabric, prior)
+    # The programs this fit calls, compiled ahead where no other process is compiling them:
+    # the middle solve, the final solves (one program: `turns_on` is data), the Jacobians.
+    calls = [_solve_call(_one(held), per[0], shared, final, settle[0]),
+             (_jacobians, (held, {**shared, **_take(per[0], 0)}), dict(spec=final))]
+    if middle:
+        shared_middle = _shared(target, spec, fabric, prior)
+        calls.insert(0, _solve_call(_one(free), per[1], shared_middle, spec, MIDDLE_STEPS))
+    _traced.ahead(calls)
+    if middle:
+        turned = _solve(_one(free), per[1], shared_middle, spec, MIDDLE_STEPS)[0]
+        if np.isfinite(turned.cost):
+            free = turned.theta
+    spec = final
+    # One after the other, not side by side under vmap, so that each stops when it has
+    # converged; both are the same compiled problem (`turns_on` is data).
+    solved = {on: _solve_until(_one(theta), per[on], shared, spec, max_steps, labels=[0],
+                               chunk=settle[0], stationary=settle[1])[0]
+              for on, theta in ((0, held), (1, free))}
+    n_pts = _data_count(shared, spec) // 2
+    bic = {on: _criterion(s.rss, n_pts, _free_params(n, spec._replace(turns=3 * on)))
+           for on, s in solved.items() if np.isfinite(s.cost)}
+    if not bic:
+        raise FitError("the fit failed (non-finite residuals)")
+    on = min(bic, key=bic.get)
+    best = solved[on]
+    if fitted_prior:
+        best = _refit_fitted_prior(target, best, per[on], shared, spec, max_steps, settle)
+    return _result(target, best, spec, n, criterion)
+
+
+def _refit_fitted_prior(target, s: _Solved, per, shared, spec: _Spec, max_steps: int,
+                        settle) -> _Solved:
+    """Empirical Bayes for the jitter: the prior whose scales are `k` and `f`. Each round
+    sets the prior's weights from the amplitudes the solution implies (`_fitted_prior`, the
+    M-step) and solves again from the solution (with that prior, the E-step's mode); the
+    rounds stop when no weight moves by more than `PRIOR_SETTLED` (or after `PRIOR_ROUNDS`).
+    The fixed weight of the earlier stages only starts it. A round whose solve fails keeps
+    the last solution."""
+    distinct = int(target.points.shape[0])
+    steps, weights = s.steps, np.asarray(s.args["prior"], float)
+    for _ in range(PRIOR_ROUNDS):
+        new = np.asarray(_fitted_prior(s.theta, s.args, spec, s.rss, distinct), float)
+        if np.all(np.abs(new - weights) <= PRIOR_SETTLED * weights):
+            break
+        weights = new
+        shared = {**shared, "prior": jnp.asarray(weights, s.args["prior"].dtype)}
+        out = _solve_until(_one(s.theta), per, shared, spec, max_steps, labels=[0],
+                           chunk=settle[0], stationary=settle[1])[0]
+        if not np.isfinite(out.cost):
+            break
+        steps += out.steps
+        s = out
+    return s._replace(steps=steps)
+
+
+def _fitted_prior(theta, args, spec: _Spec, rss: float, distinct: int | None):
+    """The prior weights `(w_shift, w_turn)` whose scales are the jitter amplitudes, each
+    estimated from the fitted values with their variances, as the M-step of an EM for a
+    Gaussian prior would: `a² = 3·mean(v̂² + var v̂)` (a uniform draw of amplitude `a` has
+    variance `a²/3`). A value `v = s·tanh(z)` (`s`: the cap `K_CAP·chord/n` of an open
+    curve's shift, `F_CAP` of a turn) with prior standard deviation `a/√3`, against data of
+    noise `σ`, is the residual `σ·√3·s/a · tanh(z)`. A closed curve's shift latents are the
+    folds' log-widths (`_free_spacing`), and a width's change is the difference of two
+    neighbouring crossings' shifts: to first order `z ≈ Δv/s` with `s = chord/n`, of
+    standard deviation `√2·(a/√3)/s`, so its weight is `1/√2` of that. **Returns:**
+    `(w_shift, w_turn)`; an amplitude is floored at 1e-3 of its unit `s`."""
+    c = _covariance(theta, args, spec, rss, distinct)
+    # The shifts' unit as `_unpack` makes it (not through its `KochParams`, whose check
+    # holds it against the padded capacity's fold width).
+    shift_cap = float(_shift_scale(_chord(theta, args, spec), _folds(theta, args, spec), spec))
+    sigma = math.sqrt(max(c.sigma2, 0.0))
+    weights = []
+    for (spread, v, on), cap in zip(c.values, (shift_cap, F_CAP)):
+        w = np.broadcast_to(on, v.shape).astype(v.dtype)
+        a = math.sqrt(3 * float(np.sum(w * (v**2 + spread**2))) / max(float(np.sum(w)), 1.0))
+        weights.append(sigma * math.sqrt(3) * cap / max(a, 1e-3 * cap))
+    if spec.closed:
+        weights[0] /= math.sqrt(2)
+    return tuple(weights)

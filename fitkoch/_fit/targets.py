@@ -1,0 +1,263 @@
+"""Targets: a hem's points checked, cleaned and put in the model's frame.
+
+`prepare_target` (open hems: the chord's ends at `(0, 0)` and `(chord, 0)`) and
+`prepare_closed_target` (closed hems: centred) resample the points evenly by arc length; the
+points of ordered targets are cleaned first: stray points left out (`_strays`), gaps marked
+(`_gaps`) so that no residual is taken across them (`_live`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._params import ParameterError
+from .._spline import resample_arclength
+
+__all__ = ["HemTarget", "ClosedTarget", "prepare_target", "prepare_closed_target"]
+
+SAMPLES = 128    # arc-length samples of a target (and DENSE times as many of the model)
+DENSE = 4        # model samples per target sample
+
+
+class _Target(eqx.Module):
+    """What every target has: its points (in the model's frame), the points resampled
+    evenly by arc length, the outline, and whether they were taken as ordered along the
+    curve."""
+
+    points: jax.Array
+    resampled: jax.Array
+    outline: jax.Array
+    ordered: bool = eqx.field(static=True)
+
+
+class HemTarget(_Target):
+    """An open hem target in the model's frame: its ends at `(0, 0)` and `(chord, 0)`.
+
+    - `points`: the target's points in the model frame, `(N, 2)`.
+    - `resampled`: the ordered points resampled evenly by arc length, `(M, 2)`.
+    - `outline`: the same polyline resampled `DENSE` times as densely, `(DENSE·M, 2)`: what
+      the model's samples are matched to (`_matches`).
+    - `chord`: the distance between the ends.
+    - `origin`, `angle`: the model frame in the target's coordinates: a model point `q` is
+      `origin + R(angle)·q` there.
+    - `ordered`: whether the points were taken as ordered along the curve.
+    - `gaps`: the stretches of the ordered polyline that bridge a gap in the points
+      (`_gaps`), as `(G, 2)` fractions of its arc length: no residual is taken there.
+    - `dropped`: the indices (into the points given) of the stray points left out
+      (`_strays`); `points` holds the others.
+    """
+
+    chord: jax.Array
+    origin: jax.Array
+    angle: jax.Array
+    gaps: np.ndarray = eqx.field(static=False, default_factory=lambda: np.zeros((0, 2)))
+    dropped: tuple = eqx.field(static=True, default=())
+
+    def to_target_frame(self, q):
+        c, s = jnp.cos(self.angle), jnp.sin(self.angle)
+        rot = jnp.array([[c, -s], [s, c]])
+        return self.origin + q @ rot.T
+
+
+class ClosedTarget(_Target):
+    """A closed hem target, centred: `points` (N, 2) relative to `centre`, `resampled` (M, 2)
+    evenly by arc length round the loop, `radius0` the mean distance from the centre."""
+
+    centre: jax.Array
+    radius0: jax.Array
+    dropped: tuple = eqx.field(static=True, default=())
+
+    def to_target_frame(self, q):
+        return q + self.centre
+
+
+def _looks_ordered(p: np.ndarray) -> bool:
+    """Consecutive points of an ordered curve are about as close as nearest neighbours."""
+    step = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    sample = p[np.linspace(0, len(p) - 1, min(len(p), 400)).astype(int)]
+    d = np.linalg.norm(sample[:, None] - p[None], axis=-1)
+    d[d == 0] = np.inf
+    return float(np.median(step)) <= 3.0 * float(np.median(d.min(axis=1)))
+
+
+def _checked_points(points, minimum: int, what: str, ordered):
+    """A target's points as float64 `(N, 2)`, checked (shape, count, finite), and whether
+    they are ordered (decided from their spacing when `ordered` is None)."""
+    p = np.asarray(points, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 2 or len(p) < minimum:
+        raise ParameterError(f"{what} needs at least {minimum} points (N, 2); got shape {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ParameterError("the hem target contains values that are not finite")
+    return p, _looks_ordered(p) if ordered is None else ordered
+
+
+STRAY_RATIO = 1.0   # a stray point stands off its neighbours' chord by this many chord lengths ...
+STRAY_SIGMAS = 6.0  # ... and by this many robust standard deviations of those distances
+
+
+def _strays(p: np.ndarray, closed: bool) -> np.ndarray:
+    """The stray points of an ordered curve (dust, a loose thread, a speck): a point that
+    stands off the chord between its two neighbours by more than `STRAY_RATIO` times the
+    chord's length (a smooth curve, however sparsely sampled, stands off it by a fraction of
+    it) and by `STRAY_SIGMAS` robust standard deviations (`1.4826·MAD`) of those distances
+    above their median (noise).
+    Removed one at a time, worst first, and the distances made again, so that a stray's
+    neighbours (which stand off their chord through it) are not taken with it. The chords
+    are those of the neighbours one and two places away (the larger distance), so that two
+    strays side by side are found too. The ends of an open curve are kept.
+    **Returns:** the indices of the strays (sorted)."""
+    keep = np.arange(len(p))
+    out = []
+    while len(keep) > 8:
+        q = p[keep]
+        (d1, c1), (d2, c2) = _off_chord(q, 1, closed), _off_chord(q, 2, closed)
+        d = np.maximum(d1, d2)
+        sigma = 1.4826 * float(np.median(np.abs(d - np.median(d))))
+        score = np.maximum(d1 / np.maximum(c1, 1e-300), d2 / np.maximum(c2, 1e-300))
+        score = np.where(d > STRAY_SIGMAS * sigma + np.median(d), score, 0.0)
+        i = int(np.argmax(score))
+        if not score[i] > STRAY_RATIO:
+            break
+        j = i if closed else i + 1
+        out.append(int(keep[j]))
+        keep = np.delete(keep, j)
+    return np.sort(np.asarray(out, int))
+
+
+def _off_chord(q: np.ndarray, w: int, closed: bool) -> np.ndarray:
+    """The distance of each point of `q` (an open curve's interior points) from the chord
+    between its neighbours `w` places before and after (an open curve's points within `w`
+    of an end: from the chord between the end and the point `w` beyond), and the chord's
+    length: `(distance, length)`."""
+    idx = np.arange(len(q))
+    if closed:
+        lo, hi = (idx - w) % len(q), (idx + w) % len(q)
+    else:
+        lo, hi = np.maximum(idx - w, 0), np.minimum(idx + w, len(q) - 1)
+        lo = np.where(lo == idx, 0, lo)
+        hi = np.where(hi == idx, len(q) - 1, hi)
+    a, ab = q[lo], q[hi] - q[lo]
+    t = np.clip(np.sum((q - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-300), 0, 1)
+    d = np.linalg.norm(q - (a + t[:, None] * ab), axis=1)
+    c = np.linalg.norm(ab, axis=1)
+    return (d, c) if closed else (d[1:-1], c[1:-1])
+
+
+GAP_STEPS = 4.0   # a gap: a step this many times its neighbourhood's median step ...
+GAP_WINDOW = 10   # ... (the steps within this many places either side) ...
+GAP_GLOBAL = 3.0  # ... and this many times the curve's median step
+
+
+def _gaps(line: np.ndarray) -> np.ndarray:
+    """The gaps of an ordered open polyline (part of the hem hidden, or cut from an image):
+    steps much longer than the steps about them (`GAP_STEPS`, `GAP_WINDOW`) and than the
+    curve's median step (`GAP_GLOBAL`), so that sampling whose spacing varies smoothly is
+    no gap. **Returns:** `(G, 2)`, each gap's start and end as fractions of the polyline's
+    arc length."""
+    step = np.linalg.norm(np.diff(line, axis=0), axis=1)
+    if step.size < 3:
+        return np.zeros((0, 2))
+    pad = np.pad(step, GAP_WINDOW, mode="edge")
+    win = np.lib.stride_tricks.sliding_window_view(pad, 2 * GAP_WINDOW + 1)
+    local = np.median(win, axis=1)
+    gap = (step > GAP_STEPS * local) & (step > GAP_GLOBAL * np.median(step))
+    cum = np.concatenate([[0.0], np.cumsum(step)]) / max(float(step.sum()), 1e-300)
+    i = np.flatnonzero(gap)
+    return np.stack([cum[i], cum[i + 1]], axis=1) if i.size else np.zeros((0, 2))
+
+
+def _live(gaps, m: int, dtype=float) -> np.ndarray:
+    """Weights of `m` points spread evenly by arc length along a polyline with `gaps`
+    (fractions): 0 for a point strictly inside a gap, else 1."""
+    t = np.linspace(0.0, 1.0, m)
+    gaps = np.asarray(gaps, float).reshape(-1, 2)
+    inside = np.any((t[:, None] > gaps[None, :, 0] + 1e-9)
+                    & (t[:, None] < gaps[None, :, 1] - 1e-9), axis=1)
+    return (~inside).astype(dtype)
+
+
+def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLES,
+                   drop=None) -> HemTarget:
+    """Align an open hem target: chord from its end points, the first end at the origin, the
+    other on the +x axis.
+
+    Ordered points are cleaned first: stray points (`_strays`) are left out, and gaps
+    (`_gaps`) are marked so that no residual is taken across them.
+
+    **Arguments:** `points` `(N, 2)`; `ordered` (default: decide from the spacing) — ordered
+    points run along the curve (either direction); unordered ones take as ends the two
+    extremes along their principal axis; `samples`, the arc-length resampling size; `drop`,
+    indices of points to leave out as well (a robust fit's outliers), or `False`: keep every
+    point (no stray search).
+    """
+    p, ordered = _checked_points(points, 4, "a hem target", ordered)
+    dropped = _dropped(p, ordered, False, drop)
+    p = np.delete(p, dropped, axis=0)
+    if ordered:
+        a, b = p[0], p[-1]
+    else:
+        centred = p - p.mean(0)
+        axis = np.linalg.svd(centred, full_matrices=False)[2][0]
+        t = centred @ axis
+        a, b = p[np.argmin(t)], p[np.argmax(t)]
+    chord = float(np.linalg.norm(b - a))
+    if not chord > 0:
+        raise ParameterError("the hem target's end points coincide: no chord to fit")
+    angle = math.atan2(b[1] - a[1], b[0] - a[0])
+    c, s = math.cos(angle), math.sin(angle)
+    local = (p - a) @ np.array([[c, -s], [s, c]])
+    line = local if ordered else local[np.argsort(local[:, 0])]
+    res = resample_arclength(line, samples, xp=np)
+    return HemTarget(points=jnp.asarray(local), resampled=jnp.asarray(res),
+                     outline=jnp.asarray(resample_arclength(line, DENSE * samples, xp=np)),
+                     chord=jnp.asarray(chord), origin=jnp.asarray(a), angle=jnp.asarray(angle),
+                     ordered=bool(ordered), gaps=_gaps(line) if ordered else np.zeros((0, 2)),
+                     dropped=tuple(int(i) for i in dropped))
+
+
+def prepare_closed_target(points, *, ordered: bool | None = None,
+                          samples: int = SAMPLES, drop=None) -> ClosedTarget:
+    """Centre a closed hem target (the centroid of its outline) and resample it by arc length
+    round the loop; unordered points are put in order of their angle about the centre.
+    Stray points of ordered ones (`_strays`) and the points `drop` are left out (`dropped`);
+    `drop=False` keeps every point."""
+    p, ordered = _checked_points(points, 8, "a closed hem target", ordered)
+    dropped = _dropped(p, ordered, True, drop)
+    p = np.delete(p, dropped, axis=0)
+    loop = p
+    if not ordered:
+        m = p.mean(0)
+        loop = p[np.argsort(np.arctan2(p[:, 1] - m[1], p[:, 0] - m[0]))]
+    x, y = loop[:, 0], loop[:, 1]
+    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
+    area = cross.sum() / 2
+    if not abs(area) > 0:
+        raise ParameterError("the closed hem target encloses no area")
+    centre = np.array([((x + np.roll(x, -1)) * cross).sum(),
+                       ((y + np.roll(y, -1)) * cross).sum()]) / (6 * area)
+    local = loop - centre
+    res = resample_arclength(local, samples, closed=True, xp=np)
+    return ClosedTarget(points=jnp.asarray(p - centre), resampled=jnp.asarray(res),
+                        outline=jnp.asarray(resample_arclength(local, DENSE * samples,
+                                                               closed=True, xp=np)),
+                        centre=jnp.asarray(centre),
+                        radius0=jnp.asarray(float(np.mean(np.linalg.norm(res, axis=1)))),
+                        ordered=bool(ordered), dropped=tuple(int(i) for i in dropped))
+
+
+def _dropped(p: np.ndarray, ordered: bool, closed: bool, drop) -> np.ndarray:
+    """The indices of `p` to leave out: its strays (ordered points) and `drop`."""
+    if drop is False:
+        return np.zeros(0, int)
+    out = _strays(p, closed) if ordered else np.zeros(0, int)
+    if drop is not None:
+        out = np.union1d(out, np.asarray(drop, int))
+    if len(p) - out.size < (8 if closed else 4):
+        raise ParameterError(f"too few points are left ({len(p) - out.size} of {len(p)}) "
+                             "once the stray points are left out")
+    return out.astype(int)
