@@ -59,19 +59,70 @@ def _setup_jax():
     # Keep every compiled program (small ones too: each took 20-40 ms to compile again), and
     # the traced solver programs beside them (`fitkoch._traced`: no tracing on a second run).
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    # JAX's default turns on XLA's GPU autotuning cache in `<cache folder>/...`, and that
+    # path is part of every compile option and so of every cache key: a cache folder moved
+    # (or reached by another path) missed all its entries (44 of 44 compiled again on one
+    # hem). It serves GPUs only; off, the keys hold no path.
+    jax.config.update("jax_persistent_cache_enable_xla_caches", "none")
     from . import _traced
 
+    _traced.watch_cache_warnings()   # JAX's per-program cache warnings: one note a run
+    if not getattr(_setup_jax, "_atexit", False):  # notes no `fit` printed (other commands)
+        import atexit
+
+        atexit.register(_print_notes)
+        _setup_jax._atexit = True
     own = os.environ.get("JAX_COMPILATION_CACHE_DIR")
     if own:  # the user's own persistent cache (JAX reads the variable itself)
-        _traced.FOLDER = Path(own) / "fitkoch-traced"
+        compiled, traced = Path(own), Path(own) / "fitkoch-traced"
+    else:
+        cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "fitkoch"
+        compiled, traced = cache / "jax", cache / "traced"
+    problem = _cache_problem(compiled)
+    if problem == "missing":   # no cache folder to be had: compile (and trace) every time
+        jax.config.update("jax_enable_compilation_cache", False)
+        _traced.FOLDER = None
         return
-    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "fitkoch"
+    jax.config.update("jax_compilation_cache_dir", str(compiled))
+    if problem is not None:
+        # Read-only (or not ours): read what it holds, write nothing. Without this, JAX
+        # serialized every program only to warn that it could not write it.
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1e9)
+    traced_problem = _cache_problem(traced)
+    _traced.FOLDER = None if traced_problem == "missing" else traced
+    _traced.WRITABLE = traced_problem is None
+
+
+def _cache_problem(folder: Path):
+    """None where `folder` can be written (made if need be); "missing" where it neither
+    is nor can be made; "read-only" where it is but cannot be written (noted, each)."""
+    import tempfile
+
+    from . import _traced
+
     try:
-        (cache / "jax").mkdir(parents=True, exist_ok=True)
-        jax.config.update("jax_compilation_cache_dir", str(cache / "jax"))
-        _traced.FOLDER = cache / "traced"
-    except OSError:
-        pass  # no writable cache folder: compile (and trace) every time
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        _traced.note("no_cache", f"{folder}: {err.strerror or err}")
+        return "missing"
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".fitkoch-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        _traced.note("read_only", f"{folder}: {err.strerror or err}")
+        return "read-only"
+    return None
+
+
+def _print_notes(notes=None) -> None:
+    """Print each kind of note once (`fitkoch._traced.note_lines`): what the run skipped or
+    redid. `notes`: merged from workers; None: this process's own (taken)."""
+    from . import _traced
+
+    notes = _traced.take_notes() if notes is None else notes
+    for line in _traced.note_lines(notes):
+        print(line, file=sys.stderr)
 
 
 def _key(seed):
@@ -422,18 +473,58 @@ def _fit_or_error(target: str, args) -> dict:
         return dict(file=str(path), error=str(err))
 
 
-def _worker_start(cpus):
-    """A worker process: JAX set up as in the command line, and the process pinned to one
-    CPU of its own (taken from the queue `cpus`). Unpinned, two workers on two cores ran
-    each fit some three times slower than one alone (the scheduler moving their threads
-    about); pinned, each runs as fast as one alone."""
+def _worker_start(cpus, parent=None):
+    """A worker process: JAX set up as in the command line, the process pinned to one CPU
+    of its own (taken from the queue `cpus`), and bound to die with its parent (pid
+    `parent`). Unpinned, two workers on two cores ran each fit some three times slower than
+    one alone (the scheduler moving their threads about); pinned, each runs as fast as one
+    alone."""
     import queue
 
+    _die_with_parent(parent)
     try:
         os.sched_setaffinity(0, {cpus.get(timeout=10)})
     except (AttributeError, OSError, queue.Empty):  # pragma: no cover (no affinity here)
         pass
     _setup_jax()
+
+
+def _die_with_parent(parent) -> None:
+    """End this worker when its parent `parent` dies: `kill -9` or `kill -TERM` of the
+    command had left its workers (and their compiles, and the locks they held) running
+    for ever, re-parented to PID 1. Linux: the kernel sends SIGKILL (`PR_SET_PDEATHSIG`);
+    elsewhere a daemon thread looks every second. A parent already gone: exit now."""
+    if parent is None:
+        return
+    import signal
+
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) != 0:   # 1: PR_SET_PDEATHSIG
+            raise OSError(ctypes.get_errno(), "prctl")
+    except (OSError, AttributeError, ImportError):  # pragma: no cover (not Linux)
+        import threading
+        import time
+
+        def watch():
+            while os.getppid() == parent:
+                time.sleep(1.0)
+            os._exit(1)
+
+        threading.Thread(target=watch, daemon=True, name="fitkoch-parent-watch").start()
+    if os.getppid() != parent:  # died before the above was in place
+        os._exit(1)
+
+
+def _fit_noted(target: str, args):
+    """A worker's `_fit_or_error`, with the notes of what it skipped or redid meanwhile
+    (`fitkoch._traced.take_notes`), for the parent to print once for the whole run."""
+    from . import _traced
+
+    row = _fit_or_error(target, args)
+    return row, _traced.take_notes()
 
 
 def _usable_cpus() -> list:
@@ -443,17 +534,35 @@ def _usable_cpus() -> list:
         return list(range(os.cpu_count() or 1))
 
 
+def _jobs(text):
+    """`--jobs`: a count of workers, at least 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: give 1 or more")
+    return v
+
+
 def _fit_rows(args):
     """Each target's row, in the order given: fitted here (`--jobs 1`, or a single target)
-    or by `--jobs` worker processes side by side (default: one per usable CPU). A worker is
-    a fresh process (spawned, pinned to a CPU of its own) that compiles once, or loads the
-    persistent compilation cache, and then fits target after target."""
+    or by `--jobs` worker processes side by side (default, and at most: one per usable
+    CPU). A worker is a fresh process (spawned, pinned to a CPU of its own, ended with its
+    parent) that compiles once, or loads the persistent compilation cache, and then fits
+    target after target. At the end, what the run skipped or redid in its cache, once
+    (`_print_notes`)."""
     cpus = _usable_cpus()
-    jobs = min(args.jobs or len(cpus), len(args.targets))
+    # More workers than CPUs only share them, each compiling the same programs and holding
+    # its own JAX (--jobs 8 on 2 CPUs: 2.7 times slower, 3.3 GB).
+    jobs = min(args.jobs or len(cpus), len(cpus), len(args.targets))
     if jobs <= 1:
         _setup_jax()
-        for target in args.targets:
-            yield _fit_or_error(target, args)
+        try:
+            for target in args.targets:
+                yield _fit_or_error(target, args)
+        finally:
+            _print_notes()
         return
     import itertools
     import multiprocessing
@@ -464,9 +573,18 @@ def _fit_rows(args):
     queue = ctx.Queue()
     for i in range(jobs):
         queue.put(cpus[i % len(cpus)])
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_start,
-                             initargs=(queue,)) as pool:
-        yield from pool.map(_fit_or_error, args.targets, itertools.repeat(args))
+    notes = {}
+    try:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_start,
+                                 initargs=(queue, os.getpid())) as pool:
+            for row, worker_notes in pool.map(_fit_noted, args.targets,
+                                              itertools.repeat(args)):
+                for kind, (count, detail) in worker_notes.items():
+                    notes.setdefault(kind, [0, detail])[0] += count
+                yield row
+    finally:
+        if notes:
+            _print_notes(notes)
 
 
 def _cmd_fit(args) -> int:
@@ -719,9 +837,9 @@ def _parser() -> argparse.ArgumentParser:
     ft.add_argument("--disc-diameter", type=_number, default=18.0,
                     help="drape tests: the support disc's diameter, cm (default 18)")
     ft.add_argument("--summary", help="write a CSV table: one row per target and per folder")
-    ft.add_argument("--jobs", type=_positive_int,
-                    help="fit this many targets side by side in worker processes "
-                    "(default: one per usable CPU; 1: in this process)")
+    ft.add_argument("--jobs", type=_jobs,
+                    help="fit this many targets side by side in worker processes, at most "
+                    "one per usable CPU (default: one per usable CPU; 1: in this process)")
     ft.add_argument("--progress", action="store_true",
                     help="show a progress bar on stderr (default: on a terminal)")
     ft.set_defaults(func=_cmd_fit)

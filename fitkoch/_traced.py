@@ -98,24 +98,26 @@ def merge_notes(into: dict, notes: dict) -> dict:
 def note_lines(notes: dict) -> list:
     """One line per kind of note: what a run skipped or redid, for stderr."""
     def s(n, word):
-        return f"{n} {word}" + ("" if n == 1 else "s")
+        return f"{n} {word}" if n == 1 else f"{n} {word[:-1]}ies" if word.endswith("y") \
+            else f"{n} {word}s"
+
+    def was(n):
+        return "was" if n == 1 else "were"
 
     text = {
-        "damaged": lambda n, d: f"{s(n, 'cached program')} {'was' if n == 1 else 'were'} "
-                                f"damaged and {'was' if n == 1 else 'were'} rebuilt "
+        "damaged": lambda n, d: f"{s(n, 'cached program')} {was(n)} damaged and rebuilt "
                                 f"(set aside as *.bad; {d})",
         "unwritten": lambda n, d: f"{s(n, 'traced program')} could not be kept in the cache "
-                                  f"({d}); traced again on the next run",
+                                  f"({d}): traced again on the next run",
         "cache_write": lambda n, d: f"{s(n, 'compiled program')} could not be written to the "
-                                    f"compilation cache ({d}); compiled again on the next run",
-        "cache_read": lambda n, d: f"{s(n, 'compilation cache entry')} could not be read and "
-                                   f"{'was' if n == 1 else 'were'} compiled again ({d})",
-        "read_only": lambda n, d: f"the cache folder cannot be written ({d}): programs are "
-                                  "read from it, new ones are not kept",
+                                    f"compilation cache ({d}): compiled again on the next run",
+        "cache_read": lambda n, d: f"{s(n, 'compilation cache entry')} could not be read "
+                                   f"and {was(n)} compiled again ({d})",
+        "read_only": lambda n, d: f"the cache cannot be written ({d}): programs are read "
+                                  "from it, new ones are not kept",
         "no_cache": lambda n, d: f"no cache folder ({d}): every program is compiled anew",
         "lock_wait": lambda n, d: f"{s(n, 'program')} held by another process for over "
-                                  f"{WAIT_LIMIT:g} s {'was' if n == 1 else 'were'} built "
-                                  f"here instead ({d})",
+                                  f"{WAIT_LIMIT:g} s {was(n)} built here instead ({d})",
     }
     return [f"fitkoch: note: {text.get(kind, lambda n, d: f'{kind}: {d}')(count, detail)}"
             for kind, (count, detail) in notes.items()]
@@ -141,12 +143,45 @@ def watch_cache_warnings() -> None:
 
                 # "Error writing ... entry for 'jit_f': OSError: [Errno 28] No space left"
                 reason = text.split("': ", 1)[-1] if "': " in text else text
-                note(kind, f"{reason} in {jax.config.jax_compilation_cache_dir}")
+                note(kind, f"{jax.config.jax_compilation_cache_dir}: {reason}")
                 return
         shown(message, category, filename, lineno, file, line)
 
     showwarning._fitkoch = True
     warnings.showwarning = showwarning
+    _drop_unreadable_entries()
+
+
+def _drop_unreadable_entries() -> None:
+    """Remove a compilation-cache entry that JAX cannot read (a file truncated by a full
+    disk or a killed writer): JAX compiles the program again but never overwrites an entry
+    that exists, so it warned and compiled again on every run. Removed, the entry is
+    written anew by that compile. (Wraps a private function of JAX; where JAX has changed,
+    nothing is wrapped and such entries are only noted.)"""
+    try:
+        from jax._src import compilation_cache, lru_cache
+
+        get, suffix = compilation_cache.get_executable_and_time, lru_cache._CACHE_SUFFIX
+    except (ImportError, AttributeError):  # pragma: no cover (another JAX)
+        return
+    if getattr(get, "_fitkoch", False):
+        return
+
+    @functools.wraps(get)
+    def checked(cache_key, *args, **kwargs):
+        try:
+            return get(cache_key, *args, **kwargs)
+        except Exception:
+            import jax
+
+            folder = jax.config.jax_compilation_cache_dir
+            if folder and isinstance(cache_key, str) and "/" not in cache_key:
+                with contextlib.suppress(OSError):
+                    (Path(folder) / f"{cache_key}{suffix}").unlink()
+            raise
+
+    checked._fitkoch = True
+    compilation_cache.get_executable_and_time = checked
 
 
 @functools.cache
@@ -276,7 +311,7 @@ def _write(path: Path, exported, digest: str) -> None:
     except ImportError:  # jax.export needs flatbuffers to serialize
         pass
     except OSError as err:
-        note("unwritten", f"{type(err).__name__}: {err.strerror or err} in {path.parent}")
+        note("unwritten", f"{path.parent}: {type(err).__name__}: {err.strerror or err}")
     finally:
         if tmp is not None:
             with contextlib.suppress(OSError):
