@@ -132,12 +132,35 @@ def _key(seed):
 
 
 def _out_path(path: str, suffixes) -> Path:
+    """An output file's path, checked before anything is made: its suffix, its folder
+    (there, and writable), and that it is no folder itself."""
     p = Path(path)
     if p.suffix.lower() not in suffixes:
         raise ValueError(f"{p}: the output must end in {' or '.join(suffixes)}")
     if p.parent != Path("") and not p.parent.is_dir():
         raise FileNotFoundError(f"{p.parent}: no such folder for the output {p.name}")
+    if p.is_dir():
+        raise IsADirectoryError(f"{p}: is a folder; give a file name for the output")
+    _writable_folder(p.parent, f"the output {p.name}")
     return p
+
+
+def _writable_folder(folder, what: str) -> Path:
+    """`folder`, where it is a folder that a file can be made in (a probe file, made and
+    removed: permissions alone do not say so, for root or in /proc)."""
+    import tempfile
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: no such folder for {what}")
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".fitkoch-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise PermissionError(f"{folder}: cannot write {what} there "
+                              f"({err.strerror or type(err).__name__})") from None
+    return folder
 
 
 # ------------------------------------------------------------------ generate curve
@@ -173,11 +196,21 @@ def _cmd_curve(args) -> int:
 # --------------------------------------------------------------- generate surfaces
 
 
-def _write_cloth(mesh, args, render):
+def _cloth_outputs(args) -> tuple:
+    """A surface command's output paths, all checked before anything is made or written:
+    the mesh, the render (`--png`) and the dress form (`--form`, skirts)."""
+    from fitkoch._io import MESH_FORMATS
+
+    out = _out_path(args.output, MESH_FORMATS)
+    png = _out_path(args.png, (".png",)) if args.png else None
+    form = _out_path(args.form, MESH_FORMATS) if getattr(args, "form", None) else None
+    return out, png, form
+
+
+def _write_cloth(mesh, outputs, render):
     import fitkoch as fk
 
-    out = _out_path(args.output, fk._io.MESH_FORMATS)
-    png = _out_path(args.png, (".png",)) if args.png else None
+    out, png, _ = outputs
     fk.write_mesh(out, mesh)
     print(f"wrote {out} ({mesh.vertices.shape[0]} vertices, {mesh.faces.shape[0]} triangles)")
     if png is not None:
@@ -188,26 +221,28 @@ def _write_cloth(mesh, args, render):
 def _cmd_curtain(args) -> int:
     import fitkoch as fk
 
+    outputs = _cloth_outputs(args)
     p = fk.CurtainParams(n=args.n, width=args.width, drop=args.drop, fabric=args.fabric,
                          h=args.h, e1=args.e1, k=args.k, f=args.f, curves=args.curves,
                          rows=args.rows, cols=args.cols)
     mesh = fk.curtain(p, key=_key(args.seed))
-    _write_cloth(mesh, args, lambda png: fk.render_curtain(mesh, png))
+    _write_cloth(mesh, outputs, lambda png: fk.render_curtain(mesh, png))
     return 0
 
 
 def _cmd_skirt(args) -> int:
     import fitkoch as fk
 
+    outputs = _cloth_outputs(args)
     p = fk.SkirtParams(n=args.n, length=args.length, hem_fabric=args.hem_fabric, h=args.h,
                        e1=args.e1, k=args.k, f=args.f, curves=args.curves, rows=args.rows,
                        cols=args.cols)
     mesh = fk.skirt(p, key=_key(args.seed) if (args.k > 0 or args.f > 0) else None)
     form = fk.dress_form(float(p.waist_girth), float(p.hip_girth), float(p.waist_to_hip),
                          float(p.below_hip))
-    _write_cloth(mesh, args, lambda png: fk.render_skirt(mesh, form, png))
-    if args.form:
-        path = fk.write_mesh(_out_path(args.form, fk._io.MESH_FORMATS), form)
+    _write_cloth(mesh, outputs, lambda png: fk.render_skirt(mesh, form, png))
+    if outputs[2] is not None:
+        path = fk.write_mesh(outputs[2], form)
         print(f"wrote {path}")
     return 0
 
@@ -226,7 +261,8 @@ def _fit_one(path: Path, args) -> dict:
     t0 = time.perf_counter()
     if path.suffix.lower() in fk.IMAGE_SUFFIXES:
         return _fit_image(path, args, t0)
-    points = fk.read_curve(path)
+    given = fk.read_curve(path)
+    points, kept = _thinned(given)
     n_min = args.n_min or 2
     n_max = args.n_max or max(24, n_min)
     if args.closed:
@@ -243,13 +279,60 @@ def _fit_one(path: Path, args) -> dict:
         size = dict(chord=result.chord)
         nodes = (result.n + 1) // 2
     row = dict(file=str(path), closed=bool(args.closed), n=result.n, nodes=nodes, **size,
-               **_fit_fields(result, args),
+               **_fit_fields(result, args, kept), points=len(given), points_fitted=len(points),
                seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
+    stem = _output_stem(path, args)
     if args.curve_out:
-        fk.write_curve(Path(args.curve_out) / f"{path.stem}.csv", np.asarray(result.curve))
+        fk.write_curve(Path(args.curve_out) / f"{stem}.csv", np.asarray(result.curve))
     if args.plot:
-        _plot_fit(Path(args.plot) / f"{path.stem}.png", points, np.asarray(result.curve), row)
+        _plot_fit(Path(args.plot) / f"{stem}.png", points, np.asarray(result.curve), row)
     return row
+
+
+# A dense target is thinned to this many points (evenly by index, both ends kept) before
+# the fit, which resamples it to `SAMPLES` (128) points anyway: a 100 000-point hem had
+# needed 2.1 GB (the fit's order test `_looks_ordered` holds a 400 x N distance matrix,
+# 1.9 GB of it) and 4.7 minutes, against 0.48 GB and half a minute for 1 000 points.
+MAX_POINTS = 2000
+
+
+def _thinned(points, most: int = MAX_POINTS):
+    """`points` thinned to `most` evenly by index (order, ends and gaps kept), and the
+    indices kept (None: none dropped)."""
+    import numpy as np
+
+    if len(points) <= most:
+        return points, None
+    kept = np.unique(np.linspace(0, len(points) - 1, most).round().astype(int))
+    return points[kept], kept
+
+
+def _output_stem(path: Path, args) -> str:
+    """The file name (without suffix) of a target's `--curve-out` and `--plot` files: its
+    own stem, or `stem-2`, `stem-3`, ... where an earlier target has that stem
+    (`_output_stems`)."""
+    return getattr(args, "output_stems", {}).get(str(path), path.stem)
+
+
+def _output_stems(targets) -> dict:
+    """Each target's output stem (`_output_stem`), in the order given: the first target of
+    a stem keeps it, a later one of the same stem (`a/x.csv`, `b/x.csv`; or `x.csv` and
+    `x.png`) gets `x-2`, `x-3`, ..., passing over the stems that targets have of their
+    own. The same target given twice has one stem."""
+    paths = [str(Path(t)) for t in targets]
+    own = {Path(t).stem for t in paths}
+    stems, taken = {}, set()
+    for t in paths:
+        if t in stems:
+            continue
+        stem = name = Path(t).stem
+        k = 1
+        while name in taken or (k > 1 and name in own):
+            k += 1
+            name = f"{stem}-{k}"
+        stems[t] = name
+        taken.add(name)
+    return stems
 
 
 # Outlines of images are dense and smooth: a nearest-point fit is called settled when 25 steps
@@ -268,10 +351,13 @@ def _search(args) -> dict:
                 **({"decisive": None} if args.full_search else {}))
 
 
-def _fit_fields(result, args) -> dict:
+def _fit_fields(result, args, kept=None) -> dict:
     """The fields of a fit's JSON row that every kind of target has. `warnings`: the fit's
-    (`fitkoch._diagnose`); `ok`: converged, and no warnings."""
+    (`fitkoch._diagnose`); `ok`: converged, and no warnings; `outliers`: indices into the
+    points given (`kept`: the indices of the points fitted, where `_thinned` thinned them)."""
     outliers, warnings = [int(i) for i in result.outliers], list(result.warnings)
+    if kept is not None:
+        outliers = [int(kept[i]) for i in outliers]
     return dict(h=result.h, e1=result.e1, k=result.k, f=result.f, fabric=result.fabric,
                 fabric_given=args.fabric is not None, rms=result.rms,
                 fold_height=result.fold_height, second_level=result.second_level,
@@ -310,7 +396,8 @@ def _fit_image(path: Path, args, t0) -> dict:
     outline = fk.outline_from_image(image, kind=args.kind, threshold=args.threshold,
                                     name=str(path))
     unit = args.scale if args.scale is not None else 1.0
-    points = outline.points * unit
+    fitted, kept = _thinned(outline.points)
+    points = fitted * unit
     row = dict(file=str(path), kind=outline.kind, closed=outline.closed,
                units="cm" if args.scale is not None else "px", scale=args.scale)
     if outline.closed:
@@ -333,7 +420,8 @@ def _fit_image(path: Path, args, t0) -> dict:
                               solver=args.solver, prior=args.prior, **_search(args))
         curve_px = np.asarray(result.curve) / unit
         row.update(n=result.n, nodes=(result.n + 1) // 2, chord=result.chord)
-    row.update(_fit_fields(result, args),
+    row.update(_fit_fields(result, args, kept), points=len(outline.points),
+               points_fitted=len(fitted),
                iou=fk.outline_iou(curve_px, outline.mask) if outline.closed else None)
     if metrics is not None:
         m = metrics.as_dict()
@@ -341,10 +429,11 @@ def _fit_image(path: Path, args, t0) -> dict:
                    node_amplitudes=m["node_amplitudes"], node_spacing_cv=m["node_spacing_cv"],
                    area=m["area"])
     row.update(seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
+    stem = _output_stem(path, args)
     if args.curve_out:
-        fk.write_curve(Path(args.curve_out) / f"{path.stem}.csv", curve_px)
+        fk.write_curve(Path(args.curve_out) / f"{stem}.csv", curve_px)
     if args.plot:
-        _plot_image(Path(args.plot) / f"{path.stem}.png", image, outline, curve_px, row)
+        _plot_image(Path(args.plot) / f"{stem}.png", image, outline, curve_px, row)
     return row
 
 
@@ -426,21 +515,57 @@ SUMMARY_COLUMNS = ("file", "folder", "row", "kind", "units", "n", "nodes", "outl
 def _write_summary(path: Path, rows: list) -> None:
     """One row per target, then one per folder with the means of its numeric columns (and
     the count of its targets that failed)."""
-    import csv
-    from collections import defaultdict
-
-    import numpy as np
-
-    by_folder = defaultdict(list)
+    summary = _Summary(path)
     for r in rows:
-        by_folder[str(Path(r["file"]).parent)].append(r)
-    with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=SUMMARY_COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow(_summary_row(r))
+        summary.add(r)
+    summary.finish()
+
+
+class _Summary:
+    """The `--summary` table, written as the rows come: made (empty of rows) before the
+    first fit, so that an output that cannot be written fails at once; the old table, of an
+    earlier run, removed then, so that it is never taken for this run's. The rows go to
+    `<summary>.part` (flushed one by one); `finish` adds the folders' means and renames it
+    to the summary, so that a table under the summary's name is always a whole run's. An
+    interrupted run leaves its rows so far in the `.part` file."""
+
+    def __init__(self, path: Path):
+        import csv
+
+        self.path, self.part = Path(path), Path(path).with_name(Path(path).name + ".part")
+        if self.path.is_dir():
+            raise IsADirectoryError(f"{self.path}: is a folder; give a file name for the "
+                                    "summary")
+        try:
+            self.fh = open(self.part, "w", newline="")
+        except OSError as err:
+            raise PermissionError(f"{self.part}: cannot write the summary "
+                                  f"({err.strerror or type(err).__name__})") from None
+        self.path.unlink(missing_ok=True)
+        self.writer = csv.DictWriter(self.fh, fieldnames=SUMMARY_COLUMNS, extrasaction="ignore")
+        self.writer.writeheader()
+        self.fh.flush()
+        self.rows = []
+
+    def add(self, row: dict) -> None:
+        r = _summary_row(row)
+        self.rows.append(r)
+        self.writer.writerow(r)
+        self.fh.flush()
+
+    def close(self) -> None:
+        """Stop (an interrupted run): the rows so far stay in the `.part` file."""
+        self.fh.close()
+
+    def finish(self) -> None:
+        from collections import defaultdict
+
+        import numpy as np
+
+        by_folder = defaultdict(list)
+        for r in self.rows:
+            by_folder[r["folder"]].append(r)
         for folder, group in by_folder.items():
-            group = [_summary_row(r) for r in group]
             mean = {"file": folder, "folder": folder, "row": "folder mean",
                     "warnings": f"{sum(bool(r.get('warnings')) for r in group)} of "
                                 f"{len(group)} warned",
@@ -450,7 +575,9 @@ def _write_summary(path: Path, rows: list) -> None:
                         and r.get(col) is not None]
                 if vals:
                     mean[col] = round(float(np.mean(vals)), 6)
-            w.writerow(mean)
+            self.writer.writerow(mean)
+        self.fh.close()
+        os.replace(self.part, self.path)
 
 
 def _summary_row(row: dict) -> dict:
@@ -465,12 +592,22 @@ def _summary_row(row: dict) -> dict:
 
 
 def _fit_or_error(target: str, args) -> dict:
-    """A target's row, or a row with its `error`."""
+    """A target's row, or a row with its `error` (one line): whatever goes wrong with one
+    target, the others are fitted (only Ctrl-C, `KeyboardInterrupt`, and `SystemExit` end
+    the run). The input's own problems (value and file errors, said by the library) are
+    given as they are; any other exception is fitkoch's failure, and says so."""
     path = Path(target)
     try:
         return _fit_one(path, args)
     except (ValueError, OSError, RuntimeError) as err:
-        return dict(file=str(path), error=str(err))
+        return dict(file=str(path), error=_one_line(err))
+    except Exception as err:  # noqa: BLE001  (a fault of fitkoch on this target)
+        return dict(file=str(path), error=f"the fit failed with an internal error "
+                    f"({type(err).__name__}: {_one_line(err)}); please report it")
+
+
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split()) or type(err).__name__
 
 
 def _worker_start(cpus, parent=None):
@@ -590,10 +727,14 @@ def _fit_rows(args):
 def _cmd_fit(args) -> int:
     import json
 
-    for folder in (args.curve_out, args.plot):
-        if folder and not Path(folder).is_dir():
-            raise FileNotFoundError(f"{folder}: no such folder")
+    # Every output is checked before the first fit (a folder that is missing or cannot be
+    # written, a summary that is a folder): the fits' time is not spent for nothing.
+    for flag, folder in (("--curve-out", args.curve_out), ("--plot", args.plot)):
+        if folder:
+            _writable_folder(folder, f"{flag} files")
     summary = _out_path(args.summary, (".csv",)) if args.summary else None
+    if args.closed and args.n is not None and (args.n < 4 or args.n % 2):
+        raise ValueError(f"--n {args.n}: a closed curve has an even fold count of 4 or more")
     if args.fabric is not None and not args.fabric > 0:
         raise ValueError(f"--fabric {args.fabric:g} must be > 0")
     if args.scale is not None and not args.scale > 0:
@@ -606,13 +747,42 @@ def _cmd_fit(args) -> int:
     lo, hi = args.n_min or 1, args.n_max or max(24, args.n_min or 1)
     if not 1 <= lo <= hi:
         raise ValueError(f"--n-min {lo} and --n-max {hi} must satisfy 1 <= n-min <= n-max")
-    status, rows = 0, []
+    if args.curve_out or args.plot:
+        args.output_stems = _output_stems(args.targets)
+    summary = _Summary(summary) if summary is not None else None
     progress = _Progress(len(args.targets), args.progress or (sys.stderr.isatty() and
                                                               len(args.targets) > 1))
+    try:
+        status = _print_rows(args, progress, summary)
+    except KeyboardInterrupt:
+        if progress.on and 0 < progress.done < progress.total:
+            print(file=sys.stderr)   # end the progress bar's line
+        kept = ""
+        if summary is not None:
+            summary.close()
+            kept = f"; the summary's rows so far are in {summary.part}"
+        raise _Interrupted(f"interrupted after {progress.done} of {progress.total} "
+                           f"targets{kept}") from None
+    if summary is not None:
+        summary.finish()
+    return status
+
+
+class _Interrupted(KeyboardInterrupt):
+    """Ctrl-C during a run, with what the run had done (`main`: one line, status 130)."""
+
+
+def _print_rows(args, progress, summary) -> int:
+    """Fit the targets (`_fit_rows`), print each row as it comes and add it to the summary;
+    the exit status: 1 where some row is an error, else 0."""
+    import json
+
+    status = 0
     for row in _fit_rows(args):
         path = Path(row["file"])
         status = 1 if "error" in row else status
-        rows.append(row)
+        if summary is not None:
+            summary.add(row)
         progress.step(path.name)
         for warning in row.get("warnings", ()):
             print(f"fitkoch: {path}: warning: {warning}", file=sys.stderr)
@@ -633,8 +803,6 @@ def _cmd_fit(args) -> int:
                      if row.get("unidentified") else "")
                   + f"{'converged' if row['converged'] else 'NOT converged'}"
                   f" ({row['seconds']:.1f} s)")
-    if summary is not None:
-        _write_summary(summary, rows)
     return status
 
 
@@ -695,6 +863,23 @@ def _positive_int(text):
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: give 1 or more")
+    return v
+
+
+# The most folds `fitkoch fit` fits or searches: the fit resamples a target to 128 points
+# (`SAMPLES`), two to a fold at 64; and a fold count far beyond (--n 1000) had run for
+# over 10 minutes and 3.3 GB before it was stopped.
+MAX_FOLDS = 64
+
+
+def _fold_count(text):
+    """`fit`'s `--n`, `--n-min`, `--n-max`: a fold count from 1 to `MAX_FOLDS`."""
+    v = _positive_int(text)
+    if v > MAX_FOLDS:
+        raise argparse.ArgumentTypeError(f"{v} folds is more than the fit supports "
+                                         f"(at most {MAX_FOLDS})")
     return v
 
 
@@ -791,12 +976,14 @@ def _parser() -> argparse.ArgumentParser:
     ft.add_argument("--closed", action="store_true",
                     help="closed curves round a base circle (even fold counts)")
     ft.add_argument("--fabric", type=_number, help="the fabric length, cm (default: fitted)")
-    ft.add_argument("--n", type=_positive_int, help="the fold count (default: chosen by BIC)")
-    ft.add_argument("--n-min", type=_positive_int,
+    ft.add_argument("--n", type=_fold_count,
+                    help=f"the fold count, 1 to {MAX_FOLDS} (default: chosen by BIC)")
+    ft.add_argument("--n-min", type=_fold_count,
                     help="fold-count search from (default 2; silhouettes: 2 nodes below "
                     "the outline's own count)")
-    ft.add_argument("--n-max", type=_positive_int,
-                    help="fold-count search to (default 24; silhouettes: 2 nodes above)")
+    ft.add_argument("--n-max", type=_fold_count,
+                    help=f"fold-count search to, at most {MAX_FOLDS} (default 24; "
+                    "silhouettes: 2 nodes above)")
     ft.add_argument("--count", choices=("bic", "nodes"),
                     help="closed curves, fold count searched: the BIC choice, or the first in "
                     "BIC order whose fitted folds are all drape-test nodes (default: nodes "
@@ -820,8 +1007,10 @@ def _parser() -> argparse.ArgumentParser:
                     "full-range shift costs a residual of 0.05 cm), or 'fitted': scales "
                     "k and f, estimated with the fit (empirical Bayes; about twice the time)")
     ft.add_argument("--json", action="store_true", help="one JSON object per target per line")
-    ft.add_argument("--curve-out", help="folder for the fitted curves (<stem>.csv)")
-    ft.add_argument("--plot", help="folder for overlays of target and fit (<stem>.png)")
+    ft.add_argument("--curve-out", help="folder for the fitted curves (<stem>.csv; a later "
+                    "target of a stem already taken, as b/x.csv after a/x.csv: <stem>-2.csv)")
+    ft.add_argument("--plot", help="folder for overlays of target and fit (<stem>.png, "
+                    "named as --curve-out's)")
     kind = ft.add_mutually_exclusive_group()
     kind.add_argument("--silhouette", dest="kind", action="store_const", const="silhouette",
                       help="images: the object is a filled silhouette (a closed hem)")
@@ -836,7 +1025,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="drape tests: the specimen's diameter, cm (default 30)")
     ft.add_argument("--disc-diameter", type=_number, default=18.0,
                     help="drape tests: the support disc's diameter, cm (default 18)")
-    ft.add_argument("--summary", help="write a CSV table: one row per target and per folder")
+    ft.add_argument("--summary", help="write a CSV table: one row per target and per folder "
+                    "(the rows go to SUMMARY.part as they come, renamed to SUMMARY at the end; "
+                    "an old SUMMARY is removed at the start)")
     ft.add_argument("--jobs", type=_jobs,
                     help="fit this many targets side by side in worker processes, at most "
                     "one per usable CPU (default: one per usable CPU; 1: in this process)")
@@ -860,10 +1051,13 @@ def main(argv=None) -> int:
         return 2
     except SystemExit as exit_:  # --help, --version
         return int(exit_.code or 0)
-    if args.func is not _cmd_fit:  # `fit` sets JAX up where it fits: here or in its workers
-        _setup_jax()
     try:
+        if args.func is not _cmd_fit:  # `fit` sets JAX up where it fits: here or in workers
+            _setup_jax()
         return args.func(args)
+    except KeyboardInterrupt as err:  # Ctrl-C: one line, status 130 (128 + SIGINT)
+        print(f"fitkoch: {str(err) or 'interrupted'}", file=sys.stderr)
+        return 130
     except Exception as err:
         if not isinstance(err, _user_errors()):
             raise

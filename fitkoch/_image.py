@@ -65,30 +65,41 @@ class Outline(NamedTuple):
 
 
 def read_image(path) -> np.ndarray:
-    """An image file (PNG or JPEG, grey, colour or with alpha) as grey levels in [0, 1],
-    float64 `(rows, cols)`; a clear `ImageError` for a missing, empty or unreadable file."""
+    """An image file (PNG or JPEG: grey, colour, either with alpha, 8 or 16 bits; of an
+    animated image its first frame) as grey levels in [0, 1], float64 `(rows, cols)`; an
+    image with alpha is composited on white. A clear `ImageError` for a missing, empty or
+    unreadable file, a folder or a symbolic link loop."""
+    import imageio.v3 as iio
     import skimage.color
-    import skimage.io
     import skimage.util
+
+    from ._io import not_a_file
 
     p = Path(path)
     if not p.is_file():
-        raise ImageError(f"{p}: no such file")
+        raise ImageError(f"{p}: {not_a_file(p)}")
     if p.stat().st_size == 0:
         raise ImageError(f"{p}: the file is empty")
     try:
         with warnings.catch_warnings():  # the readers warn as they try one plugin after another
             warnings.simplefilter("ignore")
-            img = skimage.io.imread(p)
+            img = iio.imread(p, index=0)   # the first frame of an animated PNG or GIF
     except Exception as err:  # the imaging plugins raise many kinds  # noqa: BLE001
         raise ImageError(f"{p}: not a readable image ({type(err).__name__})") from None
     img = np.asarray(img)
-    if img.ndim == 3 and img.shape[-1] == 4:
-        img = skimage.color.rgba2rgb(img)  # composited on white
+    if img.ndim == 3 and img.shape[-1] == 1:
+        img = img[..., 0]
+    if img.ndim == 3 and img.shape[-1] in (2, 4) and img.dtype.kind in "uif":
+        img = skimage.util.img_as_float64(img)
+        alpha = img[..., -1:]
+        img = img[..., :-1] * alpha + (1.0 - alpha)   # composited on white
+        img = img[..., 0] if img.shape[-1] == 1 else img
     if img.ndim == 3 and img.shape[-1] == 3:
         img = skimage.color.rgb2gray(img)
     if img.ndim != 2 or min(img.shape) < 8:
         raise ImageError(f"{p}: not a 2-D image of at least 8x8 pixels (shape {img.shape})")
+    if img.dtype.kind not in "uifb":
+        raise ImageError(f"{p}: not an image of grey or colour levels ({img.dtype})")
     return skimage.util.img_as_float64(img)
 
 

@@ -8,7 +8,9 @@ too. Meshes go through pyvista (imported here only when a mesh is written or rea
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
 import os
 from pathlib import Path
 
@@ -24,15 +26,55 @@ class CurveFileError(ValueError):
     """A curve file cannot be read: missing, empty, malformed, or not finite."""
 
 
+def not_a_file(path) -> str:
+    """Why `path` is no regular file to read: a folder, a symbolic link loop, a broken
+    symbolic link, something else (a pipe, a device), or nothing there."""
+    p = Path(path)
+    try:
+        os.stat(p)
+    except OSError as err:
+        if err.errno == errno.ELOOP:
+            return "a symbolic link loop, not a file"
+        if p.is_symlink():
+            return f"a broken symbolic link (to {os.readlink(p)}), not a file"
+        if err.errno in (errno.EACCES, errno.EPERM):
+            return "cannot be read (permission denied)"
+        return "no such file"
+    if p.is_dir():
+        return "a folder, not a file"
+    return "not a regular file (a pipe, a socket or a device)"
+
+
+@contextlib.contextmanager
+def atomic_path(path):
+    """A temporary path in `path`'s folder (hidden, with the same suffix) to write to; once
+    the block ends without an error it replaces `path` (`os.replace`: at once, so that a
+    reader sees the old file or the new one, never a part), else it is removed. A run that
+    is killed midway leaves the old file (and at worst the hidden temporary one)."""
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{path}: is a folder; give a file name for the output")
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
 def write_curve(path, points) -> Path:
-    """Write an `(N, 2)` curve as CSV with the header `x,y`; returns the path."""
+    """Write an `(N, 2)` curve as CSV with the header `x,y`; returns the path. The file
+    appears whole or not at all (`atomic_path`): a write that is cut short leaves no
+    shorter curve behind."""
     pts = np.asarray(points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise ValueError(f"a curve must be an (N, 2) array, got shape {pts.shape}")
     path = Path(path)
     if path.parent != Path("") and not path.parent.is_dir():
         raise FileNotFoundError(f"{path.parent}: no such folder")
-    with open(path, "w", newline="") as fh:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
         fh.write("x,y\n")
         np.savetxt(fh, pts, delimiter=",", fmt="%.17g")
     return path
@@ -60,10 +102,11 @@ def read_curve(path) -> np.ndarray:
     """Read a curve as an `(N, 2)` float64 array (CSV `x,y`, `.npy` or `.npz`).
 
     **Raises:** `CurveFileError` naming the file and the problem (missing, empty, malformed,
-    fewer than 3 points, or values that are not finite)."""
+    fewer than 3 points, or values that are not finite; a folder, a symbolic link loop);
+    every error of the readers (a truncated `.npz`, say) becomes one."""
     path = Path(path)
     if not path.is_file():
-        raise CurveFileError(f"{path}: no such file")
+        raise CurveFileError(f"{path}: {not_a_file(path)}")
     suffix = path.suffix.lower()
     try:
         if suffix == ".npy":
@@ -80,8 +123,9 @@ def read_curve(path) -> np.ndarray:
             pts = _from_csv(path)
     except CurveFileError:
         raise
-    except (OSError, ValueError) as err:
-        raise CurveFileError(f"{path}: cannot be read ({err})") from None
+    except Exception as err:  # the readers raise many kinds (zipfile.BadZipFile, EOFError)  # noqa: BLE001
+        text = " ".join(str(err).split()) or "no message"
+        raise CurveFileError(f"{path}: cannot be read ({type(err).__name__}: {text})") from None
     pts = np.asarray(pts)
     if pts.dtype.kind not in "iuf":
         raise CurveFileError(f"{path}: expected numbers, found {pts.dtype}")
@@ -117,7 +161,6 @@ def write_mesh(path, mesh) -> Path:
     if path.parent != Path("") and not path.parent.is_dir():
         raise FileNotFoundError(f"{path.parent}: no such folder")
     poly = to_pyvista(mesh)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    poly.save(tmp, recompute_normals=False)  # keep the faces' winding as it is
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:  # the temporary file is removed if the save fails
+        poly.save(tmp, recompute_normals=False)  # keep the faces' winding as it is
     return path

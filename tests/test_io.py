@@ -90,7 +90,7 @@ def test_read_curve_bad_files(tmp_path, name, content, words):
 def test_read_curve_missing_and_corrupt(tmp_path):
     with pytest.raises(fk.CurveFileError, match="no such file"):
         fk.read_curve(tmp_path / "missing.csv")
-    with pytest.raises(fk.CurveFileError, match="no such file"):
+    with pytest.raises(fk.CurveFileError, match="a folder, not a file"):
         fk.read_curve(tmp_path)                        # a folder is not a file
     bad = tmp_path / "corrupt.npy"
     bad.write_bytes(b"\x93NUMPY garbage")
@@ -101,6 +101,66 @@ def test_read_curve_missing_and_corrupt(tmp_path):
     with pytest.raises(fk.CurveFileError, match="obj.npy"):
         fk.read_curve(pickled)
     assert issubclass(fk.CurveFileError, ValueError)
+
+
+@pytest.mark.parametrize("cut", ["half", "short", "header"])
+def test_read_curve_truncated_npz(tmp_path, cut):
+    """A truncated `.npz` (zipfile.BadZipFile, inside numpy) is a `CurveFileError`, one
+    line."""
+    path = tmp_path / "c.npz"
+    np.savez(path, x=np.arange(50.0), y=np.arange(50.0))
+    data = path.read_bytes()
+    path.write_bytes({"half": data[: len(data) // 2], "short": data[:-30],
+                      "header": data[:10]}[cut])
+    with pytest.raises(fk.CurveFileError) as err:
+        fk.read_curve(path)
+    assert str(err.value).startswith(f"{path}: cannot be read (") and "\n" not in str(err.value)
+
+
+def test_read_curve_truncated_npy(tmp_path):
+    path = tmp_path / "c.npy"
+    np.save(path, np.ones((100, 2)))
+    path.write_bytes(path.read_bytes()[:300])
+    with pytest.raises(fk.CurveFileError, match=r"c.npy: cannot be read \(ValueError: "):
+        fk.read_curve(path)
+
+
+def test_read_curve_says_what_is_not_a_file(tmp_path):
+    import os
+
+    loop, broken = tmp_path / "loop.csv", tmp_path / "broken.csv"
+    os.symlink(loop.name, loop)
+    os.symlink("elsewhere.csv", broken)
+    for path, words in ((tmp_path, "a folder, not a file"),
+                        (loop, "a symbolic link loop, not a file"),
+                        (broken, "a broken symbolic link (to elsewhere.csv), not a file"),
+                        (tmp_path / "none.csv", "no such file")):
+        with pytest.raises(fk.CurveFileError) as err:
+            fk.read_curve(path)
+        assert str(err.value) == f"{path}: {words}"
+
+
+def test_write_curve_is_whole_or_not_at_all(tmp_path, monkeypatch):
+    """A write cut short (here: an error half-way through) leaves the old curve as it was
+    and no temporary file; a write that ends replaces it."""
+    path = fk.write_curve(tmp_path / "hem.csv", np.ones((10, 2)))
+    old = path.read_bytes()
+
+    def savetxt_cut(fh, pts, **kwargs):
+        fh.write("1,2\n3,4\n")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(np, "savetxt", savetxt_cut)
+    with pytest.raises(KeyboardInterrupt):
+        fk.write_curve(path, np.zeros((1000, 2)))
+    assert path.read_bytes() == old
+    assert [p.name for p in tmp_path.iterdir()] == ["hem.csv"]
+    monkeypatch.undo()
+    fk.write_curve(path, np.zeros((20, 2)))
+    assert fk.read_curve(path).shape == (20, 2)
+    assert [p.name for p in tmp_path.iterdir()] == ["hem.csv"]
+    with pytest.raises(IsADirectoryError, match="is a folder"):
+        fk.write_curve(tmp_path, np.zeros((20, 2)))
 
 
 def test_write_curve_bad(tmp_path):
@@ -151,3 +211,24 @@ def test_write_mesh_unknown_extension(tmp_path, curtain_mesh, name):
 def test_write_mesh_missing_folder(tmp_path, curtain_mesh):
     with pytest.raises(FileNotFoundError, match="no such folder"):
         fk.write_mesh(tmp_path / "nope" / "m.vtp", curtain_mesh)
+
+
+@pytest.mark.parametrize("suffix", [".obj", ".vtp"])
+def test_write_mesh_leaves_no_temporary_file(tmp_path, curtain_mesh, monkeypatch, suffix):
+    """A save that fails midway (here: after part of the file) leaves no hidden
+    `.m.*.tmp.obj` behind, nor a mesh; nor does a mesh path that is a folder."""
+    from pathlib import Path
+
+    def save_cut(self, filename, **kwargs):
+        Path(filename).write_text("# part of a mesh\n")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(pv.PolyData, "save", save_cut)
+    with pytest.raises(OSError, match="disk full"):
+        fk.write_mesh(tmp_path / f"m{suffix}", curtain_mesh)
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.undo()
+    (tmp_path / f"d{suffix}").mkdir()
+    with pytest.raises(IsADirectoryError, match="is a folder"):
+        fk.write_mesh(tmp_path / f"d{suffix}", curtain_mesh)
+    assert [p.name for p in tmp_path.iterdir()] == [f"d{suffix}"]
