@@ -234,3 +234,237 @@ def test_a_fit_compiles_ahead_exactly_the_programs_it_calls(folder, monkeypatch,
     names = {f.stem.split("-")[0] for f in folder.glob("*.jaxexport")}
     assert names == {"costs", "solve_batch", "solve_single", "jacobians"}
     assert set(programs) == set(programs.looked_up)
+
+
+# ---------------------------------------------------------------- a damaged cache
+
+
+@pytest.fixture
+def notes(monkeypatch):
+    """This process's notes (`_traced.NOTES`), empty at the start of the test."""
+    fresh = {}
+    monkeypatch.setattr(_traced, "NOTES", fresh)
+    return fresh
+
+
+def _damaged(data: bytes, how: str) -> bytes:
+    if how == "flipped":   # one byte of the serialized program, past the header
+        b = bytearray(data)
+        b[len(b) // 2] ^= 0x01
+        return bytes(b)
+    if how == "truncated":
+        return data[: len(data) // 2]
+    if how == "empty":
+        return b""
+    return b"\x00garbage" * 50
+
+
+@pytest.mark.parametrize("how", ["flipped", "truncated", "empty", "garbage"])
+def test_a_damaged_program_file_is_set_aside_and_rebuilt(folder, monkeypatch, notes, how):
+    """A program file with a flipped byte had ended every later fit in `INVALID_ARGUMENT:
+    Failed to deserialize StableHLO`. Now its checksum says it is damaged: it is renamed
+    `*.bad`, the program traced anew and written again, the result right, and it is noted
+    (once); a later process reads the rebuilt file."""
+    want = _scaled_sum.jitted(_args(), power=2)
+    _scaled_sum(_args(), power=2)
+    (path,) = folder.glob("scaled_sum-*.jaxexport")
+    damaged = _damaged(path.read_bytes(), how)
+    path.write_bytes(damaged)
+    monkeypatch.setattr(_traced, "_PROGRAMS", {})   # a later process
+    got = _scaled_sum(_args(), power=2)
+    np.testing.assert_allclose(got["s"], want["s"], rtol=1e-15)
+    np.testing.assert_allclose(got["x"], want["x"], rtol=1e-15)
+    assert path.with_name(path.name + ".bad").read_bytes() == damaged
+    rebuilt = path.read_bytes()
+    assert rebuilt.startswith(_traced.MAGIC) and rebuilt != damaged
+    assert notes["damaged"][0] == 1
+    monkeypatch.setattr(_traced, "_PROGRAMS", {})
+    _scaled_sum(_args(), power=2)
+    assert notes["damaged"][0] == 1 and path.read_bytes() == rebuilt   # read back as it is
+
+
+def test_swapped_program_files_are_known_and_rebuilt(folder, monkeypatch, notes):
+    """Two program files swapped (each name holding the other's program) had ended every
+    later fit in `Shape mismatch for args[0]`: the header names its program, so each is
+    known for another's, set aside and rebuilt."""
+    _scaled_sum(_args(5), power=2)
+    _scaled_sum(_args(7), power=2)
+    a, b = sorted(folder.glob("scaled_sum-*.jaxexport"))
+    data_a, data_b = a.read_bytes(), b.read_bytes()
+    a.write_bytes(data_b)
+    b.write_bytes(data_a)
+    monkeypatch.setattr(_traced, "_PROGRAMS", {})
+    for n in (5, 7):
+        out = _scaled_sum(_args(n), power=2)
+        assert float(out["s"]) == pytest.approx(3.0 * np.sum(np.linspace(0, 1, n) ** 2))
+        assert out["x"].shape == (n,)
+    assert notes["damaged"][0] == 2 and "holds another program" in notes["damaged"][1]
+    assert len(list(folder.glob("*.bad"))) == 2
+
+
+def test_a_program_file_for_other_inputs_is_rebuilt(folder, monkeypatch, notes):
+    """A whole, well-formed file under the right name whose program takes other inputs
+    (shapes) than the call's: its input signature is checked before it is used."""
+    _scaled_sum(_args(5), power=2)
+    (p5,) = folder.glob("scaled_sum-*.jaxexport")
+    _scaled_sum(_args(7), power=2)
+    (p7,) = set(folder.glob("scaled_sum-*.jaxexport")) - {p5}
+    head = len(_traced.MAGIC) + 33 + 65
+    payload = p5.read_bytes()[head:]
+    digest7 = p7.stem.split("-", 1)[1]
+    import hashlib
+
+    p7.write_bytes(_traced.MAGIC + digest7.encode() + b"\n"
+                   + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload)
+    monkeypatch.setattr(_traced, "_PROGRAMS", {})
+    out = _scaled_sum(_args(7), power=2)
+    assert out["x"].shape == (7,)
+    assert "takes other inputs" in notes["damaged"][1]
+
+
+def test_a_half_written_program_is_never_read_and_left_overs_are_removed(folder, monkeypatch,
+                                                                        notes):
+    """A writer killed half way leaves its temporary file (never read: readers read the
+    final name only, which `os.replace` fills at once); an old one is removed by the next
+    write of that program, another writer's recent one is left. A final file that holds half
+    a program (a writer without the rename, a disk that lost its tail) is rebuilt."""
+    import os
+    import time
+
+    _scaled_sum(_args(), power=2)
+    (path,) = folder.glob("scaled_sum-*.jaxexport")
+    data = path.read_bytes()
+    old, recent = folder / f"{path.stem}abc.tmp", folder / f"{path.stem}def.tmp"
+    for tmp in (old, recent):
+        tmp.write_bytes(data[: len(data) // 3])
+    os.utime(old, (time.time() - 3600,) * 2)
+    path.write_bytes(data[: len(data) // 2])
+    monkeypatch.setattr(_traced, "_PROGRAMS", {})
+    out = _scaled_sum(_args(), power=2)
+    assert float(out["s"]) == pytest.approx(3.0 * np.sum(np.linspace(0, 1, 5) ** 2))
+    assert notes["damaged"][0] == 1
+    assert len(path.read_bytes()) > len(data) // 2       # whole again
+    assert not old.exists() and recent.exists()
+
+
+def test_a_lock_left_by_a_killed_process_does_not_block(tmp_path):
+    """A process killed (`kill -9`) while it held a program's lock leaves the lock file,
+    with its pid in it: the kernel released the lock itself, so the next first use takes it
+    at once (and writes its own pid)."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "program.lock"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import fcntl, os, sys, time\n"
+         "fd = os.open(sys.argv[1], os.O_RDWR | os.O_CREAT)\n"
+         "fcntl.flock(fd, fcntl.LOCK_EX)\n"
+         "os.write(fd, str(os.getpid()).encode())\n"
+         "print('held', flush=True)\n"
+         "time.sleep(120)\n", str(path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with _traced._first_use(path, wait=False) as mine:
+            assert not mine                          # held while its holder lives
+    finally:
+        holder.kill()
+        holder.wait(10)
+    assert path.read_text().strip() == str(holder.pid)   # left behind by the dead
+    start = time.monotonic()
+    with _traced._first_use(path) as mine:
+        assert mine
+        assert path.read_text().strip() == str(os.getpid())
+    assert time.monotonic() - start < 1.0
+
+
+def test_a_holder_that_makes_no_progress_is_waited_out(tmp_path, monkeypatch, notes):
+    """A holder alive but stuck (stopped, hung) is waited for `WAIT_LIMIT` seconds, then
+    the waiter goes on without the lock (and notes it)."""
+    import threading
+    import time
+
+    monkeypatch.setattr(_traced, "WAIT_LIMIT", 0.3)
+    path = tmp_path / "program.lock"
+    held, release = threading.Event(), threading.Event()
+
+    def stuck():
+        with _traced._first_use(path):
+            held.set()
+            release.wait(20)
+
+    t = threading.Thread(target=stuck)
+    t.start()
+    try:
+        assert held.wait(10)
+        start = time.monotonic()
+        with _traced._first_use(path) as mine:
+            assert mine
+        assert 0.3 <= time.monotonic() - start < 5
+        assert notes["lock_wait"][0] == 1
+    finally:
+        release.set()
+        t.join(10)
+
+
+def test_jax_cache_warnings_become_one_note(notes):
+    """JAX warns once per program that it could not write (or read) its compilation-cache
+    entry (a read-only folder, a full disk): counted as notes, not shown; other warnings
+    are shown as before."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as shown:
+        warnings.simplefilter("always")
+        _traced.watch_cache_warnings()
+        for i in range(3):
+            warnings.warn(f"Error writing persistent compilation cache entry for 'jit_f{i}': "
+                          "OSError: [Errno 28] No space left on device")
+        warnings.warn("Error reading persistent compilation cache entry for 'jit_g': "
+                      "error: Error -5 while decompressing data")
+        warnings.warn("something else")
+    assert [str(w.message) for w in shown] == ["something else"]
+    assert notes["cache_write"][0] == 3 and "No space left" in notes["cache_write"][1]
+    assert notes["cache_read"][0] == 1
+    lines = _traced.note_lines(notes)
+    assert len(lines) == 2 and all(line.startswith("fitkoch: note: ") for line in lines)
+    assert lines[0].startswith("fitkoch: note: 3 compiled programs could not be written")
+    assert lines[1].startswith("fitkoch: note: 1 compilation cache entry could not be read")
+
+
+def test_notes_of_workers_merge_into_one_line_each():
+    merged = _traced.merge_notes({}, {"damaged": [1, "first: a"]})
+    _traced.merge_notes(merged, {"damaged": [2, "first: b"], "read_only": [1, "/c: EROFS"]})
+    assert merged == {"damaged": [3, "first: a"], "read_only": [1, "/c: EROFS"]}
+    lines = _traced.note_lines(merged)
+    assert lines == ["fitkoch: note: 3 cached programs were damaged and rebuilt (set aside as "
+                     "*.bad; first: a)",
+                     "fitkoch: note: the cache cannot be written (/c: EROFS): programs are "
+                     "read from it, new ones are not kept"]
+
+
+def test_the_fingerprint_covers_subpackages():
+    """`fitkoch._fit` is a subpackage: its sources change the programs' names too (a glob
+    of the package's own folder had missed them, and stale programs would have been read)."""
+    from pathlib import Path
+
+    package = Path(_traced.__file__).parent
+    inner = sorted(p for p in package.rglob("*.py") if p.parent != package)
+    assert inner, "no subpackage to check"
+    _traced._fingerprint.cache_clear()
+    try:
+        before = _traced._fingerprint()
+        real = Path.read_bytes
+        target = inner[0]
+
+        def read_bytes(self):
+            data = real(self)
+            return data + b"# changed\n" if self == target else data
+
+        import unittest.mock
+
+        with unittest.mock.patch.object(Path, "read_bytes", read_bytes):
+            _traced._fingerprint.cache_clear()
+            assert _traced._fingerprint() != before
+    finally:
+        _traced._fingerprint.cache_clear()
