@@ -111,6 +111,48 @@ def test_colour_jpeg_reads_as_grey(drape_png, tmp_path):
     assert np.median(_seg_distance(o.points, truth)) < 0.4
 
 
+def test_grey_with_alpha_16_bits_and_animations_read_as_grey(drape_png, tmp_path):
+    """Valid images that were refused: grey plus alpha (`LA`, shape (rows, cols, 2): alpha
+    composited on white, as RGBA is), 16-bit grey, and an animated PNG or GIF (its first
+    frame); all give the same outline as the plain grey PNG."""
+    from PIL import Image
+
+    path, truth = drape_png
+    grey = skimage.io.imread(path)
+    plain = fk.read_image(path)
+    alpha = np.full_like(grey, 255)
+    alpha[:8] = 0                                    # transparent: white once composited
+    Image.fromarray(np.dstack([grey, alpha]), "LA").save(tmp_path / "la.png")
+    Image.fromarray(grey.astype(np.uint16) * 257).save(tmp_path / "g16.png")
+    frames = [Image.fromarray(grey), Image.fromarray(255 - grey)]
+    frames[0].save(tmp_path / "anim.png", save_all=True, append_images=frames[1:])
+    frames[0].convert("RGB").save(tmp_path / "anim.gif", save_all=True,
+                                  append_images=[f.convert("RGB") for f in frames[1:]])
+    for name in ("la.png", "g16.png", "anim.png", "anim.gif"):
+        image = fk.read_image(tmp_path / name)
+        assert image.shape == grey.shape and image.dtype == np.float64, name
+        want = np.where(np.arange(len(grey))[:, None] < 8, 1.0, plain) if name == "la.png" \
+            else plain
+        np.testing.assert_allclose(image, want, atol=0.02 if name == "anim.gif" else 1e-12,
+                                   err_msg=name)
+        o = fk.outline_from_image(image)
+        assert np.median(_seg_distance(o.points, truth)) < 0.15, name
+
+
+def test_folders_and_link_loops_are_not_called_missing(tmp_path):
+    import os
+
+    folder, loop = tmp_path / "folder.png", tmp_path / "loop.png"
+    folder.mkdir()
+    os.symlink(loop.name, loop)
+    for path, words in ((folder, "a folder, not a file"),
+                        (loop, "a symbolic link loop, not a file"),
+                        (tmp_path / "none.png", "no such file")):
+        with pytest.raises(fk.ImageError) as err:
+            fk.read_image(path)
+        assert str(err.value) == f"{path}: {words}"
+
+
 def test_drape_metrics_of_regular_folds(drape_png):
     path, truth = drape_png
     m = fk.drape_metrics(fk.image_outline(path).points, scale=SCALE)
