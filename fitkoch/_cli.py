@@ -88,14 +88,14 @@ def _setup_jax():
         # Read-only (or not ours): read what it holds, write nothing. Without this, JAX
         # serialized every program only to warn that it could not write it.
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1e9)
-    traced_problem = _cache_problem(traced)
+    traced_problem = _cache_problem(traced, say=problem is None)  # said once, not twice
     _traced.FOLDER = None if traced_problem == "missing" else traced
     _traced.WRITABLE = traced_problem is None
 
 
-def _cache_problem(folder: Path):
+def _cache_problem(folder: Path, say: bool = True):
     """None where `folder` can be written (made if need be); "missing" where it neither
-    is nor can be made; "read-only" where it is but cannot be written (noted, each)."""
+    is nor can be made; "read-only" where it is but cannot be written (noted, if `say`)."""
     import tempfile
 
     from . import _traced
@@ -103,14 +103,16 @@ def _cache_problem(folder: Path):
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        _traced.note("no_cache", f"{folder}: {err.strerror or err}")
+        if say:
+            _traced.note("no_cache", f"{folder}: {err.strerror or err}")
         return "missing"
     try:
         fd, probe = tempfile.mkstemp(dir=folder, prefix=".fitkoch-probe-")
         os.close(fd)
         os.unlink(probe)
     except OSError as err:
-        _traced.note("read_only", f"{folder}: {err.strerror or err}")
+        if say:
+            _traced.note("read_only", f"{folder}: {err.strerror or err}")
         return "read-only"
     return None
 
