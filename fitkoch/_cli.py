@@ -470,8 +470,20 @@ def _plot_image(png: Path, image, outline, curve_px, row):
     ax.legend(fontsize="small", loc="lower right")
     ax.set_axis_off()
     fig.tight_layout()
-    fig.savefig(png, dpi=100)
-    plt.close(fig)
+    _save_figure(fig, png)
+
+
+def _save_figure(fig, png: Path) -> None:
+    """Save and close a plot, whole or not at all (`fitkoch._io.atomic_path`)."""
+    import matplotlib.pyplot as plt
+
+    from fitkoch._io import atomic_path
+
+    try:
+        with atomic_path(png) as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
+    finally:
+        plt.close(fig)
 
 
 def _plot_fit(png: Path, points, curve, row):
@@ -488,8 +500,7 @@ def _plot_fit(png: Path, points, curve, row):
                  f"e1 = {row['e1']:.3f}, rms = {row['rms']:.3f}", fontsize="small")
     ax.legend(fontsize="small")
     fig.tight_layout()
-    fig.savefig(png, dpi=100)
-    plt.close(fig)
+    _save_figure(fig, png)
 
 
 class _Progress:
@@ -770,6 +781,24 @@ def _cmd_fit(args) -> int:
     return status
 
 
+def _every_row(args):
+    """`_fit_rows`, and where it breaks off (a worker process that died: the pool's
+    `BrokenProcessPool`), an error row for each target it did not give."""
+    rows, done = _fit_rows(args), 0
+    while True:
+        try:
+            row = next(rows)
+        except StopIteration:
+            return
+        except Exception as err:  # noqa: BLE001  (KeyboardInterrupt passes)
+            why = f"not fitted: the run broke off ({type(err).__name__}: {_one_line(err)})"
+            for target in args.targets[done:]:
+                yield dict(file=str(Path(target)), error=why)
+            return
+        done += 1
+        yield row
+
+
 class _Interrupted(KeyboardInterrupt):
     """Ctrl-C during a run, with what the run had done (`main`: one line, status 130)."""
 
@@ -780,7 +809,7 @@ def _print_rows(args, progress, summary) -> int:
     import json
 
     status = 0
-    for row in _fit_rows(args):
+    for row in _every_row(args):
         path = Path(row["file"])
         status = 1 if "error" in row else status
         if summary is not None:

@@ -356,3 +356,23 @@ def test_folders_and_link_loops_are_named_as_such(tmp_path, capsys):
         f"{folder}: a folder, not a file", f"{loop}: a symbolic link loop, not a file",
         f"{broken}: a broken symbolic link (to nothing.csv), not a file",
         f"{tmp_path / 'missing.png'}: no such file"]
+
+
+def test_a_run_that_breaks_off_gives_the_rest_error_rows(tmp_path, capsys, monkeypatch):
+    """A worker process that dies breaks the pool (`BrokenProcessPool`): the targets it did
+    not give still get their rows."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    def rows(args):
+        yield dict(file=args.targets[0], error="bad")
+        raise BrokenProcessPool("A child process terminated abruptly")
+
+    monkeypatch.setattr(_cli, "_fit_rows", rows)
+    targets = [tmp_path / f"h{i}.csv" for i in range(3)]
+    summary = tmp_path / "s.csv"
+    rc, out, err = run(["fit", *targets, "--json", "--summary", summary], capsys)
+    assert rc == 1 and "Traceback" not in err
+    assert [r["file"] for r in rows_of(out)] == [str(t) for t in targets]
+    assert rows_of(out)[2]["error"] == ("not fitted: the run broke off (BrokenProcessPool: A "
+                                        "child process terminated abruptly)")
+    assert len(list(csv.DictReader(summary.open()))) == 4
