@@ -718,6 +718,8 @@ def _fit_rows(args):
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    from . import _traced   # imports no JAX
+
     _compile_flags()  # for the workers; this process itself does not import JAX
     ctx = multiprocessing.get_context("spawn")
     queue = ctx.Queue()
@@ -729,8 +731,7 @@ def _fit_rows(args):
                                  initargs=(queue, os.getpid())) as pool:
             for row, worker_notes in pool.map(_fit_noted, args.targets,
                                               itertools.repeat(args)):
-                for kind, (count, detail) in worker_notes.items():
-                    notes.setdefault(kind, [0, detail])[0] += count
+                _traced.merge_notes(notes, worker_notes)
                 yield row
     finally:
         if notes:

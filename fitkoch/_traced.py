@@ -97,9 +97,9 @@ def merge_notes(into: dict, notes: dict) -> dict:
 
 def note_lines(notes: dict) -> list:
     """One line per kind of note: what a run skipped or redid, for stderr."""
-    def s(n, word):
-        return f"{n} {word}" if n == 1 else f"{n} {word[:-1]}ies" if word.endswith("y") \
-            else f"{n} {word}s"
+    def s(n, word):   # "1 entry", "2 entries"; "1 program", "2 programs"
+        plural = word[:-1] + "ies" if word.endswith("y") else word + "s"
+        return f"{n} {word if n == 1 else plural}"
 
     def was(n):
         return "was" if n == 1 else "were"
