@@ -31,7 +31,7 @@ line). Top-level keys:
   after compilation, each of the `FIT_BATCH` best starts of fitkoch's grid alone, one after
   the other, as scipy solves them: time per start (`fit_seconds_single`: the first start
   alone; `fit_seconds_batched`: all starts in one compiled call, per start, and
-  `fit_speedup_batched`), with the library's tolerance (`fitkoch._fit.TOL`, as its fits use
+  `fit_speedup_batched`), with the library's tolerance (`fitkoch.FitOptions().tol`, as its fits use
   it; scipy keeps its defaults, 1e-8, and both reach the same cost to about 1e-5, the
   difference being fitkoch's leash on the latents' coordinates, which the baseline lacks);
   median over a few low-jitter open targets of `data_synthetic/` (`--fit-targets` takes
@@ -365,15 +365,18 @@ def _repeat(fn, limits, budget=FIT_SECONDS):
     return times
 
 
-def _lm_problems(_fit, target, n: int, fabric: float, count: int):
+def _lm_problems(target, n: int, fabric: float, count: int):
     """The `count` best starts of fitkoch's grid (both fold-1 sides) for the fixed-`n`
     arc-length problem with every latent free, at capacity `n` (exactly the baseline's
     parameters): `(thetas, per, shared, spec, starts)`, `starts` as `(h, e1, sign)`."""
     import math
 
-    spec = _fit._Spec(capacity=n, samples=256, loss="arclength", fabric_free=False, turns=3,
+    from fitkoch._fit.coords import _Spec
+    from fitkoch._fit.starts import _best_starts
+
+    spec = _Spec(capacity=n, samples=256, loss="arclength", fabric_free=False, turns=3,
                       polyline=True)
-    thetas, per, shared, _ = _fit._best_starts(target, spec, [n], fabric, 0.05, keep=count)
+    thetas, per, shared, _ = _best_starts(target, spec, [n], fabric, 0.05, keep=count)
     sig = lambda u: 1 / (1 + math.exp(-float(u)))  # noqa: E731
     starts = [(sig(thetas["h"][i]), sig(thetas["e1"][i]), float(per["sign"][i]))
               for i in range(len(per["sign"]))]
@@ -391,6 +394,8 @@ def fit_section(opts) -> dict:
     nearest-point finish) is timed too (`fit_hem_seconds`)."""
     import fitkoch as fk
     from fitkoch import _fit
+    from fitkoch._fit.batch import _solve
+    from fitkoch._fit.problems import _take
     from baseline_fit import FitProblem, baseline_fit, nearest_rms
 
     rows = []
@@ -398,15 +403,15 @@ def fit_section(opts) -> dict:
         n, fabric = int(e["n"]), float(e["fabric"])
         points = fk.read_curve(ROOT / "data_synthetic" / "hems" / e["file"])
         target = _fit.prepare_target(points)
-        thetas, per, shared, spec, starts = _lm_problems(_fit, target, n, fabric, FIT_BATCH)
-        batch = lambda: _fit._solve(thetas, per, shared, spec, 256, *_fit.TOL,  # noqa: E731
+        thetas, per, shared, spec, starts = _lm_problems(target, n, fabric, FIT_BATCH)
+        batch = lambda: _solve(thetas, per, shared, spec, 256,  # noqa: E731
                                     labels=np.arange(len(starts)))
         solved, first = _timed(batch)
-        one = _fit._take(thetas, [0]), _fit._take(per, [0])
-        single = lambda: _fit._solve(*one, shared, spec, 256, *_fit.TOL)  # noqa: E731
+        one = _take(thetas, [0]), _take(per, [0])
+        single = lambda: _solve(*one, shared, spec, 256)  # noqa: E731
         _timed(single)
-        ones = [(_fit._take(thetas, [i]), _fit._take(per, [i])) for i in range(len(starts))]
-        in_turn = lambda: [_fit._solve(*o, shared, spec, 256, *_fit.TOL)[0]  # noqa: E731
+        ones = [(_take(thetas, [i]), _take(per, [i])) for i in range(len(starts))]
+        in_turn = lambda: [_solve(*o, shared, spec, 256)[0]  # noqa: E731
                            for o in ones]
         _timed(in_turn)
         problems = {s: FitProblem(np.asarray(target.resampled), n, float(target.chord), fabric,
@@ -447,8 +452,8 @@ def fit_section(opts) -> dict:
                    speedup_single=base_s / statistics.median(single_times),
                    fit_cost=costs[i_best], baseline_cost=best.cost,
                    fit_costs=costs, baseline_costs=[b.cost for b in base],
-                   fit_rms=nearest_rms(np.asarray(target.points), _curve(_fit, solved[i_best],
-                                                                         spec, n)),
+                   fit_rms=nearest_rms(np.asarray(target.points),
+                                       _curve(solved[i_best], spec, n)),
                    baseline_rms=base_rms, fit_steps=[solved[i].steps for i in range(len(starts))],
                    baseline_evaluations=[b.calls for b in base],
                    fit_hem_seconds=statistics.median(pipe_times),
@@ -479,16 +484,20 @@ def fit_section(opts) -> dict:
         targets=rows)
 
 
-def _curve(_fit, solved, spec, n):
+def _curve(solved, spec, n):
     """A solve's fitted curve (model frame, flipped by its side), 8·S points."""
-    index, weight = _fit._sampling(n, spec._replace(samples=2 * spec.samples), np.float64)
-    return np.asarray(_fit._final_curve(solved.theta, solved.args, spec, index, weight)[2])
+    from fitkoch._fit.report import _final_curve
+    from fitkoch._fit.sampling import _sampling
+
+    index, weight = _sampling(n, spec._replace(samples=2 * spec.samples), np.float64)
+    return np.asarray(_final_curve(solved.theta, solved.args, spec, index, weight)[2])
 
 
 def fold_section(opts) -> dict:
     """fold_search_seconds: the fold-count search over n = 2..24 of one hem."""
     import fitkoch as fk
     from fitkoch import _fit
+    from fitkoch._fit.search import DECISIVE
 
     e = next(x for x in _manifest() if x["file"] == FOLD_TARGET)
     target = _fit.prepare_target(fk.read_curve(ROOT / "data_synthetic" / "hems" / e["file"]))
@@ -499,7 +508,7 @@ def fold_section(opts) -> dict:
                f"n = {out[0]} (truth {e['n']})")
     # The same search as `fit_hem` runs it, stopping once a count is decisive.
     early = lambda: _fit.fold_search(target, fabric=float(e["fabric"]), n_range=FOLD_RANGE,  # noqa: E731
-                                     decisive=_fit.DECISIVE)
+                                     decisive=DECISIVE)
     out_early, _ = _timed(early)
     times_early = _repeat(early, FOLD_REPEATS)
     return dict(fold_search_seconds=statistics.median(times), fold_search_best=min(times),

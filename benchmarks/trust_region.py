@@ -1,4 +1,4 @@
-"""Levenberg–Marquardt's trust region: fitkoch's (`fitkoch._fit.LM_TRUST`) against
+"""Levenberg–Marquardt's trust region: fitkoch's (`fitkoch.FitOptions().lm_trust`) against
 optimistix's default (`optx.ClassicalTrustRegion()`), on the synthetic targets.
 
     python benchmarks/trust_region.py            # steps of the fixed-n problem, open targets
@@ -8,8 +8,9 @@ For each open target of `data_synthetic/`: the fixed-n arc-length problem with e
 free (the benchmark's, `run._lm_problems`: the 8 best grid starts at the true fold count and
 fabric), solved from each start with both regions; the total steps and the relative
 difference of the best costs. With `--fits R`: every target (open and closed) fitted whole
-(`fit_hem` / `fit_closed`, fabric given, fold count searched) with each region in turn, `R`
-rounds after one that compiles; the best time of each, and the fold counts found.
+(`fit_hem` / `fit_closed`, fabric given, fold count searched) with each region in turn
+(`options=FitOptions(lm_trust=...)`), `R` rounds after one that compiles; the best time of
+each, and the fold counts found.
 """
 
 from __future__ import annotations
@@ -33,13 +34,16 @@ import optimistix as optx  # noqa: E402
 
 import fitkoch as fk  # noqa: E402
 from fitkoch import _fit  # noqa: E402
+from fitkoch._fit.lm import _solver  # noqa: E402
+from fitkoch._fit.problems import _take  # noqa: E402
+from fitkoch._fit.residuals import _residuals  # noqa: E402
 import run as bench  # noqa: E402
 
-REGIONS = {"fitkoch": _fit.LM_TRUST, "optimistix": None}
+REGIONS = {"fitkoch": fk.FitOptions().lm_trust, "optimistix": None}
 
 
 def _solvers():
-    ours = _fit._solver("lm", *_fit.TOL)
+    ours = _solver("lm", fk.FitOptions())
     return {"fitkoch": ours,
             "optimistix": eqx.tree_at(lambda s: s.search, ours, optx.ClassicalTrustRegion())}
 
@@ -49,43 +53,40 @@ def fixed_n_steps(entry: dict) -> dict:
     n, fabric = int(entry["n"]), float(entry["fabric"])
     target = _fit.prepare_target(fk.read_curve(bench.ROOT / "data_synthetic" / "hems"
                                                / entry["file"]))
-    thetas, per, shared, spec, _ = bench._lm_problems(_fit, target, n, fabric, bench.FIT_BATCH)
+    thetas, per, shared, spec, _ = bench._lm_problems(target, n, fabric, bench.FIT_BATCH)
     out = {}
     for name, solver in _solvers().items():
         @jax.jit
         def run(th, a, solver=solver):
-            sol = optx.least_squares(lambda y, b: _fit._residuals(y, b, spec), solver, th, a,
+            sol = optx.least_squares(lambda y, b: _residuals(y, b, spec), solver, th, a,
                                      max_steps=256, throw=False)
             return sol.stats["num_steps"], jnp.sum(sol.state.f_info.residual ** 2)
 
-        solved = [run(_fit._take(thetas, i), {**shared, **_fit._take(per, i)})
+        solved = [run(_take(thetas, i), {**shared, **_take(per, i)})
                   for i in range(len(per["sign"]))]
         out[name] = (sum(int(s) for s, _ in solved), min(float(c) for _, c in solved))
     return out
 
 
-def _fit_whole(entry: dict):
+def _fit_whole(entry: dict, options: fk.FitOptions):
     points = fk.read_curve(bench.ROOT / "data_synthetic" / "hems" / entry["file"])
     fit = _fit.fit_closed if entry["closed"] else _fit.fit_hem
-    return fit(points, fabric=entry["fabric"])
+    return fit(points, fabric=entry["fabric"], options=options)
 
 
 def whole_fits(entries, rounds: int) -> dict:
     """The best time of each target's whole fit and its fold count, per region."""
     times = {name: {e["file"]: [] for e in entries} for name in REGIONS}
     found = {}
-    try:
-        for r in range(rounds + 1):
-            for name, region in REGIONS.items():
-                _fit.LM_TRUST = region
-                for e in entries:
-                    t0 = time.perf_counter()
-                    res = _fit_whole(e)
-                    if r:
-                        times[name][e["file"]].append(time.perf_counter() - t0)
-                    found[name, e["file"]] = res.n
-    finally:
-        _fit.LM_TRUST = REGIONS["fitkoch"]
+    for r in range(rounds + 1):
+        for name, region in REGIONS.items():
+            options = fk.FitOptions(lm_trust=region)
+            for e in entries:
+                t0 = time.perf_counter()
+                res = _fit_whole(e, options)
+                if r:
+                    times[name][e["file"]].append(time.perf_counter() - t0)
+                found[name, e["file"]] = res.n
     return {name: {f: (min(t), found[name, f]) for f, t in by.items()}
             for name, by in times.items()}
 

@@ -111,7 +111,8 @@ def test_the_program_names_cover_the_subpackage_s_sources(monkeypatch):
     digests the subpackage's sources too), so a stale program is never read back."""
     from pathlib import Path
 
-    before = _traced._fingerprint()
+    digest = _traced._fingerprint.__wrapped__   # uncached: this process's names stay
+    before = digest()
     real = Path.read_bytes
 
     def edited(path):
@@ -119,13 +120,7 @@ def test_the_program_names_cover_the_subpackage_s_sources(monkeypatch):
         return text + b"# edited" if path.name == "lm.py" and path.parent.name == "_fit" else text
 
     monkeypatch.setattr(Path, "read_bytes", edited)
-    _traced._fingerprint.cache_clear()
-    try:
-        assert _traced._fingerprint() != before
-    finally:
-        monkeypatch.undo()
-        _traced._fingerprint.cache_clear()
-    assert _traced._fingerprint() == before
+    assert digest() != before
 
 
 def test_fold_search_and_the_fits_pass_their_options_on(hem, monkeypatch):

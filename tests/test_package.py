@@ -49,3 +49,28 @@ def test_importing_fitkoch_and_starting_its_command_line_import_no_jax(tmp_path)
                          cwd=tmp_path, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
+
+
+def test_the_fitting_subpackage_imports_down_its_pipeline_only():
+    """Each module of `fitkoch._fit` imports (within the subpackage) only modules before it
+    in `_PIPELINE`, never the subpackage itself: no cycles, nothing that runs back up."""
+    import ast
+    from pathlib import Path
+
+    from fitkoch import _fit
+
+    folder = Path(_fit.__file__).parent
+    modules = {p.stem for p in folder.glob("*.py")} - {"__init__"}
+    assert modules <= set(_fit._PIPELINE), "place each module in _PIPELINE"
+    for i, name in enumerate(_fit._PIPELINE):
+        if name not in modules:
+            continue
+        tree = ast.parse((folder / f"{name}.py").read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                assert node.module in _fit._PIPELINE[:i], (name, node.module)
+            if isinstance(node, ast.ImportFrom) and node.level == 2:   # fitkoch's modules
+                names = [node.module] if node.module else [a.name for a in node.names]
+                assert not any(m.split(".")[0] == "_fit" for m in names), (name, names)
+            if isinstance(node, ast.Import):
+                assert not any(a.name.startswith("fitkoch") for a in node.names), name

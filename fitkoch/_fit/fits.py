@@ -27,7 +27,7 @@ __all__ = ["fit_hem", "fit_closed"]
 PRIOR_START = 0.05   # the fixed weight that starts a fitted prior
 OUTLIER_SIGMAS = 5.0    # a point off the fitted curve by this many robust sigmas ...
 OUTLIER_FLOOR = 0.01    # ... and by this fraction of the chord (open) or circumference
-COUNT_RULES = ("bic", "nodes")
+COUNT_RULES = ("bic", "nodes")   # the rules of `fit_closed(count=...)`
 NODE_TRIES = 3   # full fits tried, in BIC order, by the node rule
 
 

@@ -14,6 +14,7 @@ import optimistix as optx
 
 from .options import FitOptions
 
+# The solvers by name (`fit_hem(solver=...)`), made by `_solver`.
 SOLVERS = {"lm": optx.LevenbergMarquardt, "dogleg": optx.Dogleg, "bfgs": optx.BFGS}
 
 

@@ -83,6 +83,7 @@ class FitResult(eqx.Module):
     warnings: tuple = eqx.field(static=True, default=())
 
 
+# The quantities `_reported` computes, in order (and whose standard errors `_stderr` gives).
 REPORTED = ("h", "e1", "fabric", "k", "f", "radius", "fold_height", "second_level")
 
 
