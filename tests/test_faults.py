@@ -8,7 +8,6 @@ The command runs in subprocesses (`python -m fitkoch`), each with a private cach
 
 import json
 import os
-import resource
 import shutil
 import signal
 import subprocess
@@ -40,11 +39,12 @@ def _command(*args):
     return [sys.executable, "-m", "fitkoch", "fit", *map(str, args)]
 
 
-def _fit(cache: Path, *targets, options=FIT, env=None, preexec_fn=None, timeout=600):
-    """Run `fitkoch fit` on `targets`: (status, rows, stderr)."""
-    done = subprocess.run(_command(*targets, *options), cwd=ROOT, env=env or _env(cache),
-                          capture_output=True, text=True, timeout=timeout,
-                          preexec_fn=preexec_fn)
+def _fit(cache: Path, *targets, options=FIT, env=None, prefix=(), timeout=600):
+    """Run `fitkoch fit` on `targets` (after the command `prefix`, where given): (status,
+    rows, stderr)."""
+    done = subprocess.run([*prefix, *_command(*targets, *options)], cwd=ROOT,
+                          env=env or _env(cache), capture_output=True, text=True,
+                          timeout=timeout)
     return done.returncode, _rows(done.stdout), done.stderr
 
 
@@ -140,11 +140,10 @@ def test_a_full_disk_is_said_once_and_its_truncated_entries_are_replaced(referen
     compiles them again, says so once, and writes them whole (JAX never overwrites an
     entry: they had been read, and failed, on every run)."""
     limit = 4096
-
-    def small_files():
-        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-
-    rc, rows, err = _fit(tmp_path, A, preexec_fn=small_files)
+    small_files = [sys.executable, "-c", "import os, resource, sys\n"
+                   f"resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit}))\n"
+                   "os.execv(sys.argv[1], sys.argv[1:])"]   # not preexec_fn: no fork of JAX
+    rc, rows, err = _fit(tmp_path, A, prefix=small_files)
     assert rc == 0 and rows == reference.rows[:1], err
     _clean(err)
     notes = _notes(err)   # each kind once: not written (traced, compiled), maybe not read
