@@ -284,11 +284,36 @@ def _fit_one(path: Path, args) -> dict:
                **_fit_fields(result, args, kept), points=len(given), points_fitted=len(points),
                seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
     stem = _output_stem(path, args)
+    _add_posterior(row, result, args, stem)
     if args.curve_out:
         fk.write_curve(Path(args.curve_out) / f"{stem}.csv", np.asarray(result.curve))
     if args.plot:
         _plot_fit(Path(args.plot) / f"{stem}.png", points, np.asarray(result.curve), row)
     return row
+
+
+def _add_posterior(row: dict, result, args, stem: str) -> None:
+    """With `--posterior`: the posterior's summary in the row (`posterior`: medians and
+    90 % intervals, fold-count probabilities, R-hat, effective draws, divergences), its
+    warnings among the row's, and with `--posterior-out` its draws as `STEM.npz`."""
+    if not args.posterior:
+        return
+    import numpy as np
+
+    import fitkoch as fk
+    from fitkoch._io import atomic_path
+
+    post = fk.posterior(result, draws=args.posterior)
+    row["posterior"] = dict(
+        summary=post.summary, n_probabilities={str(m): p for m, p in post.n_probabilities.items()},
+        rhat=post.rhat, ess=post.ess, divergences=post.divergences,
+        identified=list(post.identified), seconds=round(post.seconds, 3))
+    row["warnings"] = row["warnings"] + list(post.warnings)
+    row["ok"] = row["ok"] and not post.warnings
+    if args.posterior_out:
+        path = Path(args.posterior_out) / f"{stem}.npz"
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **post.draws)
 
 
 # A dense target is thinned to this many points (evenly by index, both ends kept) before
@@ -432,6 +457,7 @@ def _fit_image(path: Path, args, t0) -> dict:
                    area=m["area"])
     row.update(seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
     stem = _output_stem(path, args)
+    _add_posterior(row, result, args, stem)
     if args.curve_out:
         fk.write_curve(Path(args.curve_out) / f"{stem}.csv", curve_px)
     if args.plot:
@@ -743,7 +769,10 @@ def _cmd_fit(args) -> int:
 
     # Every output is checked before the first fit (a folder that is missing or cannot be
     # written, a summary that is a folder): the fits' time is not spent for nothing.
-    for flag, folder in (("--curve-out", args.curve_out), ("--plot", args.plot)):
+    if args.posterior_out and not args.posterior:
+        raise ValueError("--posterior-out needs --posterior")
+    for flag, folder in (("--curve-out", args.curve_out), ("--plot", args.plot),
+                         ("--posterior-out", args.posterior_out)):
         if folder:
             _writable_folder(folder, f"{flag} files")
     summary = _out_path(args.summary, (".csv",)) if args.summary else None
@@ -761,7 +790,7 @@ def _cmd_fit(args) -> int:
     lo, hi = args.n_min or 1, args.n_max or max(24, args.n_min or 1)
     if not 1 <= lo <= hi:
         raise ValueError(f"--n-min {lo} and --n-max {hi} must satisfy 1 <= n-min <= n-max")
-    if args.curve_out or args.plot:
+    if args.curve_out or args.plot or args.posterior_out:
         args.output_stems = _output_stems(args.targets)
     summary = _Summary(summary) if summary is not None else None
     progress = _Progress(len(args.targets), args.progress or (sys.stderr.isatty() and
@@ -1027,6 +1056,12 @@ def _parser() -> argparse.ArgumentParser:
                     help="open hems: the target is the whole hem, its end points the hem's "
                     "ends (held); by default the target may be a piece of the hem (a tracing "
                     "that starts inside the ends, a cropped photo) and the ends are fitted")
+    ft.add_argument("--posterior", nargs="?", type=_positive_int, const=1000, metavar="DRAWS",
+                    help="also sample the posterior at the fitted fold count (NUTS, 4 chains; "
+                    "default 1000 draws): each row gets its medians, 90%% intervals, fold-count "
+                    "probabilities and diagnostics")
+    ft.add_argument("--posterior-out", metavar="DIR",
+                    help="with --posterior: write each target's draws to DIR/STEM.npz")
     ft.add_argument("--keep-all", action="store_true",
                     help="keep every point: no stray points or outliers left out (by default "
                     "they are, and the row's outliers and warnings name them)")

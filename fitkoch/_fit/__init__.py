@@ -43,13 +43,15 @@ from __future__ import annotations
 from .batch import FitError
 from .fits import fit_closed, fit_hem
 from .options import FitOptions
+from .posterior import Posterior, fold_probabilities, posterior
 from .report import FitResult, polyline_distance
 from .search import fold_search, loss_landscape, relaxed_fold_search
 from .starts import GRID  # noqa: F401  (notebook 04 plots `_fit.GRID`)
 from .targets import ClosedTarget, HemTarget, prepare_closed_target, prepare_target
 
 __all__ = ["HemTarget", "ClosedTarget", "prepare_target", "prepare_closed_target", "FitResult",
-           "FitError", "FitOptions", "fit_hem", "fit_closed", "fold_search",
+           "FitError", "FitOptions", "Posterior", "fit_hem", "fit_closed", "fold_search",
+           "fold_probabilities", "posterior",
            "relaxed_fold_search", "loss_landscape", "polyline_distance"]
 
 # The modules in import order: each imports only modules before it (tests/test_package.py).

@@ -53,7 +53,8 @@ class FitResult(eqx.Module):
     fitted curve (`drape_metrics`). `outliers`: the indices (into the points given) of the
     points the fit treated as outliers and left out. `warnings`: why the row is not to be
     taken as a measurement of the cloth (`fitkoch._diagnose`), each `"code: text"`; empty
-    when all is well."""
+    when all is well. `rss`, `points_count`, `solution`: the solve itself (the data's sum of
+    squares, the target's points, and `(theta, args, spec)`), for `posterior`."""
 
     n: int = eqx.field(static=True)
     h: float = eqx.field(static=True)
@@ -81,6 +82,9 @@ class FitResult(eqx.Module):
     node_check: dict = eqx.field(static=True, default_factory=dict)
     outliers: tuple = eqx.field(static=True, default=())
     warnings: tuple = eqx.field(static=True, default=())
+    rss: float = eqx.field(static=True, default=float("nan"))
+    points_count: int = eqx.field(static=True, default=0)
+    solution: tuple | None = eqx.field(default=None, repr=False)
 
 
 # The quantities `_reported` computes, in order (and whose standard errors `_stderr` gives).
@@ -107,7 +111,9 @@ def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict) -> FitResu
         fold_height=report["fold_height"], second_level=report["second_level"],
         unidentified=("fabric", "e1", "h") if spec.fabric_free else (),
         at_bound=tuple(name for name in ("h", "e1")
-                       if min(report[name], 1 - report[name]) < 1e-3))
+                       if min(report[name], 1 - report[name]) < 1e-3),
+        rss=float(s.rss), points_count=int(target.points.shape[0]),
+        solution=(s.theta, s.args, spec))
 
 
 def _jitter_values(params, draws, folds, spec: _Spec):

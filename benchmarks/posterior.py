@@ -1,0 +1,115 @@
+"""Calibration of the posterior (`fk.posterior`) on hems with known truth.
+
+    .venv/bin/python benchmarks/posterior.py [--hems N] [--draws D] [--json OUT]
+
+Makes `N` synthetic hems (open and closed, several fold counts, noise 0.05-0.3 cm,
+jitter-free and jittered, some open ones with cut ends or stray points; fixed seeds), fits each
+at its fold count with the fabric given (`fit_hem` / `fit_closed`, defaults otherwise),
+samples its posterior, and counts how often the 90 % interval contains the truth of `h`, `e1`,
+`k` and `f` (for `k` and `f`: the amplitudes of the hem's own draws, `sqrt(3)·rms`, as the fit
+reports them), beside the same count for the Gauss–Newton interval `fit ± 1.645·stderr`.
+Prints the coverage per parameter, the time per posterior, and its effective draws per second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_cpu_enable_async_dispatch", False)
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np  # noqa: E402
+
+import fitkoch as fk  # noqa: E402
+
+PARAMS = ("h", "e1", "k", "f")
+Z90 = 1.6448536269514722
+
+
+def make_hem(i: int):
+    """Hem `i` of the calibration set: `(points, truth, closed, fabric, n)`."""
+    rng = np.random.default_rng(7000 + i)
+    closed = i % 4 == 3
+    n = int(rng.choice([10, 12, 14, 16])) if closed else int(rng.choice([6, 8, 10, 12]))
+    h, e1 = float(rng.uniform(0.35, 0.7)), float(rng.uniform(0.05, 0.35))
+    jitter = i % 3          # 0: none, 1: low, 2: high
+    noise = float(rng.choice([0.05, 0.1, 0.2, 0.3]))
+    if closed:
+        radius = float(rng.uniform(10, 14))
+        fabric = 2 * np.pi * radius * float(rng.uniform(1.35, 1.6))
+        k = (0.0, 0.1, 0.3)[jitter] * 2 * np.pi * radius / (2 * n)
+        p = fk.KochParams.round_circle(n, radius=radius, fabric=fabric, h=h, e1=e1, k=k,
+                                       f=(0.0, 0.1, 0.4)[jitter])
+    else:
+        chord = float(rng.uniform(80, 150))
+        fabric = chord * float(rng.uniform(1.35, 1.7))
+        k = (0.0, 0.1, 0.4)[jitter] * chord / (2 * n)
+        p = fk.KochParams(n=n, chord=chord, fabric=fabric, h=h, e1=e1, k=k,
+                          f=(0.0, 0.1, 0.4)[jitter])
+    curve = fk.buckling_curve(p, key=jax.random.key(7000 + i), points=300, arclength=True)
+    pts = np.asarray(curve.points) + rng.normal(scale=noise, size=(300, 2))
+    div, turn = np.asarray(curve.draws.div), np.asarray(curve.draws.turn)
+    if closed:   # shifts about their mean, all n crossings (as the fit reports k)
+        shifts = np.append(div * p.k, 0.0)
+        shifts = shifts - shifts.mean()
+        k_real = float(np.sqrt(3 * np.mean(shifts**2)))
+    else:
+        k_real = float(np.sqrt(3 * np.mean((div * p.k) ** 2))) if n > 1 else 0.0
+    f_real = float(np.sqrt(3 * np.mean((turn * p.f) ** 2)))
+    if not closed and i % 5 == 1:   # a defect: ends cut, or stray points
+        pts = pts[6:-4]
+    elif not closed and i % 5 == 2:
+        idx = rng.choice(np.arange(5, len(pts) - 5), size=4, replace=False)
+        pts[idx] += rng.normal(size=(4, 2)) * 3.0
+    truth = dict(h=h, e1=e1, k=k_real, f=f_real)
+    return pts, truth, closed, fabric, n
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--hems", type=int, default=100)
+    ap.add_argument("--draws", type=int, default=1000)
+    ap.add_argument("--json", help="write the per-hem results here")
+    args = ap.parse_args(argv)
+    rows, t_all = [], time.perf_counter()
+    for i in range(args.hems):
+        pts, truth, closed, fabric, n = make_hem(i)
+        fit = fk.fit_closed if closed else fk.fit_hem
+        r = fit(pts, n=n, fabric=fabric)
+        post = fk.posterior(r, draws=args.draws)
+        row = dict(hem=i, closed=closed, n=n, seconds=post.seconds, warnings=list(post.warnings),
+                   ess_min=min(post.ess.values()))
+        for p in PARAMS:
+            s = post.summary[p]
+            row[p] = dict(truth=truth[p], fit=getattr(r, p), lo=s["lo"], hi=s["hi"],
+                          post=bool(s["lo"] <= truth[p] <= s["hi"]),
+                          se=bool(abs(getattr(r, p) - truth[p]) <= Z90 * r.stderr[p]))
+        rows.append(row)
+        print(f"hem {i:3d} {'closed' if closed else 'open  '} n={n:2d} "
+              + " ".join(f"{p}:{'+' if row[p]['post'] else '-'}{'+' if row[p]['se'] else '-'}"
+                         for p in PARAMS)
+              + f"  {post.seconds:5.1f} s  ess>={row['ess_min']:.0f} {row['warnings'] or ''}",
+              flush=True)
+    print(f"\n{len(rows)} hems in {time.perf_counter() - t_all:.0f} s; coverage of the 90 % "
+          "intervals (posterior / Gauss-Newton stderr):")
+    for p in PARAMS:
+        post = np.mean([r[p]["post"] for r in rows])
+        se = np.mean([r[p]["se"] for r in rows])
+        print(f"  {p:3s} {post:6.1%}   {se:6.1%}")
+    secs = np.median([r["seconds"] for r in rows])
+    print(f"median posterior time {secs:.1f} s ({args.draws} draws)")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,269 @@
+"""The posterior of a fit: NUTS draws (BlackJAX) of the fit coordinates and the noise scale
+at the chosen fold count, on the same model and likelihood as the least-squares fit, and the
+fold count's probabilities from the search's criterion.
+
+The density, in the coordinates `x` that the fit moves (the padded folds' latents and, where
+the criterion held the turns, the turns are left at the solution: the data do not see them),
+with the noise `σ` a parameter:
+
+    log p(x, σ) = −N·log σ − share·Σ r_data(x)² / (2σ²) − Σ r_prior(x)² / (2σ̂²) − log σ
+
+`r_data` are the rows the Gauss–Newton covariance counts as data (all arc-length rows; of the
+nearest-point residuals, the target's points to the model, `share` = distinct points over
+rows, as in `report._covariance`: the rows from the model back to the target measure the same
+noise again), `N` as many independent numbers (a nearest-point residual is one number across
+its segment), `r_prior` the latents' prior of the fit (for `prior="fitted"` its scales are the
+fitted amplitudes `k` and `f`: an empirical-Bayes prior), held at the fit's noise `σ̂` (the
+least-squares solution is this density's mode at `σ = σ̂`), and `1/σ` Jeffreys' prior. The
+draws start from the least-squares solution; the mass matrix is the Gauss–Newton covariance
+(the Laplace approximation), so that NUTS sees a nearly round density and takes few steps
+(some 8 leapfrogs a draw); the warm-up tunes only the step size (dual averaging): a dense
+matrix estimated afresh from a few hundred warm-up draws was worse than Laplace's (R-hat
+1.1-1.5 against 1.00-1.02 on the same hem).
+
+BlackJAX rather than NumPyro: the density is a plain function of an array (the model is
+fitkoch's own residual function, not a probabilistic program), and BlackJAX takes exactly
+that, with no model language in between.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from typing import NamedTuple
+
+import jax
+import jax.flatten_util
+import jax.numpy as jnp
+import numpy as np
+
+from .coords import _unpack
+from .residuals import _data_count, _residuals
+from .report import REPORTED, _covariance, _reported
+
+__all__ = ["Posterior", "posterior", "fold_probabilities"]
+
+RHAT_LIMIT = 1.05   # a quantity whose split R-hat exceeds this has not mixed ...
+ESS_LIMIT = 100     # ... nor one with fewer effective draws than this
+LEVEL = 0.9         # the central interval reported
+# NUTS trees of at most 2**7 leapfrog steps: with the Laplace metric a draw takes some 8, and
+# the cap keeps the adaptation's first, too long steps from costing a thousand each.
+MAX_DOUBLINGS = 7
+TARGET_ACCEPTANCE = 0.8   # the warm-up tunes the step size to this mean acceptance ...
+INITIAL_STEP = 0.3        # ... from this step (in units of the Laplace metric)
+
+
+class Posterior(NamedTuple):
+    """Posterior draws of a fit and their summary (`posterior`).
+
+    - `draws`: each reported quantity (`h`, `e1`, `fabric`, `k`, `f`, `radius`,
+      `fold_height`, `second_level`, and `sigma`, the noise scale), `(chains, draws)`.
+    - `summary`: per quantity `{"median", "lo", "hi"}`, the central `LEVEL` (90 %) interval.
+    - `rhat`, `ess`: split R-hat and effective sample size per quantity.
+    - `n_probabilities`: the fold count's probabilities from the search's BIC
+      (`fold_probabilities`; `{n: 1.0}` when `n` was given).
+    - `divergences`: divergent transitions; `seconds`: the sampling's time (compilation
+      included); `warnings`: `"code: text"` where the draws are not to be trusted
+      (`rhat`, `ess`, `divergences`).
+    - `identified`: the quantities that the data determine (the fabric length free: the fold
+      height and `(1 − e1)·h`, not `h`, `e1` and the fabric, which trade along a ridge)."""
+
+    draws: dict
+    summary: dict
+    rhat: dict
+    ess: dict
+    n_probabilities: dict
+    divergences: int
+    seconds: float
+    warnings: tuple
+    identified: tuple
+
+
+def fold_probabilities(criterion: dict) -> dict:
+    """The fold count's probabilities from BIC values `{n: bic}`: `exp(−BIC/2)` normalised
+    (BIC approximates `−2 log` of each count's evidence)."""
+    if not criterion:
+        return {}
+    best = min(criterion.values())
+    w = {int(m): math.exp(-(b - best) / 2) for m, b in criterion.items()}
+    total = sum(w.values())
+    return {m: v / total for m, v in sorted(w.items())}
+
+
+def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
+              seed: int = 0) -> Posterior:
+    """Sample the posterior of a fit (`fit_hem` or `fit_closed`'s result) at its fold count.
+
+    **Arguments:** `result`, a `FitResult`; `draws` in all, over `chains` chains (started from
+    the least-squares solution, each with its own `warmup` adaptation steps); `seed`.
+
+    **Returns:** a `Posterior`."""
+    from .._params import ParameterError
+
+    if result.solution is None:
+        raise ParameterError("this result carries no solution to sample from (a fit's own "
+                             "FitResult is needed)")
+    for name, v, least in (("draws", draws, 1), ("chains", chains, 1), ("warmup", warmup, 10)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < least:
+            raise ParameterError(f"{name} = {v!r} must be an integer >= {least}")
+    t0 = time.perf_counter()
+    theta, args, spec = result.solution
+    args = jax.tree_util.tree_map(jnp.asarray, args)   # the solve's data, as the programs see it
+    flat, unravel = jax.flatten_util.ravel_pytree(theta)
+    setup = _setup(theta, args, spec, result)
+    per_chain = -(-draws // chains)
+    keys = jax.random.split(jax.random.key(seed), chains)
+    x0 = jnp.concatenate([flat, jnp.log(jnp.sqrt(setup.sigma2))[None]])
+    values, divergent = _chains(keys, x0, theta, args, setup.arrays(), spec=spec,
+                                warmup=warmup, draws=per_chain)
+    divergent = int(np.sum(np.asarray(divergent)))
+    names = REPORTED + ("sigma",)
+    values = np.asarray(values)
+    stacked = {name: values[:, :, i] for i, name in enumerate(names)}
+    return _summarised(stacked, result, divergent, time.perf_counter() - t0, spec)
+
+
+class _Setup(NamedTuple):
+    active: np.ndarray      # which of the flat coordinates are sampled (a mask)
+    share: float            # the weight of each data row
+    data_rows: np.ndarray   # the rows of the residuals that are data (indices)
+    prior_rows: np.ndarray  # the prior's rows
+    count: int              # N, the independent numbers of the data
+    sigma2: float           # σ̂², the fit's noise variance
+    metric: np.ndarray      # the inverse mass matrix (x, log σ)
+
+    def arrays(self) -> dict:
+        """The fields as the compiled chains take them (arrays)."""
+        return {name: jnp.asarray(v) for name, v in self._asdict().items()}
+
+
+def _setup(theta, args, spec, result) -> _Setup:
+    """The sampled coordinates, the likelihood's rows and weights, and the Laplace metric."""
+    distinct = int(result.points_count)
+    c = _covariance(theta, args, spec, result.rss, distinct)
+    flat, unravel = jax.flatten_util.ravel_pytree(theta)
+    J = np.asarray(jax.jacfwd(lambda x: _residuals(unravel(x), args, spec))(flat))
+    active = np.any(J != 0, axis=0)
+    rows = _data_count(args, spec)
+    if spec.loss == "chamfer":
+        fwd = 2 * int(args["points"].shape[0])
+        n = min(distinct, fwd // 2)
+        data_rows, share, count = np.arange(fwd), n / (fwd // 2), n
+    else:
+        data_rows, share, count = np.arange(rows), 1.0, rows
+    prior_rows = np.arange(rows, J.shape[0])
+    sigma2 = max(float(c.sigma2), 1e-12)
+    # The chain moves every coordinate, so that the compiled chains serve every fold count
+    # of a capacity; those the data do not see are held at the solution in the model
+    # (`_log_density`) and are standard normal nuisances of the chain, of unit variance here.
+    on = np.flatnonzero(active)
+    sub = 0.5 * (c.cov[np.ix_(on, on)] + c.cov[np.ix_(on, on)].T)
+    w, v = np.linalg.eigh(sub)   # a direction seen by nothing gets a floor
+    sub = (v * np.maximum(w, 1e-10 * max(w.max(), 1e-30))) @ v.T
+    metric = np.eye(active.size + 1)
+    metric[np.ix_(on, on)] = sub
+    metric[-1, -1] = 1.0 / (2 * max(count, 1))            # the variance of log σ
+    return _Setup(active, share, data_rows, prior_rows, count, sigma2, metric)
+
+
+def _log_density(x, flat, unravel, args, spec, setup: dict):
+    """`log p(x, σ)` (module docstring) of the sampled coordinates and `log σ` (last)."""
+    theta = unravel(jnp.where(setup["active"], x[:-1], flat))
+    log_sigma = x[-1]
+    r = _residuals(theta, args, spec)
+    data = jnp.sum(r[setup["data_rows"]] ** 2) * setup["share"]
+    prior = jnp.sum(r[setup["prior_rows"]] ** 2)
+    nuisance = jnp.sum(jnp.where(setup["active"], 0.0, x[:-1] - flat) ** 2)
+    return (-(setup["count"] + 1) * log_sigma - data * jnp.exp(-2 * log_sigma) / 2
+            - prior / (2 * setup["sigma2"]) - nuisance / 2)
+
+
+@functools.partial(jax.jit, static_argnames=("spec", "warmup", "draws"))
+def _chains(keys, x0, theta, args, setup: dict, *, spec, warmup: int, draws: int):
+    """The chains, one per key (one after another), each from `x0` (the least-squares
+    solution): `warmup` steps that tune the step size by dual averaging with the Laplace
+    metric held, then `draws` NUTS draws.
+    **Returns:** the reported quantities of each draw, `(chains, draws, len(REPORTED) + 1)`
+    (`REPORTED` and `sigma`), and each chain's divergent transitions."""
+    import blackjax
+    from blackjax.adaptation.step_size import dual_averaging_adaptation
+
+    flat, unravel = jax.flatten_util.ravel_pytree(theta)
+
+    def logdensity(x):
+        return _log_density(x, flat, unravel, args, spec, setup)
+
+    def quantities(x):
+        params, draws_, folds = _unpack(unravel(jnp.where(setup["active"], x[:-1], flat)),
+                                        args, spec)
+        return jnp.concatenate([_reported(params, draws_, folds, spec), jnp.exp(x[-1:])])
+
+    def kernel(step_size):
+        return blackjax.nuts(logdensity, step_size=step_size,
+                             inverse_mass_matrix=setup["metric"],
+                             max_num_doublings=MAX_DOUBLINGS).step
+
+    da_init, da_update, da_final = dual_averaging_adaptation(target=TARGET_ACCEPTANCE)
+
+    def chain(key):
+        warm_key, run_key = jax.random.split(key)
+
+        def warm(carry, k):   # the step size by dual averaging; the metric stays Laplace's
+            state, da = carry
+            state, info = kernel(jnp.exp(da.log_step_size))(k, state)
+            return (state, da_update(da, info.acceptance_rate)), None
+
+        start = blackjax.nuts.init(x0, logdensity)
+        (state, da), _ = jax.lax.scan(warm, (start, da_init(INITIAL_STEP)),
+                                      jax.random.split(warm_key, warmup))
+        step = kernel(da_final(da))
+
+        def one(state, k):
+            state, info = step(k, state)
+            return state, (quantities(state.position), info.is_divergent)
+
+        _, (values, divergent) = jax.lax.scan(one, state, jax.random.split(run_key, draws))
+        return values, jnp.sum(divergent)
+
+    return jax.lax.map(chain, keys)   # one after another: NUTS under vmap runs in lockstep
+
+
+def _summarised(stacked: dict, result, divergent: int, seconds: float, spec) -> Posterior:
+    """Medians, intervals and diagnostics of the draws `{name: (chains, draws)}`."""
+    import blackjax
+
+    keep = [name for name in stacked
+            if not (name == "fabric" and not spec.fabric_free)
+            and not (name == "radius" and not spec.closed)]
+    stacked = {name: stacked[name] for name in keep}
+    lo, hi = (1 - LEVEL) / 2, (1 + LEVEL) / 2
+    summary = {name: {"median": float(np.median(v)), "lo": float(np.quantile(v, lo)),
+                      "hi": float(np.quantile(v, hi))} for name, v in stacked.items()}
+    chains = next(iter(stacked.values())).shape[0]
+    rhat, ess = {}, {}
+    for name, v in stacked.items():
+        if np.ptp(v) == 0:   # a quantity held (e.g. f with the turns held): nothing to mix
+            rhat[name], ess[name] = 1.0, float(v.size)
+            continue
+        with jax.numpy_dtype_promotion("standard"):   # blackjax mixes int and float
+            rhat[name] = float(blackjax.rhat(jnp.asarray(v))) if chains > 1 else float("nan")
+            ess[name] = float(blackjax.ess(jnp.asarray(v)))
+    warnings = []
+    bad = [n for n, r in rhat.items() if r > RHAT_LIMIT]
+    if bad:
+        warnings.append(f"rhat: the chains have not mixed for {', '.join(bad)} (split R-hat "
+                        f"up to {max(rhat[n] for n in bad):.3f} > {RHAT_LIMIT}); draw more")
+    few = [n for n, e in ess.items() if e < ESS_LIMIT]
+    if few:
+        warnings.append(f"ess: fewer than {ESS_LIMIT} effective draws for {', '.join(few)} "
+                        f"(down to {min(ess[n] for n in few):.0f}); draw more")
+    if divergent:
+        warnings.append(f"divergences: {divergent} divergent transitions; the intervals may "
+                        "miss part of the posterior")
+    identified = (("fold_height", "second_level", "k", "f") if spec.fabric_free
+                  else tuple(name for name in summary if name != "sigma"))
+    n_prob = fold_probabilities(result.criterion) or {result.n: 1.0}
+    return Posterior(draws=stacked, summary=summary, rhat=rhat, ess=ess,
+                     n_probabilities=n_prob, divergences=divergent, seconds=seconds,
+                     warnings=tuple(warnings), identified=identified)

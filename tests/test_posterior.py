@@ -1,0 +1,104 @@
+"""The posterior of a fit (`fk.posterior`): NUTS draws on the fit's own likelihood, fold-count
+probabilities, diagnostics, the command line's `--posterior`, and coverage on known truth."""
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+from scipy import stats
+
+import fitkoch as fk
+from fitkoch import _cli
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    """A jittered 6-fold hem with 0.1 cm noise, fitted at its count with the fabric given."""
+    p = fk.KochParams(n=6, chord=100.0, fabric=150.0, h=0.55, e1=0.2, k=1.5, f=0.15)
+    curve = fk.buckling_curve(p, key=jax.random.key(11), points=300, arclength=True)
+    pts = np.asarray(curve.points) + np.random.default_rng(2).normal(scale=0.1, size=(300, 2))
+    return pts, fk.fit_hem(pts, n=6, fabric=150.0)
+
+
+def test_fold_probabilities_follow_the_bic_differences():
+    prob = fk.fold_probabilities({6: 100.0, 7: 100.0 + 2 * math.log(10), 8: 140.0})
+    assert list(prob) == [6, 7, 8] and math.isclose(sum(prob.values()), 1.0)
+    assert math.isclose(prob[6] / prob[7], 10.0)
+    assert prob[8] < 1e-8
+    assert fk.fold_probabilities({}) == {}
+
+
+def test_posterior_draws_diagnostics_and_intervals(fitted):
+    _, r = fitted
+    post = fk.posterior(r, draws=400, chains=2, warmup=150, seed=1)
+    assert set(post.draws) == {"h", "e1", "k", "f", "fold_height", "second_level", "sigma"}
+    assert all(v.shape == (2, 200) for v in post.draws.values())
+    for name, s in post.summary.items():
+        assert s["lo"] <= s["median"] <= s["hi"]
+    # the least-squares solution lies inside the posterior's intervals
+    for name in ("h", "e1", "fold_height", "second_level"):
+        assert post.summary[name]["lo"] <= getattr(r, name) <= post.summary[name]["hi"]
+    assert 0.07 < post.summary["sigma"]["median"] < 0.14          # the noise, 0.1 cm
+    assert all(0.98 < v < 1.1 for v in post.rhat.values()) and min(post.ess.values()) > 30
+    assert post.n_probabilities == {6: 1.0}                          # n was given
+    assert post.identified == ("h", "e1", "k", "f", "fold_height", "second_level")
+    again = fk.posterior(r, draws=400, chains=2, warmup=150, seed=1)
+    assert np.array_equal(again.draws["h"], post.draws["h"])        # same seed, same draws
+
+
+def test_posterior_arguments_are_checked(fitted):
+    import dataclasses
+
+    _, r = fitted
+    with pytest.raises(fk.ParameterError, match="draws"):
+        fk.posterior(r, draws=0)
+    with pytest.raises(fk.ParameterError, match="no solution"):
+        fk.posterior(dataclasses.replace(r, solution=None))
+
+
+def test_cli_posterior_adds_its_summary_and_writes_the_draws(fitted, tmp_path, capsys):
+    pts, _ = fitted
+    hem = fk.write_curve(tmp_path / "hem.csv", pts)
+    out = tmp_path / "draws"
+    out.mkdir()
+    rc = _cli.main(["fit", str(hem), "--n", "6", "--fabric", "150", "--json", "--jobs", "1",
+                    "--posterior", "200", "--posterior-out", str(out)])
+    row = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    post = row["posterior"]
+    assert set(post["summary"]["h"]) == {"median", "lo", "hi"}
+    assert post["n_probabilities"] == {"6": 1.0} and "rhat" in post and "ess" in post
+    with np.load(out / "hem.npz") as npz:
+        assert npz["h"].shape == (4, 50)
+    rc = _cli.main(["fit", str(hem), "--n", "6", "--fabric", "150", "--json", "--jobs", "1"])
+    assert rc == 0 and "posterior" not in json.loads(capsys.readouterr().out)
+    assert _cli.main(["fit", str(hem), "--posterior-out", str(out)]) == 2
+    assert "needs --posterior" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_ninety_percent_intervals_cover_the_truth_on_a_dozen_hems():
+    """The calibration benchmark's first 12 hems (open and closed, noise 0.05-0.3 cm,
+    jittered and not, some with cut ends or stray points): each parameter's 90 % interval
+    holds the truth on at least as many hems as a 90 % interval misses with probability
+    below 2 % (binomial)."""
+    spec = importlib.util.spec_from_file_location("posterior_bench",
+                                                  ROOT / "benchmarks" / "posterior.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    hems = 12
+    lowest = int(stats.binom.ppf(0.02, hems, 0.9))
+    covered = {p: 0 for p in bench.PARAMS}
+    for i in range(hems):
+        pts, truth, closed, fabric, n = bench.make_hem(i)
+        r = (fk.fit_closed if closed else fk.fit_hem)(pts, n=n, fabric=fabric)
+        post = fk.posterior(r, draws=400, warmup=150, seed=i)
+        for p in bench.PARAMS:
+            covered[p] += post.summary[p]["lo"] <= truth[p] <= post.summary[p]["hi"]
+    assert all(c >= lowest for c in covered.values()), (covered, lowest)
