@@ -38,7 +38,7 @@
 # %%
 # Parameters
 DRAPE_REAL = "../../shared/drape_real"   # real drape tests (fabric_NN/*.jpg); skipped if absent
-DRAPE_EVERY = 8                          # every K-th image of it (1: all 240)
+DRAPE_SAMPLES = (1, 2, 3)                # its samples fitted here (captures 1 and 2 of each)
 DRAPE_SCALE = 0.137                      # cm per pixel of those images
 
 # %%
@@ -147,8 +147,9 @@ for e in MANIFEST["bad"]:
 # identified: the fold height `(1 − e1)·½·sqrt(L² − l²)/n` and the level-2 ratio `(1 − e1)·h`.
 
 # %%
-# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
-# assertions at the end check what is meaningful, with tolerances)
+# NBVAL_IGNORE_OUTPUT
+# (fitted digits differ between CPUs in the last places; the assertions at the end
+# check what is meaningful, with tolerances)
 e = TRUTH[SHADED]
 s = e["scale_cm_per_px"]
 m = fk.drape_metrics(outline.points, scale=s)
@@ -215,8 +216,9 @@ print(f"truth:   {truth_m.nodes} nodes, spacing CV {truth_m.node_spacing_cv:.3f}
 # is left out of the print, since it differs from run to run).
 
 # %%
-# NBVAL_IGNORE_OUTPUT (fitted digits differ between CPUs in the last places; the
-# assertions at the end check what is meaningful, with tolerances)
+# NBVAL_IGNORE_OUTPUT
+# (fitted digits differ between CPUs in the last places; the assertions at the end
+# check what is meaningful, with tolerances)
 batch = ["silhouette_raster_n10_low_clean.png", "silhouette_raster_n12_high_noise6_blur10.jpg",
          "silhouette_raster_n16_low_noise8_blur15.png", SHADED]
 with tempfile.TemporaryDirectory() as tmp:
@@ -243,8 +245,9 @@ assert all(float(row["iou"]) > 0.99 for row in targets)
 # ## 5.6 Real drape tests
 #
 # Where the folder of the parameters cell exists (five fabrics, 12 samples × 4 captures,
-# 256 × 256 px at about 0.137 cm per pixel), every `DRAPE_EVERY`-th image is fitted with the
-# fabric length free, and the fabrics are compared: what the outline says (nodes, DC) and
+# 256 × 256 px at about 0.137 cm per pixel), captures 1 and 2 (the same face draped twice) of
+# the samples `DRAPE_SAMPLES` of each fabric are fitted with the fabric length free, and
+# the fabrics are compared: what the outline says (nodes, DC) and
 # what the model says (the identified fold height and `(1 − e1)·h`, the jitter `k` and `f`).
 # Nothing of the images is kept here: the outputs of these cells are numbers and are not
 # compared by nbval (they exist only where the data does). `benchmarks/drape_real.py`
@@ -253,17 +256,25 @@ assert all(float(row["iou"]) > 0.99 for row in targets)
 # %%
 # NBVAL_IGNORE_OUTPUT
 real = Path(DRAPE_REAL)
-images = sorted(real.glob("*/*.jpg"))[::DRAPE_EVERY] if real.is_dir() else []
+images = sorted(p for p in real.glob("*/*.jpg") if real.is_dir()
+                and int(p.stem.split("_")[3]) in DRAPE_SAMPLES
+                and int(p.stem.split("_")[5]) in (1, 2))
 rows = []
 for path in images:
     o = fk.image_outline(path)
     dm = fk.drape_metrics(o.points, scale=DRAPE_SCALE)
     r = fk.fit_closed(o.points * DRAPE_SCALE, ordered=True, **IMAGE_FIT, count="nodes",
                       n_range=image_fold_range(dm.nodes))
-    rows.append(dict(fabric=path.parent.name, sample=path.stem.split("_")[3], nodes=r.n // 2,
-                     outline_nodes=dm.nodes, dc=dm.drape_coefficient, cv=dm.node_spacing_cv,
+    # the command line's row fields (`fitkoch fit IMAGE --scale S --json`), short names too
+    rows.append(dict(file=str(path), fabric=path.parent.name, n=r.n, nodes=r.n // 2,
+                     outline_nodes=dm.nodes, drape_coefficient=dm.drape_coefficient,
+                     node_spacing_cv=dm.node_spacing_cv, node_amplitudes=dm.node_amplitudes,
                      iou=fk.outline_iou(np.asarray(r.curve) / DRAPE_SCALE, o.mask),
-                     height=r.fold_height, second=r.second_level, k=r.k, f=r.f))
+                     fold_height=r.fold_height, second_level=r.second_level, k=r.k, f=r.f,
+                     radius=r.radius, warnings=r.warnings))
+for r in rows:
+    r.update(dc=r["drape_coefficient"], cv=r["node_spacing_cv"], height=r["fold_height"],
+             second=r["second_level"])
 print(f"{len(rows)} real images fitted" if rows else f"{real}: not found; section skipped")
 
 # %%
@@ -275,7 +286,8 @@ if rows:
     print(f"{'fabric':10s} {'imgs':>4s} {'IoU':>6s} {'nodes (outline)':>16s} {'right':>6s} "
           f"{'DC':>12s} {'fold h cm':>12s} {'(1-e1)h':>12s} {'k cm':>5s} {'f':>5s}")
     for fabric, g in sorted(by.items()):
-        v = {key: np.array([x[key] for x in g]) for key in g[0] if key not in ("fabric", "sample")}
+        v = {key: np.array([x[key] for x in g]) for key in
+             ("iou", "nodes", "outline_nodes", "dc", "height", "second", "k", "f")}
         mode = Counter(v["nodes"].tolist()).most_common(1)[0][0]
         omode = Counter(v["outline_nodes"].tolist()).most_common(1)[0][0]
         print(f"{fabric:10s} {len(g):4d} {np.median(v['iou']):6.3f} {mode:7d} ({omode:2d})     "
@@ -317,3 +329,32 @@ if rows:
 # the fitted curve as `drape_metrics` reads the outline, this says that the model's folds are
 # the drape's nodes, not that the count was found apart from the rule; the outline's own
 # count (`drape_metrics`) stays the drape test's node count to report.
+
+# %% [markdown]
+# ## 5.7 Does the fit tell fabrics apart?
+#
+# A fitted number measures the cloth only if it moves less between two drapes of one
+# specimen than between fabrics. For each quantity: the re-drape difference (median
+# |capture 1 − capture 2| over the samples) against the spread of the fabric means, and the
+# fabric named from one image by leave-one-sample-out nearest centroid (standardised
+# features; all captures of the image's own sample left out of the centroids) with the
+# drape-test metrics alone, the model's quantities alone, and both. Here on the few samples
+# fitted above, so the accuracies are rough; `benchmarks/drape_real.py` makes the table from
+# all 240 images, with samples 10–12 of every fabric held out of every choice
+# (`docs/benchmarks.md` has the figures).
+
+# %%
+# NBVAL_IGNORE_OUTPUT
+import importlib.util
+
+spec = importlib.util.spec_from_file_location("drape_real", ROOT / "benchmarks" / "drape_real.py")
+drape_real = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(drape_real)
+if rows:
+    sep = drape_real.separation(rows)
+    drape_real.print_separation(sep)
+    warned = sum(bool(r["warnings"]) for r in rows)
+    print(f"\n{warned} of {len(rows)} fits carry warnings; median f per fabric:",
+          {fab: round(float(np.median([r["f"] for r in g])), 2) for fab, g in sorted(by.items())})
+else:
+    print(f"{real}: not found; section skipped")
