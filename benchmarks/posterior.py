@@ -1,6 +1,6 @@
 """Calibration of the posterior (`fk.posterior`) on hems with known truth.
 
-    .venv/bin/python benchmarks/posterior.py [--hems N] [--draws D] [--json OUT]
+    .venv/bin/python benchmarks/posterior.py [--hems N] [--draws D] [--prior P] [--json OUT]
 
 Makes `N` synthetic hems (open and closed, several fold counts, noise 0.05-0.3 cm,
 jitter-free and jittered, some open ones with cut ends or stray points; fixed seeds), fits each
@@ -78,12 +78,14 @@ def main(argv=None) -> int:
     ap.add_argument("--hems", type=int, default=100)
     ap.add_argument("--draws", type=int, default=1000)
     ap.add_argument("--json", help="write the per-hem results here")
+    ap.add_argument("--prior", default="0.05", help="the fits' prior: a weight or 'fitted'")
     args = ap.parse_args(argv)
     rows, t_all = [], time.perf_counter()
     for i in range(args.hems):
         pts, truth, closed, fabric, n = make_hem(i)
         fit = fk.fit_closed if closed else fk.fit_hem
-        r = fit(pts, n=n, fabric=fabric)
+        prior = args.prior if args.prior == "fitted" else float(args.prior)
+        r = fit(pts, n=n, fabric=fabric, prior=prior)
         post = fk.posterior(r, draws=args.draws)
         row = dict(hem=i, closed=closed, n=n, seconds=post.seconds, warnings=list(post.warnings),
                    ess_min=min(post.ess.values()))

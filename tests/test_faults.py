@@ -259,14 +259,22 @@ def _alive(pid: int) -> bool:
     return stat is not None and stat[0] != "Z"
 
 
+def _every_cpu():
+    os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
+
+
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux's /proc")
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_the_workers_of_a_killed_command_die_with_it(tmp_path, sig):
     """`kill -9` or `kill -TERM` of a `--jobs 2` command had left its two workers (and the
     resource tracker) running for ever, re-parented to PID 1: now they end with it."""
+    if (os.cpu_count() or 1) < 2 or not hasattr(os, "sched_setaffinity"):
+        pytest.skip("needs two CPUs for two workers")
+    # Under pytest-xdist this process is pinned to one CPU, and --jobs is capped at the
+    # usable CPUs: the command gets every CPU of the machine, so that it starts two workers.
     parent = subprocess.Popen(_command(A, B, "--n", "4", "--json", "--jobs", "2"), cwd=ROOT,
                               env=_env(tmp_path), stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)
+                              stderr=subprocess.DEVNULL, preexec_fn=_every_cpu)
     left = {}
     try:
         deadline = time.monotonic() + 120
