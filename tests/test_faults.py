@@ -259,8 +259,12 @@ def _alive(pid: int) -> bool:
     return stat is not None and stat[0] != "Z"
 
 
-def _every_cpu():
-    os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
+def _every_cpu(command: list) -> list:
+    """`command`, started on every CPU of the machine (a small Python that sets its affinity
+    and becomes the command: no `preexec_fn`, which would fork this JAX process)."""
+    return [sys.executable, "-c", "import os, sys; "
+            "os.sched_setaffinity(0, range(os.cpu_count())); os.execv(sys.argv[1], sys.argv[1:])",
+            *command]
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux's /proc")
@@ -272,9 +276,9 @@ def test_the_workers_of_a_killed_command_die_with_it(tmp_path, sig):
         pytest.skip("needs two CPUs for two workers")
     # Under pytest-xdist this process is pinned to one CPU, and --jobs is capped at the
     # usable CPUs: the command gets every CPU of the machine, so that it starts two workers.
-    parent = subprocess.Popen(_command(A, B, "--n", "4", "--json", "--jobs", "2"), cwd=ROOT,
-                              env=_env(tmp_path), stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL, preexec_fn=_every_cpu)
+    parent = subprocess.Popen(_every_cpu(_command(A, B, "--n", "4", "--json", "--jobs", "2")),
+                              cwd=ROOT, env=_env(tmp_path), stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
     left = {}
     try:
         deadline = time.monotonic() + 120
