@@ -85,15 +85,8 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     if isinstance(points, HemTarget):
         return _fit_hem_target(points, **opts)
     raw = _checked_points(points, 4, "a hem target", ordered)[0]
-    prepare = functools.partial(prepare_target, raw, ordered=ordered, samples=samples)
-    target = prepare(drop=None if robust else False)
-    result = _fit_hem_target(target, **opts)
-    if robust:
-        far = _residual_outliers(result, raw, target.dropped, closed=False)
-        if far.size:
-            target = prepare(drop=np.union1d(far, target.dropped))
-            result = _fit_hem_target(target, **opts)
-    return _finished(result, raw, target.dropped, closed=False)
+    return _robust(raw, functools.partial(prepare_target, raw, ordered=ordered, samples=samples),
+                   functools.partial(_fit_hem_target, **opts), robust=robust, closed=False)
 
 
 def _fit_hem_target(target: HemTarget, *, n, fabric, n_range, loss, prior, fitted,
@@ -150,15 +143,9 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
     if isinstance(points, ClosedTarget):
         return _fit_closed_target(points, **opts)
     raw = _checked_points(points, 8, "a closed hem target", ordered)[0]
-    prepare = functools.partial(prepare_closed_target, raw, ordered=ordered, samples=samples)
-    target = prepare(drop=None if robust else False)
-    result = _fit_closed_target(target, **opts)
-    if robust:
-        far = _residual_outliers(result, raw, target.dropped, closed=True)
-        if far.size:
-            target = prepare(drop=np.union1d(far, target.dropped))
-            result = _fit_closed_target(target, **opts)
-    return _finished(result, raw, target.dropped, closed=True)
+    return _robust(raw, functools.partial(prepare_closed_target, raw, ordered=ordered,
+                                          samples=samples),
+                   functools.partial(_fit_closed_target, **opts), robust=robust, closed=True)
 
 
 def _fit_closed_target(target: ClosedTarget, *, n, fabric, n_range, prior, fitted, max_steps,
@@ -199,6 +186,21 @@ def _check_solver(solver: str):
     """`solver` names one of `SOLVERS`."""
     if solver not in SOLVERS:
         raise ParameterError(f"solver = {solver!r}; valid solvers: {', '.join(SOLVERS)}")
+
+
+def _robust(raw: np.ndarray, prepare, fit, *, robust: bool, closed: bool) -> FitResult:
+    """`fit` of the target that `prepare(drop=...)` makes of the points `raw`: its stray
+    points left out (unless not `robust`), and where `robust`, the points far off that fit
+    (`_residual_outliers`) too, and the fit made once more. **Returns:** the result with its
+    outliers and warnings (`_finished`)."""
+    target = prepare(drop=None if robust else False)
+    result = fit(target)
+    if robust:
+        far = _residual_outliers(result, raw, target.dropped, closed=closed)
+        if far.size:
+            target = prepare(drop=np.union1d(far, target.dropped))
+            result = fit(target)
+    return _finished(result, raw, target.dropped, closed=closed)
 
 
 def _residual_outliers(result: FitResult, raw: np.ndarray, dropped, closed: bool):
