@@ -55,12 +55,19 @@ def test_file_reads_with_its_point_count(name):
     make.params_of(e)  # valid parameters
 
 
+def _same_curve(made: Path, kept: Path):
+    """A regenerated file against the kept one: byte-identical on a CPU like the one that
+    made them; elsewhere XLA's last digits differ, and the curves agree to 1e-9 cm."""
+    if made.read_bytes() != kept.read_bytes():
+        np.testing.assert_allclose(fk.read_curve(made), fk.read_curve(kept), rtol=0, atol=1e-9)
+
+
 @pytest.mark.parametrize("name", [_first(closed=False, sampling="uneven", reversed=True)["file"],
                                   _first(closed=True, sampling="even")["file"]])
 def test_regenerates_byte_identical(name, tmp_path):
     e = BY_FILE[name]
     draws = make.write_entry(e, tmp_path)
-    assert (tmp_path / name).read_bytes() == (HEMS / name).read_bytes()
+    _same_curve(tmp_path / name, HEMS / name)
     assert draws == e["standard_draws"]
 
 
@@ -168,5 +175,22 @@ def test_stray_rows_lie_off_the_clean_curve(name):
                                   _defect_first(closed=True, jitter="free")["file"]])
 def test_defects_regenerate_byte_identical(name, tmp_path):
     e = DEFECT_BY_FILE[name]
-    assert make.write_defect_entry(e, tmp_path) == e
-    assert (tmp_path / name).read_bytes() == (DEFECTS / name).read_bytes()
+    made = make.write_defect_entry(e, tmp_path)
+    _same_curve(tmp_path / name, DEFECTS / name)
+    _same_entry(json.loads(json.dumps(made)), e)
+
+
+def _same_entry(made, kept):
+    """Manifest entries equal, their numbers to 1e-9 (the last digits of XLA's CPU)."""
+    if isinstance(kept, dict):
+        assert made.keys() == kept.keys()
+        for key in kept:
+            _same_entry(made[key], kept[key])
+    elif isinstance(kept, list):
+        assert len(made) == len(kept)
+        for a, b in zip(made, kept):
+            _same_entry(a, b)
+    elif isinstance(kept, float):
+        assert made == pytest.approx(kept, rel=1e-9, abs=1e-9)
+    else:
+        assert made == kept
