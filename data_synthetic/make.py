@@ -73,6 +73,26 @@ DESIGN = [
 POINT_COUNTS = (250, 300, 350, 400, 450, 500)
 
 
+
+def _draw_model(rng, e: dict, closed: bool, n: int, kk: float, f: float) -> None:
+    """The model's size, fabric, `h`, `e1`, `k` and `f` of one entry `e`, drawn from `rng`
+    (in this order, which the kept files depend on): a closed hem's base radius or an open
+    one's chord, the fabric ratio, `h`, `e1`; `k` is `kk` of half a fold's width."""
+    if closed:
+        radius = round(float(rng.uniform(10.0, 14.0)), 2)
+        ratio = float(rng.uniform(1.4, 2.0))
+        chord = 2 * math.pi * radius
+        e["radius"] = radius
+    else:
+        chord = round(float(rng.uniform(80.0, 150.0)), 1)
+        ratio = float(rng.uniform(1.3, 1.8))
+        e["chord"] = chord
+    e["fabric"] = round(chord * ratio, 2)
+    e["h"] = round(float(rng.uniform(0.35, 0.75)), 3)
+    e["e1"] = round(float(rng.uniform(0.05, 0.4)), 3)
+    e["k"] = kk * chord / (2 * n)
+    e["f"] = f
+
 def file_name(closed, n, jitter, noise, sampling, rev) -> str:
     kind = "closed" if closed else "open"
     return (f"{kind}_n{n:02d}_{jitter}_noise{round(noise * 100):03d}_{sampling}"
@@ -88,21 +108,7 @@ def specs() -> list[dict]:
         kk, f = JITTER[jitter]
         e = {"file": file_name(closed, n, jitter, noise, sampling, rev), "closed": closed,
              "n": n, "nodes": n // 2 if closed else math.ceil(n / 2)}
-        if closed:
-            radius = round(float(rng.uniform(10.0, 14.0)), 2)
-            ratio = float(rng.uniform(1.4, 2.0))
-            chord = 2 * math.pi * radius
-            e["radius"] = radius
-            e["fabric"] = round(chord * ratio, 2)
-        else:
-            chord = round(float(rng.uniform(80.0, 150.0)), 1)
-            ratio = float(rng.uniform(1.3, 1.8))
-            e["chord"] = chord
-            e["fabric"] = round(chord * ratio, 2)
-        e["h"] = round(float(rng.uniform(0.35, 0.75)), 3)
-        e["e1"] = round(float(rng.uniform(0.05, 0.4)), 3)
-        e["k"] = kk * chord / (2 * n)
-        e["f"] = f
+        _draw_model(rng, e, closed, n, kk, f)
         e["seed"] = 1000 + i
         e["noise"] = noise
         e["jitter"] = jitter
@@ -335,21 +341,7 @@ def defect_specs() -> list[dict]:
         kk, f = (0.0, 0.0) if jitter == "free" else JITTER[jitter]
         e = {"file": defect_file_name(closed, n, jitter, noise, defect), "closed": closed,
              "n": n, "nodes": n // 2 if closed else math.ceil(n / 2)}
-        if closed:
-            radius = round(float(rng.uniform(10.0, 14.0)), 2)
-            ratio = float(rng.uniform(1.4, 2.0))
-            chord = 2 * math.pi * radius
-            e["radius"] = radius
-            e["fabric"] = round(chord * ratio, 2)
-        else:
-            chord = round(float(rng.uniform(80.0, 150.0)), 1)
-            ratio = float(rng.uniform(1.3, 1.8))
-            e["chord"] = chord
-            e["fabric"] = round(chord * ratio, 2)
-        e["h"] = round(float(rng.uniform(0.35, 0.75)), 3)
-        e["e1"] = round(float(rng.uniform(0.05, 0.4)), 3)
-        e["k"] = kk * chord / (2 * n)
-        e["f"] = f
+        _draw_model(rng, e, closed, n, kk, f)
         e["seed"] = DEFECT_SEED0 + i
         e["noise"] = noise
         e["jitter"] = jitter

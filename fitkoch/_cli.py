@@ -710,17 +710,6 @@ def _usable_cpus() -> list:
         return list(range(os.cpu_count() or 1))
 
 
-def _jobs(text):
-    """`--jobs`: a count of workers, at least 1."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: give 1 or more")
-    return v
-
-
 def _fit_rows(args):
     """Each target's row, in the order given: fitted here (`--jobs 1`, or a single target)
     or by `--jobs` worker processes side by side (default, and at most: one per usable
@@ -1095,7 +1084,7 @@ def _parser() -> argparse.ArgumentParser:
     ft.add_argument("--summary", help="write a CSV table: one row per target and per folder "
                     "(the rows go to SUMMARY.part as they come, renamed to SUMMARY at the end; "
                     "an old SUMMARY is removed at the start)")
-    ft.add_argument("--jobs", type=_jobs,
+    ft.add_argument("--jobs", type=_positive_int,
                     help="fit this many targets side by side in worker processes, at most "
                     "one per usable CPU (default: one per usable CPU; 1: in this process)")
     ft.add_argument("--progress", action="store_true",
