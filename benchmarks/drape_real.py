@@ -12,7 +12,7 @@ alone are not, they are in the JSON), k, f, and the time per image; then the iss
 (median IoU >= 0.98, node count right on >= 90 % of images, the whole set <= 120 s).
 
 Does the fit tell fabrics apart? For every quantity, the model's (`n`, fold height, (1-e1)h,
-k, f, radius) and the drape test's (drape coefficient, outline nodes, node spacing CV, mean
+k, f, excess_cv, radius) and the drape test's (drape coefficient, outline nodes, node spacing CV, mean
 node amplitude):
 
 - re-drape difference: the median over samples of |capture 1 - capture 2| (the same face of
@@ -56,7 +56,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 
-MODEL = ("n", "fold_height", "second_level", "k", "f", "radius")
+MODEL = ("n", "fold_height", "second_level", "k", "f", "excess_cv", "radius")
 METRICS = ("drape_coefficient", "outline_nodes", "node_spacing_cv", "mean_amplitude")
 QUANTITIES = MODEL + METRICS
 FEATURE_SETS = {"metrics": METRICS, "model": MODEL, "both": MODEL + METRICS}

@@ -639,7 +639,7 @@ def images_section(opts) -> dict:
     second pass (the first pass compiles; its time is `images_first_pass_seconds`)."""
     import fitkoch as fk
     from fitkoch import _fit
-    from fitkoch._cli import IMAGE_COUNT, IMAGE_FIT, image_fold_range
+    from fitkoch._fit.image import IMAGE_COUNT, IMAGE_FIT, image_fold_range
 
     if opts.get("images_folder"):
         files = sorted(Path(opts["images_folder"]).glob("*/*.jpg"))[:: opts.get("images_every", 1)]

@@ -37,8 +37,9 @@ _EXPORTS = {
         "dress_form", "form_gap", "grid_faces", "skirt", "skirt_surface",
     ),
     "_fit": (
-        "ClosedTarget", "FitError", "FitOptions", "FitResult", "HemTarget", "Posterior",
-        "fit_closed", "fit_hem", "fold_probabilities", "fold_search", "loss_landscape",
+        "ClosedTarget", "FitError", "FitOptions", "FitResult", "HemTarget", "ImageFit",
+        "Posterior", "fit_closed", "fit_hem", "fit_image", "fold_probabilities",
+        "fold_search", "image_fold_range", "loss_landscape",
         "polyline_distance", "posterior",
         "prepare_closed_target", "prepare_target", "relaxed_fold_search",
     ),

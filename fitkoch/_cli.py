@@ -316,22 +316,11 @@ def _add_posterior(row: dict, result, args, stem: str) -> None:
             np.savez(fh, **post.draws)
 
 
-# A dense target is thinned to this many points (evenly by index, both ends kept) before
-# the fit, which resamples it to `SAMPLES` (128) points anyway: a 100 000-point hem had
-# needed 2.1 GB (the fit's order test `_looks_ordered` holds a 400 x N distance matrix,
-# 1.9 GB of it) and 4.7 minutes, against 0.48 GB and half a minute for 1 000 points.
-MAX_POINTS = 2000
+def _thinned(points):
+    """A dense target thinned before the fit (`fitkoch._fit.image.thinned`)."""
+    from fitkoch._fit.image import thinned
 
-
-def _thinned(points, most: int = MAX_POINTS):
-    """`points` thinned to `most` evenly by index (order, ends and gaps kept), and the
-    indices kept (None: none dropped)."""
-    import numpy as np
-
-    if len(points) <= most:
-        return points, None
-    kept = np.unique(np.linspace(0, len(points) - 1, most).round().astype(int))
-    return points[kept], kept
+    return thinned(points)
 
 
 def _output_stem(path: Path, args) -> str:
@@ -362,15 +351,6 @@ def _output_stems(targets) -> dict:
     return stems
 
 
-# Outlines of images are dense and smooth: a nearest-point fit is called settled when 25 steps
-# lower its cost by less than 1 % (on 20 real drape tests: the same median IoU, 0.9858, as
-# the default 50 steps and 0.1 %, in 30 % less time), within the library's 200 steps. (A
-# limit of 50 had stopped three fits in four while 25 steps still lowered their cost by up
-# to a half; on 12 real drape tests every fit settles within 125 steps.)
-IMAGE_FIT = dict(settle=(25, 1e-2), max_steps=200)
-IMAGE_COUNT = "nodes"   # the fold-count rule of silhouettes (`fit_closed`'s `count`)
-
-
 def _search(args) -> dict:
     """An open hem's fit options: `--full-search` fits every count (no early stop),
     `--whole` holds the target's ends as the hem's, `--keep-all` keeps every point."""
@@ -395,63 +375,33 @@ def _fit_fields(result, args, kept=None) -> dict:
                 outliers=dict(count=len(outliers), indices=outliers))
 
 
-def image_fold_range(nodes: int) -> tuple:
-    """The fold counts searched for a silhouette whose outline has `nodes` nodes: two nodes
-    either side (even counts, at least 4 and up to at least 8)."""
-    return max(4, 2 * nodes - 4), max(8, 2 * nodes + 4)
-
-
-def _image_range(args, nodes: int):
-    """`image_fold_range`, with `--n-min`/`--n-max` taking its place where given."""
-    lo, hi = image_fold_range(nodes)
-    lo = args.n_min if args.n_min is not None else lo
-    hi = args.n_max if args.n_max is not None else max(lo, hi)
-    return max(4, lo), hi
-
-
 def _fit_image(path: Path, args, t0) -> dict:
-    """Fit one image: its outline (a silhouette: the closed model, IoU and drape metrics; a
-    traced line: the open model), in cm when `--scale` is given, else in pixels."""
+    """Fit one image (`fitkoch.fit_image`): a silhouette by the closed model (IoU and drape
+    metrics), a traced line by the open model; in cm when `--scale` is given, else pixels."""
     import time
 
-    import numpy as np
-
     import fitkoch as fk
-    from fitkoch import _fit
 
-    image = fk.read_image(path)
-    outline = fk.outline_from_image(image, kind=args.kind, threshold=args.threshold,
-                                    name=str(path))
-    unit = args.scale if args.scale is not None else 1.0
-    fitted, kept = _thinned(outline.points)
-    points = fitted * unit
-    row = dict(file=str(path), kind=outline.kind, closed=outline.closed,
-               units="cm" if args.scale is not None else "px", scale=args.scale)
+    fit = fk.fit_image(path, scale=args.scale, kind=args.kind, threshold=args.threshold,
+                       n=args.n, fabric=args.fabric, n_range=(args.n_min, args.n_max),
+                       prior=args.prior, whole=args.whole, **({"count": args.count} if args.count else {}),
+                       robust=not args.keep_all, solver=args.solver,
+                       specimen_diameter=args.specimen_diameter,
+                       disc_diameter=args.disc_diameter, name=str(path))
+    result, outline = fit.result, fit.outline
+    row = dict(file=str(path), kind=outline.kind, closed=outline.closed, units=fit.units,
+               scale=args.scale)
     if outline.closed:
-        metrics = fk.drape_metrics(outline.points, scale=args.scale,
-                                   specimen_diameter=args.specimen_diameter,
-                                   disc_diameter=args.disc_diameter)
-        result = _fit.fit_closed(points, n=args.n, fabric=args.fabric, ordered=True,
-                                 n_range=_image_range(args, metrics.nodes), solver=args.solver,
-                                 count=args.count or IMAGE_COUNT, prior=args.prior,
-                                 robust=not args.keep_all, **IMAGE_FIT)
-        curve_px = np.asarray(result.curve) / unit
-        row.update(n=result.n, nodes=result.n // 2, outline_nodes=metrics.nodes,
-                   radius=result.radius, chord=result.chord,
+        row.update(n=result.n, nodes=result.n // 2, outline_nodes=fit.metrics.nodes,
+                   radius=result.radius, excess_cv=result.excess_cv, chord=result.chord,
                    node_check={str(m // 2): c for m, c in result.node_check.items()})
     else:
-        metrics = None
-        result = _fit.fit_hem(points, n=args.n, fabric=args.fabric, ordered=True,
-                              **IMAGE_FIT,
-                              n_range=(args.n_min or 2, args.n_max or max(24, args.n_min or 2)),
-                              solver=args.solver, prior=args.prior, **_search(args))
-        curve_px = np.asarray(result.curve) / unit
         row.update(n=result.n, nodes=(result.n + 1) // 2, chord=result.chord)
-    row.update(_fit_fields(result, args, kept), points=len(outline.points),
-               points_fitted=len(fitted),
-               iou=fk.outline_iou(curve_px, outline.mask) if outline.closed else None)
-    if metrics is not None:
-        m = metrics.as_dict()
+    row.update(_fit_fields(result, args, fit.kept), points=len(outline.points),
+               points_fitted=len(outline.points) if fit.kept is None else len(fit.kept),
+               iou=fit.iou)
+    if fit.metrics is not None:
+        m = fit.metrics.as_dict()
         row.update(drape_coefficient=m["drape_coefficient"], node_angles=m["node_angles"],
                    node_amplitudes=m["node_amplitudes"], node_spacing_cv=m["node_spacing_cv"],
                    area=m["area"])
@@ -459,9 +409,10 @@ def _fit_image(path: Path, args, t0) -> dict:
     stem = _output_stem(path, args)
     _add_posterior(row, result, args, stem)
     if args.curve_out:
-        fk.write_curve(Path(args.curve_out) / f"{stem}.csv", curve_px)
+        fk.write_curve(Path(args.curve_out) / f"{stem}.csv", fit.curve_px)
     if args.plot:
-        _plot_image(Path(args.plot) / f"{stem}.png", image, outline, curve_px, row)
+        _plot_image(Path(args.plot) / f"{stem}.png", fk.read_image(path), outline,
+                    fit.curve_px, row)
     return row
 
 
@@ -545,7 +496,7 @@ class _Progress:
 
 
 SUMMARY_COLUMNS = ("file", "folder", "row", "kind", "units", "n", "nodes", "outline_nodes",
-                   "h", "e1", "k", "f", "fabric", "radius", "chord", "fold_height",
+                   "h", "e1", "k", "f", "excess_cv", "fabric", "radius", "chord", "fold_height",
                    "second_level", "rms", "iou",
                    "drape_coefficient", "node_spacing_cv", "converged", "outliers", "seconds",
                    "warnings", "error")

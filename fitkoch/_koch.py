@@ -55,10 +55,18 @@ class StandardDraws(eqx.Module):
     - `div`: shape `(n - 1,)`, the interior division points' shifts in units of `k`.
     - `turn`: shape `(n, 2**depth - 1)`, each apex's turn in units of `f`, level by level:
       level `j` uses columns `2**(j-1) - 1` to `2**j - 2` (one per segment it subdivides).
+    - `gather`: `None` (the paper's model), or shape `(n - 1,)`: extra shifts of the fabric's
+      division points `b_i` alone, in units of `k`. The paper shifts `a_i` and `b_i` by the
+      same amount, so every fold keeps the same excess fabric `(L - l)/n`; with `gather`
+      fold `i` keeps `(L - l)/n + k·(gather_i - gather_{i-1})`: the excess is shared out
+      unevenly, a fold may be deep and narrow or wide and shallow. Not a paper draw (random
+      generation never makes it): the closed fits use it, because the folds of real drape
+      tests share their excess very unevenly (docs/design.md, "Uneven excess").
     """
 
     div: jax.Array
     turn: jax.Array
+    gather: jax.Array | None = None
 
     @property
     def depth(self) -> int:
@@ -101,8 +109,9 @@ def _length_rtol(dtype) -> float:
     return 64 * float(jnp.finfo(dtype).eps)
 
 
-def division_points(params: KochParams, div, folds=None):
-    """Division points (eqs. 7, 10, 11): `a_i = i·l/n + k·ξ_i`, `b_i = i·L/n + k·ξ_i`.
+def division_points(params: KochParams, div, folds=None, gather=None):
+    """Division points (eqs. 7, 10, 11): `a_i = i·l/n + k·ξ_i`, `b_i = i·L/n + k·ξ_i`
+    (`gather` given, `(n - 1,)`: `b_i` shifted by `k·gather_i` more, see `StandardDraws`).
 
     With `folds` (a real number `m <= n`, may be traced) the `n` folds are a padded capacity
     of which the first `m` are used: `a_i = min(i, m)·l/m + k·ξ_i·clip(m - i, 0, 1)` (and `b_i`
@@ -114,13 +123,14 @@ def division_points(params: KochParams, div, folds=None):
     n, dt = params.n, params.dtype
     zero = jnp.zeros((1,), dt)
     shift = jnp.concatenate([zero, params.k * div.astype(dt), zero])
+    extra = 0.0 if gather is None else jnp.concatenate([zero, params.k * gather.astype(dt), zero])
     i = jnp.arange(n + 1, dtype=dt)
     if folds is None:
-        return i * (params.chord / n) + shift, i * (params.fabric / n) + shift
+        return i * (params.chord / n) + shift, i * (params.fabric / n) + shift + extra
     m = jnp.asarray(folds, dt)
     frac = jnp.minimum(i, m) / m
-    shift = shift * jnp.clip(m - i, 0, 1)
-    return frac * params.chord + shift, frac * params.fabric + shift
+    on = jnp.clip(m - i, 0, 1)
+    return frac * params.chord + shift * on, frac * params.fabric + (shift + extra) * on
 
 
 def _safe_sqrt(x):
@@ -169,7 +179,7 @@ def fold_polylines(params: KochParams, draws: StandardDraws, depth: int, *,
         raise ValueError(f"draws hold turns for depth {draws.depth}, but depth {depth} was asked")
     n, dt = params.n, params.dtype
     turn = draws.turn.astype(dt)
-    a, b = division_points(params, draws.div, folds)
+    a, b = division_points(params, draws.div, folds, draws.gather)
     base = a[1:] - a[:-1]
     fab = b[1:] - b[:-1]
     sigma = jnp.where(jnp.arange(n) % 2 == 0, 1, -1).astype(dt)
@@ -290,7 +300,7 @@ def _redraw(key, draws: StandardDraws, bad, tries):
                           dtype=draws.turn.dtype)
     turn = jnp.where(bad[:, None], fresh.turn, draws.turn)
     div = jnp.where(bad[:-1] | bad[1:], fresh.div, draws.div)
-    return StandardDraws(div=div, turn=turn)
+    return StandardDraws(div=div, turn=turn, gather=draws.gather)
 
 
 def _regenerate(key, draws, bad_fn, max_tries: int):
@@ -385,7 +395,7 @@ def generate_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
         curve = resample_arclength(ctrl, points, params.closed)
         ok, tries = jnp.asarray(True), jnp.asarray(0)
         levels = jnp.sum(gates > 0.5, axis=-1)
-        _, b = division_points(params, draws.div)
+        _, b = division_points(params, draws.div, gather=draws.gather)
         fab = b[1:] - b[:-1]
         reached = _lengths(pts) >= fab * (1 - _length_rtol(dt))
     if arclength and mode == "free":
@@ -394,6 +404,20 @@ def generate_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
     min_radius = _min_radius(params, pts) if params.closed else jnp.asarray(jnp.inf, dt)
     return BucklingCurve(points=curve, control=ctrl, draws=draws, ok=ok, tries=tries,
                          depth=levels, reached=reached, min_radius=min_radius)
+
+
+def _check_gather(params: KochParams, gather) -> None:
+    """`draws.gather`: shape `(n - 1,)`, finite, and every fold keeps some excess fabric."""
+    g = np.asarray(gather, dtype=float)
+    if g.shape != (params.n - 1,):
+        raise ParameterError(f"draws.gather has shape {g.shape}; expected {(params.n - 1,)}")
+    if not np.all(np.isfinite(g)):
+        raise ParameterError("draws.gather must be finite")
+    excess = (float(params.fabric) - float(params.chord)) / params.n \
+        + float(params.k) * np.diff(np.concatenate([[0.0], g, [0.0]]))
+    if np.any(excess < 0):
+        raise ParameterError(f"draws.gather leaves fold {int(np.argmin(excess)) + 1} less fabric "
+                             "than its base: every fold needs some excess")
 
 
 def buckling_curve(params: KochParams, *, key=None, draws=None, mode: str = "free",
@@ -420,6 +444,8 @@ def buckling_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
             v = np.asarray(got)
             if not np.all(np.isfinite(v)) or np.any(np.abs(v) > 1):
                 raise ParameterError(f"draws.{name} must be finite and within [-1, 1]")
+        if draws.gather is not None:
+            _check_gather(params, draws.gather)
     out = generate_curve(params, key=key, draws=draws, mode=mode, points=int(points),
                          max_depth=int(max_depth), max_tries=int(max_tries), arclength=arclength,
                          tau=tau)

@@ -59,7 +59,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import fitkoch as fk
-from fitkoch._cli import IMAGE_FIT, image_fold_range, main as fitkoch_cli
+from fitkoch._cli import main as fitkoch_cli
 from fitkoch._image import radius_profile
 
 plt.rcParams.update({"figure.dpi": 80, "savefig.dpi": 80, "font.size": 9})
@@ -153,7 +153,7 @@ for e in MANIFEST["bad"]:
 e = TRUTH[SHADED]
 s = e["scale_cm_per_px"]
 m = fk.drape_metrics(outline.points, scale=s)
-search = image_fold_range(m.nodes)
+search = fk.image_fold_range(m.nodes)
 free = fk.fit_closed(outline.points * s, ordered=True, n_range=search)
 given = fk.fit_closed(outline.points * s, ordered=True, n_range=search, fabric=e["fabric"])
 base = 2 * np.pi * e["radius"]
@@ -261,17 +261,15 @@ images = sorted(p for p in real.glob("*/*.jpg") if real.is_dir()
                 and int(p.stem.split("_")[5]) in (1, 2))
 rows = []
 for path in images:
-    o = fk.image_outline(path)
-    dm = fk.drape_metrics(o.points, scale=DRAPE_SCALE)
-    r = fk.fit_closed(o.points * DRAPE_SCALE, ordered=True, **IMAGE_FIT, count="nodes",
-                      n_range=image_fold_range(dm.nodes))
+    fit = fk.fit_image(path, scale=DRAPE_SCALE)   # what `fitkoch fit IMAGE --scale S` does
+    r, dm = fit.result, fit.metrics
     # the command line's row fields (`fitkoch fit IMAGE --scale S --json`), short names too
     rows.append(dict(file=str(path), fabric=path.parent.name, n=r.n, nodes=r.n // 2,
                      outline_nodes=dm.nodes, drape_coefficient=dm.drape_coefficient,
                      node_spacing_cv=dm.node_spacing_cv, node_amplitudes=dm.node_amplitudes,
-                     iou=fk.outline_iou(np.asarray(r.curve) / DRAPE_SCALE, o.mask),
-                     fold_height=r.fold_height, second_level=r.second_level, k=r.k, f=r.f,
-                     radius=r.radius, warnings=r.warnings))
+                     iou=fit.iou, fold_height=r.fold_height, second_level=r.second_level,
+                     k=r.k, f=r.f, excess_cv=r.excess_cv, radius=r.radius,
+                     warnings=r.warnings))
 for r in rows:
     r.update(dc=r["drape_coefficient"], cv=r["node_spacing_cv"], height=r["fold_height"],
              second=r["second_level"])

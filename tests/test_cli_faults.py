@@ -313,6 +313,9 @@ def test_generate_checks_every_output_first(argv, tmp_path, capsys):
 # ---------------------------------------------------------------- 5. dense targets
 
 
+from fitkoch._fit.image import MAX_POINTS  # noqa: E402
+
+
 def test_dense_targets_are_thinned_before_the_fit(tmp_path, capsys, stub_fit):
     """100 000 points reach the fit as `MAX_POINTS`, evenly by index with both ends; the
     row's outliers are indices into the points given."""
@@ -322,11 +325,11 @@ def test_dense_targets_are_thinned_before_the_fit(tmp_path, capsys, stub_fit):
     (row,) = rows_of(out)
     (fitted,) = stub_fit.calls
     given = fk.read_curve(target)
-    assert rc == 0 and fitted.shape == (_cli.MAX_POINTS, 2)
+    assert rc == 0 and fitted.shape == (MAX_POINTS, 2)
     np.testing.assert_array_equal(fitted[[0, -1]], given[[0, -1]])
-    kept = np.linspace(0, len(given) - 1, _cli.MAX_POINTS).round().astype(int)
+    kept = np.linspace(0, len(given) - 1, MAX_POINTS).round().astype(int)
     np.testing.assert_array_equal(fitted, given[kept])
-    assert row["points"] == 100_000 and row["points_fitted"] == _cli.MAX_POINTS
+    assert row["points"] == 100_000 and row["points_fitted"] == MAX_POINTS
     assert row["outliers"] == {"count": 3, "indices": [0, int(kept[3]), 99_999]}
 
 

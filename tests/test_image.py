@@ -295,6 +295,23 @@ def test_cli_fits_a_silhouette_and_summarises(drape_png, tmp_path, capsys):
     assert table[2]["error"] == "1 of 2 failed" and float(table[2]["nodes"]) == 6
 
 
+def test_fit_image_from_python_is_the_command_line_s_fit(drape_png, tmp_path, capsys):
+    """`fk.fit_image` on a file and on its grey levels gives the row that `fitkoch fit`
+    prints; a given `n_range` end is kept, the other filled in; bad images say why."""
+    path, _ = drape_png
+    fit = fk.fit_image(path, scale=SCALE)
+    again = fk.fit_image(fk.read_image(path), scale=SCALE)
+    assert fit.result.n == again.result.n == 12 and fit.iou == again.iou
+    rc = main(["fit", str(path), "--scale", str(SCALE), "--jobs", "1", "--json"])
+    row = json.loads(capsys.readouterr().out)
+    assert rc == 0 and row["n"] == fit.result.n and row["iou"] == fit.iou
+    assert row["h"] == fit.result.h and row["excess_cv"] == fit.result.excess_cv
+    px = fk.fit_image(path, n_range=(None, 12))               # pixels, 8..12 searched
+    assert px.units == "px" and px.result.n == 12 and max(px.result.criterion) <= 12
+    with pytest.raises(fk.ImageError, match="no object"):
+        fk.fit_image(np.ones((64, 64)))
+
+
 def test_cli_image_errors_and_options(drape_png, tmp_path, capsys):
     path, _ = drape_png
     rc = main(["fit", str(path), "--scale", "-1"])

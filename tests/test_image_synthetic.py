@@ -51,17 +51,19 @@ def test_bad_images_fail_clearly(entry):
 
 
 def test_fit_a_shaded_render():
-    """The pyvista render (shading, noise, blur) fitted with the fabric length free: the
-    node count, the outline's area and its IoU."""
+    """The pyvista render (shading, noise, blur) fitted from Python (`fk.fit_image`, what
+    `fitkoch fit IMAGE --scale S` runs) with the fabric length free: the node count, the
+    IoU, and the curve in pixels where the fit's curve in cm says."""
     name = "silhouette_pyvista_n14_low_noise5_blur10.png"
     e = GOOD[name]
-    o = fk.image_outline(HERE / name)
     s = e["scale_cm_per_px"]
-    m = fk.drape_metrics(o.points, scale=s)
-    r = fk.fit_closed(o.points * s, ordered=True, n_range=(2 * m.nodes - 4, 2 * m.nodes + 4))
-    assert r.n == e["n"]
-    assert fk.outline_iou(np.asarray(r.curve) / s, o.mask) >= 0.98
+    fit = fk.fit_image(HERE / name, scale=s)
+    r = fit.result
+    assert r.n == e["n"] and fit.metrics.nodes == e["n"] // 2 and fit.units == "cm"
+    assert fit.iou >= 0.98 and fit.iou == fk.outline_iou(fit.curve_px, fit.outline.mask)
+    np.testing.assert_allclose(fit.curve_px * s, np.asarray(r.curve))
     assert r.rms < 0.1 and np.isfinite(r.h) and np.isfinite(r.fabric)
+    assert 0 <= r.excess_cv < 1
 
 
 def test_fit_a_traced_line():

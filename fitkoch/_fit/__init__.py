@@ -10,9 +10,11 @@ Parameters are fitted through unconstrained coordinates (`coords`); the shifts a
 the target (its standard draws) are latent parameters with a Gaussian prior; `k` and `f` are
 reported as the uniform-equivalent amplitudes `sqrt(3)·rms` of the fitted shifts and turns.
 
-Departure from the paper, closed curves only: the folds' widths are free (`z` are their
+Departures from the paper, closed curves only: the folds' widths are free (`z` are their
 log-widths, `coords._free_spacing`), not the paper's crossings jittered by less than half a
-fold, since real drapes bunch their nodes further than that (see the README).
+fold, since real drapes bunch their nodes further than that; and so is each fold's share of
+the excess fabric (`coords._gather`, reported as `excess_cv`), which the paper keeps equal
+(docs/design.md, "Uneven excess").
 
 The modules, in the order of the pipeline (each imports only modules before it, `_PIPELINE`):
 
@@ -33,7 +35,8 @@ The modules, in the order of the pipeline (each imports only modules before it, 
   `polyline_distance`;
 - `posterior`: NUTS draws of a fit's coordinates (BlackJAX), fold-count probabilities;
 - `staged`: the staged fit at a fold count, the fitted prior;
-- `fits`: `fit_hem`, `fit_closed` (outliers, the node rule).
+- `fits`: `fit_hem`, `fit_closed` (outliers, the node rule);
+- `image`: `fit_image`, an image's outline fitted (the command line's image policy).
 
 Design reasons that would crowd the code are in docs/design.md ("The fitting subpackage").
 """
@@ -42,6 +45,7 @@ from __future__ import annotations
 
 from .batch import FitError
 from .fits import fit_closed, fit_hem
+from .image import IMAGE_COUNT, IMAGE_FIT, ImageFit, fit_image, image_fold_range
 from .options import FitOptions
 from .posterior import Posterior, fold_probabilities, posterior
 from .report import FitResult, polyline_distance
@@ -56,4 +60,4 @@ __all__ = ["HemTarget", "ClosedTarget", "prepare_target", "prepare_closed_target
 
 # The modules in import order: each imports only modules before it (tests/test_package.py).
 _PIPELINE = ("options", "targets", "coords", "sampling", "problems", "residuals", "lm", "batch",
-             "starts", "search", "report", "posterior", "staged", "fits")
+             "starts", "search", "report", "posterior", "staged", "fits", "image")

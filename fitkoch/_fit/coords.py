@@ -3,7 +3,8 @@ coordinates `theta` carried to the model's parameters and standard draws.
 
 `h = sigmoid(u_h)`, `e1 = sigmoid(u_e1)`, `fabric = chord·(1 + softplus(u_L))` (when free),
 division shifts `K_CAP·(chord/n)·tanh(z)` (open curves: the crossings stay in order; closed
-curves: the folds' log-widths, `_free_spacing`) and apex turns `F_CAP·tanh(w)`; the fold
+curves: the folds' log-widths, `_free_spacing`), apex turns `F_CAP·tanh(w)`, a closed
+curve's shares of the excess fabric (log-shares, `_gather`); the fold
 count given, or fitted in a range (`_folds`); a closed curve's size, phase and centre, an open
 one's span, turn and place with free ends (`_chord`, `_place`).
 """
@@ -75,7 +76,8 @@ def _unpack(theta, args, spec: _Spec):
             [turn, jnp.zeros((spec.capacity, 2**FREE_DEPTH - 1 - spec.turns), turn.dtype)], 1)
     params = KochParams(n=spec.capacity, chord=chord, fabric=fabric, h=h, e1=e1, k=kscale,
                         f=F_CAP, closed=spec.closed)
-    return params, StandardDraws(div=div, turn=turn), folds
+    gather = _gather(theta["gather"], chord, fabric, folds, spec) if spec.closed else None
+    return params, StandardDraws(div=div, turn=turn, gather=gather), folds
 
 
 def _shift_scale(chord, folds, spec: _Spec):
@@ -100,6 +102,14 @@ def _free_spacing(z, folds, spec: _Spec):
     return (cross - i[1:] / folds) * folds
 
 
+def _gather(z, chord, fabric, folds, spec: _Spec):
+    """Closed curves: how the excess fabric `L - l` is shared out among the folds, from
+    log-shares as the widths are (`_free_spacing`): fold `j` keeps `(L - l)·exp(s_j)/Σ exp(s)`,
+    all equal at `z = 0` (the paper's model). **Returns:** `StandardDraws.gather` for
+    `k = l/n`: the fabric division points' extra shifts in units of `l/n`."""
+    return _free_spacing(z, folds, spec) * (fabric - chord) / chord
+
+
 def _place(curve, theta, spec: _Spec):
     """Closed curves and open ones with free ends: turn the model by the fitted phase and move
     it by the fitted centre (open: the model's first end from the target's)."""
@@ -121,7 +131,8 @@ def _thetas(spec: _Spec, h, e1, fabric_ratio: float, phase, dtype):
     if spec.fabric_free:
         theta["fabric"] = np.full(b, math.log(math.expm1(fabric_ratio - 1)), dtype)
     if spec.closed:
-        theta.update(radius=np.zeros(b, dtype), phase=phase, centre=np.zeros((b, 2), dtype))
+        theta.update(radius=np.zeros(b, dtype), phase=phase, centre=np.zeros((b, 2), dtype),
+                     gather=np.zeros((b, spec.capacity - 1), dtype))
     elif spec.ends_free:
         theta.update(span=np.zeros(b, dtype), phase=np.zeros(b, dtype),
                      centre=np.zeros((b, 2), dtype))
@@ -137,6 +148,9 @@ def _resize(theta, spec: _Spec):
     turn = theta["turn"][: spec.capacity, : spec.turns]
     out["turn"] = jnp.pad(turn, ((0, spec.capacity - turn.shape[0]),
                                  (0, spec.turns - turn.shape[1])))
+    if "gather" in theta:
+        g = theta["gather"][: spec.capacity - 1]
+        out["gather"] = jnp.pad(g, (0, spec.capacity - 1 - g.shape[0]))
     out.pop("folds", None)
     return out
 
@@ -144,4 +158,5 @@ def _resize(theta, spec: _Spec):
 def _free_params(n: int, spec: _Spec) -> int:
     """The fitted coordinates of `n` active folds (the criterion's parameter count)."""
     extra = 4 if spec.closed or spec.ends_free else 0  # radius (span), phase, centre
-    return 2 + int(spec.fabric_free) + extra + (n - 1) + spec.turns * n
+    shares = (n - 1) * (2 if spec.closed else 1)       # widths (and a closed curve's excess)
+    return 2 + int(spec.fabric_free) + extra + shares + spec.turns * n

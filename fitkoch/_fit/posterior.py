@@ -40,7 +40,7 @@ import numpy as np
 
 from .coords import _unpack
 from .residuals import _data_count, _residuals
-from .report import REPORTED, _covariance, _reported
+from .report import CLOSED_ONLY, REPORTED, _covariance, _reported
 
 __all__ = ["Posterior", "posterior", "fold_probabilities"]
 
@@ -58,7 +58,8 @@ class Posterior(NamedTuple):
     """Posterior draws of a fit and their summary (`posterior`).
 
     - `draws`: each reported quantity (`h`, `e1`, `fabric`, `k`, `f`, `radius`,
-      `fold_height`, `second_level`, and `sigma`, the noise scale), `(chains, draws)`.
+      `fold_height`, `second_level`, `excess_cv` (closed), and `sigma`, the noise scale),
+      `(chains, draws)`.
     - `summary`: per quantity `{"median", "lo", "hi"}`, the central `LEVEL` (90 %) interval.
     - `rhat`, `ess`: split R-hat and effective sample size per quantity.
     - `n_probabilities`: the fold count's probabilities from the search's BIC
@@ -235,7 +236,7 @@ def _summarised(stacked: dict, result, divergent: int, seconds: float, spec) -> 
 
     keep = [name for name in stacked
             if not (name == "fabric" and not spec.fabric_free)
-            and not (name == "radius" and not spec.closed)]
+            and not (name in CLOSED_ONLY and not spec.closed)]
     stacked = {name: stacked[name] for name in keep}
     lo, hi = (1 - LEVEL) / 2, (1 + LEVEL) / 2
     summary = {name: {"median": float(np.median(v)), "lo": float(np.quantile(v, lo)),
@@ -261,7 +262,8 @@ def _summarised(stacked: dict, result, divergent: int, seconds: float, spec) -> 
     if divergent:
         warnings.append(f"divergences: {divergent} divergent transitions; the intervals may "
                         "miss part of the posterior")
-    identified = (("fold_height", "second_level", "k", "f") if spec.fabric_free
+    identified = (("fold_height", "second_level", "k", "f")
+                  + (("excess_cv",) if spec.closed else ()) if spec.fabric_free
                   else tuple(name for name in summary if name != "sigma"))
     n_prob = fold_probabilities(result.criterion) or {result.n: 1.0}
     return Posterior(draws=stacked, summary=summary, rhat=rhat, ess=ess,

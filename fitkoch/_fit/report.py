@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _traced
-from .._koch import KochParams, StandardDraws, free_control_points
+from .._koch import KochParams, StandardDraws, division_points, free_control_points
 from .._spline import apply_samples
 from .batch import _Solved, _status
 from .coords import _Spec, _place, _unpack
@@ -45,7 +45,10 @@ class FitResult(eqx.Module):
     line in `(fabric, e1, h)` the fitted curve hardly changes. What stays identified are
     `fold_height`, the level-1 apex height of a regular fold `(1 − e1)·½·sqrt(L² − l²)/n`
     (`L` the fabric, `l` the chord), and `second_level`, the level-2 apex ratio
-    `(1 − e1)·h`; `unidentified` then names `fabric`, `e1` and `h`, whose values are one
+    `(1 − e1)·h`; `excess_cv` (closed fits; else NaN): how unevenly the folds share the
+    excess fabric `L − l`, the coefficient of variation of the folds' excess `L_i − s_i`
+    (0: every fold keeps `(L − l)/n`, the paper's model; see `StandardDraws.gather`);
+    `unidentified` then names `fabric`, `e1` and `h`, whose values are one
     point of that line and whose standard errors are not to be trusted. `at_bound` names
     the parameters of `h`, `e1` that ended within 1e-3 of their range's ends (where the
     Gauss–Newton standard errors collapse to zero). `node_check` (closed fits with
@@ -75,6 +78,7 @@ class FitResult(eqx.Module):
     curve: jax.Array
     sign: float = eqx.field(static=True)
     turns_fitted: bool = eqx.field(static=True, default=True)
+    excess_cv: float = eqx.field(static=True, default=float("nan"))
     fold_height: float = eqx.field(static=True, default=float("nan"))
     second_level: float = eqx.field(static=True, default=float("nan"))
     unidentified: tuple = eqx.field(static=True, default=())
@@ -88,7 +92,9 @@ class FitResult(eqx.Module):
 
 
 # The quantities `_reported` computes, in order (and whose standard errors `_stderr` gives).
-REPORTED = ("h", "e1", "fabric", "k", "f", "radius", "fold_height", "second_level")
+REPORTED = ("h", "e1", "fabric", "k", "f", "radius", "fold_height", "second_level",
+            "excess_cv")
+CLOSED_ONLY = ("radius", "excess_cv")   # closed curves' quantities (open: NaN, no errors)
 
 
 def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict) -> FitResult:
@@ -102,6 +108,7 @@ def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict) -> FitResu
         n=n, h=report["h"], e1=report["e1"], k=report["k"], f=report["f"],
         chord=float(params.chord), fabric=report["fabric"],
         radius=report["radius"] if spec.closed else float("nan"),
+        excess_cv=report["excess_cv"] if spec.closed else float("nan"),
         rms=float(np.sqrt(np.mean(dist**2))), converged=s.code == 0, steps=s.steps,
         message=_status(s.code, s.steps),
         stderr=_stderr(s.theta, s.args, spec, s.rss, distinct=int(target.points.shape[0])),
@@ -155,7 +162,8 @@ def _exact(params: KochParams, draws: StandardDraws, n: int):
     crossings lie outside the paper's jitter range that eager validation enforces)."""
     exact = KochParams(n=n, chord=params.chord, fabric=params.fabric, h=params.h, e1=params.e1,
                        k=params.k, f=params.f, closed=params.closed)
-    return exact, StandardDraws(div=draws.div[: n - 1], turn=draws.turn[:n])
+    gather = None if draws.gather is None else draws.gather[: n - 1]
+    return exact, StandardDraws(div=draws.div[: n - 1], turn=draws.turn[:n], gather=gather)
 
 
 @eqx.filter_jit
@@ -179,7 +187,20 @@ def _reported(params, draws, folds, spec: _Spec):
     shifts, shifts_on, turns, turns_on = _jitter_values(params, draws, folds, spec)
     return jnp.stack([params.h, params.e1, params.fabric, _amplitude(shifts, shifts_on),
                       _amplitude(turns, turns_on), params.radius, _fold_height(params, folds),
-                      (1 - params.e1) * params.h])
+                      (1 - params.e1) * params.h, _excess_cv(params, draws, folds, spec)])
+
+
+def _excess_cv(params, draws, folds, spec: _Spec):
+    """The coefficient of variation of the active folds' excess fabric `L_i − s_i` (0 where
+    the fit shares it evenly: open curves, and the paper's model)."""
+    if draws.gather is None:
+        return jnp.zeros((), params.dtype)
+    a, b = division_points(params, draws.div, folds, draws.gather)
+    excess = (b[1:] - b[:-1]) - (a[1:] - a[:-1])
+    w = (jnp.arange(spec.capacity, dtype=params.dtype) < folds).astype(params.dtype)
+    mean = jnp.sum(w * excess) / jnp.sum(w)
+    var = jnp.sum(w * (excess - mean) ** 2) / jnp.sum(w)
+    return jnp.where(var > 0, jnp.sqrt(jnp.where(var > 0, var, 1.0)), 0.0) / mean
 
 
 @_traced.program()
@@ -276,7 +297,8 @@ def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -
     if not spec.fabric_free:
         out.pop("fabric")
     if not spec.closed:
-        out.pop("radius")
+        for name in CLOSED_ONLY:
+            out.pop(name)
     return out
 
 

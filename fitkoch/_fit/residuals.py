@@ -164,7 +164,7 @@ def _back_weights(m, args, spec: _Spec):
 
 
 def _prior_residuals(theta, folds, args, spec: _Spec):
-    """Gaussian prior on the shifts and turns, as residuals (active folds only): weights
+    """Gaussian prior on the shifts, turns (and a closed curve's excess shares), as residuals (active folds only): weights
     `prior = (w_shift, w_turn)` on the standard draws `tanh(z)`, and `LEASH` times those on
     the coordinates `z` themselves, which keeps a draw that runs into the cap from drifting
     off to infinity (where its gradient vanishes and the solver never settles)."""
@@ -178,6 +178,8 @@ def _prior_residuals(theta, folds, args, spec: _Spec):
 
     out = [prior(theta["div"], w_div, args["prior"][0]),
            prior(theta["turn"], w_turn, args["prior"][1])]
+    if spec.closed:   # the excess's log-shares, weighted as the widths' are
+        out.append(prior(theta["gather"], w_div, args["prior"][0]))
     if spec.ends_free:  # a weak pull of the hem's ends towards the target's (a ridge)
         out.append(PLACE_WEIGHT * jnp.concatenate([
             theta["span"][None] / 0.05, theta["phase"][None] / 0.05,

@@ -1,0 +1,125 @@
+"""An image fitted: its outline found, thinned, fitted (a silhouette by the closed model with
+the drape-test node rule, a traced line by the open model), and compared with the image
+(`fit_image`). The command line's `fitkoch fit IMAGE` is this function plus its output."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .._image import DrapeMetrics, Outline, drape_metrics, outline_from_image, outline_iou
+from .._image import read_image
+from .fits import fit_closed, fit_hem
+from .report import FitResult
+
+# Outlines of images are dense and smooth: a nearest-point fit is called settled when 25 steps
+# lower its cost by less than 1 % (on 20 real drape tests: the same median IoU as the default
+# 50 steps and 0.1 %, in 30 % less time), within the library's 200 steps.
+IMAGE_FIT = dict(settle=(25, 1e-2), max_steps=200)
+IMAGE_COUNT = "nodes"   # the fold-count rule of silhouettes (`fit_closed`'s `count`)
+
+# A dense target is thinned to this many points (evenly by index, both ends kept) before the
+# fit, which resamples it to `SAMPLES` (128) points anyway; far denser targets cost memory
+# and time for nothing (docs/design.md).
+MAX_POINTS = 2000
+
+
+class ImageFit(NamedTuple):
+    """An image's fit (`fit_image`).
+
+    - `result`: the `FitResult`, in cm when a scale was given, else in pixels;
+    - `outline`: the image's `Outline` (pixels; its `mask` for a silhouette);
+    - `kept`: the indices of the outline's points that were fitted (`None`: all of them;
+      `MAX_POINTS` at most);
+    - `metrics`: a silhouette's `DrapeMetrics` from the outline itself (else `None`);
+    - `curve_px`: the fitted curve in the image's pixels (`x` = column, `y` = row);
+    - `iou`: a silhouette's intersection over union of the fitted curve with the mask;
+    - `units`: `"cm"` or `"px"`; `scale`: cm per pixel (or `None`)."""
+
+    result: FitResult
+    outline: Outline
+    kept: np.ndarray | None
+    metrics: DrapeMetrics | None
+    curve_px: np.ndarray
+    iou: float | None
+    units: str
+    scale: float | None
+
+
+def image_fold_range(nodes: int) -> tuple:
+    """The fold counts searched for a silhouette whose outline has `nodes` nodes: two nodes
+    either side (even counts, at least 4 and up to at least 8)."""
+    return max(4, 2 * nodes - 4), max(8, 2 * nodes + 4)
+
+
+def thinned(points, most: int = MAX_POINTS):
+    """`points` thinned to `most` evenly by index (order, ends and gaps kept), and the indices
+    kept (`None`: none dropped)."""
+    points = np.asarray(points)
+    if len(points) <= most:
+        return points, None
+    kept = np.unique(np.linspace(0, len(points) - 1, most).round().astype(int))
+    return points[kept], kept
+
+
+def _range(given, default, least: int) -> tuple:
+    """`n_range` with its `None` ends filled from `default`, `lo >= least`, `hi >= lo`."""
+    lo, hi = (None, None) if given is None else given
+    lo = default[0] if lo is None else lo
+    hi = max(lo, default[1]) if hi is None else hi
+    return max(least, lo), hi
+
+
+def fit_image(image, *, scale: float | None = None, kind: str = "auto",
+              threshold: float | None = None, n: int | None = None, fabric=None,
+              n_range: tuple | None = None, prior: float | str = 0.05,
+              count: str = IMAGE_COUNT, whole: bool = False, robust: bool = True,
+              solver: str = "lm", specimen_diameter: float = 30.0,
+              disc_diameter: float = 18.0, name: str | None = None) -> ImageFit:
+    """Fit the modified Koch model to the outline in an image.
+
+    **Arguments:**
+
+    - `image`: a file (PNG, JPEG; `read_image`) or grey levels `(rows, cols)` in [0, 1].
+    - `scale`: cm per pixel; the fit is then in cm (else in pixels).
+    - `kind`, `threshold`: as in `outline_from_image` (a silhouette, a traced line, or
+      `"auto"`).
+    - `n`, `fabric`, `prior`, `solver`, `robust`: as in `fit_closed` / `fit_hem`.
+    - `n_range`: `(lo, hi)`, the fold counts searched, either end `None` for its default: a
+      silhouette's `image_fold_range` of the outline's own node count (at least 4), a
+      line's 2..24 (`hi` at least `lo`).
+    - `count`: a silhouette's fold-count rule (`fit_closed`): `"nodes"` (default, a fold a
+      drape-test node) or `"bic"`.
+    - `whole`: a line is the whole hem, its ends held (`fit_hem`).
+    - `specimen_diameter`, `disc_diameter`: the drape test's, for the drape coefficient
+      (cm).
+
+    **Returns:** an `ImageFit`. Raises `ImageError` for an unreadable file or an image with
+    no outline, `ParameterError` for bad options."""
+    if not isinstance(image, np.ndarray):
+        name = str(image) if name is None else name
+        image = read_image(image)
+    outline = outline_from_image(image, kind=kind, threshold=threshold,
+                                 name=name or "the image")
+    unit = 1.0 if scale is None else float(scale)
+    fitted, kept = thinned(outline.points)
+    points = fitted * unit
+    metrics = None
+    if outline.closed:
+        metrics = drape_metrics(outline.points, scale=scale,
+                                specimen_diameter=specimen_diameter,
+                                disc_diameter=disc_diameter)
+        result = fit_closed(points, n=n, fabric=fabric, ordered=True,
+                            n_range=_range(n_range, image_fold_range(metrics.nodes), 4),
+                            solver=solver, count=count, prior=prior, robust=robust,
+                            **IMAGE_FIT)
+    else:
+        result = fit_hem(points, n=n, fabric=fabric, ordered=True,
+                         n_range=_range(n_range, (2, 24), 2), solver=solver,
+                         prior=prior, whole=whole, robust=robust, **IMAGE_FIT)
+    curve_px = np.asarray(result.curve) / unit
+    iou = outline_iou(curve_px, outline.mask) if outline.closed else None
+    return ImageFit(result=result, outline=outline, kept=kept, metrics=metrics,
+                    curve_px=curve_px, iou=iou, units="px" if scale is None else "cm",
+                    scale=scale)
