@@ -282,10 +282,12 @@ for r in rows:
     by[r["fabric"]].append(r)
 if rows:
     print(f"{'fabric':10s} {'imgs':>4s} {'IoU':>6s} {'nodes (outline)':>16s} {'right':>6s} "
-          f"{'DC':>12s} {'fold h cm':>12s} {'(1-e1)h':>12s} {'k cm':>5s} {'f':>5s}")
+          f"{'DC':>12s} {'fold h cm':>12s} {'(1-e1)h':>12s} {'k cm':>5s} {'f':>5s} "
+          f"{'excess cv':>9s}")
     for fabric, g in sorted(by.items()):
         v = {key: np.array([x[key] for x in g]) for key in
-             ("iou", "nodes", "outline_nodes", "dc", "height", "second", "k", "f")}
+             ("iou", "nodes", "outline_nodes", "dc", "height", "second", "k", "f",
+              "excess_cv")}
         mode = Counter(v["nodes"].tolist()).most_common(1)[0][0]
         omode = Counter(v["outline_nodes"].tolist()).most_common(1)[0][0]
         print(f"{fabric:10s} {len(g):4d} {np.median(v['iou']):6.3f} {mode:7d} ({omode:2d})     "
@@ -293,7 +295,8 @@ if rows:
               f"{v['dc'].mean():6.3f}±{v['dc'].std():.3f} "
               f"{v['height'].mean():6.2f}±{v['height'].std():.2f} "
               f"{v['second'].mean():6.3f}±{v['second'].std():.3f} "
-              f"{np.median(v['k']):5.2f} {np.median(v['f']):5.2f}")
+              f"{np.median(v['k']):5.2f} {np.median(v['f']):5.2f} "
+              f"{np.median(v['excess_cv']):9.2f}")
 
 # %%
 # NBVAL_IGNORE_OUTPUT
@@ -327,6 +330,15 @@ if rows:
 # the fitted curve as `drape_metrics` reads the outline, this says that the model's folds are
 # the drape's nodes, not that the count was found apart from the rule; the outline's own
 # count (`drape_metrics`) stays the drape test's node count to report.
+#
+# The paper gives every fold the same excess fabric `(L − l)/n`, so a fold is as deep as its
+# width allows. Real drapes have wide deep nodes beside narrow shallow ones; fitted with the
+# paper's model, the apex turns had to lie the shallow folds over sideways, and `f` came out
+# at 1.2–1.7 rad on nearly every image, a sink for the misfit rather than a measurement. So a
+# closed fit also fits how the excess is shared out among the folds (`StandardDraws.gather`,
+# a departure from the paper; docs/design.md, "Uneven excess") and reports how unevenly as
+# `excess_cv` (the column above): the rms and the turns fall, and the rows' warnings say
+# where turns above 1 rad remain.
 
 # %% [markdown]
 # ## 5.7 Does the fit tell fabrics apart?
