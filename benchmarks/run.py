@@ -4,7 +4,7 @@ against scipy, the fold-count search, the command line on 100 hems).
 
     python benchmarks/run.py                    # a readable table
     python benchmarks/run.py --json             # one JSON object on stdout, nothing else
-    python benchmarks/run.py --only fit,fold    # some sections: hems, fit, fold, cli
+    python benchmarks/run.py --only fit,fold    # some sections: hems, fit, fold, cli, photo, images
     python benchmarks/run.py --only cli --cli-hems 10 -v   # fewer hems; progress on stderr
     python benchmarks/run.py --only images [--images-folder ../shared/drape_real]
 
@@ -66,6 +66,11 @@ line). Top-level keys:
   `fit.cli` has the command, and per run the rows fitted, how many found the true n, the rms.
   The command is `python -m fitkoch` when the package has a `__main__`, else the `fitkoch`
   console script beside this Python (`python -m fitkoch._cli` if there is none).
+
+First photo (section `photo`): `first_photo_seconds` and `first_photo_warm_seconds`, the
+whole command `fitkoch fit PHOTO --scale S --json --jobs 1` on one photo (a synthetic render,
+or the first JPEG of `--images-folder`) with empty caches (a fresh `XDG_CACHE_HOME`), then
+again with them warm, Python's start included: what a new user waits.
 
 Images (section `images`, float64 too): `outline_ms_per_image` (read, outline, drape metrics),
 `fit_ms_per_image` (closed fit with the fold-count search round the outline's node count,
@@ -140,7 +145,7 @@ TARGETS = {  # key: (target, "min" = at least / "max" = at most); checked where 
     "cli_100_hems_seconds": (30.0, "max"),
 }
 
-SECTIONS = ("hems", "fit", "fold", "cli", "images")   # --only picks some of them
+SECTIONS = ("hems", "fit", "fold", "cli", "photo", "images")   # --only picks some of them
 # Fitting: low-jitter open synthetic targets with 6 <= n <= 12 and noise <= FIT_NOISE cm, the
 # least noisy of each n (distinct n, so that each first call compiles): n = 6, 8, 12; the first
 # FIT_TARGETS of them by n. (The low-jitter n = 10 target has 0.3 cm noise: there both fits
@@ -631,6 +636,38 @@ def cli_section(opts) -> dict:
                         cold_cache=cold, warm_cache=warm)}
 
 
+FIRST_PHOTO = "silhouette_pyvista_n14_low_noise5_blur10.png"   # of data_synthetic/images
+
+
+def photo_section(opts) -> dict:
+    """`first_photo_seconds`, `first_photo_warm_seconds`: `fitkoch fit PHOTO --scale S --json
+    --jobs 1` on one photo (the first JPEG of `--images-folder`, else a synthetic render), as a
+    new user runs it: with empty caches (a fresh `XDG_CACHE_HOME`), then again with them
+    warm; the whole command, Python's start included."""
+    import tempfile
+
+    if opts.get("images_folder"):
+        photo, scale = sorted(Path(opts["images_folder"]).glob("*/*.jpg"))[0], 0.137
+    else:
+        m = json.loads((ROOT / "data_synthetic" / "images" / "manifest.json").read_text())
+        e = next(e for e in m["files"] if e["file"] == FIRST_PHOTO)
+        photo, scale = ROOT / "data_synthetic" / "images" / FIRST_PHOTO, e["scale_cm_per_px"]
+    argv = cli_command() + ["fit", str(photo), "--scale", f"{scale:g}", "--json", "--jobs", "1"]
+    times = []
+    with tempfile.TemporaryDirectory(prefix="fitkoch-photo-") as tmp:
+        for _ in range(2):
+            t0 = time.perf_counter()
+            proc = subprocess.run(argv, env=_user_env(XDG_CACHE_HOME=tmp), capture_output=True,
+                                  text=True, preexec_fn=_caller_cpus)
+            times.append(time.perf_counter() - t0)
+            if proc.returncode != 0:
+                raise RuntimeError(f"fitkoch fit failed ({proc.returncode}):\n"
+                                   f"{proc.stderr[-4000:]}")
+    _say(opts, f"first photo: {times[0]:.1f} s with empty caches, {times[1]:.1f} s warm")
+    return dict(first_photo_seconds=times[0], first_photo_warm_seconds=times[1],
+                first_photo=str(photo.name))
+
+
 def images_section(opts) -> dict:
     """Image throughput on the synthetic images of `data_synthetic/images` (or the JPEGs of
     `--images-folder`, e.g. ../shared/drape_real, every `--images-every`-th):
@@ -689,7 +726,7 @@ def fit_figures(opts) -> dict:
         raise RuntimeError("the fitting figures need JAX_ENABLE_X64=1")
     out, phases = {}, {}
     for name, fn in (("fit", fit_section), ("fold", fold_section), ("cli", cli_section),
-                     ("images", images_section)):
+                     ("photo", photo_section), ("images", images_section)):
         if name in opts["sections"]:
             t0 = time.perf_counter()
             out.update(fn(opts))
@@ -819,6 +856,8 @@ def _fit_results(fit: dict) -> dict:
             res[key] = fit[key]
     for key in fit:
         if key.startswith("cli_") and (key.endswith("_seconds") or key.endswith("_warm_cache")):
+            res[key] = fit[key]
+        if key.startswith("first_photo_") and key.endswith("_seconds"):
             res[key] = fit[key]
     res["fit"] = fit
     return res

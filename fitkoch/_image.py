@@ -353,6 +353,41 @@ def _centroid(p):
     return np.array([((x + np.roll(x, -1)) * cross).sum(), ((y + np.roll(y, -1)) * cross).sum()]) / (6 * a)
 
 
+def peak_prominences(x):
+    """The local maxima of the 1-D array `x` and their prominences, as
+    `scipy.signal.find_peaks(x, prominence=0)` finds them (a flat peak at its middle, rounded
+    down; the ends are no peaks), without importing `scipy.signal` (over a second of a
+    one-photo command's start). **Returns:** `(peaks, prominences, left_bases, right_bases)`,
+    each `(P,)`: a peak's prominence is its height above the higher of the lowest points
+    between it and the nearest higher point on either side (or the array's end)."""
+    x = np.asarray(x, dtype=float)
+    rising = np.flatnonzero(x[1:-1] > x[:-2]) + 1            # x[i - 1] < x[i]
+    peaks, i = [], 0
+    for r in rising:
+        if r < i:
+            continue
+        ahead = r + 1
+        while ahead < x.size - 1 and x[ahead] == x[r]:
+            ahead += 1
+        if ahead < x.size and x[ahead] < x[r]:
+            peaks.append((r + ahead - 1) // 2)
+        i = ahead
+    peaks = np.asarray(peaks, dtype=int)
+    prom, left, right = (np.empty(peaks.size) for _ in range(3))
+    left, right = left.astype(int), right.astype(int)
+    for j, pk in enumerate(peaks):
+        higher = np.flatnonzero(x[:pk] > x[pk])
+        lo = higher[-1] + 1 if higher.size else 0
+        seg = x[lo:pk + 1]
+        left[j] = lo + seg.size - 1 - int(np.argmin(seg[::-1]))   # the nearest lowest point
+        higher = np.flatnonzero(x[pk + 1:] > x[pk])
+        hi = pk + 1 + higher[0] if higher.size else x.size
+        seg = x[pk:hi]
+        right[j] = pk + int(np.argmin(seg))
+        prom[j] = x[pk] - max(x[left[j]], x[right[j]])
+    return peaks, prom, left, right
+
+
 def drape_metrics(points, *, scale: float | None = None, specimen_diameter: float = 30.0,
                   disc_diameter: float = 18.0) -> DrapeMetrics:
     """Drape-test measures of a closed outline (a silhouette's boundary), from the outline
@@ -360,7 +395,7 @@ def drape_metrics(points, *, scale: float | None = None, specimen_diameter: floa
 
     - `nodes`, `node_angles`: the peaks of the radius profile about the outline's centroid
       that rise above both neighbouring troughs by at least `PROMINENCE` of the largest such
-      rise and `MIN_RISE` of the mean radius (scipy's peak prominence, periodic);
+      rise and `MIN_RISE` of the mean radius (the peak prominence, periodic);
     - `node_amplitudes`: each node's radius minus the mean of its two troughs;
     - `node_spacing_cv`: the coefficient of variation of the angles between neighbouring
       nodes (0: evenly spaced);
@@ -370,8 +405,6 @@ def drape_metrics(points, *, scale: float | None = None, specimen_diameter: floa
 
     **Arguments:** `points` `(N, 2)`; `scale`, cm per unit of `points` (pixels, say), or
     `None`; the specimen's and the support disc's diameters (cm)."""
-    import scipy.signal
-
     p = np.asarray(points, dtype=float)
     if p.ndim != 2 or p.shape[1] != 2 or len(p) < 8 or not np.all(np.isfinite(p)):
         raise ValueError("drape metrics need a closed outline of at least 8 finite points (N, 2)")
@@ -383,10 +416,9 @@ def drape_metrics(points, *, scale: float | None = None, specimen_diameter: floa
     ang, prof, _ = radius_profile(p)
     bins = prof.size
     tiled = np.concatenate([prof, prof, prof])
-    peaks, props = scipy.signal.find_peaks(tiled, prominence=0)
+    peaks, prom, left, right = peak_prominences(tiled)
     mid = (peaks >= bins) & (peaks < 2 * bins)
-    peaks, prom = peaks[mid], props["prominences"][mid]
-    left, right = props["left_bases"][mid], props["right_bases"][mid]
+    peaks, prom, left, right = peaks[mid], prom[mid], left[mid], right[mid]
     keep = np.zeros(peaks.size, bool)
     if peaks.size:
         keep = (prom >= PROMINENCE * prom.max()) & (prom >= MIN_RISE * prof.mean())

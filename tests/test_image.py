@@ -364,3 +364,24 @@ def test_outline_iou_of_a_disc_and_its_shifted_copy():
     lens = 2 * r**2 * np.arccos(d / (2 * r)) - d / 2 * np.sqrt(4 * r**2 - d**2)
     assert fk.outline_iou(shifted, mask) == pytest.approx(lens / (2 * np.pi * r**2 - lens),
                                                            abs=2e-3)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_peak_prominences_are_scipy_s(seed):
+    """`fitkoch._image.peak_prominences` against `scipy.signal.find_peaks(x, prominence=0)`
+    (the oracle): smooth and noisy profiles, flat peaks and plateaus, ties."""
+    import scipy.signal
+
+    from fitkoch._image import peak_prominences
+
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 6 * np.pi, 900)
+    x = np.sin(t * rng.uniform(0.5, 3)) + rng.normal(0, 0.05 * seed, t.size)
+    if seed % 2:
+        x = np.round(x, 1)          # plateaus, flat peaks and ties
+    peaks, props = scipy.signal.find_peaks(x, prominence=0)
+    got = peak_prominences(x)
+    np.testing.assert_array_equal(got[0], peaks)
+    np.testing.assert_allclose(got[1], props["prominences"], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(got[2], props["left_bases"])
+    np.testing.assert_array_equal(got[3], props["right_bases"])

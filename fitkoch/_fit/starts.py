@@ -122,15 +122,13 @@ def _node_phase(resampled: np.ndarray, n: int) -> float:
 def _profile_peaks(resampled: np.ndarray):
     """The radius profile of a centred closed target (model angles, counter-clockwise) and
     its peaks, most prominent first: `(angles, profile, peaks)`."""
-    import scipy.signal
-
-    from .._image import radius_profile
+    from .._image import peak_prominences, radius_profile
 
     ang, prof, _ = radius_profile(resampled * np.array([1.0, -1.0]), centre=np.zeros(2))
     bins = prof.size
-    peaks, props = scipy.signal.find_peaks(np.concatenate([prof, prof, prof]), prominence=0)
+    peaks, prominences, _, _ = peak_prominences(np.concatenate([prof, prof, prof]))
     mid = (peaks >= bins) & (peaks < 2 * bins)
-    order = np.argsort(props["prominences"][mid])[::-1]
+    order = np.argsort(prominences[mid])[::-1]
     return ang, prof, peaks[mid][order] - bins
 
 
