@@ -106,6 +106,23 @@ def test_bad_targets_raise():
         _fit.prepare_target(np.array([[0, 0], [1, np.nan], [2, 0], [3, 0.0]]))
     with pytest.raises(fk.ParameterError, match="coincide"):
         _fit.prepare_target(np.array([[0, 0], [1, 1], [2, 0.5], [0, 0.0]]), ordered=True)
+    # a figure-eight whose ends meet up to rounding (the OverflowError): refused
+    t = np.linspace(0, 2 * np.pi, 300)
+    eight = np.c_[30 * np.sin(2 * t), 20 * np.sin(t)]
+    with pytest.raises(fk.ParameterError, match="nearly coincide .* fit a closed curve"):
+        _fit.prepare_target(eight, ordered=True)
+    with pytest.raises(fk.ParameterError, match="nearly coincide"):
+        fk.fit_hem(eight)
+
+
+def test_a_target_far_longer_than_its_chord_gets_a_finite_start():
+    from fitkoch._fit import starts
+
+    t = np.linspace(0, 40 * np.pi, 4000)            # a long coil with its ends 2 cm apart
+    coil = np.c_[np.cos(t) * 10 + t / (20 * np.pi), np.sin(t) * 10]
+    target = _fit.prepare_target(coil, ordered=True)
+    assert float(target.chord) < 3
+    assert starts._fabric_ratio(target, None) == starts.MAX_RATIO
 
 
 def test_cli_fit_json_rows_and_errors(target, tmp_path, capsys, monkeypatch):

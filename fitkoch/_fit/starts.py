@@ -96,6 +96,9 @@ def _chosen_starts(grid: _Grid, keep: int):
     return (*grid.starts(chosen), m[chosen])
 
 
+MAX_RATIO = 100.0
+
+
 def _fabric_ratio(target, fabric) -> float:
     """The start's fabric length over the chord (open) or base circumference (closed): the
     given one, else the target's own length (at least 1.02)."""
@@ -106,7 +109,9 @@ def _fabric_ratio(target, fabric) -> float:
     else:
         base = float(target.chord)
         length = float(np.sum(np.linalg.norm(np.diff(res, axis=0), axis=1)))
-    return max(1.02, (float(fabric) if fabric is not None else length) / base)
+    # at most MAX_RATIO: a target far longer than its chord (no hem) still gets a finite
+    # start (the fabric's coordinate is log(expm1(ratio - 1)))
+    return min(MAX_RATIO, max(1.02, (float(fabric) if fabric is not None else length) / base))
 
 
 def _node_phase(resampled: np.ndarray, n: int) -> float:

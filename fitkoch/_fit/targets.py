@@ -181,6 +181,9 @@ def _live(gaps, m: int, dtype=float) -> np.ndarray:
     return (~inside).astype(dtype)
 
 
+MIN_CHORD = 1e-3   # an open target's ends at least this share of its length apart
+
+
 def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLES,
                    drop=None) -> HemTarget:
     """Align an open hem target: chord from its end points, the first end at the origin, the
@@ -206,8 +209,12 @@ def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLE
         t = centred @ axis
         a, b = p[np.argmin(t)], p[np.argmax(t)]
     chord = float(np.linalg.norm(b - a))
-    if not chord > 0:
-        raise ParameterError("the hem target's end points coincide: no chord to fit")
+    length = float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))) if ordered else chord
+    if not chord > MIN_CHORD * length:
+        raise ParameterError(
+            f"the hem target's end points {'coincide' if chord == 0 else 'nearly coincide'} "
+            f"(chord {chord:.3g} for a curve {length:.3g} long): an open hem needs its ends "
+            "apart; fit a closed curve as closed (fit_closed, fitkoch fit --closed)")
     angle = math.atan2(b[1] - a[1], b[0] - a[0])
     c, s = math.cos(angle), math.sin(angle)
     local = (p - a) @ np.array([[c, -s], [s, c]])
