@@ -78,11 +78,18 @@ class ClosedTarget(_Target):
 
 def _looks_ordered(p: np.ndarray) -> bool:
     """Consecutive points of an ordered curve are about as close as nearest neighbours."""
+    import scipy.spatial
+
     step = np.linalg.norm(np.diff(p, axis=0), axis=1)
     sample = p[np.linspace(0, len(p) - 1, min(len(p), 400)).astype(int)]
-    d = np.linalg.norm(sample[:, None] - p[None], axis=-1)
-    d[d == 0] = np.inf
-    return float(np.median(step)) <= 3.0 * float(np.median(d.min(axis=1)))
+    # the nearest other point of each sampled one, repeats of a point not counted (a KD-tree
+    # of the distinct points: memory flat in the points' count, where a 400 x N distance
+    # matrix took 1.9 GB for 100 000 points)
+    distinct = np.unique(p, axis=0)
+    if len(distinct) < 2:
+        return True
+    d, _ = scipy.spatial.cKDTree(distinct).query(sample, k=2)
+    return float(np.median(step)) <= 3.0 * float(np.median(d[:, 1]))
 
 
 def _checked_points(points, minimum: int, what: str, ordered):
