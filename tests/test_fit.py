@@ -165,6 +165,11 @@ def test_cli_fit_json_rows_and_errors(target, tmp_path, capsys, monkeypatch):
         assert workers[0][key] == row[key], key
     for key in ("h", "e1", "k", "f", "fabric", "chord", "rms"):
         assert workers[0][key] == pytest.approx(row[key], rel=1e-9, abs=1e-12), key
+    # the standard errors too, to the last digits that BLAS's summation order leaves
+    # (docs/design.md: a worker runs on one CPU, the command's own process on several)
+    assert workers[0]["stderr"].keys() == row["stderr"].keys()
+    for key, value in row["stderr"].items():
+        assert workers[0]["stderr"][key] == pytest.approx(value, rel=1e-9, abs=1e-15), key
 
 
 def test_cli_fit_with_the_fitted_prior(target, tmp_path, capsys, monkeypatch):
