@@ -57,6 +57,9 @@ _EXPORTS = {
     "_diagnose": (
         "fit_warnings", "residuals_along",
     ),
+    "_fitplot": (
+        "plot_fit", "save_figure",
+    ),
 }
 _HOME = {name: module for module, names in _EXPORTS.items() for name in names}
 __all__ = sorted(_HOME)

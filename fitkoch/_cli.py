@@ -288,7 +288,9 @@ def _fit_one(path: Path, args) -> dict:
     if args.curve_out:
         fk.write_curve(Path(args.curve_out) / f"{stem}.csv", np.asarray(result.curve))
     if args.plot:
-        _plot_fit(Path(args.plot) / f"{stem}.png", points, np.asarray(result.curve), row)
+        _agg()
+        fk.save_figure(fk.plot_fit(result, points, title=path.name),
+                       Path(args.plot) / f"{stem}.png")
     return row
 
 
@@ -411,73 +413,22 @@ def _fit_image(path: Path, args, t0) -> dict:
     if args.curve_out:
         fk.write_curve(Path(args.curve_out) / f"{stem}.csv", fit.curve_px)
     if args.plot:
-        _plot_image(Path(args.plot) / f"{stem}.png", fk.read_image(path), outline,
-                    fit.curve_px, row)
+        _agg()
+        title = path.name
+        if fit.metrics is not None:
+            dc = fit.metrics.drape_coefficient
+            title += (f" ({fit.metrics.nodes} outline nodes, IoU {fit.iou:.3f}, "
+                      + (f"DC {dc:.3f})" if dc is not None else "DC: no scale)"))
+        fk.save_figure(fk.plot_fit(fit, image=fk.read_image(path), title=title),
+                       Path(args.plot) / f"{stem}.png")
     return row
 
 
-def _plot_image(png: Path, image, outline, curve_px, row):
-    """The image with its outline, the fitted curve and, for a silhouette, the nodes."""
+def _agg() -> None:
+    """Plots of the command line are files: matplotlib's file-only backend, no window."""
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from fitkoch._image import radius_profile
-
-    fig, ax = plt.subplots(figsize=(6, 6))
-    ax.imshow(image, cmap="gray", vmin=0, vmax=1)
-    loop = np.vstack([outline.points, outline.points[:1]]) if outline.closed else outline.points
-    ax.plot(loop[:, 0], loop[:, 1], "-", lw=1.0, color="C0", label="outline")
-    ax.plot(curve_px[:, 0], curve_px[:, 1], "--", lw=1.2, color="C3", label="fit")
-    title = f"{Path(row['file']).name}: n = {row['n']} ({row['nodes']} nodes)"
-    if outline.closed:
-        _, _, centre = radius_profile(outline.points)
-        reach = 0.5 * max(image.shape)
-        for i, a in enumerate(np.radians(row["node_angles"])):
-            end = centre + reach * np.array([np.cos(a), -np.sin(a)])
-            ax.plot([centre[0], end[0]], [centre[1], end[1]], ":", lw=0.8, color="C2")
-            ax.text(*(centre + 0.8 * reach * np.array([np.cos(a), -np.sin(a)])), str(i + 1),
-                    color="C2", fontsize=8, ha="center", va="center")
-        dc = row["drape_coefficient"]
-        title += (f"\noutline nodes {row['outline_nodes']}, IoU {row['iou']:.3f}"
-                  + (f", DC {dc:.3f}" if dc is not None else ", DC: no scale"))
-    ax.set_title(title, fontsize="small")
-    ax.legend(fontsize="small", loc="lower right")
-    ax.set_axis_off()
-    fig.tight_layout()
-    _save_figure(fig, png)
-
-
-def _save_figure(fig, png: Path) -> None:
-    """Save and close a plot, whole or not at all (`fitkoch._io.atomic_path`)."""
-    import matplotlib.pyplot as plt
-
-    from fitkoch._io import atomic_path
-
-    try:
-        with atomic_path(png) as tmp:
-            fig.savefig(tmp, dpi=100, format="png")
-    finally:
-        plt.close(fig)
-
-
-def _plot_fit(png: Path, points, curve, row):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 3.2))
-    ax.plot(points[:, 0], points[:, 1], ".", ms=2.5, color="0.45", label="target")
-    ax.plot(curve[:, 0], curve[:, 1], "-", lw=1.4, color="C3", label="fit")
-    ax.set_aspect("equal")
-    ax.set_title(f"{Path(row['file']).name}: n = {row['n']}, h = {row['h']:.3f}, "
-                 f"e1 = {row['e1']:.3f}, rms = {row['rms']:.3f}", fontsize="small")
-    ax.legend(fontsize="small")
-    fig.tight_layout()
-    _save_figure(fig, png)
 
 
 class _Progress:
