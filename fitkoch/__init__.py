@@ -28,9 +28,9 @@ _EXPORTS = {
         "free_control_points", "generate_curve", "round_circle",
     ),
     "_fourier": (
-        "FourierFit", "buckling_energy", "fourier_curve", "fourier_fit", "fourier_rms",
-        "overhang", "preferred_folds", "preferred_ratio", "sine_amplitude",
-        "sine_curve", "sine_length", "sine_spectrum",
+        "FourierFit", "PolarFourierFit", "buckling_energy", "fourier_curve", "fourier_fit",
+        "fourier_rms", "overhang", "polar_fourier_fit", "preferred_folds", "preferred_ratio",
+        "sine_amplitude", "sine_curve", "sine_length", "sine_spectrum",
     ),
     "_cloth": (
         "ClothMesh", "CurtainParams", "SkirtParams", "curtain", "curtain_surface",

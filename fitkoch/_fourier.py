@@ -7,7 +7,9 @@ would not vanish at `x = l`). A regular top edge (section 4) is its one-term cas
 Eq. 1 against the Koch curve: `sine_spectrum` projects an open hem on the sines of eq. 1,
 `fourier_fit` and `fourier_rms` fit the first `K` of them by least squares, and `overhang`
 measures how much of a curve folds back (runs towards smaller `x`), which no sum of sines
-`y(x)` can follow, however many terms it has.
+`y(x)` can follow, however many terms it has. A closed outline (a drape test's shadow) is
+eq. 1 wrapped round its centre: `polar_fourier_fit` fits its radius as a Fourier series of
+the angle, `r(θ) = a_0 + Σ_k (a_k·cos kθ + b_k·sin kθ)`.
 
 Eq. 2 comes in the two readings of MODEL.md: `"ocr"`, as printed, which only grows with `n`,
 and `"classical"`, the strut on an elastic foundation it derives from, minimised at
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -35,6 +38,8 @@ __all__ = [
     "fourier_rms",
     "sine_spectrum",
     "overhang",
+    "PolarFourierFit",
+    "polar_fourier_fit",
     "sine_length",
     "sine_amplitude",
     "sine_curve",
@@ -325,3 +330,73 @@ def preferred_ratio(n, fabric):
     n = jnp.asarray(n)
     n = n.astype(jnp.result_type(float)) if not jnp.issubdtype(n.dtype, jnp.floating) else n
     return (jnp.pi * n / fabric) ** 4
+
+
+class PolarFourierFit(NamedTuple):
+    """The least-squares fit of a closed outline's radius by `K` harmonics of the angle.
+
+    - `centre`: `(2,)` the centre the radius is taken about (the outline's centroid);
+    - `coefficients`: `(2K + 1,)`, `a_0, a_1, b_1, …, a_K, b_K`;
+    - `rms`: the rms of the radial residuals `r_i − r(θ_i)`;
+    - `parameters`: what the fit chose, `2K + 3` (the coefficients and the centre).
+
+    `curve(points)` samples the fitted outline `(points, 2)`, counter-clockwise from θ = 0."""
+
+    centre: np.ndarray
+    coefficients: np.ndarray
+    rms: float
+
+    @property
+    def harmonics(self) -> int:
+        return (len(self.coefficients) - 1) // 2
+
+    @property
+    def parameters(self) -> int:
+        return len(self.coefficients) + 2
+
+    def radius(self, theta):
+        return _polar_design(np.asarray(theta, dtype=float), self.harmonics) @ self.coefficients
+
+    def curve(self, points: int = 2000) -> np.ndarray:
+        t = np.linspace(0.0, 2 * np.pi, int(points), endpoint=False)
+        r = self.radius(t)
+        return self.centre + np.c_[r * np.cos(t), r * np.sin(t)]
+
+
+def _polar_design(theta, harmonics: int) -> np.ndarray:
+    k = np.arange(1, harmonics + 1)
+    cols = [np.ones_like(theta)]
+    for c, s in zip(np.cos(np.outer(theta, k)).T, np.sin(np.outer(theta, k)).T):
+        cols += [c, s]
+    return np.stack(cols, axis=-1)
+
+
+def polar_fourier_fit(points, harmonics: int) -> PolarFourierFit:
+    """Fit `r(θ) = a_0 + Σ_{k=1..K} (a_k·cos kθ + b_k·sin kθ)` to a closed outline's points
+    by least squares, `r` and `θ` about the outline's centroid (numpy; nothing traced).
+
+    **Arguments:** `points` `(N, 2)`, ordered round the outline (so that the centroid is the
+    enclosed area's), `N > 2K + 1`; `harmonics` `K >= 0`.
+
+    An outline that folds back on itself as seen from its centre (a fold's overhang: two radii
+    at one angle) is no function `r(θ)`; the fit then follows neither branch, and no number of
+    harmonics removes that misfit."""
+    p = np.asarray(points, dtype=float)
+    if not isinstance(harmonics, (int, np.integer)) or isinstance(harmonics, bool) \
+            or harmonics < 0:
+        raise ParameterError(f"harmonics = {harmonics!r} must be an integer >= 0")
+    if p.ndim != 2 or p.shape[1] != 2 or len(p) <= 2 * harmonics + 1 \
+            or not np.all(np.isfinite(p)):
+        raise ParameterError(f"a polar Fourier fit of {harmonics} harmonics needs more than "
+                             f"{2 * harmonics + 1} finite points (N, 2); got {p.shape}")
+    x, y = p[:, 0], p[:, 1]
+    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
+    area = cross.sum() / 2
+    centre = (np.array([((x + np.roll(x, -1)) * cross).sum(), ((y + np.roll(y, -1)) * cross).sum()])
+              / (6 * area) if abs(area) > 0 else p.mean(0))
+    d = p - centre
+    theta, r = np.arctan2(d[:, 1], d[:, 0]), np.hypot(d[:, 0], d[:, 1])
+    a = _polar_design(theta, int(harmonics))
+    coef = np.linalg.lstsq(a, r, rcond=None)[0]
+    rms = float(np.sqrt(np.mean((r - a @ coef) ** 2)))
+    return PolarFourierFit(centre=centre, coefficients=coef, rms=rms)

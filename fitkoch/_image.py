@@ -373,8 +373,8 @@ def peak_prominences(x):
             peaks.append((r + ahead - 1) // 2)
         i = ahead
     peaks = np.asarray(peaks, dtype=int)
-    prom, left, right = (np.empty(peaks.size) for _ in range(3))
-    left, right = left.astype(int), right.astype(int)
+    prom = np.empty(peaks.size)
+    left, right = np.empty(peaks.size, dtype=int), np.empty(peaks.size, dtype=int)
     for j, pk in enumerate(peaks):
         higher = np.flatnonzero(x[:pk] > x[pk])
         lo = higher[-1] + 1 if higher.size else 0

@@ -409,23 +409,25 @@ plt.show()
 from fitkoch import _fit
 
 targets = [(6, 140.0, 1), (8, 150.0, 2), (10, 165.0, 3)]   # (n, L, key)
-print(" n    L      fitted n  rms (cm)  h     e1    β/EI giving n* = fitted n  n* check")
+print(" n    L      fitted n  rms (cm)  h     e1    β/EI at which eq. 2 prefers the fitted n")
 for n, fabric, seed in targets:
     c = hem(fabric=fabric, h=0.5, e1=0.2, k=0.15 * CHORD / (2 * n), f=0.3, n=n, seed=seed,
             points=400)
     res = _fit.fit_hem(np.asarray(c.points), fabric=fabric, n_range=(5, 11), samples=128,
                        polish=False)
     ratio = float(fk.preferred_ratio(res.n, fabric))
-    check = int(fk.preferred_folds(fabric, 1.0, ratio, integer=True))
     print(f"{n:2d}  {fabric:6.1f}  {res.n:8d}  {res.rms:8.2f}  {res.h:.2f}  {res.e1:.2f}"
-          f"  {ratio:24.3e}  {check:8d}")
+          f"  {ratio:24.3e}")
 
 # %% [markdown]
 # The fits recover the fold counts of the generated hems. Read through eq. 2, 6 folds on
 # 140 cm of fabric and 10 on 165 cm need stiffness ratios four times apart, because `β/EI`
-# scales as `(n/L)⁴`. Eq. 2 thus turns a fitted fold count into one number about the
-# material. It says nothing about the shape of the folds, which is what `h`, `e1`, `k` and
-# `f` describe.
+# scales as `(n/L)⁴`. This is an inversion, not a test: the `β/EI` is chosen so that eq. 2
+# prefers the fitted `n`, and eq. 2 then "predicts" that `n` by construction (an earlier
+# version of this table printed that check). Eq. 2 thus turns a fitted fold count into one
+# number about the material, and nothing links it to `h`, `e1`, `k` or `f`: they describe the
+# folds' shape, which eq. 2 does not have. Section 3.6 meets eq. 2 with something it could
+# get wrong.
 #
 # **Summary.** A regular Koch hem is nearly the one-term sine of eq. 1, with a peak at
 # `k = n` and a few per cent of third harmonic. Jitter spreads its spectrum, and matching a
@@ -434,3 +436,89 @@ for n, fabric, seed in targets:
 # follow that, and the rms of the fit stalls at centimetres. Eq. 2 as printed cannot choose
 # a fold count. In its classical reading it prefers `n* = (L/π)(β/EI)^(1/4)`, and read
 # backwards it gives the `β/EI` that the fitted fold counts of generated hems would imply.
+
+# %% [markdown]
+# ## 3.6 Eq. 1 and eq. 2 on real drape tests
+#
+# Real drape tests (`../shared/drape_real`: top views of 30 cm specimens on an 18 cm disc,
+# where present; the images are not part of this project, so these cells print numbers only
+# and their outputs are not compared).
+#
+# **Eq. 1.** A drape test's outline is closed: eq. 1 wrapped round the centre is a Fourier
+# series of the radius in the angle, `r(θ) = a_0 + Σ_k (a_k cos kθ + b_k sin kθ)`
+# (`fk.polar_fourier_fit`). Against the Koch fit (`fk.fit_image`, what `fitkoch fit IMAGE`
+# runs), by the distance from the outline to each curve and by the IoU: a "few sines" series
+# with one harmonic per node, one with a harmonic per fold, and one with as many free
+# parameters as the Koch fit (`2K + 3` against the Koch fit's h, e1, fabric, size, phase,
+# centre, the folds' widths and excess shares, and the apex turns where kept).
+#
+# **Eq. 2.** Eq. 2 prefers `n* = (L/π)(β/EI)^(1/4)` folds. Every specimen has the same `L`
+# (its 94.2 cm circumference), so the fitted fold counts give the fabrics' `β/EI` up to one
+# common factor. If the foundation term `β` grows with the cloth's weight (its areal
+# density `w`, known for three of the fabrics), eq. 2 predicts the bending rigidity
+# `EI ∝ w·(L/πn)⁴`. That is something eq. 2 could get wrong: the drape coefficient (DC,
+# measured from the outline alone) is larger for stiffer cloth, so the fabrics' order by the
+# predicted `EI` should be their order by DC.
+
+# %%
+# NBVAL_IGNORE_OUTPUT
+from pathlib import Path
+
+DRAPE_REAL = Path("../../shared/drape_real")
+DENSITY = {1: 0.059, 3: 0.213, 5: 0.274}   # kg/m², ../shared/drape_real/README.md
+real = {}
+for fabric in DENSITY:
+    for path in sorted(DRAPE_REAL.glob(f"fabric_0{fabric}/Fabric_{fabric}_Sample_[12]_Capture_1.jpg")):
+        real[path.name] = (fabric, fk.fit_image(path, scale=0.137))
+if not real:
+    print(f"{DRAPE_REAL}: not found; section skipped")
+else:
+    print(f"{'image':32s} {'n':>3s} {'Koch':>14s}  {'K = n/2':>14s}  {'K = n':>14s}  "
+          f"{'same p':>14s}   (rms cm / IoU)")
+    for name, (fabric, fit) in real.items():
+        pts = np.asarray(fit.outline.points) * 0.137
+        n = fit.result.n
+        p = 7 + 2 * (n - 1) + (3 * n if fit.result.turns_fitted else 0)
+        cells = [f"{fit.result.rms:.3f} / {fit.iou:.4f}"]
+        for k in (n // 2, n, (p - 3) // 2):
+            four = fk.polar_fourier_fit(pts, k)
+            curve = four.curve(4000)
+            rms = float(np.sqrt(np.mean(fk.polyline_distance(pts, curve, closed=True) ** 2)))
+            cells.append(f"{rms:.3f} / {fk.outline_iou(curve / 0.137, fit.outline.mask):.4f}")
+        print(f"{name:32s} {n:3d} " + "  ".join(f"{c:>14s}" for c in cells))
+
+# %%
+# NBVAL_IGNORE_OUTPUT
+if real:
+    print(f"{'fabric':>6s} {'w kg/m²':>8s} {'n':>4s} {'DC':>6s} {'EI (eq. 2, relative)':>21s}")
+    rows = []
+    for fabric, w in DENSITY.items():
+        fits = [fit for f, fit in real.values() if f == fabric]
+        n = float(np.median([fit.result.n for fit in fits]))
+        dc = float(np.mean([fit.metrics.drape_coefficient for fit in fits]))
+        rows.append((fabric, w, n, dc, w * (94.25 / (np.pi * n)) ** 4))
+    ei0 = rows[0][4]
+    for fabric, w, n, dc, ei in rows:
+        print(f"{fabric:6d} {w:8.3f} {n:4.0f} {dc:6.3f} {ei / ei0:21.2f}")
+    by_ei = [r[0] for r in sorted(rows, key=lambda r: r[4])]
+    by_dc = [r[0] for r in sorted(rows, key=lambda r: r[3])]
+    print("order by eq. 2's EI:", by_ei, " by DC:", by_dc,
+          "-> the same" if by_ei == by_dc else "-> they differ")
+
+# %% [markdown]
+# What this shows, with the whole set measured by `benchmarks/fourier_real.py` (240 images,
+# `docs/benchmarks.md`): the paper is right that a few sines do not describe a real drape —
+# one harmonic per node leaves centimetre-scale misfits (median rms 0.32 cm, IoU 0.960), a
+# harmonic per fold still 0.06 cm (IoU 0.992), where the Koch fit comes within 0.02 cm (IoU
+# 0.998). But given as many free parameters as the Koch fit uses (about 85), the Fourier
+# series fits the outline a little more closely still (median 0.015 cm, better on 85 % of the
+# images): the Koch model's merit is not that it fits more closely per parameter, but that its
+# parameters are the folds' own (their count, height, second level, widths, excess shares).
+# Eq. 2, read with `β ∝ w`: over the whole set (mean fitted fold counts 16.7, 23.4 and 15.4
+# for fabrics 1, 3 and 5) it gives the wool (fabric 5) some six times the cotton's bending
+# rigidity, in line with its far higher DC, but puts the viscose (fabric 3) within 10 % of
+# the cotton, whose DC is 3.6 times the viscose's: their order then hangs on a fold or two,
+# and it flips between the two samples above and the whole set. So eq. 2 with a weight-borne
+# foundation tells the stiff fabric from the limp ones and not the limp ones apart; with three
+# fabrics, an assumption about `β` and no measured `EI`, the data cannot decide whether its
+# `(β/EI)^(1/4)` law is right.

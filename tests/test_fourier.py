@@ -343,3 +343,24 @@ def test_preferred_ratio_bad_inputs():
         fk.preferred_ratio(3, 0.0)
     with pytest.raises(fk.ParameterError, match=r"\bn\b"):
         fk.preferred_ratio(0, 100.0)
+
+
+def test_polar_fourier_fit_recovers_a_known_radius_and_names_bad_input():
+    """r(θ) = 10 + cos 6θ + 0.3 sin 3θ about (2, -1): recovered by 6 harmonics to rounding,
+    its curve on the outline; 5 harmonics leave the sixth's misfit (rms 1/√2)."""
+    t = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+    r = 10 + np.cos(6 * t) + 0.3 * np.sin(3 * t)
+    pts = np.c_[2 + r * np.cos(t), -1 + r * np.sin(t)]
+    fit = fk.polar_fourier_fit(pts, 6)
+    assert fit.rms < 1e-10 and fit.parameters == 15
+    np.testing.assert_allclose(fit.centre, [2, -1], atol=1e-9)
+    want = np.zeros(13)
+    want[0], want[6], want[11] = 10.0, 0.3, 1.0     # a0; b3; a6
+    np.testing.assert_allclose(fit.coefficients, want, atol=1e-9)
+    curve = fit.curve(360)
+    np.testing.assert_allclose(np.hypot(*(curve - [2, -1]).T), fit.radius(t[::2]), atol=1e-9)
+    assert abs(fk.polar_fourier_fit(pts, 5).rms - np.sqrt(0.5)) < 1e-3
+    with pytest.raises(fk.ParameterError, match="integer >= 0"):
+        fk.polar_fourier_fit(pts, -1)
+    with pytest.raises(fk.ParameterError, match="more than 13 finite points"):
+        fk.polar_fourier_fit(pts[:10], 6)
