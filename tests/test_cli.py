@@ -182,7 +182,7 @@ def test_the_compile_flag_is_added_before_xla_starts_unless_the_user_set_it(monk
 
     from jax._src import xla_bridge
 
-    from fitkoch import _cli
+    from fitkoch._cli import setup as _cli
 
     monkeypatch.setattr(xla_bridge, "backends_are_initialized", lambda: False)
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import fitkoch as fk
-from fitkoch import _cli
+from fitkoch._cli import fitcmd, targets
 from fitkoch._cli import main
 
 
@@ -115,10 +115,10 @@ def test_any_exception_of_one_target_is_its_row_and_the_others_are_fitted(
 
 
 def test_keyboard_interrupt_is_not_a_row(tmp_path, monkeypatch):
-    monkeypatch.setattr(_cli, "_fit_one", lambda path, args: (_ for _ in ()).throw(
+    monkeypatch.setattr(targets, "_fit_one", lambda path, args: (_ for _ in ()).throw(
         KeyboardInterrupt()))
     with pytest.raises(KeyboardInterrupt):
-        _cli._fit_or_error(str(tmp_path / "x.csv"), SimpleNamespace())
+        targets._fit_or_error(str(tmp_path / "x.csv"), SimpleNamespace())
 
 
 # ------------------------------------------------------------------ 2. fold counts
@@ -262,7 +262,7 @@ def test_equal_stems_keep_their_outputs_apart(tmp_path, capsys, stub_fit):
 
 
 def test_output_stems():
-    stems = _cli._output_stems(["a/x.csv", "b/x.csv", "./a/x.csv", "c/x-2.csv", "x.png",
+    stems = targets._output_stems(["a/x.csv", "b/x.csv", "./a/x.csv", "c/x-2.csv", "x.png",
                                 "d/y.npz"])
     assert stems == {"a/x.csv": "x", "b/x.csv": "x-3", "c/x-2.csv": "x-2", "x.png": "x-4",
                      "d/y.npz": "y"}
@@ -370,7 +370,7 @@ def test_a_run_that_breaks_off_gives_the_rest_error_rows(tmp_path, capsys, monke
         yield dict(file=args.targets[0], error="bad")
         raise BrokenProcessPool("A child process terminated abruptly")
 
-    monkeypatch.setattr(_cli, "_fit_rows", rows)
+    monkeypatch.setattr(fitcmd, "_fit_rows", rows)
     targets = [tmp_path / f"h{i}.csv" for i in range(3)]
     summary = tmp_path / "s.csv"
     rc, out, err = run(["fit", *targets, "--json", "--summary", summary], capsys)

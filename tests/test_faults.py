@@ -19,6 +19,8 @@ from types import SimpleNamespace
 import pytest
 
 from fitkoch import _cli
+from fitkoch._cli import setup as cli_setup
+from fitkoch._cli import workers as cli_workers
 
 ROOT = Path(__file__).resolve().parent.parent
 HEMS = ROOT / "data_synthetic" / "hems"
@@ -198,7 +200,7 @@ def test_a_read_only_cache_is_read_and_not_written(tmp_path, monkeypatch):
     monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
     monkeypatch.setattr(_traced, "NOTES", {})
     try:
-        _cli._setup_jax()
+        cli_setup._setup_jax()
         assert _traced.FOLDER == tmp_path / "fitkoch" / "traced"
         assert _traced.WRITABLE is False
         assert jax.config.jax_persistent_cache_min_compile_time_secs >= 1e9
@@ -342,11 +344,11 @@ def test_jobs_are_at_most_one_per_usable_cpu(monkeypatch, jobs, cpus, targets, w
     monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", _Pool)
     monkeypatch.setattr(multiprocessing, "get_context",
                         lambda method: SimpleNamespace(Queue=queue.SimpleQueue))
-    monkeypatch.setattr(_cli, "_usable_cpus", lambda: cpus)
-    monkeypatch.setattr(_cli, "_setup_jax", lambda: None)
-    monkeypatch.setattr(_cli, "_fit_or_error", lambda target, args: dict(file=target))
+    monkeypatch.setattr(cli_workers, "_usable_cpus", lambda: cpus)
+    monkeypatch.setattr(cli_workers, "_setup_jax", lambda: None)
+    monkeypatch.setattr(cli_workers, "_fit_or_error", lambda target, args: dict(file=target))
     args = SimpleNamespace(jobs=jobs, targets=[f"t{i}.csv" for i in range(targets)])
-    rows = list(_cli._fit_rows(args))
+    rows = list(cli_workers._fit_rows(args))
     assert [r["file"] for r in rows] == args.targets
     assert _Pool.made == ([workers] if workers else [])
 

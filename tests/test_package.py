@@ -74,3 +74,13 @@ def test_the_fitting_subpackage_imports_down_its_pipeline_only():
                 assert not any(m.split(".")[0] == "_fit" for m in names), (name, names)
             if isinstance(node, ast.Import):
                 assert not any(a.name.startswith("fitkoch") for a in node.names), name
+
+
+def test_no_module_is_over_500_lines():
+    """The house rule: one topic a file, none over about 500 lines."""
+    from pathlib import Path
+
+    root = Path(fitkoch.__file__).parent
+    long = {str(p.relative_to(root)): n for p in root.rglob("*.py")
+            if (n := len(p.read_text().splitlines())) > 500}
+    assert not long, long

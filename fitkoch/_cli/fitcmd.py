@@ -1,0 +1,115 @@
+"""`fitkoch fit`: outputs checked first, then the rows printed as they come (JSON or text),
+the summary, and the exit status (1: a target failed; 130: interrupted)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import _one_line, _out_path, _writable_folder
+from .outputs import _Progress, _Summary
+from .targets import _output_stems
+from .workers import _fit_rows
+
+
+def _cmd_fit(args) -> int:
+    import json
+
+    # Every output is checked before the first fit (a folder that is missing or cannot be
+    # written, a summary that is a folder): the fits' time is not spent for nothing.
+    if args.posterior_out and not args.posterior:
+        raise ValueError("--posterior-out needs --posterior")
+    for flag, folder in (("--curve-out", args.curve_out), ("--plot", args.plot),
+                         ("--posterior-out", args.posterior_out)):
+        if folder:
+            _writable_folder(folder, f"{flag} files")
+    summary = _out_path(args.summary, (".csv",)) if args.summary else None
+    if args.closed and args.n is not None and (args.n < 4 or args.n % 2):
+        raise ValueError(f"--n {args.n}: a closed curve has an even fold count of 4 or more")
+    if args.fabric is not None and not args.fabric > 0:
+        raise ValueError(f"--fabric {args.fabric:g} must be > 0")
+    if args.scale is not None and not args.scale > 0:
+        raise ValueError(f"--scale {args.scale:g} must be > 0 (cm per pixel)")
+    if args.threshold is not None and not 0 < args.threshold < 1:
+        raise ValueError(f"--threshold {args.threshold:g} must be between 0 and 1")
+    if not 0 < args.disc_diameter < args.specimen_diameter:
+        raise ValueError(f"--disc-diameter {args.disc_diameter:g} must be > 0 and below "
+                         f"--specimen-diameter {args.specimen_diameter:g}")
+    lo, hi = args.n_min or 1, args.n_max or max(24, args.n_min or 1)
+    if not 1 <= lo <= hi:
+        raise ValueError(f"--n-min {lo} and --n-max {hi} must satisfy 1 <= n-min <= n-max")
+    if args.curve_out or args.plot or args.posterior_out:
+        args.output_stems = _output_stems(args.targets)
+    summary = _Summary(summary) if summary is not None else None
+    progress = _Progress(len(args.targets), args.progress or (sys.stderr.isatty() and
+                                                              len(args.targets) > 1))
+    try:
+        status = _print_rows(args, progress, summary)
+    except KeyboardInterrupt:
+        if progress.on and 0 < progress.done < progress.total:
+            print(file=sys.stderr)   # end the progress bar's line
+        kept = ""
+        if summary is not None:
+            summary.close()
+            kept = f"; the summary's rows so far are in {summary.part}"
+        raise _Interrupted(f"interrupted after {progress.done} of {progress.total} "
+                           f"targets{kept}") from None
+    if summary is not None:
+        summary.finish()
+    return status
+
+
+def _every_row(args):
+    """`_fit_rows`, and where it breaks off (a worker process that died: the pool's
+    `BrokenProcessPool`), an error row for each target it did not give."""
+    rows, done = _fit_rows(args), 0
+    while True:
+        try:
+            row = next(rows)
+        except StopIteration:
+            return
+        except Exception as err:  # noqa: BLE001  (KeyboardInterrupt passes)
+            why = f"not fitted: the run broke off ({type(err).__name__}: {_one_line(err)})"
+            for target in args.targets[done:]:
+                yield dict(file=str(Path(target)), error=why)
+            return
+        done += 1
+        yield row
+
+
+class _Interrupted(KeyboardInterrupt):
+    """Ctrl-C during a run, with what the run had done (`main`: one line, status 130)."""
+
+
+def _print_rows(args, progress, summary) -> int:
+    """Fit the targets (`_fit_rows`), print each row as it comes and add it to the summary;
+    the exit status: 1 where some row is an error, else 0."""
+    import json
+
+    status = 0
+    for row in _every_row(args):
+        path = Path(row["file"])
+        status = 1 if "error" in row else status
+        if summary is not None:
+            summary.add(row)
+        progress.step(path.name)
+        for warning in row.get("warnings", ()):
+            print(f"fitkoch: {path}: warning: {warning}", file=sys.stderr)
+        if args.json:
+            print(json.dumps(row), flush=True)
+        elif "error" in row:  # messages that already name the file do not name it twice
+            print(f"{path}: error: {row['error'].removeprefix(f'{path}: ')}", file=sys.stderr)
+        else:
+            u = row.get("units", "cm")
+            extra = (f", IoU = {row['iou']:.4f}, {row['outline_nodes']} outline nodes"
+                     if row.get("iou") is not None else "")
+            print(f"{path}: n = {row['n']}, h = {row['h']:.4f} ± {row['stderr']['h']:.4f}, "
+                  f"e1 = {row['e1']:.4f} ± {row['stderr']['e1']:.4f}, k = {row['k']:.3f} {u}, "
+                  f"f = {row['f']:.3f} rad, fabric = {row['fabric']:.2f} {u}, "
+                  f"rms = {row['rms']:.3f} {u}{extra}, "
+                  + (f"fabric free: {', '.join(row['unidentified'])} trade off (fold height "
+                     f"{row['fold_height']:.3f} {u}, (1-e1)·h {row['second_level']:.4f}), "
+                     if row.get("unidentified") else "")
+                  + f"{'converged' if row['converged'] else 'NOT converged'}"
+                  f" ({row['seconds']:.1f} s)")
+    return status

@@ -1,0 +1,202 @@
+"""One target of `fitkoch fit`: a hem file or an image fitted, and its JSON row (the fields,
+the posterior, the curve and plot files); any failure becomes the target's error row."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .common import _one_line
+
+
+def _fit_one(path: Path, args) -> dict:
+    import time
+
+    import numpy as np
+
+    import fitkoch as fk
+    from fitkoch import _fit
+
+    t0 = time.perf_counter()
+    if path.suffix.lower() in fk.IMAGE_SUFFIXES:
+        return _fit_image(path, args, t0)
+    given = fk.read_curve(path)
+    points, kept = _thinned(given)
+    n_min = args.n_min or 2
+    n_max = args.n_max or max(24, n_min)
+    if args.closed:
+        result = _fit.fit_closed(points, n=args.n, fabric=args.fabric,
+                                 n_range=(max(4, n_min), n_max), solver=args.solver,
+                                 count=args.count or "bic", prior=args.prior,
+                                 robust=not args.keep_all)
+        size = dict(radius=result.radius, chord=result.chord)
+        nodes = result.n // 2
+    else:
+        result = _fit.fit_hem(points, n=args.n, fabric=args.fabric,
+                              n_range=(n_min, n_max), loss=args.loss,
+                              solver=args.solver, prior=args.prior, **_search(args))
+        size = dict(chord=result.chord)
+        nodes = (result.n + 1) // 2
+    row = dict(file=str(path), closed=bool(args.closed), n=result.n, nodes=nodes, **size,
+               **_fit_fields(result, args, kept), points=len(given), points_fitted=len(points),
+               seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
+    stem = _output_stem(path, args)
+    _add_posterior(row, result, args, stem)
+    if args.curve_out:
+        fk.write_curve(Path(args.curve_out) / f"{stem}.csv", np.asarray(result.curve))
+    if args.plot:
+        _agg()
+        fk.save_figure(fk.plot_fit(result, points, title=path.name),
+                       Path(args.plot) / f"{stem}.png")
+    return row
+
+
+def _add_posterior(row: dict, result, args, stem: str) -> None:
+    """With `--posterior`: the posterior's summary in the row (`posterior`: medians and
+    90 % intervals, fold-count probabilities, R-hat, effective draws, divergences), its
+    warnings among the row's, and with `--posterior-out` its draws as `STEM.npz`."""
+    if not args.posterior:
+        return
+    import numpy as np
+
+    import fitkoch as fk
+    from fitkoch._io import atomic_path
+
+    post = fk.posterior(result, draws=args.posterior)
+    row["posterior"] = dict(
+        summary=post.summary, n_probabilities={str(m): p for m, p in post.n_probabilities.items()},
+        rhat=post.rhat, ess=post.ess, divergences=post.divergences,
+        identified=list(post.identified), seconds=round(post.seconds, 3))
+    row["warnings"] = row["warnings"] + list(post.warnings)
+    row["ok"] = row["ok"] and not post.warnings
+    if args.posterior_out:
+        path = Path(args.posterior_out) / f"{stem}.npz"
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **post.draws)
+
+
+def _thinned(points):
+    """A dense target thinned before the fit (`fitkoch._fit.image.thinned`)."""
+    from fitkoch._fit.image import thinned
+
+    return thinned(points)
+
+
+def _output_stem(path: Path, args) -> str:
+    """The file name (without suffix) of a target's `--curve-out` and `--plot` files: its
+    own stem, or `stem-2`, `stem-3`, ... where an earlier target has that stem
+    (`_output_stems`)."""
+    return getattr(args, "output_stems", {}).get(str(path), path.stem)
+
+
+def _output_stems(targets) -> dict:
+    """Each target's output stem (`_output_stem`), in the order given: the first target of
+    a stem keeps it, a later one of the same stem (`a/x.csv`, `b/x.csv`; or `x.csv` and
+    `x.png`) gets `x-2`, `x-3`, ..., passing over the stems that targets have of their
+    own. The same target given twice has one stem."""
+    paths = [str(Path(t)) for t in targets]
+    own = {Path(t).stem for t in paths}
+    stems, taken = {}, set()
+    for t in paths:
+        if t in stems:
+            continue
+        stem = name = Path(t).stem
+        k = 1
+        while name in taken or (k > 1 and name in own):
+            k += 1
+            name = f"{stem}-{k}"
+        stems[t] = name
+        taken.add(name)
+    return stems
+
+
+def _search(args) -> dict:
+    """An open hem's fit options: `--full-search` fits every count (no early stop),
+    `--whole` holds the target's ends as the hem's, `--keep-all` keeps every point."""
+    return dict(whole=args.whole, robust=not args.keep_all,
+                **({"decisive": None} if args.full_search else {}))
+
+
+def _fit_fields(result, args, kept=None) -> dict:
+    """The fields of a fit's JSON row that every kind of target has. `warnings`: the fit's
+    (`fitkoch._diagnose`); `ok`: converged, and no warnings; `outliers`: indices into the
+    points given (`kept`: the indices of the points fitted, where `_thinned` thinned them)."""
+    outliers, warnings = [int(i) for i in result.outliers], list(result.warnings)
+    if kept is not None:
+        outliers = [int(kept[i]) for i in outliers]
+    return dict(h=result.h, e1=result.e1, k=result.k, f=result.f, fabric=result.fabric,
+                fabric_given=args.fabric is not None, rms=result.rms,
+                fold_height=result.fold_height, second_level=result.second_level,
+                unidentified=list(result.unidentified), at_bound=list(result.at_bound),
+                turns_fitted=result.turns_fitted, prior=args.prior,
+                converged=result.converged, steps=result.steps,
+                ok=bool(result.converged) and not warnings, warnings=list(warnings),
+                outliers=dict(count=len(outliers), indices=outliers))
+
+
+def _fit_image(path: Path, args, t0) -> dict:
+    """Fit one image (`fitkoch.fit_image`): a silhouette by the closed model (IoU and drape
+    metrics), a traced line by the open model; in cm when `--scale` is given, else pixels."""
+    import time
+
+    import fitkoch as fk
+
+    fit = fk.fit_image(path, scale=args.scale, kind=args.kind, threshold=args.threshold,
+                       n=args.n, fabric=args.fabric, n_range=(args.n_min, args.n_max),
+                       prior=args.prior, whole=args.whole, **({"count": args.count} if args.count else {}),
+                       robust=not args.keep_all, solver=args.solver,
+                       specimen_diameter=args.specimen_diameter,
+                       disc_diameter=args.disc_diameter, name=str(path))
+    result, outline = fit.result, fit.outline
+    row = dict(file=str(path), kind=outline.kind, closed=outline.closed, units=fit.units,
+               scale=args.scale)
+    if outline.closed:
+        row.update(n=result.n, nodes=result.n // 2, outline_nodes=fit.metrics.nodes,
+                   radius=result.radius, excess_cv=result.excess_cv, chord=result.chord,
+                   node_check={str(m // 2): c for m, c in result.node_check.items()})
+    else:
+        row.update(n=result.n, nodes=(result.n + 1) // 2, chord=result.chord)
+    row.update(_fit_fields(result, args, fit.kept), points=len(outline.points),
+               points_fitted=len(outline.points) if fit.kept is None else len(fit.kept),
+               iou=fit.iou)
+    if fit.metrics is not None:
+        m = fit.metrics.as_dict()
+        row.update(drape_coefficient=m["drape_coefficient"], node_angles=m["node_angles"],
+                   node_amplitudes=m["node_amplitudes"], node_spacing_cv=m["node_spacing_cv"],
+                   area=m["area"])
+    row.update(seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
+    stem = _output_stem(path, args)
+    _add_posterior(row, result, args, stem)
+    if args.curve_out:
+        fk.write_curve(Path(args.curve_out) / f"{stem}.csv", fit.curve_px)
+    if args.plot:
+        _agg()
+        title = path.name
+        if fit.metrics is not None:
+            dc = fit.metrics.drape_coefficient
+            title += (f" ({fit.metrics.nodes} outline nodes, IoU {fit.iou:.3f}, "
+                      + (f"DC {dc:.3f})" if dc is not None else "DC: no scale)"))
+        fk.save_figure(fk.plot_fit(fit, image=fk.read_image(path), title=title),
+                       Path(args.plot) / f"{stem}.png")
+    return row
+
+
+def _agg() -> None:
+    """Plots of the command line are files: matplotlib's file-only backend, no window."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+
+def _fit_or_error(target: str, args) -> dict:
+    """A target's row, or a row with its `error` (one line): whatever goes wrong with one
+    target, the others are fitted (only Ctrl-C, `KeyboardInterrupt`, and `SystemExit` end
+    the run). The input's own problems (value and file errors, said by the library) are
+    given as they are; any other exception is fitkoch's failure, and says so."""
+    path = Path(target)
+    try:
+        return _fit_one(path, args)
+    except (ValueError, OSError, RuntimeError) as err:
+        return dict(file=str(path), error=_one_line(err))
+    except Exception as err:  # noqa: BLE001  (a fault of fitkoch on this target)
+        return dict(file=str(path), error=f"the fit failed with an internal error "
+                    f"({type(err).__name__}: {_one_line(err)}); please report it")
