@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 import fitkoch as fk
-from fitkoch import _fit
 
 jax.config.update("jax_enable_x64", True)
 
@@ -74,7 +73,7 @@ def test_a_closed_fit_measures_uneven_excess_and_finds_even_excess_even():
         draws = fk.StandardDraws(div=plain.div, turn=plain.turn, gather=g)
         pts = np.asarray(fk.buckling_curve(_params(), draws=draws, points=600).points)
         pts = pts + rng.normal(0, 0.02, pts.shape)
-        r = _fit.fit_closed(pts, n=N, fabric=FABRIC)
+        r = fk.fit_closed(pts, n=N, fabric=FABRIC)
         assert r.converged and r.rms < 0.05, r.message
         cvs.append(r.excess_cv)
     even, uneven = cvs

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 import fitkoch as fk
-from fitkoch import _fit
 
 ROOT = Path(__file__).resolve().parents[1] / "data_synthetic"
 MANIFEST = json.loads((ROOT / "manifest.json").read_text())["files"]
@@ -19,10 +18,10 @@ LOW = [e["file"] for e in MANIFEST if e["jitter"] == "low"]
 
 
 @cache
-def fitted(name: str) -> tuple[dict, _fit.FitResult]:
+def fitted(name: str) -> tuple[dict, fk.FitResult]:
     e = next(e for e in MANIFEST if e["file"] == name)
     pts = fk.read_curve(ROOT / "hems" / name)
-    fit = _fit.fit_closed if e["closed"] else _fit.fit_hem
+    fit = fk.fit_closed if e["closed"] else fk.fit_hem
     return e, fit(pts, fabric=e["fabric"])
 
 

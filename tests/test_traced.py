@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import fitkoch as fk
-from fitkoch import _fit, _traced
+from fitkoch import _traced
 
 TRACES = []
 
@@ -79,10 +79,10 @@ def test_a_fit_through_exported_programs_is_the_plain_fit(folder):
     pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(2), points=200).points)
     pts = pts + np.random.default_rng(3).normal(scale=0.05, size=pts.shape)
     _traced.FOLDER = None
-    plain = _fit.fit_hem(pts, n=4, fabric=150.0)
+    plain = fk.fit_hem(pts, n=4, fabric=150.0)
     assert not list(folder.iterdir())
     _traced.FOLDER = folder
-    exported = _fit.fit_hem(pts, n=4, fabric=150.0)
+    exported = fk.fit_hem(pts, n=4, fabric=150.0)
     assert list(folder.glob("solve_single-*.jaxexport"))
     assert (exported.n, exported.steps) == (plain.n, plain.steps)
     for name in ("h", "e1", "k", "f", "rms"):
@@ -223,12 +223,12 @@ def test_a_fit_compiles_ahead_exactly_the_programs_it_calls(folder, monkeypatch,
     if closed:
         t = np.linspace(0, 2 * np.pi, 240, endpoint=False)
         r = 20 + 1.5 * np.cos(6 * t)
-        result = _fit.fit_closed(np.c_[r * np.cos(t), r * np.sin(t)], n_range=(4, 10),
+        result = fk.fit_closed(np.c_[r * np.cos(t), r * np.sin(t)], n_range=(4, 10),
                                  fabric=150.0, max_steps=20)
     else:
         p = fk.KochParams(n=5, chord=100.0, fabric=150.0, h=0.55, e1=0.2, k=1.0, f=0.1)
         pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(2), points=200).points)
-        result = _fit.fit_hem(pts, n_range=(4, 10), fabric=150.0, max_steps=20)
+        result = fk.fit_hem(pts, n_range=(4, 10), fabric=150.0, max_steps=20)
     assert np.isfinite(result.h)
     assert late == []
     names = {f.stem.split("-")[0] for f in folder.glob("*.jaxexport")}
