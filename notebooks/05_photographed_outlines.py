@@ -38,7 +38,7 @@
 # %%
 # Parameters
 DRAPE_REAL = "../../shared/drape_real"   # real drape tests (fabric_NN/*.jpg); skipped if absent
-DRAPE_SAMPLES = (1, 2, 3)                # its samples fitted here (captures 1 and 2 of each)
+DRAPE_SAMPLES = (1, 2)                   # its samples fitted here (captures 1 and 2 of each)
 DRAPE_SCALE = 0.137                      # cm per pixel of those images
 
 # %%
