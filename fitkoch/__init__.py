@@ -51,14 +51,11 @@ _EXPORTS = {
         "CurveFileError", "read_curve", "to_pyvista", "write_curve", "write_mesh",
     ),
     "_render": (
-        "RenderError", "check_texture", "plot_curves", "render_curtain", "render_mesh",
-        "render_skirt",
+        "RenderError", "check_texture", "plot_curves", "plot_fit", "render_curtain",
+        "render_mesh", "render_skirt", "save_figure",
     ),
     "_diagnose": (
         "fit_warnings", "residuals_along",
-    ),
-    "_fitplot": (
-        "plot_fit", "save_figure",
     ),
 }
 _HOME = {name: module for module, names in _EXPORTS.items() for name in names}
