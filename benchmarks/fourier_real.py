@@ -41,7 +41,11 @@ SCALE = 0.137
 def koch_parameters(n: int, turns: bool) -> int:
     """The Koch fit's free parameters at `n` folds (closed, fabric free), as its criterion
     counts them (`fitkoch._fit.coords._free_params`)."""
-    return 2 + 1 + 4 + 2 * (n - 1) + (3 * n if turns else 0)
+    from fitkoch._fit.coords import _free_params, _Spec
+
+    spec = _Spec(capacity=n, samples=1, loss="chamfer", fabric_free=True,
+                 turns=3 if turns else 0, closed=True)
+    return _free_params(n, spec)
 
 
 def fourier_figures(outline, harmonics: int) -> dict:

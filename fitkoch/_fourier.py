@@ -389,11 +389,9 @@ def polar_fourier_fit(points, harmonics: int) -> PolarFourierFit:
             or not np.all(np.isfinite(p)):
         raise ParameterError(f"a polar Fourier fit of {harmonics} harmonics needs more than "
                              f"{2 * harmonics + 1} finite points (N, 2); got {p.shape}")
-    x, y = p[:, 0], p[:, 1]
-    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
-    area = cross.sum() / 2
-    centre = (np.array([((x + np.roll(x, -1)) * cross).sum(), ((y + np.roll(y, -1)) * cross).sum()])
-              / (6 * area) if abs(area) > 0 else p.mean(0))
+    from ._image import _centroid
+
+    centre = _centroid(p)
     d = p - centre
     theta, r = np.arctan2(d[:, 1], d[:, 0]), np.hypot(d[:, 0], d[:, 1])
     a = _polar_design(theta, int(harmonics))

@@ -462,7 +462,13 @@ for n, fabric, seed in targets:
 
 # %%
 # NBVAL_IGNORE_OUTPUT
+import importlib.util
 from pathlib import Path
+
+# the whole-set benchmark's own measures (the Koch fit's parameter count, Fourier rms and IoU)
+spec = importlib.util.spec_from_file_location("fourier_real", Path("../benchmarks/fourier_real.py"))
+fourier_real = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(fourier_real)
 
 DRAPE_REAL = Path("../../shared/drape_real")
 DENSITY = {1: 0.059, 3: 0.213, 5: 0.274}   # kg/m², ../shared/drape_real/README.md
@@ -476,15 +482,12 @@ else:
     print(f"{'image':32s} {'n':>3s} {'Koch':>14s}  {'K = n/2':>14s}  {'K = n':>14s}  "
           f"{'same p':>14s}   (rms cm / IoU)")
     for name, (fabric, fit) in real.items():
-        pts = np.asarray(fit.outline.points) * 0.137
         n = fit.result.n
-        p = 7 + 2 * (n - 1) + (3 * n if fit.result.turns_fitted else 0)
+        p = fourier_real.koch_parameters(n, fit.result.turns_fitted)
         cells = [f"{fit.result.rms:.3f} / {fit.iou:.4f}"]
         for k in (n // 2, n, (p - 3) // 2):
-            four = fk.polar_fourier_fit(pts, k)
-            curve = four.curve(4000)
-            rms = float(np.sqrt(np.mean(fk.polyline_distance(pts, curve, closed=True) ** 2)))
-            cells.append(f"{rms:.3f} / {fk.outline_iou(curve / 0.137, fit.outline.mask):.4f}")
+            four = fourier_real.fourier_figures(fit.outline, k)
+            cells.append(f"{four['rms']:.3f} / {four['iou']:.4f}")
         print(f"{name:32s} {n:3d} " + "  ".join(f"{c:>14s}" for c in cells))
 
 # %%
