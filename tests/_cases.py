@@ -1,8 +1,10 @@
 """Shared shapes and parameter sets of the test suite (imported after conftest has set up JAX)."""
 
+import functools
 import math
 
 import jax
+import numpy as np
 
 import fitkoch as fk
 
@@ -54,3 +56,22 @@ def generate(params, *, key=None, draws=None, mode="free", points=POINTS, max_de
     return fk.generate_curve(params, key=key, draws=draws, mode=mode, points=points,
                              max_depth=max_depth, max_tries=max_tries, arclength=arclength,
                              tau=tau)
+
+
+# A low-jitter open hem fitted by tests/test_fit.py and by the command line's tests.
+HEM_TRUTH = dict(n=8, chord=100.0, fabric=150.0, h=0.6, e1=0.2, k=1.5, f=0.15)
+
+
+def low_jitter_hem() -> np.ndarray:
+    """`HEM_TRUTH` with 0.1 cm noise, rotated, shifted and given in reverse order."""
+    return _low_jitter_hem().copy()
+
+
+@functools.cache
+def _low_jitter_hem():
+    p = fk.KochParams(**HEM_TRUTH)
+    pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(3), points=300).points)
+    pts = pts + np.random.default_rng(0).normal(scale=0.1, size=pts.shape)
+    a = 0.7
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    return (pts @ rot.T + [30.0, -5.0])[::-1]

@@ -1,5 +1,9 @@
-"""The command line: `main(argv)` round trips, and one-line errors with status 2."""
+"""The command line: `main(argv)` round trips, fits of hems and images (JSON rows, summaries,
+`--posterior`, `--prior`), and one-line errors with status 2. Its faults: test_cli_faults.py
+(outputs, bad targets, dense inputs) and test_faults.py (caches and processes)."""
 
+import csv
+import json
 from pathlib import Path
 
 import jax
@@ -8,9 +12,13 @@ import pytest
 
 import fitkoch as fk
 from _cases import GRID, POINTS, RADIUS, closed_params, open_params
+from _cases import HEM_TRUTH as TRUTH, low_jitter_hem
+from _images import SCALE, drape, raster, save as _save, seg_distance as _seg_distance
 from fitkoch._cli import main
 
 pv = pytest.importorskip("pyvista")
+ROOT = Path(__file__).resolve().parent.parent
+A = ROOT / "data_synthetic" / "hems" / "open_n04_low_noise000_even.csv"
 
 GRID_ARGS = ["--rows", str(GRID["rows"]), "--cols", str(GRID["cols"]),
              "--curves", str(GRID["curves"])]
@@ -21,6 +29,28 @@ def _cache_home(tmp_path_factory, monkeypatch):
     """The CLI turns on JAX's persistent compilation cache under $XDG_CACHE_HOME; keep it in
     pytest's temporary folder."""
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.getbasetemp() / "xdg-cache"))
+
+
+@pytest.fixture(scope="module")
+def target():
+    """An open hem (`_cases.HEM_TRUTH`)."""
+    return low_jitter_hem()
+
+
+@pytest.fixture(scope="module")
+def drape_png(tmp_path_factory):
+    """A 12-fold drape silhouette drawn into a PNG, and its outline in pixels."""
+    _, px = drape()
+    path = tmp_path_factory.mktemp("img") / "drape.png"
+    return _save(path, raster(px)), px
+
+
+@pytest.fixture(scope="module")
+def jittered_hem():
+    """A jittered 6-fold hem with 0.1 cm noise."""
+    p = fk.KochParams(n=6, chord=100.0, fabric=150.0, h=0.55, e1=0.2, k=1.5, f=0.15)
+    curve = fk.buckling_curve(p, key=jax.random.key(11), points=300, arclength=True)
+    return np.asarray(curve.points) + np.random.default_rng(2).normal(scale=0.1, size=(300, 2))
 
 
 def run(argv, capsys):
@@ -204,7 +234,6 @@ def test_fit_full_search_turns_the_early_stop_off(flag, decisive, tmp_path, caps
     `--full-search` none (every count fitted)."""
     import json
 
-    from fitkoch import _fit
 
     seen = {}
 
@@ -212,7 +241,7 @@ def test_fit_full_search_turns_the_early_stop_off(flag, decisive, tmp_path, caps
         seen.update(kwargs)
         raise RuntimeError("stopped here")
 
-    monkeypatch.setattr(_fit, "fit_hem", fake_fit_hem)
+    monkeypatch.setattr(fk, "fit_hem", fake_fit_hem)
     target = tmp_path / "hem.csv"
     fk.write_curve(target, np.c_[np.linspace(0, 100, 50), np.sin(np.linspace(0, 20, 50))])
     rc, out, _ = run(["fit", target, "--json", "--jobs", "1", *flag], capsys)
@@ -255,7 +284,6 @@ def test_fit_rows_carry_warnings_ok_and_outliers(fields, codes, tmp_path, capsys
     import csv
     import json
 
-    from fitkoch import _fit
 
     def fake_fit_hem(points, **kwargs):
         r = _stub_fit(**fields)
@@ -263,7 +291,7 @@ def test_fit_rows_carry_warnings_ok_and_outliers(fields, codes, tmp_path, capsys
                                                    outliers=r.outliers)
         return r
 
-    monkeypatch.setattr(_fit, "fit_hem", fake_fit_hem)
+    monkeypatch.setattr(fk, "fit_hem", fake_fit_hem)
     target, summary = _stub_hem(tmp_path), tmp_path / "summary.csv"
     rc, out, err = run(["fit", target, "--json", "--jobs", "1", "--summary", summary], capsys)
     row = json.loads(out)
@@ -279,3 +307,199 @@ def test_fit_rows_carry_warnings_ok_and_outliers(fields, codes, tmp_path, capsys
     table = list(csv.DictReader(summary.open()))
     assert table[0]["warnings"] == ";".join(codes) and table[0]["outliers"] == str(count)
     assert table[1]["warnings"] == f"{int(bool(codes))} of 1 warned"
+
+
+# ------------------------------------------------- images (silhouettes) by the CLI
+
+
+def test_cli_fits_a_silhouette_and_summarises(drape_png, tmp_path, capsys):
+    path, truth = drape_png
+    bad = path.parent / "blank.png"                        # the same folder: one folder mean
+    _save(bad, np.ones((64, 64)))
+    curves, plots = tmp_path / "curves", tmp_path / "plots"
+    curves.mkdir()
+    plots.mkdir()
+    summary = tmp_path / "results.csv"
+    # In this process (worker processes: test_cli_fit_json_rows_and_errors).
+    rc = main(["fit", str(path), str(bad), "--scale", str(SCALE), "--jobs", "1",
+               "--json", "--curve-out", str(curves), "--plot", str(plots),
+               "--summary", str(summary)])
+    out, err = capsys.readouterr()
+    assert rc == 1                                          # the blank image failed ...
+    rows = [json.loads(line) for line in out.splitlines()]
+    assert "no object" in rows[1]["error"]                  # ... on its own line
+    r = rows[0]
+    assert "error" not in r, r
+    assert r["kind"] == "silhouette" and r["units"] == "cm"
+    assert r["nodes"] == 6 and r["outline_nodes"] == 6 and r["n"] == 12
+    assert r["node_check"]["6"] == 6                        # the node rule held at 6 nodes
+    assert r["iou"] >= 0.98
+    assert abs(r["drape_coefficient"] - fk.drape_metrics(truth, scale=SCALE).drape_coefficient) < 0.01
+    assert len(r["node_angles"]) == 6 and r["rms"] < 0.1
+    for key in ("h", "e1", "k", "f", "fabric", "radius", "converged", "steps", "seconds",
+                "stderr", "node_amplitudes", "node_spacing_cv"):
+        assert key in r
+    fitted = fk.read_curve(curves / "drape.csv")             # pixel coordinates
+    assert np.median(_seg_distance(fitted, truth)) < 0.5
+    assert (plots / "drape.png").stat().st_size > 10_000
+    with open(summary) as fh:
+        table = list(csv.DictReader(fh))
+    assert [t["row"] for t in table] == ["target", "target", "folder mean"]
+    assert table[0]["nodes"] == "6" and "no object" in table[1]["error"]
+    assert table[2]["error"] == "1 of 2 failed" and float(table[2]["nodes"]) == 6
+
+
+def test_fit_image_from_python_is_the_command_line_s_fit(drape_png, tmp_path, capsys):
+    """`fk.fit_image` on a file and on its grey levels gives the row that `fitkoch fit`
+    prints; a given `n_range` end is kept, the other filled in; bad images say why."""
+    path, _ = drape_png
+    fit = fk.fit_image(path, scale=SCALE)
+    again = fk.fit_image(fk.read_image(path), scale=SCALE)
+    assert fit.result.n == again.result.n == 12 and fit.iou == again.iou
+    rc = main(["fit", str(path), "--scale", str(SCALE), "--jobs", "1", "--json"])
+    row = json.loads(capsys.readouterr().out)
+    assert rc == 0 and row["n"] == fit.result.n and row["iou"] == fit.iou
+    assert row["h"] == fit.result.h and row["excess_cv"] == fit.result.excess_cv
+    px = fk.fit_image(path, n_range=(None, 12))               # pixels, 8..12 searched
+    assert px.units == "px" and px.result.n == 12 and max(px.result.criterion) <= 12
+    with pytest.raises(fk.ImageError, match="no object"):
+        fk.fit_image(np.ones((64, 64)))
+
+
+def test_cli_image_errors_and_options(drape_png, tmp_path, capsys):
+    path, _ = drape_png
+    rc = main(["fit", str(path), "--scale", "-1"])
+    _, err = capsys.readouterr()
+    assert rc == 2 and "--scale" in err and "Traceback" not in err
+    rc = main(["fit", str(path), "--silhouette", "--line"])
+    _, err = capsys.readouterr()
+    assert rc == 2 and "not allowed" in err
+    rc = main(["fit", str(path), "--disc-diameter", "40"])
+    _, err = capsys.readouterr()
+    assert rc == 2 and "disc" in err
+    rc = main(["fit", str(path), "--summary", str(tmp_path / "x.txt")])
+    _, err = capsys.readouterr()
+    assert rc == 2 and ".csv" in err
+
+
+def test_cli_error_line_names_the_file_once(tmp_path, capsys):
+    blank = _save(tmp_path / "blank.png", np.ones((64, 64)))
+    rc = main(["fit", str(blank)])
+    out, err = capsys.readouterr()
+    assert rc == 1 and out == ""
+    assert err == f"{blank}: error: no object: the image is uniform\n"
+
+
+
+# ------------------------------------------------------ hems fitted by the CLI
+
+
+def test_cli_fit_json_rows_and_errors(target, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    good = fk.write_curve(tmp_path / "hem.csv", target)
+    empty = tmp_path / "empty.csv"
+    empty.write_text("x,y\n")
+    out = tmp_path / "curves"
+    out.mkdir()
+    status = main(["fit", str(good), str(empty), "--n", "8", "--fabric", "150", "--json",
+                   "--curve-out", str(out), "--jobs", "1"])
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert status == 1 and len(lines) == 2
+    row = lines[0]
+    for key in ("file", "closed", "n", "nodes", "h", "e1", "k", "f", "chord", "fabric", "rms",
+                "converged", "steps", "seconds", "stderr", "warnings", "ok", "outliers"):
+        assert key in row
+    assert row["n"] == 8 and row["nodes"] == 4
+    assert row["converged"] or any("step limit" in w for w in row["warnings"])
+    assert row["ok"] == (row["converged"] and not row["warnings"])
+    assert abs(row["h"] - TRUTH["h"]) <= 0.05
+    assert "error" in lines[1] and "empty.csv" in lines[1]["error"]
+    fitted = fk.read_curve(out / "hem.csv")
+    assert np.sqrt(np.mean(fk.polyline_distance(target, fitted) ** 2)) < 0.2
+    # The same targets fitted by two worker processes (spawned, pinned): the same rows, in
+    # the order given, the error row included.
+    out2 = tmp_path / "curves2"
+    out2.mkdir()
+    status = main(["fit", str(good), str(empty), "--n", "8", "--fabric", "150", "--json",
+                   "--curve-out", str(out2), "--jobs", "2"])
+    workers = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert status == 1 and len(workers) == 2
+    np.testing.assert_allclose(fk.read_curve(out2 / "hem.csv"), fitted, rtol=0, atol=1e-9)
+    assert workers[1] == lines[1]
+    for key in ("n", "steps", "converged", "file"):
+        assert workers[0][key] == row[key], key
+    for key in ("h", "e1", "k", "f", "fabric", "chord", "rms"):
+        assert workers[0][key] == pytest.approx(row[key], rel=1e-9, abs=1e-12), key
+    # the standard errors too, to the last digits that BLAS's summation order leaves
+    # (docs/design.md: a worker runs on one CPU, the command's own process on several)
+    assert workers[0]["stderr"].keys() == row["stderr"].keys()
+    for key, value in row["stderr"].items():
+        assert workers[0]["stderr"][key] == pytest.approx(value, rel=1e-9, abs=1e-15), key
+
+
+def test_cli_fit_with_the_fitted_prior(target, tmp_path, capsys, monkeypatch):
+    """`--prior fitted` fits with the prior whose scales are `k` and `f`: the same numbers
+    as `fit_hem(prior="fitted")`, and the row says which prior it used."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    good = fk.write_curve(tmp_path / "hem.csv", target)
+    args = ["fit", str(good), "--n", "8", "--fabric", "150", "--json", "--jobs", "1"]
+    assert main(args + ["--prior", "fitted"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert main(args) == 0
+    plain = json.loads(capsys.readouterr().out)
+    assert row["prior"] == "fitted" and plain["prior"] == 0.05
+    r = fk.fit_hem(fk.read_curve(good), n=8, fabric=150.0, prior="fitted")
+    for key in ("h", "e1", "k", "f"):
+        assert row[key] == pytest.approx(getattr(r, key), rel=1e-9), key
+    assert row["steps"] > plain["steps"] and row["f"] != pytest.approx(plain["f"], rel=1e-3)
+
+
+@pytest.mark.parametrize("suffix", [".npy", ".npz"])
+def test_cli_reads_npy_and_npz_targets(target, tmp_path, capsys, monkeypatch, suffix):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    path = tmp_path / f"hem{suffix}"
+    if suffix == ".npy":
+        np.save(path, target)
+    else:
+        np.savez(path, points=target)
+    assert main(["fit", str(path), "--n", "8", "--fabric", "150", "--json"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["n"] == 8 and abs(row["h"] - TRUTH["h"]) <= 0.05 and row["rms"] <= 0.2
+
+
+def test_cli_posterior_adds_its_summary_and_writes_the_draws(jittered_hem, tmp_path, capsys):
+    pts = jittered_hem
+    hem = fk.write_curve(tmp_path / "hem.csv", pts)
+    out = tmp_path / "draws"
+    out.mkdir()
+    rc = main(["fit", str(hem), "--n", "6", "--fabric", "150", "--json", "--jobs", "1",
+                    "--posterior", "200", "--posterior-out", str(out)])
+    row = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    post = row["posterior"]
+    assert set(post["summary"]["h"]) == {"median", "lo", "hi"}
+    assert post["n_probabilities"] == {"6": 1.0} and "rhat" in post and "ess" in post
+    with np.load(out / "hem.npz") as npz:
+        assert npz["h"].shape == (4, 50)
+    rc = main(["fit", str(hem), "--n", "6", "--fabric", "150", "--json", "--jobs", "1"])
+    assert rc == 0 and "posterior" not in json.loads(capsys.readouterr().out)
+    assert main(["fit", str(hem), "--posterior-out", str(out)]) == 2
+    assert "needs --posterior" in capsys.readouterr().err
+
+
+
+# ------------------------------------------------------------------------ --jobs
+
+
+@pytest.mark.parametrize("value", ["-1", "0", "two"])
+def test_jobs_below_one_is_a_usage_error(capsys, value):
+    rc = main(["fit", str(A), "--jobs", value])
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and "--jobs" in err, err
+
+
+def test_the_help_says_jobs_are_at_most_one_per_cpu(capsys):
+    assert main(["fit", "--help"]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "at most one per usable CPU" in out

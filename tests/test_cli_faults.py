@@ -3,7 +3,7 @@ another does, bad values are refused at once (one line, status 2, nothing writte
 appear whole or not at all, Ctrl-C ends in one line and status 130, and dense targets are
 thinned before the fit.
 
-Most tests stand a stub in for the fit (`fitkoch._fit.fit_hem`, `--jobs 1`: in this
+Most tests stand a stub in for the fit (`fk.fit_hem`, where the command looks it up, `--jobs 1`: in this
 process), so that they test the command line, not the fit, and take no compiles."""
 
 import csv
@@ -61,7 +61,6 @@ def hem(path, points=200):
 def stub_fit(monkeypatch):
     """`fit_hem` replaced: each call is recorded (`calls`: the points), and `behave`, a
     function of the points, may raise or give fields of the result."""
-    from fitkoch import _fit
 
     state = SimpleNamespace(calls=[], behave=lambda points: {})
 
@@ -69,7 +68,7 @@ def stub_fit(monkeypatch):
         state.calls.append(np.asarray(points))
         return stub_result(**(state.behave(points) or {}))
 
-    monkeypatch.setattr(_fit, "fit_hem", fake_fit_hem)
+    monkeypatch.setattr(fk, "fit_hem", fake_fit_hem)
     return state
 
 
@@ -313,23 +312,21 @@ def test_generate_checks_every_output_first(argv, tmp_path, capsys):
 # ---------------------------------------------------------------- 5. dense targets
 
 
-from fitkoch._fit.image import MAX_POINTS  # noqa: E402
-
-
 def test_dense_targets_are_thinned_before_the_fit(tmp_path, capsys, stub_fit):
-    """100 000 points reach the fit as `MAX_POINTS`, evenly by index with both ends; the
-    row's outliers are indices into the points given."""
+    """100 000 points reach the fit as a few thousand at most (the row's `points_fitted`),
+    evenly by index with both ends; the row's outliers are indices into the points given."""
     target = hem(tmp_path / "dense.csv", 100_000)
     stub_fit.behave = lambda points: {"outliers": (0, 3, len(points) - 1)}
     rc, out, _ = run(["fit", target, "--json", "--jobs", "1"], capsys)
     (row,) = rows_of(out)
     (fitted,) = stub_fit.calls
     given = fk.read_curve(target)
-    assert rc == 0 and fitted.shape == (MAX_POINTS, 2)
+    most = len(fitted)
+    assert rc == 0 and fitted.shape == (most, 2) and 500 <= most <= 5000
     np.testing.assert_array_equal(fitted[[0, -1]], given[[0, -1]])
-    kept = np.linspace(0, len(given) - 1, MAX_POINTS).round().astype(int)
+    kept = np.linspace(0, len(given) - 1, most).round().astype(int)
     np.testing.assert_array_equal(fitted, given[kept])
-    assert row["points"] == 100_000 and row["points_fitted"] == MAX_POINTS
+    assert row["points"] == 100_000 and row["points_fitted"] == most
     assert row["outliers"] == {"count": 3, "indices": [0, int(kept[3]), 99_999]}
 
 

@@ -18,7 +18,6 @@ from types import SimpleNamespace
 
 import pytest
 
-from fitkoch import _cli
 from fitkoch._cli import setup as cli_setup
 from fitkoch._cli import workers as cli_workers
 
@@ -353,15 +352,3 @@ def test_jobs_are_at_most_one_per_usable_cpu(monkeypatch, jobs, cpus, targets, w
     assert _Pool.made == ([workers] if workers else [])
 
 
-@pytest.mark.parametrize("value", ["-1", "0", "two"])
-def test_jobs_below_one_is_a_usage_error(capsys, value):
-    rc = _cli.main(["fit", str(A), "--jobs", value])
-    out, err = capsys.readouterr()
-    assert rc == 2 and out == ""
-    assert len(err.strip().splitlines()) == 1 and "--jobs" in err, err
-
-
-def test_the_help_says_jobs_are_at_most_one_per_cpu(capsys):
-    assert _cli.main(["fit", "--help"]) == 0
-    out = " ".join(capsys.readouterr().out.split())
-    assert "at most one per usable CPU" in out

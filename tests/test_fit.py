@@ -19,18 +19,14 @@ from fitkoch._fit.problems import _take
 from fitkoch._fit.residuals import _residuals
 from fitkoch._fit.starts import _best_starts
 
-TRUTH = dict(n=8, chord=100.0, fabric=150.0, h=0.6, e1=0.2, k=1.5, f=0.15)
+from _cases import HEM_TRUTH as TRUTH, low_jitter_hem
+
+# (the command line's fits of this hem: tests/test_cli.py)
 
 
 @pytest.fixture(scope="module")
 def target():
-    """A low-jitter hem with 0.1 cm noise, rotated, shifted and given in reverse order."""
-    p = fk.KochParams(**TRUTH)
-    pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(3), points=300).points)
-    pts = pts + np.random.default_rng(0).normal(scale=0.1, size=pts.shape)
-    a = 0.7
-    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-    return (pts @ rot.T + [30.0, -5.0])[::-1]
+    return low_jitter_hem()
 
 
 def test_alignment_recovers_the_chord(target):
@@ -125,74 +121,6 @@ def test_a_target_far_longer_than_its_chord_gets_a_finite_start():
     assert starts._fabric_ratio(target, None) == starts.MAX_RATIO
 
 
-def test_cli_fit_json_rows_and_errors(target, tmp_path, capsys, monkeypatch):
-    import json
-
-    from fitkoch._cli import main
-
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    good = fk.write_curve(tmp_path / "hem.csv", target)
-    empty = tmp_path / "empty.csv"
-    empty.write_text("x,y\n")
-    out = tmp_path / "curves"
-    out.mkdir()
-    status = main(["fit", str(good), str(empty), "--n", "8", "--fabric", "150", "--json",
-                   "--curve-out", str(out), "--jobs", "1"])
-    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
-    assert status == 1 and len(lines) == 2
-    row = lines[0]
-    for key in ("file", "closed", "n", "nodes", "h", "e1", "k", "f", "chord", "fabric", "rms",
-                "converged", "steps", "seconds", "stderr", "warnings", "ok", "outliers"):
-        assert key in row
-    assert row["n"] == 8 and row["nodes"] == 4
-    assert row["converged"] or any("step limit" in w for w in row["warnings"])
-    assert row["ok"] == (row["converged"] and not row["warnings"])
-    assert abs(row["h"] - TRUTH["h"]) <= 0.05
-    assert "error" in lines[1] and "empty.csv" in lines[1]["error"]
-    fitted = fk.read_curve(out / "hem.csv")
-    assert np.sqrt(np.mean(fk.polyline_distance(target, fitted) ** 2)) < 0.2
-    # The same targets fitted by two worker processes (spawned, pinned): the same rows, in
-    # the order given, the error row included.
-    out2 = tmp_path / "curves2"
-    out2.mkdir()
-    status = main(["fit", str(good), str(empty), "--n", "8", "--fabric", "150", "--json",
-                   "--curve-out", str(out2), "--jobs", "2"])
-    workers = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
-    assert status == 1 and len(workers) == 2
-    np.testing.assert_allclose(fk.read_curve(out2 / "hem.csv"), fitted, rtol=0, atol=1e-9)
-    assert workers[1] == lines[1]
-    for key in ("n", "steps", "converged", "file"):
-        assert workers[0][key] == row[key], key
-    for key in ("h", "e1", "k", "f", "fabric", "chord", "rms"):
-        assert workers[0][key] == pytest.approx(row[key], rel=1e-9, abs=1e-12), key
-    # the standard errors too, to the last digits that BLAS's summation order leaves
-    # (docs/design.md: a worker runs on one CPU, the command's own process on several)
-    assert workers[0]["stderr"].keys() == row["stderr"].keys()
-    for key, value in row["stderr"].items():
-        assert workers[0]["stderr"][key] == pytest.approx(value, rel=1e-9, abs=1e-15), key
-
-
-def test_cli_fit_with_the_fitted_prior(target, tmp_path, capsys, monkeypatch):
-    """`--prior fitted` fits with the prior whose scales are `k` and `f`: the same numbers
-    as `fit_hem(prior="fitted")`, and the row says which prior it used."""
-    import json
-
-    from fitkoch._cli import main
-
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    good = fk.write_curve(tmp_path / "hem.csv", target)
-    args = ["fit", str(good), "--n", "8", "--fabric", "150", "--json", "--jobs", "1"]
-    assert main(args + ["--prior", "fitted"]) == 0
-    row = json.loads(capsys.readouterr().out)
-    assert main(args) == 0
-    plain = json.loads(capsys.readouterr().out)
-    assert row["prior"] == "fitted" and plain["prior"] == 0.05
-    r = _fit.fit_hem(fk.read_curve(good), n=8, fabric=150.0, prior="fitted")
-    for key in ("h", "e1", "k", "f"):
-        assert row[key] == pytest.approx(getattr(r, key), rel=1e-9), key
-    assert row["steps"] > plain["steps"] and row["f"] != pytest.approx(plain["f"], rel=1e-3)
-
-
 def test_prior_argument_is_checked(target):
     for bad in ("strong", -1.0, float("nan"), None):
         with pytest.raises(fk.ParameterError, match="prior"):
@@ -223,23 +151,6 @@ def test_a_second_fit_of_the_same_size_class_does_not_retrace(target, monkeypatc
     other = target[::-1] * 0.98 + np.array([5.0, 2.0])  # other points, same size class
     r = _fit.fit_hem(other, n=7, fabric=150.0)  # n = 7 shares n = 8's capacity class
     assert traced == [] and np.isfinite(r.rms)
-
-
-@pytest.mark.parametrize("suffix", [".npy", ".npz"])
-def test_cli_reads_npy_and_npz_targets(target, tmp_path, capsys, monkeypatch, suffix):
-    import json
-
-    from fitkoch._cli import main
-
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    path = tmp_path / f"hem{suffix}"
-    if suffix == ".npy":
-        np.save(path, target)
-    else:
-        np.savez(path, points=target)
-    assert main(["fit", str(path), "--n", "8", "--fabric", "150", "--json"]) == 0
-    row = json.loads(capsys.readouterr().out)
-    assert row["n"] == 8 and abs(row["h"] - TRUTH["h"]) <= 0.05 and row["rms"] <= 0.2
 
 
 def test_relaxed_fold_count_lands_near_the_integer_choice(target):

@@ -1,13 +1,11 @@
-"""Images to outlines (silhouettes, traced lines), drape metrics, and image fits by the CLI.
+"""Images to outlines (silhouettes, traced lines), drape metrics, and image fits
+(the command line's image fits: tests/test_cli.py).
 
 The images are drawn here from known curves (anti-aliased by 4x supersampling), so every
 outline has a truth to be compared with."""
 
-import csv
-import json
 
 import imageio.v3
-import jax
 import numpy as np
 import pytest
 import shapely
@@ -16,51 +14,9 @@ import skimage.io
 import skimage.transform
 
 import fitkoch as fk
-from fitkoch._cli import main
 
-SCALE = 0.137            # cm per pixel, as the drape tests
-SIZE = 256
-
-
-def _seg_distance(points, loop):
-    """Distance from each point to the closed polyline `loop` (shapely, the oracle)."""
-    return shapely.distance(shapely.points(np.asarray(points)),
-                            shapely.LinearRing(np.asarray(loop)))
-
-
-def _raster(poly_px, shape=(SIZE, SIZE), line_width=None):
-    """Grey image (object black on white), anti-aliased: coverage on a 4x grid."""
-    s = 4
-    big = np.zeros((shape[0] * s, shape[1] * s), bool)
-    rc = (np.asarray(poly_px)[:, ::-1] + 0.5) * s - 0.5
-    if line_width is None:
-        big = skimage.draw.polygon2mask(big.shape, rc)
-    else:
-        for p, q in zip(rc[:-1], rc[1:]):
-            rr, cc = skimage.draw.disk((p[0], p[1]), line_width * s / 2, shape=big.shape)
-            big[rr, cc] = True
-            n = int(np.ceil(np.linalg.norm(q - p))) + 1
-            for t in np.linspace(0, 1, n):
-                c = p + t * (q - p)
-                rr, cc = skimage.draw.disk((c[0], c[1]), line_width * s / 2, shape=big.shape)
-                big[rr, cc] = True
-    cover = big.reshape(shape[0], s, shape[1], s).mean(axis=(1, 3))
-    return 1.0 - cover
-
-
-def _save(path, grey):
-    skimage.io.imsave(path, np.round(np.clip(grey, 0, 1) * 255).astype(np.uint8),
-                      check_contrast=False)
-    return path
-
-
-def _drape(n=12, k=0.0, f=0.0, seed=0, radius=10.5, shift=(3.0, -2.0)):
-    """A closed hem (cm) and its outline in pixels about the image centre."""
-    p = fk.KochParams.round_circle(n=n, radius=radius, fabric=94.25, h=0.5, e1=0.2, k=k, f=f)
-    key = jax.random.key(seed) if (k or f) else None
-    curve = np.asarray(fk.buckling_curve(p, key=key, points=720).points)
-    px = curve / SCALE + np.array([SIZE / 2 + shift[0], SIZE / 2 + shift[1]])
-    return curve, px
+from _images import SCALE, drape as _drape, raster as _raster, save as _save
+from _images import seg_distance as _seg_distance
 
 
 @pytest.fixture(scope="module")
@@ -248,92 +204,6 @@ def test_bad_threshold_and_kind(drape_png):
         fk.image_outline(path, threshold=1.5)
     with pytest.raises(fk.ImageError, match="kind"):
         fk.image_outline(path, kind="blob")
-
-
-# --------------------------------------------------------------------------- CLI
-
-
-@pytest.fixture(autouse=True)
-def _cache_home(tmp_path_factory, monkeypatch):
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.getbasetemp() / "xdg-cache"))
-
-
-def test_cli_fits_a_silhouette_and_summarises(drape_png, tmp_path, capsys):
-    path, truth = drape_png
-    bad = path.parent / "blank.png"                        # the same folder: one folder mean
-    _save(bad, np.ones((64, 64)))
-    curves, plots = tmp_path / "curves", tmp_path / "plots"
-    curves.mkdir()
-    plots.mkdir()
-    summary = tmp_path / "results.csv"
-    # In this process (worker processes: tests/test_fit.py's CLI test).
-    rc = main(["fit", str(path), str(bad), "--scale", str(SCALE), "--jobs", "1",
-               "--json", "--curve-out", str(curves), "--plot", str(plots),
-               "--summary", str(summary)])
-    out, err = capsys.readouterr()
-    assert rc == 1                                          # the blank image failed ...
-    rows = [json.loads(line) for line in out.splitlines()]
-    assert "no object" in rows[1]["error"]                  # ... on its own line
-    r = rows[0]
-    assert "error" not in r, r
-    assert r["kind"] == "silhouette" and r["units"] == "cm"
-    assert r["nodes"] == 6 and r["outline_nodes"] == 6 and r["n"] == 12
-    assert r["node_check"]["6"] == 6                        # the node rule held at 6 nodes
-    assert r["iou"] >= 0.98
-    assert abs(r["drape_coefficient"] - fk.drape_metrics(truth, scale=SCALE).drape_coefficient) < 0.01
-    assert len(r["node_angles"]) == 6 and r["rms"] < 0.1
-    for key in ("h", "e1", "k", "f", "fabric", "radius", "converged", "steps", "seconds",
-                "stderr", "node_amplitudes", "node_spacing_cv"):
-        assert key in r
-    fitted = fk.read_curve(curves / "drape.csv")             # pixel coordinates
-    assert np.median(_seg_distance(fitted, truth)) < 0.5
-    assert (plots / "drape.png").stat().st_size > 10_000
-    with open(summary) as fh:
-        table = list(csv.DictReader(fh))
-    assert [t["row"] for t in table] == ["target", "target", "folder mean"]
-    assert table[0]["nodes"] == "6" and "no object" in table[1]["error"]
-    assert table[2]["error"] == "1 of 2 failed" and float(table[2]["nodes"]) == 6
-
-
-def test_fit_image_from_python_is_the_command_line_s_fit(drape_png, tmp_path, capsys):
-    """`fk.fit_image` on a file and on its grey levels gives the row that `fitkoch fit`
-    prints; a given `n_range` end is kept, the other filled in; bad images say why."""
-    path, _ = drape_png
-    fit = fk.fit_image(path, scale=SCALE)
-    again = fk.fit_image(fk.read_image(path), scale=SCALE)
-    assert fit.result.n == again.result.n == 12 and fit.iou == again.iou
-    rc = main(["fit", str(path), "--scale", str(SCALE), "--jobs", "1", "--json"])
-    row = json.loads(capsys.readouterr().out)
-    assert rc == 0 and row["n"] == fit.result.n and row["iou"] == fit.iou
-    assert row["h"] == fit.result.h and row["excess_cv"] == fit.result.excess_cv
-    px = fk.fit_image(path, n_range=(None, 12))               # pixels, 8..12 searched
-    assert px.units == "px" and px.result.n == 12 and max(px.result.criterion) <= 12
-    with pytest.raises(fk.ImageError, match="no object"):
-        fk.fit_image(np.ones((64, 64)))
-
-
-def test_cli_image_errors_and_options(drape_png, tmp_path, capsys):
-    path, _ = drape_png
-    rc = main(["fit", str(path), "--scale", "-1"])
-    _, err = capsys.readouterr()
-    assert rc == 2 and "--scale" in err and "Traceback" not in err
-    rc = main(["fit", str(path), "--silhouette", "--line"])
-    _, err = capsys.readouterr()
-    assert rc == 2 and "not allowed" in err
-    rc = main(["fit", str(path), "--disc-diameter", "40"])
-    _, err = capsys.readouterr()
-    assert rc == 2 and "disc" in err
-    rc = main(["fit", str(path), "--summary", str(tmp_path / "x.txt")])
-    _, err = capsys.readouterr()
-    assert rc == 2 and ".csv" in err
-
-
-def test_cli_error_line_names_the_file_once(tmp_path, capsys):
-    blank = _save(tmp_path / "blank.png", np.ones((64, 64)))
-    rc = main(["fit", str(blank)])
-    out, err = capsys.readouterr()
-    assert rc == 1 and out == ""
-    assert err == f"{blank}: error: no object: the image is uniform\n"
 
 
 def test_polygon_fill_is_skimage_polygon2mask():

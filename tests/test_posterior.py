@@ -2,7 +2,6 @@
 probabilities, diagnostics, the command line's `--posterior`, and coverage on known truth."""
 
 import importlib.util
-import json
 import math
 from pathlib import Path
 
@@ -12,7 +11,6 @@ import pytest
 from scipy import stats
 
 import fitkoch as fk
-from fitkoch import _cli
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -60,26 +58,6 @@ def test_posterior_arguments_are_checked(fitted):
         fk.posterior(r, draws=0)
     with pytest.raises(fk.ParameterError, match="no solution"):
         fk.posterior(dataclasses.replace(r, solution=None))
-
-
-def test_cli_posterior_adds_its_summary_and_writes_the_draws(fitted, tmp_path, capsys):
-    pts, _ = fitted
-    hem = fk.write_curve(tmp_path / "hem.csv", pts)
-    out = tmp_path / "draws"
-    out.mkdir()
-    rc = _cli.main(["fit", str(hem), "--n", "6", "--fabric", "150", "--json", "--jobs", "1",
-                    "--posterior", "200", "--posterior-out", str(out)])
-    row = json.loads(capsys.readouterr().out)
-    assert rc == 0
-    post = row["posterior"]
-    assert set(post["summary"]["h"]) == {"median", "lo", "hi"}
-    assert post["n_probabilities"] == {"6": 1.0} and "rhat" in post and "ess" in post
-    with np.load(out / "hem.npz") as npz:
-        assert npz["h"].shape == (4, 50)
-    rc = _cli.main(["fit", str(hem), "--n", "6", "--fabric", "150", "--json", "--jobs", "1"])
-    assert rc == 0 and "posterior" not in json.loads(capsys.readouterr().out)
-    assert _cli.main(["fit", str(hem), "--posterior-out", str(out)]) == 2
-    assert "needs --posterior" in capsys.readouterr().err
 
 
 @pytest.mark.slow

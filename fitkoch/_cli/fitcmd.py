@@ -13,8 +13,6 @@ from .workers import _fit_rows
 
 
 def _cmd_fit(args) -> int:
-    import json
-
     # Every output is checked before the first fit (a folder that is missing or cannot be
     # written, a summary that is a folder): the fits' time is not spent for nothing.
     if args.posterior_out and not args.posterior:

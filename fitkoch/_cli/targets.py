@@ -14,7 +14,6 @@ def _fit_one(path: Path, args) -> dict:
     import numpy as np
 
     import fitkoch as fk
-    from fitkoch import _fit
 
     t0 = time.perf_counter()
     if path.suffix.lower() in fk.IMAGE_SUFFIXES:
@@ -24,16 +23,16 @@ def _fit_one(path: Path, args) -> dict:
     n_min = args.n_min or 2
     n_max = args.n_max or max(24, n_min)
     if args.closed:
-        result = _fit.fit_closed(points, n=args.n, fabric=args.fabric,
-                                 n_range=(max(4, n_min), n_max), solver=args.solver,
-                                 count=args.count or "bic", prior=args.prior,
-                                 robust=not args.keep_all)
+        result = fk.fit_closed(points, n=args.n, fabric=args.fabric,
+                               n_range=(max(4, n_min), n_max), solver=args.solver,
+                               count=args.count or "bic", prior=args.prior,
+                               robust=not args.keep_all)
         size = dict(radius=result.radius, chord=result.chord)
         nodes = result.n // 2
     else:
-        result = _fit.fit_hem(points, n=args.n, fabric=args.fabric,
-                              n_range=(n_min, n_max), loss=args.loss,
-                              solver=args.solver, prior=args.prior, **_search(args))
+        result = fk.fit_hem(points, n=args.n, fabric=args.fabric,
+                            n_range=(n_min, n_max), loss=args.loss,
+                            solver=args.solver, prior=args.prior, **_search(args))
         size = dict(chord=result.chord)
         nodes = (result.n + 1) // 2
     row = dict(file=str(path), closed=bool(args.closed), n=result.n, nodes=nodes, **size,
