@@ -41,6 +41,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import base64
 import io
 import json
 import time
@@ -49,7 +50,7 @@ import ipywidgets as widgets
 import jax.numpy as jnp
 import matplotlib.pyplot as plt
 import numpy as np
-from IPython.display import Image, display
+from IPython.display import HTML, Image, display
 
 import fitkoch as fk
 
@@ -563,6 +564,76 @@ print(f"one hem redraw:     {curve_s:.3f} s (median of 5)")
 print(f"one curtain redraw: {curtain_s:.3f} s (median of 3)")
 assert curve_s < 0.5 and curtain_s < 3.0            # generous: the CPU may be shared
 display(png(draw(curtain_fig, **{**DEFAULTS, "curtain": True})))
+
+# %% [markdown]
+# ### Sliders without a kernel
+#
+# The sliders above need a running Python kernel. The three below do not: every picture
+# behind them was drawn in advance by the same `draw` function (the library's curves,
+# matplotlib's rendering) and is kept in this cell's output, so they also work on the
+# project's website (`./dev site`) and in a notebook viewer. Each slider moves one knob
+# from the default values (`n = 8`, `h = 0.5`, `e1 = 0.2`, `k = 2`, `f = 0.3`, depth 4,
+# seed 0) and leaves the others there; a few lines of JavaScript only swap which
+# picture is shown. Compare: `n` adds folds, `h` keeps the finer bends (more jagged
+# polyline, rounder or sharper folds), `e1` makes the folds shallower.
+
+# %%
+# NBVAL_IGNORE_OUTPUT
+SWEEPS = {   # knob: (label, the values its slider steps through; the default is one of them)
+    "n": ("n (folds)", [4, 5, 6, 7, 8, 9, 10, 11, 12]),
+    "h": ("h (elasticity)", [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]),
+    "e1": ("e1 (bending stiffness)", [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8]),
+}
+sweep_fig = plt.figure()
+plt.close(sweep_fig)
+
+
+def frame(**change):
+    """One precomputed picture: the hem panel for the defaults with `change`, as a PNG data URL."""
+    buf = io.BytesIO()
+    draw(sweep_fig, **{**DEFAULTS, **change}).savefig(buf, format="png", dpi=64)
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
+
+
+frames = {knob: [frame(**{knob: v}) for v in values] for knob, (_, values) in SWEEPS.items()}
+
+rows = []
+for knob, (label, values) in SWEEPS.items():
+    start = values.index(DEFAULTS[knob])
+    rows.append(
+        f'<p><label>{label}: <input type="range" data-knob="{knob}" min="0" max="{len(values) - 1}" '
+        f'step="1" value="{start}" style="width: 22em; vertical-align: middle"> '
+        f'<output data-knob="{knob}">{values[start]}</output></label><br>'
+        f'<img data-knob="{knob}" src="{frames[knob][start]}" alt="the hem for {knob} = {values[start]}" '
+        f'style="max-width: 100%"></p>')
+script = """<script>
+(function () {
+  // only swaps pictures: every frame was drawn by the library in the notebook
+  var box = document.getElementById("fk-sweeps");
+  var data = JSON.parse(box.querySelector("script[type='application/json']").textContent);
+  box.querySelectorAll("input[type=range]").forEach(function (slider) {
+    var knob = slider.dataset.knob;
+    var img = box.querySelector("img[data-knob='" + knob + "']");
+    var out = box.querySelector("output[data-knob='" + knob + "']");
+    slider.addEventListener("input", function () {
+      img.src = data.frames[knob][slider.value];
+      out.textContent = data.values[knob][slider.value];
+      img.alt = "the hem for " + knob + " = " + out.textContent;
+    });
+  });
+})();
+</script>"""
+payload = json.dumps({"frames": frames, "values": {knob: values for knob, (_, values) in SWEEPS.items()}})
+page = (f'<div id="fk-sweeps">{"".join(rows)}'
+        f'<script type="application/json">{payload}</script>{script}</div>')
+
+sizes = [len(f) for fs in frames.values() for f in fs]
+print(f"{len(sizes)} frames, {sum(sizes) / 1e6:.2f} MB as data URLs")
+assert all(len(frames[knob]) == len(values) for knob, (_, values) in SWEEPS.items())
+assert all(len(set(fs)) == len(fs) for fs in frames.values())     # every step shows a different hem
+assert sum(sizes) < 1.2e6                                          # the kept output stays small
+display(HTML(page))
+
 
 # %% [markdown]
 # ## 5. Exercises
