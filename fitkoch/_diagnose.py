@@ -75,15 +75,15 @@ class Residuals(NamedTuple):
     order: np.ndarray
 
 
-def _nearest_segments(points: np.ndarray, curve: np.ndarray):
+def _nearest_segments(points: np.ndarray, curve: np.ndarray, chunk: int = CHUNK):
     """The nearest segment of the polyline `curve` `(M, 2)` to each of `points` `(N, 2)`,
-    in blocks of at most `CHUNK` point-segment pairs. **Returns:** `(index, t, distance)`:
+    in blocks of at most `chunk` point-segment pairs. **Returns:** `(index, t, distance)`:
     the segment, the fraction along it of the nearest point, the distance."""
     a, ab = curve[:-1], curve[1:] - curve[:-1]
     ab2 = np.maximum(np.sum(ab * ab, -1), 1e-300)
     index = np.empty(len(points), int)
     t_out, dist = np.empty(len(points)), np.empty(len(points))
-    step = max(1, CHUNK // max(len(a), 1))
+    step = max(1, chunk // max(len(a), 1))
     for lo in range(0, len(points), step):
         p = points[lo:lo + step, None]
         t = np.clip(np.sum((p - a) * ab, -1) / ab2, 0.0, 1.0)

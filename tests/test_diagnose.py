@@ -96,13 +96,13 @@ def test_residual_signs_and_positions_on_a_line():
     assert list(seen.order) == [2, 1, 0]
 
 
-def test_the_nearest_segment_search_in_blocks_is_the_same(rng, monkeypatch):
+def test_the_nearest_segment_search_in_blocks_is_the_same(rng):
     curve, points = wave(500), rng.uniform(0, 100, (1000, 2))
-    whole = fk.residuals_along(Stub(curve=curve), points)
-    monkeypatch.setattr(_diagnose, "CHUNK", 3000)   # 6 points per block
-    blocks = fk.residuals_along(Stub(curve=curve), points)
-    np.testing.assert_array_equal(whole.residual, blocks.residual)
-    np.testing.assert_array_equal(whole.position, blocks.position)
+    whole = _diagnose._nearest_segments(points, curve)
+    assert len(points) * (len(curve) - 1) <= _diagnose.CHUNK       # one block
+    blocks = _diagnose._nearest_segments(points, curve, chunk=3000)  # 6 points per block
+    for a, b in zip(whole, blocks):
+        np.testing.assert_array_equal(a, b)
 
 
 # ----------------------------------------------------------------------- statistics
