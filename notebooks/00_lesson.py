@@ -405,8 +405,8 @@ assert abs(mod_len[0.5][-1] - mod_len[0.5][-2]) < 1e-3            # converged
 # stay in order.
 #
 # The cell draws the figure for the default values once at its end, so a static copy of
-# this page (or a run without a live kernel) shows it too. Sliders need a live Jupyter
-# kernel.
+# this page (or a run without a live kernel) shows it too. These sliders need a live
+# Jupyter kernel; the three under *Sliders without a kernel*, below, do not.
 
 # %%
 DEFAULTS = dict(n=8, h=0.5, e1=0.2, k=2.0, f=0.3, depth=4, seed=0, curtain=False)
