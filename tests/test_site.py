@@ -41,7 +41,8 @@ def load_site_builder():
 
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
-    """The built site, served on localhost: (base URL, the pages' file names)."""
+    """The built site, served on localhost: (its folder, base URL, the pages' file names with
+    the notebooks first)."""
     folder = tmp_path_factory.mktemp("site")
     pages = load_site_builder().build(folder)
 
@@ -52,7 +53,7 @@ def site(tmp_path_factory):
     server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(Quiet, directory=folder))
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
-    yield f"http://127.0.0.1:{server.server_address[1]}/", [p.name for p in pages]
+    yield folder, f"http://127.0.0.1:{server.server_address[1]}/", [p.name for p in pages]
     server.shutdown()
     server.server_close()
 
@@ -95,21 +96,23 @@ def image_widths(browser):
 
 
 def test_every_page_loads_and_its_images_decode(site, browser):
-    base, pages = site
+    folder, base, pages = site
     assert pages[0] == "00_lesson.html"                 # the lesson first
-    report = {}
-    for page in pages:
+    every = sorted(p.name for p in folder.glob("*.html"))
+    assert set(every) == set(pages) | {"404.html"}      # no page left out of the list below
+    images = {}
+    for page in every:
         errors = open_page(browser, base + page)
-        widths = image_widths(browser)
-        report[page] = (errors, widths)
+        widths = images[page] = image_widths(browser)
         assert not errors, f"{page}: console errors {errors}"
-        assert widths and all(w > 0 for w in widths), f"{page}: images that do not decode: {widths}"
-    # each notebook page shows the figures of its kept outputs
-    assert all(len(report[p][1]) >= 3 for p in pages if p[:2].isdigit())
+        assert all(w > 0 for w in widths), f"{page}: images that do not decode: {widths}"
+    # each notebook page shows the figures of its kept outputs; the front page and README theirs
+    assert all(len(images[p]) >= 3 for p in pages if p[:2].isdigit())
+    assert len(images["index.html"]) >= 2 and len(images["readme.html"]) >= 2   # curtain, skirt
 
 
 def test_pages_link_to_each_other(site, browser):
-    base, pages = site
+    _, base, pages = site
     for page in ("index.html", "00_lesson.html"):
         open_page(browser, base + page)
         hrefs = {a.split("#")[0].rsplit("/", 1)[-1]
@@ -121,7 +124,7 @@ def test_a_lesson_slider_changes_the_figure(site, browser):
     from selenium.webdriver.common.by import By
     from selenium.webdriver.common.keys import Keys
 
-    base, _ = site
+    _, base, _ = site
     assert not open_page(browser, base + "00_lesson.html")
     sliders = browser.find_elements(By.CSS_SELECTOR, "#fk-sweeps input[type=range]")
     assert {s.get_attribute("data-knob") for s in sliders} >= {"n", "h", "e1"}
