@@ -32,10 +32,10 @@ _EXPORTS = {
         "fourier_rms", "overhang", "polar_fourier_fit", "preferred_folds", "preferred_ratio",
         "sine_amplitude", "sine_curve", "sine_length", "sine_spectrum",
     ),
-    "_cloth": (
-        "ClothMesh", "CurtainParams", "SkirtParams", "curtain", "curtain_surface",
-        "dress_form", "form_gap", "grid_faces", "skirt", "skirt_surface",
-    ),
+    "_cloth": ("ClothMesh", "grid_faces"),
+    "_curtain": ("CurtainParams", "curtain", "curtain_surface"),
+    "_skirt": ("SkirtParams", "form_gap", "skirt", "skirt_surface"),
+    "_form": ("dress_form",),
     "_fit": (
         "ClosedTarget", "FitError", "FitOptions", "FitResult", "HemTarget", "ImageFit",
         "Posterior", "fit_closed", "fit_hem", "fit_image", "fold_probabilities",

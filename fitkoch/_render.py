@@ -41,7 +41,8 @@ def _pyvista():
 
 
 def check_texture(squares: int = 8, pixels: int = 32, colors=((236, 232, 220), (40, 60, 120))):
-    """A check (gingham-like) texture image, `(squares·pixels, squares·pixels, 3)` uint8."""
+    """A check (gingham-like) texture image, `(squares·pixels, squares·pixels, 3)` uint8:
+    `squares` checks along each side of one repeat."""
     i = np.arange(squares * pixels) // pixels
     board = (i[:, None] + i[None, :]) % 2
     c = np.asarray(colors, dtype=np.uint8)
@@ -52,63 +53,100 @@ def _finish(plotter, path, window_size):
     img = plotter.screenshot(None, return_img=True, window_size=window_size)
     plotter.close()
     if path is not None:
-        from matplotlib.image import imsave
-
-        path = Path(path)
-        if path.parent != Path("") and not path.parent.is_dir():
-            raise FileNotFoundError(f"{path.parent}: no such folder")
-        imsave(path, img)
+        _save_png(path, img)
     return img
+
+
+def _save_png(path, img) -> None:
+    from matplotlib.image import imsave
+
+    path = Path(path)
+    if path.parent != Path("") and not path.parent.is_dir():
+        raise FileNotFoundError(f"{path.parent}: no such folder")
+    imsave(path, img)
 
 
 def render_mesh(meshes, path=None, *, window_size=(1024, 768), camera=None, background="white"):
     """Render `(ClothMesh, options)` pairs off-screen; returns the image `(H, W, 3)` uint8 and
     writes it as PNG when `path` is given. `options` are `pyvista.Plotter.add_mesh` keywords;
-    a `texture` given as an array becomes a repeating `pyvista.Texture`."""
+    a `texture` given as an array becomes a repeating `pyvista.Texture`, and `texture_scale`
+    (a number) multiplies the mesh's texture coordinates first (one texture repeat spans
+    `1/texture_scale` units of `uv`)."""
     pv = _pyvista()
     plotter = pv.Plotter(off_screen=True, window_size=list(window_size))
     plotter.set_background(background)
     for mesh, opts in meshes:
         opts = dict(opts)
         tex = opts.pop("texture", None)
+        scale = opts.pop("texture_scale", None)
         if tex is not None:
             tex = pv.Texture(np.asarray(tex))
             tex.repeat = True
             tex.interpolate = True
+            tex.mipmap = True
             opts["texture"] = tex
-        plotter.add_mesh(to_pyvista(mesh), smooth_shading=True, **opts)
+        poly = to_pyvista(mesh)
+        if scale is not None:
+            poly.active_texture_coordinates = (
+                np.asarray(poly.active_texture_coordinates) * float(scale)).astype(np.float32)
+        plotter.add_mesh(poly, smooth_shading=True, **opts)
     if camera is not None:
         plotter.camera_position = camera
     plotter.enable_anti_aliasing("ssaa")
     return _finish(plotter, path, window_size)
 
 
-def render_curtain(mesh, path=None, *, window_size=(1024, 768), color="#9c2f3f"):
-    """The curtain (Fig. 8), lit from the front left, seen from the front and a little above."""
-    v = np.asarray(mesh.vertices)
+def _camera(meshes, direction, fill=1.0):
+    """A camera looking at the meshes' bounding box from `direction` (scaled by the box's
+    largest side / `fill`), z up."""
+    v = np.concatenate([np.asarray(m.vertices) for m in meshes])
     lo, hi = v.min(0), v.max(0)
     c = 0.5 * (lo + hi)
-    span = float(np.max(hi - lo))
-    cam = [(c[0] - 0.45 * span, c[1] - 1.9 * span, c[2] + 0.35 * span), tuple(c), (0, 0, 1)]
+    span = float(np.max(hi - lo)) / fill
+    return [tuple(c + span * np.asarray(direction, float)), tuple(c), (0, 0, 1)]
+
+
+def render_curtain(mesh, path=None, *, window_size=(1024, 768), color="#9c2f3f"):
+    """The curtain (Fig. 8), lit from the front left, seen from the front and a little above."""
+    cam = _camera([mesh], (-0.5, -1.9, 0.45), fill=0.95)
     return render_mesh([(mesh, dict(color=color, specular=0.25, specular_power=20,
                                     ambient=0.15, diffuse=0.85))],
                        path, window_size=window_size, camera=cam)
 
 
-def render_skirt(mesh, form=None, path=None, *, window_size=(900, 900), texture=None):
-    """The skirt with a check texture (Fig. 9), on the dress form when `form` is given."""
-    tex = check_texture() if texture is None else texture
-    items = [(mesh, dict(texture=tex, specular=0.15, ambient=0.2))]
+SKIRT_STYLES = ("checks", "plain", "both")
+
+
+def render_skirt(mesh, form=None, path=None, *, window_size=(600, 800), texture=None,
+                 texture_checks: int = 8, style: str = "checks", color="#c8ccd4"):
+    """The skirt (Fig. 9) on the dress form when `form` is given.
+
+    **Arguments:** `style`: `"checks"`, the check texture mapped in the cloth's own units
+    (the skirt's `uv` counts checks, `SkirtParams.check` cm each); `"plain"`, untextured
+    (`color`), where the folds' shading shows alone; `"both"`, the two side by side, as the
+    paper's Fig. 9 shows them (the image is then twice as wide as `window_size`).
+    `texture`: an image to map instead of `check_texture()`, holding `texture_checks`
+    checks along each side of one repeat.
+
+    **Returns:** the image `(H, W, 3)` uint8 (written as PNG when `path` is given)."""
+    if style not in SKIRT_STYLES:
+        raise ValueError(f"style = {style!r}; use one of {', '.join(SKIRT_STYLES)}")
+    if style == "both":
+        img = np.concatenate([render_skirt(mesh, form, window_size=window_size, texture=texture,
+                                           texture_checks=texture_checks, style=s, color=color)
+                              for s in ("checks", "plain")], axis=1)
+        if path is not None:
+            _save_png(path, img)
+        return img
+    if style == "checks":
+        tex = check_texture() if texture is None else texture
+        cloth = dict(texture=tex, texture_scale=1.0 / texture_checks, specular=0.15, ambient=0.2)
+    else:
+        cloth = dict(color=color, specular=0.2, specular_power=15, ambient=0.15, diffuse=0.85)
+    items = [(mesh, cloth)]
     if form is not None:
         items.append((form, dict(color="#d8c8b0", specular=0.1, ambient=0.2)))
-    v = np.asarray(mesh.vertices)
-    lo, hi = v.min(0), v.max(0)
-    if form is not None:
-        fv = np.asarray(form.vertices)
-        lo, hi = np.minimum(lo, fv.min(0)), np.maximum(hi, fv.max(0))
-    c = 0.5 * (lo + hi)
-    span = float(np.max(hi - lo))
-    cam = [(c[0] + 1.6 * span, c[1] - 2.0 * span, c[2] + 1.0 * span), tuple(c), (0, 0, 1)]
+    cam = _camera([m for m, _ in items], (0.95, -2.1, 0.5), fill=1.15)
     return render_mesh(items, path, window_size=window_size, camera=cam)
 
 
