@@ -136,7 +136,10 @@ def _matched(sections: KochParams, draws, target, points: int) -> KochParams:
         got = jax.vmap(length)(eqx.tree_at(lambda s: s.fabric, sections, chord + e)) - chord
         return e * want / jnp.where(got > 0, got, want)
 
+    # a section that is longer than `target` even with no excess (the second level's
+    # bulges alone) tends to `e -> 0`; the paper's fabric is then kept
     e = jax.lax.fori_loop(0, _MATCH_STEPS, step, want)
+    e = jnp.where(e < 1e-3 * want, want, e)
     return eqx.tree_at(lambda s: s.fabric, sections, chord + e)
 
 

@@ -5,6 +5,13 @@ fixing the folds); the sections below are free modified Koch curves sharing one 
 standard draws, their jitter growing linearly to the hem (`_cloth`), each as long as the
 fabric (`_cloth._matched`: a rectangle of cloth is as wide at the hem as at the rail), lofted
 by the Bézier blend.
+
+Departure from the paper: besides its `k` (fold sizes) and `f` (turns), a random curtain
+shares its excess fabric out unevenly among the folds (`uneven`, through
+`StandardDraws.gather`). With the paper's draws every fold keeps the same excess
+`(L - l)/n`, so fold depths vary only with fold widths (by some 20 % at the defaults) and
+the hem reads as nearly regular; the closed fits found the folds of real drape tests sharing
+their excess very unevenly (docs/design.md, "Uneven excess"), and so do curtains.
 """
 
 from __future__ import annotations
@@ -27,7 +34,13 @@ from ._cloth import (
     grid_faces,
 )
 from ._fourier import sine_curve
-from ._koch import InterferenceError, KochParams, StandardDraws, _require_key_for_jitter
+from ._koch import (
+    InterferenceError,
+    KochParams,
+    StandardDraws,
+    _require_key_for_jitter,
+    draw_standard,
+)
 from ._params import _concrete, _require, validate_koch
 from ._spline import resample_arclength
 
@@ -47,6 +60,10 @@ class CurtainParams(eqx.Module):
       large enough to see: fold widths at the hem range over `chord/n ± 2k` (8 to 32 cm
       against 20), and each apex turns by up to `f` = 0.5 rad (29°), so neighbouring folds
       differ in width, depth and lean.
+    - `uneven`: how unevenly the hem's folds share the excess fabric, `0 <= uneven < 1`:
+      fold `i` of the hem keeps `(L - l)/n·(1 + uneven·(ξ_i - ξ_{i-1})/2)`, `ξ` uniform in
+      [-1, 1] (drawn with the key; section `i` of `m` gets `i/m` of it, as of `k`). 0 is
+      the paper's model.
     - `curves`: number of sections `m + 1` (top edge and hem included).
     - `rows`, `cols`: the surface grid (down × across).
     """
@@ -59,13 +76,17 @@ class CurtainParams(eqx.Module):
     e1: jax.Array = eqx.field(converter=_asfloat, default=0.2)
     k: jax.Array = eqx.field(converter=_asfloat, default=8.0)
     f: jax.Array = eqx.field(converter=_asfloat, default=0.6)
+    uneven: jax.Array = eqx.field(converter=_asfloat, default=0.7)
     curves: int = eqx.field(static=True, default=9)
     rows: int = eqx.field(static=True, default=256)
     cols: int = eqx.field(static=True, default=256)
 
     def __check_init__(self):
-        leaves = (self.width, self.drop, self.fabric, self.h, self.e1, self.k, self.f)
+        leaves = (self.width, self.drop, self.fabric, self.h, self.e1, self.k, self.f,
+                  self.uneven)
         if _concrete(*leaves):
+            u = np.asarray(self.uneven)
+            _require("uneven", self.uneven, (u >= 0) & (u < 1), "0 <= uneven < 1")
             _require("width", self.width, np.asarray(self.width) > 0, "width > 0 (cm)")
             _require("drop", self.drop, np.asarray(self.drop) > 0, "drop > 0 (cm)")
             validate_koch(self.n, self.width, self.fabric, self.h, self.e1, self.k, self.f, False)
@@ -96,6 +117,23 @@ def curtain_surface(params: CurtainParams, draws: StandardDraws):
     return _loft(top, _koch_rows(_length_matched(p, draws), draws, p.cols), p.drop, p.rows)
 
 
+_GATHER_STREAM = 0x6A7  # the key's sub-stream for the uneven shares of the excess
+
+
+def _uneven_draws(p: CurtainParams, key, draws):
+    """The given draws; else, with a key, fresh ones whose `gather` shares the excess out
+    unevenly (`CurtainParams.uneven`); else `None` (regular folds)."""
+    if draws is not None or key is None:
+        return draws
+    dt = jnp.result_type(p.width)
+    d = draw_standard(key=key, n=p.n, dtype=dt)
+    if not (float(p.uneven) > 0 and float(p.k) > 0) or p.n < 2:
+        return d
+    xi = jax.random.uniform(jax.random.fold_in(key, _GATHER_STREAM), (p.n - 1,), dt, -1.0, 1.0)
+    excess = (p.fabric - p.width) / p.n
+    return StandardDraws(div=d.div, turn=d.turn, gather=p.uneven * excess / (2 * p.k) * xi)
+
+
 @eqx.filter_jit
 def _curtain_draws(params: CurtainParams, key, draws, max_tries: int):
     return _section_draws(lambda d: _length_matched(params, d), params.n,
@@ -108,14 +146,15 @@ def curtain(params: CurtainParams | None = None, *, key=None, draws=None,
     long as the fabric, with jitter growing to the hem, lofted by the Bézier blend.
 
     **Arguments:** `params` (defaults: `CurtainParams()`); `key`, a PRNG key for the draws;
-    `draws`, standard draws to use instead (shape `(n-1,)` and `(n, 3)`); `max_tries`.
+    `draws`, standard draws to use instead (shape `(n-1,)` and `(n, 3)`, and `gather`
+    `(n-1,)` or `None`), such as `mesh.draws`; `max_tries`.
 
     **Returns:** a `ClothMesh` (`rows × cols` grid, x across, z up, front towards -y).
 
     **Raises:** `InterferenceError` when folds still overlap after `max_tries` redraws."""
     p = CurtainParams() if params is None else params
     _require_key_for_jitter(p.k, p.f, key, draws)
-    draws, ok = _curtain_draws(p, key, draws, max_tries)
+    draws, ok = _curtain_draws(p, key, _uneven_draws(p, key, draws), max_tries)
     if not bool(ok):
         raise InterferenceError(f"curtain folds still overlap after {max_tries} fresh draws; "
                                 "lower k, f or h")

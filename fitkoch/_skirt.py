@@ -6,7 +6,10 @@ the fabric `ease` longer than the base circle there, so only ease ripples); from
 the base circle widens by `flare` cm per cm and the fabric girth grows linearly to
 `hem_fabric` at the hem: the excess fabric goes into the folds below the hip. Each section
 below the waist is a closed free Koch curve round its base circle, as long as the fabric's
-girth there (`_cloth._matched`).
+girth there (`_cloth._matched`). Above the hip it cannot quite be: the second Koch level
+bulges every leg by `(1 - e1)·h·s/2` however little the excess, so a section is at least
+some 3 % longer than its base circle (at `h = 0.5`, `e1 = 0.1`), and the fitted part shows
+ease ripples of about a centimetre; there the length matching stops at the paper's section.
 
 Two panels: their seams lie at angles `2π·j/panels`, at a crossing point of the folds that no
 draw moves (`n/panels` folds to a panel, each panel's folds its own); each row is resampled

@@ -58,6 +58,24 @@ def test_render_missing_folder(curtain_mesh, tmp_path):
         fk.render_curtain(curtain_mesh, tmp_path / "nope" / "c.png", window_size=WINDOW)
 
 
+def test_render_skirt_styles(skirt_mesh, form_mesh, tmp_path):
+    """Fig. 9's two views: the plain render has none of the texture's dark blue; "both" puts
+    the checked and the plain view side by side, as one picture."""
+    dark = np.asarray(fk.check_texture()[0, -1], int)
+    plain = np.asarray(fk.render_skirt(skirt_mesh, window_size=WINDOW, style="plain"))
+    assert_picture(plain)
+    px = plain.reshape(-1, 3).astype(int)
+    assert np.mean(np.linalg.norm(px - dark, axis=1) < 60) < 0.005
+    path = tmp_path / "both.png"
+    both = fk.render_skirt(skirt_mesh, form_mesh, path, window_size=WINDOW, style="both")
+    assert both.shape == (WINDOW[1], 2 * WINDOW[0], 3)
+    checks = fk.render_skirt(skirt_mesh, form_mesh, window_size=WINDOW)
+    np.testing.assert_array_equal(both[:, :WINDOW[0]], checks)
+    assert read_png(path).shape[:2] == (WINDOW[1], 2 * WINDOW[0])
+    with pytest.raises(ValueError, match="style"):
+        fk.render_skirt(skirt_mesh, style="wire")
+
+
 def test_check_texture():
     tex = fk.check_texture(squares=4, pixels=3)
     assert tex.shape == (12, 12, 3) and tex.dtype == np.uint8
