@@ -19,7 +19,8 @@
 # Miyake's paper stacks `m + 1` such curves, `Q(0)` (the top edge) down to `Q(m)` (the
 # hem), and lofts a surface through them with a **Bézier** blend. Section 5 shows a
 # 200 × 200 cm curtain with random folds (Fig. 8) and a two-panel flared skirt on a dress
-# form (Figs. 7 and 9).
+# form (Figs. 7 and 9). The hanging set-up of Fig. 1 (a cloth on a rail, its hem pushed
+# together) is drawn in [notebook 00, the lesson](00_lesson.ipynb).
 #
 # The paper gives two physical reasons for this construction. A fold, once formed, is
 # fairly stable down the cloth, and the shape loses its regularity bit by bit from the
@@ -33,7 +34,9 @@
 # * the jitter amplitudes `k`, `f` grow linearly with depth: section `i` of `m` gets `i/m`
 #   of the hem's jitter (the top edge has none);
 # * every curve of the stack is checked for interference, and overlapping folds are
-#   redrawn for the whole stack.
+#   redrawn for the whole stack;
+# * every Koch section is made as long as the fabric it stands for. This departs from the
+#   paper, which accepts the B-spline's shortfall (section 3.3, and below).
 
 # %%
 # %matplotlib inline
@@ -48,6 +51,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import fitkoch as fk
+from fitkoch import _cloth as fitkoch_cloth
 
 plt.rcParams.update({"figure.dpi": 80, "savefig.dpi": 80, "font.size": 9})
 
@@ -57,8 +61,9 @@ def show(img, ax=None, title=None, pad=8):
     object (the background is white)."""
     rows, cols = np.nonzero((np.asarray(img)[..., :3] < 250).any(-1))
     img = img[max(rows.min() - pad, 0): rows.max() + pad, max(cols.min() - pad, 0): cols.max() + pad]
-    if ax is None:
-        _, ax = plt.subplots(figsize=(6, 4.5))
+    if ax is None:  # one image pixel to one figure pixel, readable at full size
+        dpi = plt.rcParams["figure.dpi"]
+        _, ax = plt.subplots(figsize=(img.shape[1] / dpi, img.shape[0] / dpi + 0.35))
     ax.imshow(img)
     ax.set_axis_off()
     if title:
@@ -144,40 +149,51 @@ plt.show()
 # ## 2.2 The curtain (Fig. 8)
 #
 # The curtain of Fig. 8 is 200 × 200 cm with random folds. `fk.CurtainParams()` defaults
-# to exactly that: a 200 cm rail and a 200 cm drop, 10 folds, 300 cm of fabric, `h = 0.5`,
-# `e1 = 0.2`, and at the hem a jitter of `k = 4` cm and `f = 0.35` rad, over 9 sections.
-# We use a 128 × 128 grid (the default is 256 × 256) to keep this notebook fast.
-# `fk.render_curtain` renders the mesh off-screen with pyvista and returns the image.
+# to that: a 200 cm rail and a 200 cm drop, 10 folds, 400 cm of fabric (twice the rail,
+# a usual fullness for curtains), `h = 0.5`, `e1 = 0.2`, over 9 sections. At the hem the
+# folds' division points shift by up to `k = 8` cm (fold widths from 4 to 36 cm against
+# 20), each apex turns by up to `f = 0.6` rad (34°), and the folds share the excess fabric
+# unevenly (`uneven = 0.7`: a fold keeps 30 % to 170 % of the mean excess). The last is
+# not in the paper, whose folds all keep the same excess, so that their depths vary only
+# with their widths; the closed fits of notebook 5 found real drapes sharing their excess
+# very unevenly. We use a 128 × 128 grid (the default is 256 × 256) to keep this notebook
+# fast. `fk.render_curtain` renders the mesh off-screen with pyvista.
 
 # %%
 cur_p = fk.CurtainParams(rows=128, cols=128)
 cur = fk.curtain(cur_p, key=jax.random.key(8))
 print(f"vertices {tuple(cur.vertices.shape)}, faces {tuple(cur.faces.shape)}, "
       f"sections {tuple(cur.curves.shape)}")
-show(fk.render_curtain(cur, window_size=(640, 480)), title="Fig. 8: curtain, 200 × 200 cm, random folds")
+show(fk.render_curtain(cur, window_size=(800, 600)), title="Fig. 8: curtain, 200 × 200 cm, random folds")
 plt.show()
 
 # %% [markdown]
 # Seen from above, the section curves show how the regularity is lost from top to hem.
 # The top edge is the regular sine, and each section below carries the same draws with
 # a larger share of the hem's jitter. The folds keep their places (a fold stays a fold)
-# while their sizes and directions drift.
+# while their widths, depths and lean drift.
 #
-# The hem's folds are also lower than the sine's. The sine holds exactly the fabric length
-# `L = 300` cm, but a free Koch section does not: `e1 = 0.2` takes back a fifth of every
-# apex displacement, and the B-spline cuts the corners (section 3.3 of the paper accepts
-# this error). Every Koch section is therefore about 9 % shorter than the fabric, and there
-# is a step in length between the top edge and the first section below it.
+# Every section is as long as the fabric. The sine of the top edge is exactly `L = 400` cm
+# long, but a free Koch curve made with `fabric = L` is not: `e1 = 0.2` takes back a fifth
+# of every apex displacement, and the B-spline cuts the corners (section 3.3 of the paper
+# accepts this error). Made so, the sections would be several per cent shorter than the top
+# edge just above them, a step in length that a rectangle of cloth does not have. `fitkoch`
+# raises each section's fabric parameter until its spline is `L` long
+# (`fitkoch._cloth._matched`).
 
 # %%
 C = np.asarray(cur.curves)
 lengths = np.sqrt((np.diff(C[:, :, :2], axis=1) ** 2).sum(-1)).sum(-1)
-print("section lengths (cm), Q(0) to Q(8):", " ".join(f"{x:.1f}" for x in lengths))
-fig, axes = plt.subplots(2, 1, figsize=(9, 6.2), layout="constrained",
-                         gridspec_kw={"height_ratios": [3, 1]})
-fk.plot_curves(C[::2, :, :2], ax=axes[0], offset=30.0, lw=1.2)
+paper = np.asarray(fitkoch_cloth._koch_rows(cur_p.sections(), cur.draws, cur_p.cols))
+paper_len = np.sqrt((np.diff(paper, axis=1) ** 2).sum(-1)).sum(-1)
+print("section lengths (cm), Q(0) to Q(8):", " ".join(f"{x:.0f}" for x in lengths))
+print("the paper's Koch sections, Q(1) to Q(8):", " ".join(f"{x:.0f}" for x in paper_len))
+print(f"deepest fold: top edge {np.abs(C[0, :, 1]).max():.1f} cm, hem {np.abs(C[-1, :, 1]).max():.1f} cm")
+fig, axes = plt.subplots(2, 1, figsize=(9, 6.8), layout="constrained",
+                         gridspec_kw={"height_ratios": [3, 1.2]})
+fk.plot_curves(C[::2, :, :2], ax=axes[0], offset=40.0, lw=1.2)
 for i in range(0, C.shape[0], 2):
-    axes[0].text(204, -30.0 * (i // 2), f"Q({i})", va="center", fontsize="small")
+    axes[0].text(204, -40.0 * (i // 2), f"Q({i})", va="center", fontsize="small")
 axes[0].set_xlim(-5, 218)
 axes[0].set_ylabel("y (cm), offset")
 axes[0].set_title("sections from above, top edge Q(0) to hem Q(8)")
@@ -196,47 +212,81 @@ plt.show()
 # The skirt hangs on a dress form, a dummy set up in 3-D space. Fig. 7 gives the waist
 # girth as 60 (radius `WR` 9.5) and the hip girth as 85 (radius `HR` 13.5). It also reads
 # "15" and "11.0", which `MODEL.md` takes as 15 cm from waist to hip and 11 cm of form
-# below the hip (the OCR is unclear here). `fk.dress_form()` is a surface of revolution
-# through these measures, with a plain torso above the waist.
+# below the hip (the OCR is unclear here). The figure shows no torso; `fk.dress_form()`
+# gives it one from the Japanese women's size standard JIS L 4005, whose size 7YR has the
+# paper's hip, 85 cm, and a bust of 80 cm. The heights above the waist (bust 18 cm,
+# shoulders 28.5 cm, neck 34 to 42 cm) are this project's choice, not measurements. It is a
+# surface of revolution, a cosine ease between the measured girths, on a pole and a foot.
 
 # %%
 form = fk.dress_form()
 # its profile: the first meridian of the rows × cols grid (the two cap centres come last)
 V = np.asarray(form.vertices)[: form.shape[0] * form.shape[1]].reshape(*form.shape, 3)
 zf, rf = V[::-1, 0, 2], np.hypot(V[::-1, 0, 0], V[::-1, 0, 1])   # z increasing
-print(f"waist radius {np.interp(0.0, zf, rf):.2f} cm (60/2π = {60 / (2 * np.pi):.2f}), "
-      f"hip radius {np.interp(-15.0, zf, rf):.2f} cm (85/2π = {85 / (2 * np.pi):.2f})")
+for name, zz in (("bust", 18.0), ("waist", 0.0), ("hip", -15.0)):
+    print(f"{name:5s} at z = {zz:+5.1f} cm: girth {2 * np.pi * np.interp(zz, zf, rf):.0f} cm")
 fig, axes = plt.subplots(1, 2, figsize=(8, 3.8), layout="constrained",
                          gridspec_kw={"width_ratios": [1, 1.3]})
 axes[0].plot(rf, zf, "k")
 axes[0].plot(-rf, zf, "k")
-for zz, label in ((0.0, "waist, R 9.5"), (-15.0, "hip, R 13.5"), (-26.0, "hip + 11")):
+for zz, label in ((18.0, "bust 80"), (0.0, "waist 60"), (-15.0, "hip 85"), (-26.0, "hip + 11")):
     axes[0].axhline(zz, color="C0", lw=0.6, ls="--")
     axes[0].text(15, zz + 0.6, label, fontsize="small", color="C0")
 axes[0].set_aspect("equal")
 axes[0].set_xlabel("radius (cm)")
 axes[0].set_ylabel("z (cm), waist at 0")
 axes[0].set_title("profile")
-show(fk.render_mesh([(form, dict(color="#d8c8b0", specular=0.1))], window_size=(400, 400)),
+show(fk.render_mesh([(form, dict(color="#d8c8b0", specular=0.1))], window_size=(500, 600)),
      ax=axes[1], title="Fig. 7: the dress form")
 plt.show()
 
 # %% [markdown]
 # ## 2.4 The flared skirt (Fig. 9)
 #
-# Fig. 9 is a two-panel flared skirt with **regular** folds (no random draws), rendered
-# with a check texture. `fk.skirt()` builds it from closed buckling curves round base
-# circles that follow the form (a clearance of 2 cm) and widen below the hip (the flare).
-# The fabric's girth grows from the waist girth at the waist to `hem_fabric` (200 cm) at
-# the 60 cm hem, but it is never less than 2 % more than the base circle's girth (at the
-# waist, 74 cm rather than 60). The waist is a closed regular sine. With the default
-# `k = f = 0`, every Koch section is regular. The two panels are not modelled as separate
-# pieces of cloth: the check texture repeats once per panel round the skirt.
+# Fig. 9 is a two-panel flared skirt with **regular** folds (no random draws), shown with
+# a check texture and without. `fk.skirt()` cuts it as a skirt is cut:
+#
+# * the waistband lies on the form's waist (0.5 mm off it, `waist_gap`): its girth is the
+#   waist's, 60 cm, and it holds no folds (a circle, where the paper's top edge is a sine);
+# * from the waist to the hip the skirt follows the form, its base circle 1.5 cm off the
+#   form at the hip (`clearance`), the fabric only a little longer than the base circle;
+# * below the hip the base circle widens (`flare`, 0.15 cm per cm) and the fabric's girth
+#   grows to `hem_fabric` = 200 cm at the 60 cm hem: the excess goes into the folds;
+# * two panels, their seams at the sides at fixed crossing points of the folds (6 folds a
+#   panel, each panel's folds its own), each seam a small ridge (`seam`, 3 mm);
+# * the texture in the cloth's own units: `u` the arc length along the row from the
+#   panel's centre line, `v` the distance down the cloth, both in checks of `check` = 4 cm,
+#   so a check is as large at the hem as at the waist (where the girth is a third).
+#
+# The loft blends each section's angle and offset from its base circle and puts them round
+# the base circle of the row's own depth (a departure from the paper's blend of the points),
+# so that the surface follows the form between the sections.
 
 # %%
-sk = fk.skirt(fk.SkirtParams(rows=128, cols=128))
-show(fk.render_skirt(sk, form, window_size=(560, 560)), title="Fig. 9: flared skirt, regular folds")
+sk_p = fk.SkirtParams(rows=128, cols=128)
+sk = fk.skirt(sk_p)
+show(fk.render_skirt(sk, form, window_size=(600, 800), style="both"),
+     title="Fig. 9: two-panel flared skirt, regular folds, with and without the check texture")
 plt.show()
+
+# %% [markdown]
+# The waistband and the checks, measured on the mesh: the girth of the top row, and the
+# centimetres of cloth per check along the waist, along the hem and down the cloth.
+
+# %%
+G = np.asarray(sk.vertices).reshape(*sk.shape, 3)
+UV = np.asarray(sk.uv).reshape(*sk.shape, 2)
+per = sk_p.cols // sk_p.panels
+girth = lambda row: np.linalg.norm(np.diff(row, axis=0), axis=-1).sum()
+print(f"waistband girth {girth(G[0]):.1f} cm (form 60.0), hem girth {girth(G[-1]):.0f} cm")
+for name, r in (("waist", 0), ("hem", -1)):
+    cm = np.linalg.norm(np.diff(G[r, :per], axis=0), axis=-1) / np.diff(UV[r, :per, 0])
+    print(f"along the {name}: {cm.mean():.2f} cm a check")
+cm = np.linalg.norm(np.diff(G[:, per // 2], axis=0), axis=-1) / -np.diff(UV[:, per // 2, 1])
+print(f"down the cloth: {cm.mean():.2f} cm a check")
+seams = [np.round(np.degrees(np.arctan2(G[-1, j * per, 1], G[-1, j * per, 0]))) % 360
+         for j in range(sk_p.panels)]
+print("seams round the hem at", ", ".join(f"{a:.0f}°" for a in seams))
 
 # %% [markdown]
 # The same skirt with random folds: give jitter amplitudes and a key. As for the curtain,
@@ -248,11 +298,12 @@ plt.show()
 skr_p = fk.SkirtParams(rows=128, cols=128, k=2.0, f=0.4)
 skr = fk.skirt(skr_p, key=jax.random.key(9))
 fig, axes = plt.subplots(1, 2, figsize=(10, 4.6), layout="constrained")
-show(fk.render_skirt(skr, form, window_size=(480, 480)), ax=axes[0],
+show(fk.render_skirt(skr, form, window_size=(480, 640)), ax=axes[0],
      title="random folds (k = 2 cm, f = 0.4 rad at the hem)")
 Cs = np.asarray(skr.curves)
 th = np.linspace(0, 2 * np.pi, 200)
 hip_r = 85 / (2 * np.pi)
+per = skr_p.cols // skr_p.panels
 axes[1].plot(hip_r * np.cos(th), hip_r * np.sin(th), color="0.6", lw=1, ls="--", label="form at the hip")
 for i, name in ((0, "waist (sine)"), (2, f"z = {Cs[2, 0, 2]:.0f} cm (hip)"), (-1, "hem")):
     axes[1].plot(Cs[i, :, 0], Cs[i, :, 1], lw=1.3, label=name)
@@ -262,13 +313,11 @@ axes[1].set_title("sections from above")
 plt.show()
 
 # %% [markdown]
-# The middle sections are control points, not lines on the surface, and the hip section
-# `Q(2)` above dips inside the form's hip circle in places. The surface itself is the
+# The middle sections are control points, not lines on the surface: the surface is the
 # blend of all sections, so it is what must clear the form. Below is the least gap between
 # the skirt's vertices and the form at the same height, over the form's height (negative:
 # the form shows through). `fk.skirt` checks this with `fk.form_gap` and warns when the
-# surface cuts into the form. With the defaults the surface clears the form, but by well
-# under the 2 cm clearance of the base circles, because the inward folds reach towards it.
+# surface cuts into the form. The closest place is the waistband, 0.5 mm off the form.
 
 # %%
 def clearance(points):
@@ -281,7 +330,7 @@ def clearance(points):
 print(f"hip section Q(2) (a control curve): {clearance(Cs[2]):+.2f} cm")
 print(f"random skirt surface:               {clearance(skr.vertices):+.2f} cm")
 print(f"regular skirt surface (Fig. 9):     {clearance(sk.vertices):+.2f} cm")
-print(f"fk.form_gap of the regular skirt:   {fk.form_gap(sk, fk.SkirtParams(rows=128, cols=128)):+.2f} cm")
+print(f"fk.form_gap of the regular skirt:   {fk.form_gap(sk, sk_p):+.2f} cm")
 
 # %% [markdown]
 # ## 2.5 Exporting a mesh
@@ -303,5 +352,5 @@ with tempfile.TemporaryDirectory() as tmp:
 # %% [markdown]
 # **Summary.** A cloth surface is a stack of buckling curves with one shared set of draws:
 # a regular sine on top (eq. 1), then free modified Koch curves whose jitter grows towards
-# the hem. They are lofted by the Bézier blend `S(u, t) = Σ B_i^m(t)·Q_i(u)`, which passes
+# the hem, each as long as the fabric. They are lofted by the Bézier blend `S(u, t) = Σ B_i^m(t)·Q_i(u)`, which passes
 # through the top edge and the hem and uses the sections in between as control points.
