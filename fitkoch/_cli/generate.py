@@ -78,7 +78,7 @@ def _cmd_skirt(args) -> int:
     mesh = fk.skirt(p, key=_key(args.seed) if (args.k > 0 or args.f > 0) else None)
     form = fk.dress_form(float(p.waist_girth), float(p.hip_girth), float(p.waist_to_hip),
                          float(p.below_hip))
-    _write_cloth(mesh, outputs, lambda png: fk.render_skirt(mesh, form, png))
+    _write_cloth(mesh, outputs, lambda png: fk.render_skirt(mesh, form, png, style="both"))
     if outputs[2] is not None:
         path = fk.write_mesh(outputs[2], form)
         print(f"wrote {path}")
@@ -106,7 +106,7 @@ def _cmd_demo(args) -> int:
     skirt = fk.skirt(fk.SkirtParams())
     written += [fk.write_mesh(out / "skirt.vtp", skirt), fk.write_mesh(out / "dress_form.vtp", form),
                 out / "skirt.png"]
-    fk.render_skirt(skirt, form, out / "skirt.png")
+    fk.render_skirt(skirt, form, out / "skirt.png", style="both")  # Fig. 9: checks and plain
 
     # Curves: the rounding of a constrained fold with depth, and free hems with jitter.
     fig, axes = plt.subplots(2, 1, figsize=(9, 6.5))
