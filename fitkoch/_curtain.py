@@ -33,6 +33,7 @@ from ._cloth import (
     _section_draws,
     grid_faces,
 )
+from ._defaults import CURTAIN
 from ._fourier import sine_curve
 from ._koch import (
     InterferenceError,
@@ -68,18 +69,18 @@ class CurtainParams(eqx.Module):
     - `rows`, `cols`: the surface grid (down × across).
     """
 
-    n: int = eqx.field(static=True, default=10)
-    width: jax.Array = eqx.field(converter=_asfloat, default=200.0)
-    drop: jax.Array = eqx.field(converter=_asfloat, default=200.0)
-    fabric: jax.Array = eqx.field(converter=_asfloat, default=400.0)
-    h: jax.Array = eqx.field(converter=_asfloat, default=0.5)
-    e1: jax.Array = eqx.field(converter=_asfloat, default=0.2)
-    k: jax.Array = eqx.field(converter=_asfloat, default=8.0)
-    f: jax.Array = eqx.field(converter=_asfloat, default=0.6)
-    uneven: jax.Array = eqx.field(converter=_asfloat, default=0.7)
-    curves: int = eqx.field(static=True, default=9)
-    rows: int = eqx.field(static=True, default=256)
-    cols: int = eqx.field(static=True, default=256)
+    n: int = eqx.field(static=True, default=CURTAIN["n"])
+    width: jax.Array = eqx.field(converter=_asfloat, default=CURTAIN["width"])
+    drop: jax.Array = eqx.field(converter=_asfloat, default=CURTAIN["drop"])
+    fabric: jax.Array = eqx.field(converter=_asfloat, default=CURTAIN["fabric"])
+    h: jax.Array = eqx.field(converter=_asfloat, default=CURTAIN["h"])
+    e1: jax.Array = eqx.field(converter=_asfloat, default=CURTAIN["e1"])
+    k: jax.Array = eqx.field(converter=_asfloat, default=CURTAIN["k"])
+    f: jax.Array = eqx.field(converter=_asfloat, default=CURTAIN["f"])
+    uneven: jax.Array = eqx.field(converter=_asfloat, default=CURTAIN["uneven"])
+    curves: int = eqx.field(static=True, default=CURTAIN["curves"])
+    rows: int = eqx.field(static=True, default=CURTAIN["rows"])
+    cols: int = eqx.field(static=True, default=CURTAIN["cols"])
 
     def __check_init__(self):
         leaves = (self.width, self.drop, self.fabric, self.h, self.e1, self.k, self.f,

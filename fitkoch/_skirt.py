@@ -47,6 +47,7 @@ from ._cloth import (
     _section_draws,
     grid_faces,
 )
+from ._defaults import SKIRT
 from ._form import form_radius
 from ._koch import (
     InterferenceError,
@@ -85,26 +86,26 @@ class SkirtParams(eqx.Module):
       `panels`, at least 4 a panel); `panels`: the pieces of cloth round the skirt.
     """
 
-    n: int = eqx.field(static=True, default=12)
+    n: int = eqx.field(static=True, default=SKIRT["n"])
     waist_girth: jax.Array = eqx.field(converter=_asfloat, default=60.0)
     hip_girth: jax.Array = eqx.field(converter=_asfloat, default=85.0)
     waist_to_hip: jax.Array = eqx.field(converter=_asfloat, default=15.0)
     below_hip: jax.Array = eqx.field(converter=_asfloat, default=11.0)
-    length: jax.Array = eqx.field(converter=_asfloat, default=60.0)
-    hem_fabric: jax.Array = eqx.field(converter=_asfloat, default=200.0)
+    length: jax.Array = eqx.field(converter=_asfloat, default=SKIRT["length"])
+    hem_fabric: jax.Array = eqx.field(converter=_asfloat, default=SKIRT["hem_fabric"])
     flare: jax.Array = eqx.field(converter=_asfloat, default=0.15)
     clearance: jax.Array = eqx.field(converter=_asfloat, default=1.5)
     waist_gap: jax.Array = eqx.field(converter=_asfloat, default=0.05)
     ease: jax.Array = eqx.field(converter=_asfloat, default=0.01)
-    h: jax.Array = eqx.field(converter=_asfloat, default=0.5)
-    e1: jax.Array = eqx.field(converter=_asfloat, default=0.1)
-    k: jax.Array = eqx.field(converter=_asfloat, default=0.0)
-    f: jax.Array = eqx.field(converter=_asfloat, default=0.0)
+    h: jax.Array = eqx.field(converter=_asfloat, default=SKIRT["h"])
+    e1: jax.Array = eqx.field(converter=_asfloat, default=SKIRT["e1"])
+    k: jax.Array = eqx.field(converter=_asfloat, default=SKIRT["k"])
+    f: jax.Array = eqx.field(converter=_asfloat, default=SKIRT["f"])
     check: jax.Array = eqx.field(converter=_asfloat, default=4.0)
     seam: jax.Array = eqx.field(converter=_asfloat, default=0.3)
-    curves: int = eqx.field(static=True, default=9)
-    rows: int = eqx.field(static=True, default=128)
-    cols: int = eqx.field(static=True, default=256)
+    curves: int = eqx.field(static=True, default=SKIRT["curves"])
+    rows: int = eqx.field(static=True, default=SKIRT["rows"])
+    cols: int = eqx.field(static=True, default=SKIRT["cols"])
     panels: int = eqx.field(static=True, default=2)
 
     def __check_init__(self):

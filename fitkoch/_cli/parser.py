@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
+from .._defaults import CURTAIN, SKIRT
 from .common import _Parser
 from .fitcmd import _cmd_fit
 from .generate import _cmd_curtain, _cmd_curve, _cmd_demo, _cmd_skirt
@@ -73,8 +74,9 @@ def _koch_options(p, *, n, fabric, h, e1, k, f):
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
 
 
-def _grid_options(p, rows, cols):
-    p.add_argument("--curves", type=_positive_int, default=9, help="sections, top and hem included (default 9)")
+def _grid_options(p, rows, cols, curves):
+    p.add_argument("--curves", type=_positive_int, default=curves,
+                   help=f"sections, top and hem included (default {curves})")
     p.add_argument("--rows", type=_positive_int, default=rows, help=f"surface rows (default {rows})")
     p.add_argument("--cols", type=_positive_int, default=cols, help=f"surface columns (default {cols})")
     p.add_argument("-o", "--output", required=True, help="mesh file: .vtp, .ply or .obj")
@@ -107,18 +109,23 @@ def _parser() -> argparse.ArgumentParser:
     c.set_defaults(func=_cmd_curve)
 
     t = what.add_parser("curtain", help="a curtain mesh (Fig. 8)")
-    t.add_argument("--width", type=_number, default=200.0, help="rail span, cm (default 200)")
-    t.add_argument("--drop", type=_number, default=200.0, help="hanging length, cm (default 200)")
-    _koch_options(t, n=10, fabric=300.0, h=0.5, e1=0.2, k=4.0, f=0.35)
-    _grid_options(t, 256, 256)
+    c = CURTAIN
+    t.add_argument("--width", type=_number, default=c["width"],
+                   help=f"rail span, cm (default {c['width']:g})")
+    t.add_argument("--drop", type=_number, default=c["drop"],
+                   help=f"hanging length, cm (default {c['drop']:g})")
+    _koch_options(t, **{key: c[key] for key in ("n", "fabric", "h", "e1", "k", "f")})
+    _grid_options(t, c["rows"], c["cols"], c["curves"])
     t.set_defaults(func=_cmd_curtain)
 
     s = what.add_parser("skirt", help="a two-panel flared skirt on the dress form (Figs. 7, 9)")
-    s.add_argument("--length", type=_number, default=60.0, help="waist to hem, cm (default 60)")
-    s.add_argument("--hem-fabric", type=_number, default=200.0,
-                   help="fabric girth at the hem, cm (default 200)")
-    _koch_options(s, n=12, fabric=None, h=0.5, e1=0.1, k=0.0, f=0.0)
-    _grid_options(s, 128, 256)
+    c = SKIRT
+    s.add_argument("--length", type=_number, default=c["length"],
+                   help=f"waist to hem, cm (default {c['length']:g})")
+    s.add_argument("--hem-fabric", type=_number, default=c["hem_fabric"],
+                   help=f"fabric girth at the hem, cm (default {c['hem_fabric']:g})")
+    _koch_options(s, fabric=None, **{key: c[key] for key in ("n", "h", "e1", "k", "f")})
+    _grid_options(s, c["rows"], c["cols"], c["curves"])
     s.add_argument("--form", help="also write the dress form mesh here")
     s.set_defaults(func=_cmd_skirt)
 
