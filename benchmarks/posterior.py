@@ -77,6 +77,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hems", type=int, default=100)
     ap.add_argument("--draws", type=int, default=1000)
+    ap.add_argument("--density", default="natural", choices=("natural", "coordinates"),
+                    help="the posterior's prior (fk.posterior's `prior`)")
     ap.add_argument("--json", help="write the per-hem results here")
     ap.add_argument("--prior", default="0.05", help="the fits' prior: a weight or 'fitted'")
     args = ap.parse_args(argv)
@@ -86,7 +88,7 @@ def main(argv=None) -> int:
         fit = fk.fit_closed if closed else fk.fit_hem
         prior = args.prior if args.prior == "fitted" else float(args.prior)
         r = fit(pts, n=n, fabric=fabric, prior=prior)
-        post = fk.posterior(r, draws=args.draws)
+        post = fk.posterior(r, draws=args.draws, prior=args.density)
         row = dict(hem=i, closed=closed, n=n, seconds=post.seconds, warnings=list(post.warnings),
                    ess_min=min(post.ess.values()))
         for p in PARAMS:

@@ -65,11 +65,11 @@ def pairs(folder: Path, samples: set | None):
     return {key: v for key, v in found.items() if len(v) == 2}
 
 
-def one(paths: dict, draws: int, chains: int) -> dict:
+def one(paths: dict, draws: int, chains: int, density: str = "natural") -> dict:
     """Capture 1's posterior and GN intervals, and capture 2's fitted values."""
     first, second = (fk.fit_image(paths[c], scale=SCALE) for c in (1, 2))
     t0 = time.perf_counter()
-    post = fk.posterior(first.result, draws=draws, chains=chains, seed=0)
+    post = fk.posterior(first.result, draws=draws, chains=chains, seed=0, prior=density)
     seconds = time.perf_counter() - t0
     out = dict(seconds=seconds, warnings=list(post.warnings), n=(first.result.n,
                                                                  second.result.n))
@@ -108,6 +108,8 @@ def main(argv=None) -> int:
     ap.add_argument("--draws", type=int, default=500)
     ap.add_argument("--chains", type=int, default=2)
     ap.add_argument("--samples", type=_samples, default=None, help="e.g. 1-9 (default: all)")
+    ap.add_argument("--density", default="natural", choices=("natural", "coordinates"),
+                    help="the posterior's prior (fk.posterior's `prior`)")
     ap.add_argument("--json", type=Path, help="write the results here")
     args = ap.parse_args(argv)
     if not args.folder.is_dir():
@@ -117,7 +119,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     results = {}
     for key, paths in sorted(found.items()):
-        results[key] = one(paths, args.draws, args.chains)
+        results[key] = one(paths, args.draws, args.chains, args.density)
         r = results[key]
         print(f"fabric {key[0]} sample {key[1]:2d}: n {r['n'][0]}/{r['n'][1]}, "
               f"{r['seconds']:.1f} s{'  ' + '; '.join(r['warnings']) if r['warnings'] else ''}",

@@ -58,6 +58,8 @@ def test_posterior_arguments_are_checked(fitted):
         fk.posterior(r, draws=0)
     with pytest.raises(fk.ParameterError, match="no solution"):
         fk.posterior(dataclasses.replace(r, solution=None))
+    with pytest.raises(fk.ParameterError, match="prior"):
+        fk.posterior(r, prior="flat")
 
 
 @pytest.mark.slow
@@ -82,3 +84,49 @@ def test_ninety_percent_intervals_of_h_and_e1_cover_the_truth_on_a_dozen_hems():
         for p in covered:
             covered[p] += post.summary[p]["lo"] <= truth[p] <= post.summary[p]["hi"]
     assert all(c >= lowest for c in covered.values()), (covered, lowest)
+
+
+def test_the_natural_prior_is_uniform_in_the_model_s_quantities():
+    """`prior="natural"` adds the log-Jacobian of the fit's coordinates to `h`, `e1` (a
+    sigmoid), the bounded draws (`tanh`) and a free fabric's ratio (softplus): checked
+    against the derivatives of those maps, taken numerically."""
+    import importlib
+
+    import jax.numpy as jnp
+
+    P = importlib.import_module("fitkoch._fit.posterior")
+    x = np.array([-3.0, 0.4, 2.5, -0.7, 0.0, 6.0])
+    kinds = np.array([P._UNIT, P._UNIT, P._DRAW, P._DRAW, P._RATIO, P._FLAT])
+    maps = {P._UNIT: lambda v: 1 / (1 + np.exp(-v)), P._DRAW: np.tanh,
+            P._RATIO: lambda v: np.log1p(np.exp(v)), P._FLAT: lambda v: v}
+    eps = 1e-6
+    slopes = [(maps[k](v + eps) - maps[k](v - eps)) / (2 * eps) for v, k in zip(x, kinds)]
+    expected = float(np.sum(np.log(slopes)))
+    assert float(P._log_jacobian(jnp.asarray(x), jnp.asarray(kinds))) == pytest.approx(
+        expected, rel=1e-7)
+
+
+def test_the_chains_metric_is_the_density_s_own_curvature(fitted):
+    """The chains start from the density's mode (damped Newton from the least-squares
+    solution) with the inverse of its Hessian there as the metric: in that metric the
+    density's curvature is the identity (eigenvalues 1, where the density is concave)."""
+    import importlib
+
+    import jax.flatten_util
+    import jax.numpy as jnp
+
+    P = importlib.import_module("fitkoch._fit.posterior")
+    _, r = fitted
+    theta, args, spec = r.solution
+    args = jax.tree_util.tree_map(jnp.asarray, args)
+    flat, _ = jax.flatten_util.ravel_pytree(theta)
+    setup = P._setup(theta, args, spec, r)
+    x0 = jnp.concatenate([flat, jnp.log(jnp.sqrt(setup.sigma2))[None]])
+    x, metric = P._laplace(x0, theta, args, setup.arrays(), spec=spec)
+    value, grad, hess = P._derivatives(x, theta, args, setup.arrays(), spec=spec)
+    assert float(value) >= float(P._derivatives(x0, theta, args, setup.arrays(),
+                                                 spec=spec)[0])
+    chol = np.linalg.cholesky(metric)
+    curv = np.linalg.eigvalsh(chol.T @ -np.asarray(hess) @ chol)
+    np.testing.assert_allclose(curv, 1.0, atol=1e-6)
+    assert float(np.sqrt(grad @ metric @ grad)) < 0.1   # at the mode, in the metric's units

@@ -7,15 +7,28 @@ the criterion held the turns, the turns are left at the solution: the data do no
 with the noise `σ` a parameter:
 
     log p(x, σ) = −N·log σ − share·Σ r_data(x)² / (2σ²) − Σ r_prior(x)² / (2σ̂²) − log σ
+                  + log |det ∂(natural)/∂x|
 
 `r_data` are the rows the Gauss–Newton covariance counts as data (all arc-length rows; of the
 nearest-point residuals, the target's points to the model, `share` = distinct points over
 rows, as in `report._covariance`: the rows from the model back to the target measure the same
 noise again), `N` as many independent numbers (a nearest-point residual is one number across
 its segment), `r_prior` the latents' prior of the fit (for `prior="fitted"` its scales are the
-fitted amplitudes `k` and `f`: an empirical-Bayes prior), held at the fit's noise `σ̂` (the
-least-squares solution is this density's mode at `σ = σ̂`), and `1/σ` Jeffreys' prior. The
-draws start from the least-squares solution; the mass matrix is the Gauss–Newton covariance
+fitted amplitudes `k` and `f`: an empirical-Bayes prior), held at the fit's noise `σ̂`, and
+`1/σ` Jeffreys' prior.
+
+The last term makes the prior a density of the model's own quantities rather than of the
+fit's unbounded coordinates (`prior="natural"`, the default): `h` and `e1` uniform on (0, 1),
+the bounded standard draws (an open curve's shifts, every turn) uniform on [−1, 1] as the paper draws them,
+times the fit's Gaussian, and the fabric's ratio to the chord uniform above 1. Without it a
+flat density in `tanh`'s coordinate is `1/(1 − ξ²)` in the draw `ξ`, which piles the mass of a
+turn that the data see weakly against its cap and leaves only the fit's weak leash on the
+coordinate to hold it: the chains met a funnel there (split R-hat up to 2.1 and some 200
+divergences on real drapes with `prior="coordinates"`, the density before this term,
+docs/benchmarks.md). So the least-squares solution is a good
+start, not exactly this density's mode.
+
+The draws start from the least-squares solution; the mass matrix is the Gauss–Newton covariance
 (the Laplace approximation), so that NUTS sees a nearly round density and takes few steps
 (some 8 leapfrogs a draw); the warm-up tunes only the step size (dual averaging): a dense
 matrix estimated afresh from a few hundred warm-up draws was worse than Laplace's (R-hat
@@ -52,6 +65,8 @@ LEVEL = 0.9         # the central interval reported
 MAX_DOUBLINGS = 7
 TARGET_ACCEPTANCE = 0.8   # the warm-up tunes the step size to this mean acceptance ...
 INITIAL_STEP = 0.3        # ... from this step (in units of the Laplace metric)
+# How each fit coordinate maps to a bounded quantity, for the prior's Jacobian (`_kinds`).
+_FLAT, _UNIT, _DRAW, _RATIO = 0, 1, 2, 3
 
 
 class Posterior(NamedTuple):
@@ -93,11 +108,14 @@ def fold_probabilities(criterion: dict) -> dict:
 
 
 def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
-              seed: int = 0) -> Posterior:
+              seed: int = 0, prior: str = "natural") -> Posterior:
     """Sample the posterior of a fit (`fit_hem` or `fit_closed`'s result) at its fold count.
 
     **Arguments:** `result`, a `FitResult`; `draws` in all, over `chains` chains (started from
-    the least-squares solution, each with its own `warmup` adaptation steps); `seed`.
+    the least-squares solution, each with its own `warmup` adaptation steps); `seed`;
+    `prior`: `"natural"`, the prior a density of the model's quantities (`h`, `e1` and the
+    bounded draws uniform, module docstring), or `"coordinates"`, flat in the fit's
+    coordinates (the density before 2026-12-23, kept for comparison).
 
     **Returns:** a `Posterior`."""
     from .._params import ParameterError
@@ -108,14 +126,18 @@ def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
     for name, v, least in (("draws", draws, 1), ("chains", chains, 1), ("warmup", warmup, 10)):
         if isinstance(v, bool) or not isinstance(v, int) or v < least:
             raise ParameterError(f"{name} = {v!r} must be an integer >= {least}")
+    if prior not in ("natural", "coordinates"):
+        raise ParameterError(f"prior = {prior!r} must be 'natural' or 'coordinates'")
     t0 = time.perf_counter()
     theta, args, spec = result.solution
     args = jax.tree_util.tree_map(jnp.asarray, args)   # the solve's data, as the programs see it
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
-    setup = _setup(theta, args, spec, result)
+    setup = _setup(theta, args, spec, result, natural=prior == "natural")
     per_chain = -(-draws // chains)
     keys = jax.random.split(jax.random.key(seed), chains)
     x0 = jnp.concatenate([flat, jnp.log(jnp.sqrt(setup.sigma2))[None]])
+    x0, metric = _laplace(x0, theta, args, setup.arrays(), spec=spec)
+    setup = setup._replace(metric=metric)
     values, divergent = _chains(keys, x0, theta, args, setup.arrays(), spec=spec,
                                 warmup=warmup, draws=per_chain)
     divergent = int(np.sum(np.asarray(divergent)))
@@ -133,13 +155,14 @@ class _Setup(NamedTuple):
     count: int              # N, the independent numbers of the data
     sigma2: float           # σ̂², the fit's noise variance
     metric: np.ndarray      # the inverse mass matrix (x, log σ)
+    kinds: np.ndarray       # per flat coordinate: `_FLAT`, `_UNIT`, `_DRAW` or `_RATIO`
 
     def arrays(self) -> dict:
         """The fields as the compiled chains take them (arrays)."""
         return {name: jnp.asarray(v) for name, v in self._asdict().items()}
 
 
-def _setup(theta, args, spec, result) -> _Setup:
+def _setup(theta, args, spec, result, natural: bool = True) -> _Setup:
     """The sampled coordinates, the likelihood's rows and weights, and the Laplace metric."""
     distinct = int(result.points_count)
     c = _covariance(theta, args, spec, result.rss, distinct)
@@ -165,7 +188,31 @@ def _setup(theta, args, spec, result) -> _Setup:
     metric = np.eye(active.size + 1)
     metric[np.ix_(on, on)] = sub
     metric[-1, -1] = 1.0 / (2 * max(count, 1))            # the variance of log σ
-    return _Setup(active, share, data_rows, prior_rows, count, sigma2, metric)
+    kinds = _kinds(theta, spec) if natural else np.zeros(active.size, np.int32)
+    return _Setup(active, share, data_rows, prior_rows, count, sigma2, metric,
+                  np.where(active, kinds, _FLAT).astype(np.int32))
+
+
+def _kinds(theta, spec) -> np.ndarray:
+    """Per flat coordinate, the quantity it maps to (`coords._unpack`): `_UNIT` for `h` and
+    `e1` (a sigmoid), `_DRAW` for a `tanh`-bounded standard draw (an open curve's shifts, the
+    turns; a closed curve's log-widths and log-shares are not bounded), `_RATIO` for a free
+    fabric (`chord·(1 + softplus)`), `_FLAT` for the rest (place, phase, size)."""
+    code = {"h": _UNIT, "e1": _UNIT, "turn": _DRAW, "fabric": _RATIO}
+    if not spec.closed:
+        code["div"] = _DRAW
+    labels = {name: np.full(np.shape(v), code.get(name, _FLAT), np.float64)
+              for name, v in theta.items()}
+    return np.asarray(jax.flatten_util.ravel_pytree(labels)[0]).astype(np.int32)
+
+
+def _log_jacobian(x, kinds):
+    """`log |det ∂(natural)/∂x|` of the coordinates `x` by their `kinds` (`_kinds`): a
+    sigmoid's `σ(x)·σ(−x)`, `tanh`'s `1 − tanh²(x)`, softplus's `σ(x)`."""
+    log_sig = jax.nn.log_sigmoid
+    sech2 = 2 * (jnp.log(2.0) - jnp.abs(x) - jnp.log1p(jnp.exp(-2 * jnp.abs(x))))
+    return jnp.sum(jnp.select([kinds == _UNIT, kinds == _DRAW, kinds == _RATIO],
+                              [log_sig(x) + log_sig(-x), sech2, log_sig(x)], 0.0))
 
 
 def _log_density(x, flat, unravel, args, spec, setup: dict):
@@ -177,7 +224,60 @@ def _log_density(x, flat, unravel, args, spec, setup: dict):
     prior = jnp.sum(r[setup["prior_rows"]] ** 2)
     nuisance = jnp.sum(jnp.where(setup["active"], 0.0, x[:-1] - flat) ** 2)
     return (-(setup["count"] + 1) * log_sigma - data * jnp.exp(-2 * log_sigma) / 2
-            - prior / (2 * setup["sigma2"]) - nuisance / 2)
+            - prior / (2 * setup["sigma2"]) - nuisance / 2
+            + _log_jacobian(x[:-1], setup["kinds"]))
+
+
+NEWTON_STEPS = 8   # damped Newton steps from the least-squares solution to the density's mode
+
+
+def _laplace(x0, theta, args, setup: dict, *, spec):
+    """The density's mode, found by damped Newton steps from `x0` (the least-squares
+    solution with `σ̂`), and the Laplace metric there: `(−∇²log p)⁻¹`, its eigenvalues
+    floored where the density is not concave. The Gauss–Newton covariance alone is not
+    enough: the prior's Jacobian curves the density along directions the data see weakly
+    (where that covariance is wide), and the nearest-point residuals' second derivatives
+    are left out of it; with it the chains' step size collapsed to a hundredth of the
+    metric's scale and did not mix."""
+    x = x0
+    value, grad, hess = _derivatives(x, theta, args, setup, spec=spec)
+    for _ in range(NEWTON_STEPS):
+        neg = _floored(-np.asarray(hess))
+        step = np.linalg.solve(neg, np.asarray(grad))
+        for damping in (1.0, 0.5, 0.25, 0.125):
+            trial = x + damping * jnp.asarray(step)
+            v, g, h = _derivatives(trial, theta, args, setup, spec=spec)
+            if np.isfinite(float(v)) and float(v) >= float(value):
+                break
+        else:
+            break
+        gain = float(v) - float(value)
+        x, value, grad, hess = trial, v, g, h
+        if gain < 1e-6:
+            break
+    return x, np.linalg.inv(_floored(-np.asarray(hess)))
+
+
+def _floored(a: np.ndarray) -> np.ndarray:
+    """A symmetric matrix made positive definite: each eigenvalue by its absolute value (a
+    direction where the density is convex gets the curvature's size, as saddle-free Newton
+    steps take it), floored at 1e-12 of the largest. (A floor relative to the largest alone
+    would flatten the many directions whose curvature is orders of magnitude below that of
+    the place or size, which the data pin down.)"""
+    w, v = np.linalg.eigh(0.5 * (a + a.T))
+    w = np.maximum(np.abs(w), 1e-12 * np.abs(w).max())
+    return (v * w) @ v.T
+
+
+@functools.partial(jax.jit, static_argnames=("spec",))
+def _derivatives(x, theta, args, setup: dict, *, spec):
+    """`log p`, its gradient and its Hessian at `x` (`_log_density`)."""
+    flat, unravel = jax.flatten_util.ravel_pytree(theta)
+
+    def logdensity(y):
+        return _log_density(y, flat, unravel, args, spec, setup)
+
+    return logdensity(x), jax.grad(logdensity)(x), jax.hessian(logdensity)(x)
 
 
 @functools.partial(jax.jit, static_argnames=("spec", "warmup", "draws"))
