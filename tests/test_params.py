@@ -148,7 +148,8 @@ def test_bad_skirt_params(kw, name):
 @pytest.mark.parametrize("kw, name", [
     (dict(waist_girth=0.0), "waist_girth"),
     (dict(hip_girth=-1.0), "hip_girth"),
-    (dict(above_waist=NAN), "above_waist"),
+    (dict(bust_girth=NAN), "bust_girth"),
+    (dict(stand=-1.0), "stand"),
     (dict(rows=1), "rows"),
 ])
 def test_bad_dress_form(kw, name):
