@@ -62,6 +62,18 @@ def site(tmp_path_factory):
 def browser():
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
+    from selenium.webdriver.common import utils
+
+    class Service(Service):
+        """chromedriver reached at 127.0.0.1: selenium's own checks name `localhost`, which
+        a machine without /etc/hosts (a minimal Debian chroot) cannot resolve."""
+
+        @property
+        def service_url(self) -> str:
+            return f"http://127.0.0.1:{self.port}"
+
+        def is_connectable(self) -> bool:
+            return utils.is_connectable(self.port, host="127.0.0.1")
 
     options = webdriver.ChromeOptions()
     options.binary_location = CHROMIUM
