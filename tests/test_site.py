@@ -58,16 +58,28 @@ def site(tmp_path_factory):
     server.server_close()
 
 
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
 @pytest.fixture(scope="module")
-def browser():
+def browser(tmp_path_factory):
+    """Headless Chromium started here, listening for DevTools on 127.0.0.1, and chromedriver
+    attached to it there. Everything is reached by address, not by the name `localhost`
+    (which selenium and chromedriver would use, and which a machine without /etc/hosts, such
+    as a minimal Debian chroot, cannot resolve)."""
+    import subprocess
+    import time
+
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
     from selenium.webdriver.common import utils
 
-    class Service(Service):
-        """chromedriver reached at 127.0.0.1: selenium's own checks name `localhost`, which
-        a machine without /etc/hosts (a minimal Debian chroot) cannot resolve."""
-
+    class LoopbackService(Service):
         @property
         def service_url(self) -> str:
             return f"http://127.0.0.1:{self.port}"
@@ -75,18 +87,35 @@ def browser():
         def is_connectable(self) -> bool:
             return utils.is_connectable(self.port, host="127.0.0.1")
 
-    options = webdriver.ChromeOptions()
-    options.binary_location = CHROMIUM
-    for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--disable-gpu",
-                "--window-size=1280,1000", "--no-first-run", "--disable-background-networking"):
-        options.add_argument(arg)
-    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    # the driver named explicitly: selenium-manager (which would download one) never runs
-    driver = webdriver.Chrome(service=Service(executable_path=CHROMEDRIVER), options=options)
-    driver.set_page_load_timeout(60)
-    driver.set_script_timeout(30)
-    yield driver
-    driver.quit()
+    devtools = _free_port()
+    chromium = subprocess.Popen(
+        [CHROMIUM, "--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--disable-gpu",
+         "--window-size=1280,1000", "--no-first-run", "--disable-background-networking",
+         f"--remote-debugging-port={devtools}", "--remote-debugging-address=127.0.0.1",
+         f"--user-data-dir={tmp_path_factory.mktemp('chromium')}", "about:blank"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not utils.is_connectable(devtools, host="127.0.0.1"):
+            if chromium.poll() is not None or time.monotonic() > deadline:
+                pytest.fail(f"chromium did not open its DevTools port (exit {chromium.poll()})")
+            time.sleep(0.2)
+        options = webdriver.ChromeOptions()
+        options.debugger_address = f"127.0.0.1:{devtools}"
+        options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+        # the driver named explicitly: selenium-manager (which would download one) never runs
+        driver = webdriver.Chrome(service=LoopbackService(executable_path=CHROMEDRIVER),
+                                  options=options)
+        driver.set_page_load_timeout(60)
+        driver.set_script_timeout(30)
+        yield driver
+        driver.quit()
+    finally:
+        chromium.terminate()
+        try:
+            chromium.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            chromium.kill()
 
 
 def open_page(browser, url):
