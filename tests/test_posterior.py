@@ -130,3 +130,31 @@ def test_the_chains_metric_is_the_density_s_own_curvature(fitted):
     curv = np.linalg.eigvalsh(chol.T @ -np.asarray(hess) @ chol)
     np.testing.assert_allclose(curv, 1.0, atol=1e-6)
     assert float(np.sqrt(grad @ metric @ grad)) < 0.1   # at the mode, in the metric's units
+
+
+def test_a_jitter_free_hem_gets_upper_limits_of_its_amplitudes():
+    """A jitter-free hem: the criterion holds the turns (they do not stand above the noise),
+    and the posterior bounds `f` instead of claiming it is 0: `[0, U]`, `U` from the same
+    posterior with the turns free; the held model's draws of `f` stay 0. Its fitted shifts
+    do not pass the criterion either, so `k` is bounded too; a hem with large shifts gets
+    its `k` measured."""
+    p = fk.KochParams(n=6, chord=100.0, fabric=150.0, h=0.55, e1=0.2, k=0.0, f=0.0)
+    curve = fk.buckling_curve(p, points=300, arclength=True)
+    pts = np.asarray(curve.points) + np.random.default_rng(5).normal(scale=0.1, size=(300, 2))
+    r = fk.fit_hem(pts, n=6, fabric=150.0)
+    assert not r.turns_fitted and r.f == 0.0
+    post = fk.posterior(r, draws=200, chains=2, warmup=50)
+    limit = post.upper_limits["f"]
+    assert 0.0 < limit < 0.5
+    assert post.summary["f"] == {"median": 0.0, "lo": 0.0, "hi": limit}
+    assert np.all(post.draws["f"] == 0.0) and set(post.upper_limits) == {"f", "k"}
+    assert post.summary["k"]["lo"] == 0.0 < post.summary["k"]["median"] < post.upper_limits["k"]
+    import importlib
+
+    P = importlib.import_module("fitkoch._fit.posterior")
+    assert not P._shifts_detected(*r.solution, r)
+    jittered = fk.KochParams(n=6, chord=100.0, fabric=150.0, h=0.55, e1=0.2, k=3.0, f=0.0)
+    curve = fk.buckling_curve(jittered, key=jax.random.key(4), points=300, arclength=True)
+    pts = np.asarray(curve.points) + np.random.default_rng(6).normal(scale=0.1, size=(300, 2))
+    r = fk.fit_hem(pts, n=6, fabric=150.0)
+    assert P._shifts_detected(*r.solution, r)

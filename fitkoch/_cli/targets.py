@@ -64,7 +64,8 @@ def _add_posterior(row: dict, result, args, stem: str) -> None:
     row["posterior"] = dict(
         summary=post.summary, n_probabilities={str(m): p for m, p in post.n_probabilities.items()},
         rhat=post.rhat, ess=post.ess, divergences=post.divergences,
-        identified=list(post.identified), seconds=round(post.seconds, 3))
+        identified=list(post.identified), upper_limits=post.upper_limits,
+        seconds=round(post.seconds, 3))
     row["warnings"] = row["warnings"] + list(post.warnings)
     row["ok"] = row["ok"] and not post.warnings
     if args.posterior_out:

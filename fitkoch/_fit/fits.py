@@ -17,6 +17,7 @@ from .batch import CHUNK, STATIONARY
 from .lm import SOLVERS
 from .options import FitOptions, _checked
 from .report import FitResult, polyline_distance
+from .residuals import FIXED_PRIOR
 from .search import DECISIVE, _check_decisive, _check_n, _fold_search, fold_search
 from .staged import _fit_fixed
 from .targets import (SAMPLES, ClosedTarget, HemTarget, _checked_points, prepare_closed_target,
@@ -24,7 +25,7 @@ from .targets import (SAMPLES, ClosedTarget, HemTarget, _checked_points, prepare
 
 __all__ = ["fit_hem", "fit_closed"]
 
-PRIOR_START = 0.05   # the fixed weight that starts a fitted prior
+PRIOR_START = FIXED_PRIOR   # the fixed weight that starts a fitted prior
 OUTLIER_SIGMAS = 5.0    # a point off the fitted curve by this many robust sigmas ...
 OUTLIER_FLOOR = 0.01    # ... and by this fraction of the chord (open) or circumference
 COUNT_RULES = ("bic", "nodes")   # the rules of `fit_closed(count=...)`

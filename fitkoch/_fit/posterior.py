@@ -34,6 +34,12 @@ The draws start from the least-squares solution; the mass matrix is the Gauss–
 matrix estimated afresh from a few hundred warm-up draws was worse than Laplace's (R-hat
 1.1-1.5 against 1.00-1.02 on the same hem).
 
+Jitter that the data do not see is bounded, not measured (`Posterior.upper_limits`): where
+the fit's criterion held the turns, or would not keep the shifts, the amplitude's interval is
+`[0, U]` (the 90 % quantile of its draws with the jitter free), since an amplitude
+`sqrt(3)·rms` is positive in every draw and a central interval could never hold a jitter of
+0, and the held model's `f = 0` would claim more than the data say.
+
 BlackJAX rather than NumPyro: the density is a plain function of an array (the model is
 fitkoch's own residual function, not a probabilistic program), and BlackJAX takes exactly
 that, with no model language in between.
@@ -52,7 +58,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .coords import _unpack
-from .residuals import _data_count, _residuals
+from .residuals import FIXED_PRIOR, _data_count, _residuals
 from .report import CLOSED_ONLY, REPORTED, _covariance, _reported
 
 __all__ = ["Posterior", "posterior", "fold_probabilities"]
@@ -83,7 +89,13 @@ class Posterior(NamedTuple):
       included); `warnings`: `"code: text"` where the draws are not to be trusted
       (`rhat`, `ess`, `divergences`).
     - `identified`: the quantities that the data determine (the fabric length free: the fold
-      height and `(1 − e1)·h`, not `h`, `e1` and the fabric, which trade along a ridge)."""
+      height and `(1 − e1)·h`, not `h`, `e1` and the fabric, which trade along a ridge).
+    - `upper_limits`: the amplitudes that the data bound rather than measure, `{name: U}`:
+      `f` where the fit's criterion held the turns at zero (they do not stand above the
+      noise; `U` is the `LEVEL` quantile of `f` with the turns free, and `f`'s draws are the
+      held model's zeros), `k` where the shifts would not pass that criterion
+      (`_shifts_detected`; `U` from its own draws). Their summary is `[0, U]`: an amplitude
+      is positive in every draw, so a central interval could never hold a jitter of 0."""
 
     draws: dict
     summary: dict
@@ -94,6 +106,7 @@ class Posterior(NamedTuple):
     seconds: float
     warnings: tuple
     identified: tuple
+    upper_limits: dict
 
 
 def fold_probabilities(criterion: dict) -> dict:
@@ -131,20 +144,61 @@ def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
     t0 = time.perf_counter()
     theta, args, spec = result.solution
     args = jax.tree_util.tree_map(jnp.asarray, args)   # the solve's data, as the programs see it
-    flat, unravel = jax.flatten_util.ravel_pytree(theta)
-    setup = _setup(theta, args, spec, result, natural=prior == "natural")
-    per_chain = -(-draws // chains)
     keys = jax.random.split(jax.random.key(seed), chains)
+    run = dict(natural=prior == "natural", keys=keys, warmup=warmup, draws=-(-draws // chains))
+    values, divergent = _sampled(theta, args, spec, result, **run)
+    names = REPORTED + ("sigma",)
+    stacked = {name: values[:, :, i] for i, name in enumerate(names)}
+    limits = {}
+    if float(args["turns_on"]) == 0:
+        # The criterion held the turns: they do not stand above the noise, which says that
+        # `f` is small, not that it is 0. Its interval is an upper limit, from the same
+        # posterior with the turns free under the fixed prior (a fitted prior's weight for
+        # held turns would pin them at zero again; the same compiled chains: `turns_on` and
+        # the weights are data).
+        free_args = {**args, "turns_on": jnp.ones_like(args["turns_on"]),
+                     "prior": args["prior"].at[1].set(FIXED_PRIOR)}
+        free, more = _sampled(theta, free_args, spec, result, **run)
+        limits["f"] = float(np.quantile(free[:, :, names.index("f")], LEVEL))
+        divergent += more
+    if not _shifts_detected(theta, args, spec, result):
+        # The same for the shifts, which the fit always frees: where the criterion would
+        # not keep them (Wald's approximation of the BIC difference), `k` is bounded.
+        limits["k"] = float(np.quantile(stacked["k"], LEVEL))
+    return _summarised(stacked, result, divergent, time.perf_counter() - t0, spec, limits)
+
+
+def _shifts_detected(theta, args, spec, result) -> bool:
+    """Whether the fitted shifts (an open curve's, or a closed one's log-widths) stand above
+    the noise: the BIC would keep them against shifts held at zero. By Wald's approximation
+    of the BIC difference, `ẑᵀ Σ⁻¹ ẑ > m·log N`, with `ẑ` the `m` active shift coordinates
+    at the solution, `Σ` their Gauss–Newton covariance and `N` the data points of the
+    fold-count criterion (`search._criterion`)."""
+    c = _covariance(theta, args, spec, result.rss, int(result.points_count))
+    flat, _ = jax.flatten_util.ravel_pytree(theta)
+    labels = {name: np.full(np.shape(v), float(name == "div")) for name, v in theta.items()}
+    is_shift = np.asarray(jax.flatten_util.ravel_pytree(labels)[0]) > 0
+    on = is_shift & (np.abs(np.diag(c.cov)) > 0)
+    m = int(np.sum(on))
+    if m == 0:
+        return False
+    z = np.asarray(flat)[on]
+    wald = float(z @ np.linalg.pinv(c.cov[np.ix_(on, on)], rcond=1e-12) @ z)
+    return wald > m * math.log(max(_data_count(args, spec) // 2, 2))
+
+
+def _sampled(theta, args, spec, result, *, natural: bool, keys, warmup: int, draws: int):
+    """The chains' draws of the reported quantities and `σ`, `(chains, draws, ·)`, and their
+    divergent transitions, for the problem `args`: from the density's mode, with its
+    Laplace metric."""
+    flat, _ = jax.flatten_util.ravel_pytree(theta)
+    setup = _setup(theta, args, spec, result, natural=natural)
     x0 = jnp.concatenate([flat, jnp.log(jnp.sqrt(setup.sigma2))[None]])
     x0, metric = _laplace(x0, theta, args, setup.arrays(), spec=spec)
     setup = setup._replace(metric=metric)
     values, divergent = _chains(keys, x0, theta, args, setup.arrays(), spec=spec,
-                                warmup=warmup, draws=per_chain)
-    divergent = int(np.sum(np.asarray(divergent)))
-    names = REPORTED + ("sigma",)
-    values = np.asarray(values)
-    stacked = {name: values[:, :, i] for i, name in enumerate(names)}
-    return _summarised(stacked, result, divergent, time.perf_counter() - t0, spec)
+                                warmup=warmup, draws=draws)
+    return np.asarray(values), int(np.sum(np.asarray(divergent)))
 
 
 class _Setup(NamedTuple):
@@ -330,7 +384,8 @@ def _chains(keys, x0, theta, args, setup: dict, *, spec, warmup: int, draws: int
     return jax.lax.map(chain, keys)   # one after another: NUTS under vmap runs in lockstep
 
 
-def _summarised(stacked: dict, result, divergent: int, seconds: float, spec) -> Posterior:
+def _summarised(stacked: dict, result, divergent: int, seconds: float, spec,
+                limits: dict) -> Posterior:
     """Medians, intervals and diagnostics of the draws `{name: (chains, draws)}`."""
     import blackjax
 
@@ -341,6 +396,8 @@ def _summarised(stacked: dict, result, divergent: int, seconds: float, spec) -> 
     lo, hi = (1 - LEVEL) / 2, (1 + LEVEL) / 2
     summary = {name: {"median": float(np.median(v)), "lo": float(np.quantile(v, lo)),
                       "hi": float(np.quantile(v, hi))} for name, v in stacked.items()}
+    for name, limit in limits.items():   # not detected: an upper limit (`upper_limits`)
+        summary[name] = {"median": summary[name]["median"], "lo": 0.0, "hi": limit}
     chains = next(iter(stacked.values())).shape[0]
     rhat, ess = {}, {}
     for name, v in stacked.items():
@@ -368,4 +425,4 @@ def _summarised(stacked: dict, result, divergent: int, seconds: float, spec) -> 
     n_prob = fold_probabilities(result.criterion) or {result.n: 1.0}
     return Posterior(draws=stacked, summary=summary, rhat=rhat, ess=ess,
                      n_probabilities=n_prob, divergences=divergent, seconds=seconds,
-                     warnings=tuple(warnings), identified=identified)
+                     warnings=tuple(warnings), identified=identified, upper_limits=limits)

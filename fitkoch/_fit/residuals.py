@@ -13,6 +13,7 @@ from .sampling import _control
 from .targets import DENSE
 
 LEASH = 0.1      # the prior's weight on the latents' coordinates, relative to the draws'
+FIXED_PRIOR = 0.05   # the latents' fixed prior weight (the fits' default; starts a fitted prior)
 # Free ends: the weight (cm) of the prior that pulls the whole hem's span, turn and shift
 # towards the target's own, per 5 % of the chord (or 0.05 rad): a ridge that keeps a model
 # hem reaching past the target's ends from drifting, far below what the data say.
