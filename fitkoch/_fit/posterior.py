@@ -176,8 +176,7 @@ def _shifts_detected(theta, args, spec, result) -> bool:
     fold-count criterion (`search._criterion`)."""
     c = _covariance(theta, args, spec, result.rss, int(result.points_count))
     flat, _ = jax.flatten_util.ravel_pytree(theta)
-    labels = {name: np.full(np.shape(v), float(name == "div")) for name, v in theta.items()}
-    is_shift = np.asarray(jax.flatten_util.ravel_pytree(labels)[0]) > 0
+    is_shift = _flat_codes(theta, {"div": 1}) == 1
     on = is_shift & (np.abs(np.diag(c.cov)) > 0)
     m = int(np.sum(on))
     if m == 0:
@@ -255,7 +254,13 @@ def _kinds(theta, spec) -> np.ndarray:
     code = {"h": _UNIT, "e1": _UNIT, "turn": _DRAW, "fabric": _RATIO}
     if not spec.closed:
         code["div"] = _DRAW
-    labels = {name: np.full(np.shape(v), code.get(name, _FLAT), np.float64)
+    return _flat_codes(theta, code)
+
+
+def _flat_codes(theta, code: dict) -> np.ndarray:
+    """Per flat coordinate of `theta` (in `ravel_pytree`'s order), the code of its entry's
+    name (`code[name]`, 0 for names not given)."""
+    labels = {name: np.full(np.shape(v), code.get(name, 0), np.float64)
               for name, v in theta.items()}
     return np.asarray(jax.flatten_util.ravel_pytree(labels)[0]).astype(np.int32)
 
