@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._cloth import ClothMesh, _check_grid, _grid_uv, grid_faces
+from ._defaults import FORM
 from ._params import _require
 
 __all__ = ["dress_form"]
@@ -78,7 +79,8 @@ def _meridian(zs, rs, rows: int):
     return np.interp(np.linspace(0.0, s[-1], rows), s, z)
 
 
-def dress_form(waist_girth=60.0, hip_girth=85.0, waist_to_hip=15.0, below_hip=11.0, *,
+def dress_form(waist_girth=FORM["waist_girth"], hip_girth=FORM["hip_girth"],
+               waist_to_hip=FORM["waist_to_hip"], below_hip=FORM["below_hip"], *,
                bust_girth=80.0, stand=45.0, rows: int = 96, cols: int = 96) -> ClothMesh:
     """The dress form of Fig. 7 as a closed surface of revolution (top and bottom capped).
 

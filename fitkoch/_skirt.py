@@ -47,7 +47,7 @@ from ._cloth import (
     _section_draws,
     grid_faces,
 )
-from ._defaults import SKIRT
+from ._defaults import FORM, SKIRT
 from ._form import form_radius
 from ._koch import (
     InterferenceError,
@@ -87,10 +87,10 @@ class SkirtParams(eqx.Module):
     """
 
     n: int = eqx.field(static=True, default=SKIRT["n"])
-    waist_girth: jax.Array = eqx.field(converter=_asfloat, default=60.0)
-    hip_girth: jax.Array = eqx.field(converter=_asfloat, default=85.0)
-    waist_to_hip: jax.Array = eqx.field(converter=_asfloat, default=15.0)
-    below_hip: jax.Array = eqx.field(converter=_asfloat, default=11.0)
+    waist_girth: jax.Array = eqx.field(converter=_asfloat, default=FORM["waist_girth"])
+    hip_girth: jax.Array = eqx.field(converter=_asfloat, default=FORM["hip_girth"])
+    waist_to_hip: jax.Array = eqx.field(converter=_asfloat, default=FORM["waist_to_hip"])
+    below_hip: jax.Array = eqx.field(converter=_asfloat, default=FORM["below_hip"])
     length: jax.Array = eqx.field(converter=_asfloat, default=SKIRT["length"])
     hem_fabric: jax.Array = eqx.field(converter=_asfloat, default=SKIRT["hem_fabric"])
     flare: jax.Array = eqx.field(converter=_asfloat, default=0.15)
