@@ -22,9 +22,18 @@ node amplitude):
 - the fabric named from one image: leave-one-sample-out nearest centroid on z-scored features.
   For each image the four captures of its own sample (its fabric's sample S) are left out; the
   z-scores (mean and standard deviation) and the fabrics' centroids come from the images of all
-  the other samples; the image is given the nearest centroid's fabric (Euclidean distance).
-  Accuracy with the drape-test metrics alone, the model's quantities alone and both (chance
-  1/5 with five fabrics), on all images, on samples 1-9 and on the hold-out samples.
+  the other samples; the image is given the nearest centroid's fabric. Two distances: the
+  linear discriminant's (the positive scale quantities as logarithms, Mahalanobis's distance
+  in the pooled within-fabric covariance, so that a feature that moves from drape to drape or
+  repeats another weighs less), the one the target is judged by, and plain Euclidean distance
+  (every feature weighs the same; the table before 2026-12-23). Accuracy with the drape-test
+  metrics alone, the model's quantities alone and both (chance 1/5 with five fabrics), on all
+  images, on samples 1-9 and on the hold-out samples.
+
+  The discriminant was chosen on samples 1-9 alone (hold-out rows dropped, trained and tested
+  leave-one-sample-out among them): of Euclidean, per-feature variance, pooled covariance and
+  Ledoit-Wolf shrunk covariance, each on raw and on log scales, it named the fabric best with
+  both feature sets (0.922 against 0.872 for the Euclidean distance).
 
 Hold-out: samples 10, 11 and 12 of every fabric are held out. No choice (thresholds, feature
 sets, fitting options) is tuned on them; their accuracy is reported apart (their centroids
@@ -126,17 +135,35 @@ def redrape_table(rows, quantities=QUANTITIES) -> dict:
     return out
 
 
-def nearest_centroid_predictions(rows, features):
+# Positive scale quantities, compared as logarithms by the discriminant classifier (their
+# spreads grow with their size); floored so that a value at 0 stays finite.
+LOG_QUANTITIES = frozenset({"k", "fold_height", "second_level", "radius", "mean_amplitude",
+                            "node_spacing_cv", "excess_cv"})
+LOG_FLOOR = 1e-3
+CLASSIFIERS = ("lda", "centroid")
+
+
+def nearest_centroid_predictions(rows, features, classifier="centroid"):
     """[(fabric, sample, capture, predicted fabric)] by leave-one-sample-out nearest centroid:
     for each (fabric, sample) its images are left out, the other images give the z-scores
     (mean, std; a constant feature keeps std 1) and the fabrics' centroids, and each of its
-    images gets the nearest centroid's fabric. Rows lacking a feature (or failed) are left out."""
+    images gets the nearest centroid's fabric. Rows lacking a feature (or failed) are left out.
+
+    `classifier`: "centroid", Euclidean distance in z-scores (every feature weighs the same);
+    "lda", linear discriminant analysis: the quantities of `LOG_QUANTITIES` as logarithms, and
+    the distance Mahalanobis's in the pooled within-fabric covariance of the training images
+    (a feature that moves from drape to drape, or repeats another, weighs less)."""
     import numpy as np
 
+    if classifier not in CLASSIFIERS:
+        raise ValueError(f"classifier {classifier!r}: one of {', '.join(CLASSIFIERS)}")
     data = []
     for fabric, sample, capture, r in _labelled(rows):
         vals = [value(r, q) for q in features]
         if None not in vals:
+            if classifier == "lda":
+                vals = [math.log(max(v, LOG_FLOOR)) if q in LOG_QUANTITIES else v
+                        for q, v in zip(features, vals)]
             data.append((fabric, sample, capture, vals))
     if not data:
         return []
@@ -153,17 +180,24 @@ def nearest_centroid_predictions(rows, features):
         sd = np.where(sd > 0, sd, 1.0)
         z = (x - mu) / sd
         centroids = np.stack([z[train & (fab == f)].mean(axis=0) for f in fabrics])
-        dist = ((z[test][:, None, :] - centroids[None]) ** 2).sum(axis=-1)
+        diff = z[test][:, None, :] - centroids[None]
+        if classifier == "lda":
+            within = np.concatenate([z[train & (fab == f)] - c
+                                     for f, c in zip(fabrics, centroids)])
+            cov = np.atleast_2d(np.cov(within, rowvar=False))
+            dist = np.einsum("nki,ij,nkj->nk", diff, np.linalg.pinv(cov), diff)
+        else:
+            dist = (diff ** 2).sum(axis=-1)
         for i, k in zip(np.flatnonzero(test), dist.argmin(axis=1)):
             preds[i] = int(fabrics[k])
     return [(d[0], d[1], d[2], p) for d, p in zip(data, preds) if p is not None]
 
 
-def nearest_centroid_accuracy(rows, features, holdout=HOLDOUT) -> dict:
+def nearest_centroid_accuracy(rows, features, holdout=HOLDOUT, classifier="centroid") -> dict:
     """Accuracy of `nearest_centroid_predictions` on all images, on the samples not in
     `holdout` (`samples_1_9` for the default hold-out) and on the hold-out samples, each
     {accuracy, correct, images}; with the chance level (1 / fabrics)."""
-    preds = nearest_centroid_predictions(rows, features)
+    preds = nearest_centroid_predictions(rows, features, classifier=classifier)
     holdout = frozenset(holdout)
 
     def acc(keep):
@@ -180,16 +214,20 @@ def nearest_centroid_accuracy(rows, features, holdout=HOLDOUT) -> dict:
 
 
 def separation(rows, holdout=HOLDOUT) -> dict:
-    """The re-drape table and the three accuracies (metrics, model, both) of `rows`; the
-    accuracies on the images that have every quantity, so that the three are comparable."""
+    """The re-drape table and the three accuracies (metrics, model, both) of `rows` for each
+    classifier (`accuracy` with the discriminant, the one the target is judged by;
+    `accuracy_centroid` with plain nearest centroid); the accuracies on the images that have
+    every quantity, so that the three are comparable."""
     usable = [r for r in rows if all(value(r, q) is not None for q in QUANTITIES)]
-    acc = {name: nearest_centroid_accuracy(usable, feats, holdout=holdout)
-           for name, feats in FEATURE_SETS.items()}
+    accs = {c: {name: nearest_centroid_accuracy(usable, feats, holdout=holdout, classifier=c)
+                for name, feats in FEATURE_SETS.items()} for c in CLASSIFIERS}
+    acc = accs["lda"]
     gain = None
     if acc["both"]["holdout"]["accuracy"] is not None and \
             acc["metrics"]["holdout"]["accuracy"] is not None:
         gain = acc["both"]["holdout"]["accuracy"] - acc["metrics"]["holdout"]["accuracy"]
-    return {"redrape": redrape_table(rows), "accuracy": acc, "holdout_samples": sorted(holdout),
+    return {"redrape": redrape_table(rows), "classifier": "lda", "accuracy": acc,
+            "accuracy_centroid": accs["centroid"], "holdout_samples": sorted(holdout),
             "holdout_gain_both_over_metrics": gain}
 
 
@@ -204,15 +242,19 @@ def print_separation(sep: dict):
         print(f"{q:18s} {kind:7s} {fmt(t['redrape'], 9, 4)} {fmt(t['spread'], 9, 4)} "
               f"{fmt(t['ratio'], 7, 3)} {t['pairs']:5d} {fmt(t['mean_redrape'], 9, 4)} "
               f"{fmt(t['changed'], 7, 2)}")
-    acc = sep["accuracy"]
-    chance = acc["both"]["chance"]
-    print("\nfabric from one image (leave-one-sample-out nearest centroid, z-scored; chance "
-          f"{chance:.2f}):" if chance else "\nfabric from one image: no usable images")
-    print(f"{'features':9s} {'all':>13s} {'samples 1-9':>13s} {'hold-out':>13s}")
-    for name, a in acc.items():
-        cells = [f"{a[k]['accuracy']:.3f} ({a[k]['images']:3d})" if a[k]["accuracy"] is not None
-                 else f"{'-':>13s}" for k in ("all", "samples_1_9", "holdout")]
-        print(f"{name:9s} " + " ".join(f"{c:>13s}" for c in cells))
+    titles = {"accuracy": "linear discriminant: log scales, pooled within-fabric covariance",
+              "accuracy_centroid": "nearest centroid, z-scores"}
+    for key, title in titles.items():
+        acc = sep[key]
+        chance = acc["both"]["chance"]
+        print(f"\nfabric from one image (leave-one-sample-out {title}; chance {chance:.2f}):"
+              if chance else "\nfabric from one image: no usable images")
+        print(f"{'features':9s} {'all':>13s} {'samples 1-9':>13s} {'hold-out':>13s}")
+        for name, a in acc.items():
+            cells = [f"{a[k]['accuracy']:.3f} ({a[k]['images']:3d})"
+                     if a[k]["accuracy"] is not None else f"{'-':>13s}"
+                     for k in ("all", "samples_1_9", "holdout")]
+            print(f"{name:9s} " + " ".join(f"{c:>13s}" for c in cells))
 
 
 def run_cli(images, scale: float, summary: Path, env=None, jobs=None, prior=None):

@@ -112,27 +112,58 @@ def test_noise_is_near_chance():
     assert lo < acc["all"]["accuracy"] < hi
 
 
-def test_sample_identity_does_not_help():
+@pytest.mark.parametrize("classifier", ["centroid", "lda"])
+def test_sample_identity_does_not_help(classifier):
     """A feature shared by a sample's four captures but unrelated to the fabric: were the
     image's own sample in the training set, its captures would pull their fabric's centroid
     towards the image; left out, it is as good as noise."""
     rng = np.random.default_rng(2)
     per_sample = {(f, s): rng.normal(scale=5.0) for f in FABRICS for s in SAMPLES}
     rows = _rows(lambda i, f, s, c: {"who": per_sample[f, s]})
-    acc = nearest_centroid_accuracy(rows, ["who"])
+    acc = nearest_centroid_accuracy(rows, ["who"], classifier=classifier)
     lo, hi = _binomial_bounds(len(per_sample))       # the samples are the independent units
     assert lo < acc["all"]["accuracy"] < hi
 
     # Exactly: an image's prediction does not depend on the other captures of its sample.
     rows = _rows(lambda i, f, s, c: {"a": i + rng.normal(scale=2.0), "b": rng.normal()})
-    before = {(f, s, c): p for f, s, c, p in nearest_centroid_predictions(rows, ["a", "b"])}
+    before = {(f, s, c): p for f, s, c, p in nearest_centroid_predictions(
+        rows, ["a", "b"], classifier=classifier)}
     for r in rows:
         f, s, c = parse_name(r["file"])
         if (f, s) == (3, 4) and c != 1:
             r["a"], r["b"] = 1e6 * c, -1e6
-    after = {(f, s, c): p for f, s, c, p in nearest_centroid_predictions(rows, ["a", "b"])}
+    after = {(f, s, c): p for f, s, c, p in nearest_centroid_predictions(
+        rows, ["a", "b"], classifier=classifier)}
     assert after[3, 4, 1] == before[3, 4, 1]
     assert any(after[k] != before[k] for k in before if k[:2] != (3, 4))  # others do move
+
+
+def test_discriminant_weighs_features_by_their_drape_to_drape_spread():
+    """Two features carry the fabric, one with 8 times the other's within-fabric spread
+    compared to its fabric spacing; six carry nothing. In z-scores, nearest centroid weighs
+    all eight the same and loses the fabric in the noise; the discriminant weighs each by
+    its within-fabric covariance."""
+    rng = np.random.default_rng(5)
+    rows = _rows(lambda i, f, s, c: {"a": i + 0.25 * rng.normal(), "b": i + 2.0 * rng.normal(),
+                                     **{f"n{j}": rng.normal() for j in range(6)}})
+    feats = ["a", "b"] + [f"n{j}" for j in range(6)]
+    lda = nearest_centroid_accuracy(rows, feats, classifier="lda")["all"]["accuracy"]
+    centroid = nearest_centroid_accuracy(rows, feats, classifier="centroid")["all"]["accuracy"]
+    assert lda > 0.9 and centroid < 0.8
+
+
+def test_discriminant_logs_and_duplicates():
+    """A scale quantity spread in proportion to its size (k) is compared as a logarithm,
+    floored at 0; a feature repeated exactly (a singular covariance) still works."""
+    rng = np.random.default_rng(6)
+    rows = _rows(lambda i, f, s, c: {"k": (0.0 if (i, s) == (0, 1) else 2.0 ** i)
+                                     * math.exp(0.1 * rng.normal()), "a": 0.0})
+    for r in rows:
+        r["k2"] = r["k"]
+    acc = nearest_centroid_accuracy(rows, ["k", "k2", "a"], classifier="lda")
+    assert acc["all"]["images"] == 240 and acc["all"]["accuracy"] > 0.95
+    with pytest.raises(ValueError, match="classifier 'knn'"):
+        nearest_centroid_predictions(rows, ["k"], classifier="knn")
 
 
 def test_holdout_split_and_missing_rows():
@@ -162,6 +193,7 @@ def test_separation_report():
         return r
 
     sep = separation(_rows(make))
+    assert sep["classifier"] == "lda" and set(sep["accuracy_centroid"]) == set(sep["accuracy"])
     assert set(sep["redrape"]) == set(MODEL + METRICS)
     assert sep["redrape"]["drape_coefficient"]["ratio"] < 0.5 < sep["redrape"]["k"]["ratio"]
     assert sep["accuracy"]["metrics"]["all"]["accuracy"] > 0.5   # one of four separates
