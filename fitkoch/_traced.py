@@ -42,8 +42,10 @@ is counted in `NOTES`, and the command line prints each kind once per run (`note
 Waiting is idle time, and on a cold cache every worker needs the same programs at once. So
 a fit first hands `ahead` the programs it is about to call, in order, with their arguments:
 each that is neither in this process nor held by another process is traced, exported and
-compiled there and then (`jax.jit(...).lower(...).compile()`, nothing run); each that
-another process holds is passed over, and read back when the fit reaches it. Two workers at
+compiled there and then (`jax.jit(...).lower(...).compile()`, nothing run), the compiles on
+threads side by side (XLA compiles without Python's lock: the next program is traced while
+the last compiles, and two compile at once on two cores); each that another process holds
+is passed over, and read back when the fit reaches it. Two workers at
 the same stage so compile different programs side by side; and a worker that passed one
 over, and would wait for it, compiles the programs it is likely to need next (`spare`: a
 fold search's next class of counts) meanwhile.
@@ -270,24 +272,39 @@ def _load_or_export(fn, name: str, digest: str, args, static: dict):
     """The program, ready to call on `args`: read back from its file, checked, lowered and
     compiled (the compiled code, as a rule, from the compilation cache); or, where there is
     no file or it is damaged, traced, exported and written anew."""
+    prog, read = _load(fn, name, digest, args, static)
+    if read:
+        try:
+            prog.lower(*args).compile()   # a later call finds it compiled
+        except Exception as err:
+            return _rebuild(fn, name, digest, args, static, err)
+    return prog
+
+
+def _load(fn, name: str, digest: str, args, static: dict):
+    """`(program, read)`: the program read back from its file and checked (`read` True;
+    not compiled yet), or, where there is no file or it is damaged, traced, exported and
+    written anew (`read` False)."""
     import jax
 
     path = _path(name, digest, ".jaxexport")
     try:
         exported = _read(path, digest, args)
         if exported is not None:
-            prog = jax.jit(exported.call)
-            try:
-                prog.lower(*args).compile()   # a later call finds it compiled
-            except Exception as err:
-                raise _Damaged(f"does not compile: {_first_line(err)}") from None
-            return prog
+            return jax.jit(exported.call), True
     except _Damaged as err:
         if err.set_aside:
             _set_aside(path, str(err))
     exported = jax.export.export(jax.jit(functools.partial(fn, **static)))(*args)
     _write(path, exported, digest)
-    return jax.jit(exported.call)
+    return jax.jit(exported.call), False
+
+
+def _rebuild(fn, name: str, digest: str, args, static: dict, err):
+    """A program read back from its file that did not compile (`err`): the file set aside,
+    the program traced, exported and written anew."""
+    _set_aside(_path(name, digest, ".jaxexport"), f"does not compile: {_first_line(err)}")
+    return _load(fn, name, digest, args, static)[0]
 
 
 def _write(path: Path, exported, digest: str) -> None:
@@ -382,19 +399,71 @@ def ahead(calls, spare=None) -> list:
     it), go on in the same way with the programs of `spare()` (a callable, so that the calls
     are made only then): ones that will probably be needed later (a fold search's next
     class), compiled meanwhile rather than waiting idle.
+
+    The programs are compiled side by side, by as many threads as this process has CPUs
+    (`_compile_threads`): XLA compiles without Python's lock, so while one program
+    compiles, the next is traced, exported or read here, and two compile at once on two
+    cores. The compiled code is the same as one by one. Each program's lock is held until
+    every compile of the call is done.
     With `FOLDER` unset, nothing (plain `jit` compiles on the first call). **Returns:** the
     names (with digests) of the programs compiled or read here."""
     if FOLDER is None:
         return []
     done, passed = [], False
-    for prog, args, static in calls:
-        name = prog.ahead(*args, **static)
-        passed |= name is False
-        if name:
-            done.append(name)
+    with contextlib.ExitStack() as locks:
+        jobs = []
+        with _Compiler(_compile_threads()) as compiler:
+            for prog, args, static in calls:
+                job = prog.start_ahead(locks, compiler, *args, **static)
+                passed |= job is False
+                if job:
+                    jobs.append(job)
+        done = [finish() for finish in jobs]   # every compile has ended here
     if passed and spare is not None:
         done += ahead(spare())
     return done
+
+
+def _compile_threads() -> int:
+    """How many programs `ahead` compiles at once: the CPUs this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover (no affinity on this platform)
+        return max(1, os.cpu_count() or 1)
+
+
+class _Compiler:
+    """Compiles lowered programs on `threads` threads (`submit(lowered)`, a future of the
+    compiled program); with one thread, at once in the caller's. Leaving the block waits
+    for every compile."""
+
+    def __init__(self, threads: int):
+        self.threads, self.pool = threads, None
+        self.started = set()   # the digests of the programs handed to it
+
+    def __enter__(self):
+        if self.threads > 1:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self.pool = ThreadPoolExecutor(self.threads, thread_name_prefix="fitkoch-compile")
+        return self
+
+    def __exit__(self, *exc):
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=exc[0] is not None)
+        return False
+
+    def submit(self, lowered):
+        from concurrent.futures import Future
+
+        if self.pool is not None:
+            return self.pool.submit(lowered.compile)
+        future = Future()
+        try:
+            future.set_result(lowered.compile())
+        except Exception as err:
+            future.set_exception(err)
+        return future
 
 
 def _array(x):
@@ -457,19 +526,42 @@ def program(flags=lambda: ()):
             already or another process holds it. **Returns:** its name where it was
             compiled or read here, None where it is in this process already, False where
             another process holds it."""
+            with contextlib.ExitStack() as locks:
+                finish = start_ahead(locks, _Compiler(1), *args, **static)
+                return finish() if finish else finish
+
+        def start_ahead(locks, compiler, *args, **static):
+            """`compile_ahead`, its compile handed to `compiler` (`_Compiler`) and its lock
+            held in `locks` (a `contextlib.ExitStack`): None where the program is in this
+            process already, False where another process holds it, else a callable to call
+            once the compile has ended, which returns the program's name."""
             args, digest = named(args, static)
-            if digest in _PROGRAMS:
+            if digest in _PROGRAMS or digest in compiler.started:
                 return None
-            with _first_use(_path(name, digest, ".lock"), wait=False) as mine:
-                if not mine:
-                    return False
-                prog = _load_or_export(fn, name, digest, args, static)
-                prog.lower(*args).compile()  # fills jit's own caches and the persistent one
-            _PROGRAMS[digest] = prog
-            return f"{name}-{digest}"
+            if not locks.enter_context(_first_use(_path(name, digest, ".lock"), wait=False)):
+                return False
+            compiler.started.add(digest)
+            prog, read = _load(fn, name, digest, args, static)
+            # fills jit's own caches and the persistent one
+            compiled = compiler.submit(prog.lower(*args))
+
+            def finish():
+                nonlocal prog
+                try:
+                    compiled.result()
+                except Exception as err:
+                    if not read:
+                        raise
+                    prog = _rebuild(fn, name, digest, args, static, err)
+                    prog.lower(*args).compile()
+                _PROGRAMS[digest] = prog
+                return f"{name}-{digest}"
+
+            return finish
 
         call.jitted = jitted
         call.ahead = compile_ahead
+        call.start_ahead = start_ahead
         return call
 
     return wrap
