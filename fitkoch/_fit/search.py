@@ -83,11 +83,19 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
     zero size) at a cost that grows with the capacity. The classes are solved in ascending
     order; `enough(spec, shared, solved)`, where given, is asked after each class whether
     the counts solved so far settle the search, and the classes left are then not solved
-    (nor compiled). Every solve runs with `options`.
+    (nor compiled). Without `enough` every count is solved in one class, the largest.
+    Every solve runs with `options`.
     **Returns:** `(spec, shared data, {n: best solve})`, `spec` that of the largest class
     solved (the classes differ in capacity alone), the solves of the counts solved."""
     closed = isinstance(target, ClosedTarget)
     caps = sorted({_capacity(m) for m in ns})
+    if enough is None:
+        # Every class is solved anyway: all the counts in one, of the largest capacity. The
+        # same fits (padded folds have zero size), one pair of programs to compile instead
+        # of one per class (a drape test's five counts span two), for the smaller counts
+        # solved at the larger capacity.
+        caps = caps[-1:]
+    member = lambda m: min(c for c in caps if c >= m)   # noqa: E731  (m's class)
     ends_free = ends_free and not closed
     specs = [_Spec(capacity=cap, samples=samples,
                    loss="chamfer" if closed or ends_free else loss,
@@ -99,7 +107,7 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
 
     def grid(i):   # class i's grid, made when first needed (a search may stop before it)
         if i not in grids:
-            grids[i] = _grid(target, specs[i], [m for m in ns if _capacity(m) == caps[i]],
+            grids[i] = _grid(target, specs[i], [m for m in ns if member(m) == caps[i]],
                              fabric, prior, shared)
         return grids[i]
 
