@@ -1,6 +1,7 @@
 """Calibration of the posterior (`fk.posterior`) on hems with known truth.
 
-    .venv/bin/python benchmarks/posterior.py [--hems N] [--draws D] [--prior P] [--json OUT]
+    .venv/bin/python benchmarks/posterior.py [--hems N] [--draws D] [--prior P]
+        [--scales sampled|fixed] [--json OUT]
 
 Makes `N` synthetic hems (open and closed, several fold counts, noise 0.05-0.3 cm,
 jitter-free and jittered, some open ones with cut ends or stray points; fixed seeds), fits each
@@ -79,6 +80,9 @@ def main(argv=None) -> int:
     ap.add_argument("--draws", type=int, default=1000)
     ap.add_argument("--density", default="natural", choices=("natural", "coordinates"),
                     help="the posterior's prior (fk.posterior's `prior`)")
+    ap.add_argument("--scales", default="sampled", choices=("sampled", "fixed"),
+                    help="a fitted prior's scales sampled with the latents (fk.posterior's "
+                         "`hierarchical`, the default) or held at the fit's")
     ap.add_argument("--json", help="write the per-hem results here")
     ap.add_argument("--prior", default="0.05", help="the fits' prior: a weight or 'fitted'")
     args = ap.parse_args(argv)
@@ -88,9 +92,10 @@ def main(argv=None) -> int:
         fit = fk.fit_closed if closed else fk.fit_hem
         prior = args.prior if args.prior == "fitted" else float(args.prior)
         r = fit(pts, n=n, fabric=fabric, prior=prior)
-        post = fk.posterior(r, draws=args.draws, prior=args.density)
+        post = fk.posterior(r, draws=args.draws, prior=args.density,
+                            hierarchical=args.scales == "sampled")
         row = dict(hem=i, closed=closed, n=n, seconds=post.seconds, warnings=list(post.warnings),
-                   ess_min=min(post.ess.values()))
+                   ess_min=min(post.ess.values()), divergences=post.divergences)
         for p in PARAMS:
             s = post.summary[p]
             row[p] = dict(truth=truth[p], fit=getattr(r, p), lo=s["lo"], hi=s["hi"],

@@ -1,7 +1,7 @@
 """The posterior on repeated drapes: does capture 1's 90 % interval hold capture 2's value?
 
     .venv/bin/python benchmarks/posterior_redrape.py ../shared/drape_real [--draws D]
-        [--chains C] [--samples 1-9] [--json OUT]
+        [--chains C] [--warmup W] [--spread S] [--samples 1-9] [--json OUT]
 
 Captures 1 and 2 of a sample are the same face of one specimen draped twice. For each sample
 (of the `--samples` given, default all), both captures are fitted as the command line fits an
@@ -13,6 +13,13 @@ the Gauss–Newton interval `fit ± 1.645·stderr`. A second drape differs from 
 than the measurement's noise (the cloth falls differently), so a coverage well below 90 %
 says how much of the re-drape difference is the cloth's and not the fit's. Samples 10-12 are
 reported apart (the project's hold-out set).
+
+A real drape's posterior is rugged: chains started together at the density's mode drift
+apart into different latent configurations (turn and shift patterns that fit the outline
+about equally) and do not come back within a few hundred draws. The chains are pooled (a
+mixture, each chain one equal part), so an interval spans what the chains visited, and each
+sample's between-chain split R-hat (`rhat_max`, over the quantities counted) is kept and the
+coverage is also given for the samples whose chains agree (`rhat_max` <= `MIXED`).
 
 The images have no licence: they are read from the folder given, never copied. Without the
 folder the script says so and exits with status 0.
@@ -38,6 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import fitkoch as fk  # noqa: E402
 
 QUANTITIES = ("fold_height", "second_level", "k", "f", "excess_cv", "radius")
+MIXED = 1.1   # a sample whose chains' split R-hat stays below this counts as mixed
 HOLDOUT = frozenset({10, 11, 12})
 SCALE = 0.137
 Z90 = 1.6448536269514722
@@ -65,33 +73,49 @@ def pairs(folder: Path, samples: set | None):
     return {key: v for key, v in found.items() if len(v) == 2}
 
 
-def one(paths: dict, draws: int, chains: int, density: str = "natural") -> dict:
+def one(paths: dict, draws: int, chains: int, density: str = "natural", warmup: int = 100,
+        spread: float = 0.0) -> dict:
     """Capture 1's posterior and GN intervals, and capture 2's fitted values."""
     first, second = (fk.fit_image(paths[c], scale=SCALE) for c in (1, 2))
     t0 = time.perf_counter()
-    post = fk.posterior(first.result, draws=draws, chains=chains, seed=0, prior=density)
+    post = fk.posterior(first.result, draws=draws, chains=chains, warmup=warmup, seed=0,
+                        prior=density, spread=spread)
     seconds = time.perf_counter() - t0
     out = dict(seconds=seconds, warnings=list(post.warnings), n=(first.result.n,
-                                                                 second.result.n))
+                                                                 second.result.n),
+               fit_warnings=list(first.result.warnings), divergences=post.divergences,
+               rhat_max=max(post.rhat.get(q, 1.0) for q in QUANTITIES),
+               ess_min=min(post.ess.get(q, math.inf) for q in QUANTITIES),
+               upper_limits=dict(post.upper_limits))
     for q in QUANTITIES:
         value = getattr(second.result, q)
         s = post.summary.get(q)
         se = first.result.stderr.get(q, math.nan)
         centre = getattr(first.result, q)
-        out[q] = dict(value=value, lo=s["lo"] if s else math.nan, hi=s["hi"] if s else math.nan,
-                      gn_lo=centre - Z90 * se, gn_hi=centre + Z90 * se)
+        out[q] = dict(value=value, fit=centre, lo=s["lo"] if s else math.nan,
+                      hi=s["hi"] if s else math.nan, gn_lo=centre - Z90 * se,
+                      gn_hi=centre + Z90 * se, rhat=post.rhat.get(q, math.nan),
+                      chain_medians=[float(v) for v in
+                                     _chain_medians(post.draws.get(q))])
     return out
 
 
-def coverage(results: dict, keys) -> dict:
+def _chain_medians(v):
+    import numpy as np
+
+    return [] if v is None else np.median(np.asarray(v), axis=1)
+
+
+def coverage(results: dict, keys, same_n: bool = True) -> dict:
     """Per quantity: the share of samples whose capture-1 interval holds capture 2's value
-    (posterior, Gauss-Newton), over the samples `keys` fitted to the same fold count."""
+    (posterior, Gauss-Newton), over the samples `keys` (those fitted to the same fold count
+    on both captures with `same_n`)."""
     out = {}
     for q in QUANTITIES:
         hit, gn, count = 0, 0, 0
         for key in keys:
             r = results[key]
-            if r["n"][0] != r["n"][1]:
+            if same_n and r["n"][0] != r["n"][1]:
                 continue
             v = r[q]
             count += 1
@@ -105,13 +129,25 @@ def coverage(results: dict, keys) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folder", type=Path)
-    ap.add_argument("--draws", type=int, default=500)
-    ap.add_argument("--chains", type=int, default=2)
+    ap.add_argument("--draws", type=int, default=400, help="in all, over the chains")
+    ap.add_argument("--chains", type=int, default=4)
+    ap.add_argument("--warmup", type=int, default=100, help="adaptation steps per chain")
+    ap.add_argument("--spread", type=float, default=0.0,
+                    help="chains but the first from displaced starts (fk.posterior's `spread`)")
     ap.add_argument("--samples", type=_samples, default=None, help="e.g. 1-9 (default: all)")
     ap.add_argument("--density", default="natural", choices=("natural", "coordinates"),
                     help="the posterior's prior (fk.posterior's `prior`)")
     ap.add_argument("--json", type=Path, help="write the results here")
+    ap.add_argument("--tables", type=Path, nargs="+", metavar="JSON",
+                    help="no sampling: the tables of earlier runs' --json files, pooled")
     args = ap.parse_args(argv)
+    if args.tables:
+        results = {}
+        for path in args.tables:
+            for name, r in json.loads(path.read_text())["results"].items():
+                results[tuple(int(v) for v in name.split("-"))] = r
+        _print_tables(results)
+        return 0
     if not args.folder.is_dir():
         print(f"{args.folder}: not found; nothing to evaluate")
         return 0
@@ -119,26 +155,53 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     results = {}
     for key, paths in sorted(found.items()):
-        results[key] = one(paths, args.draws, args.chains, args.density)
+        results[key] = one(paths, args.draws, args.chains, args.density, args.warmup,
+                           args.spread)
         r = results[key]
         print(f"fabric {key[0]} sample {key[1]:2d}: n {r['n'][0]}/{r['n'][1]}, "
-              f"{r['seconds']:.1f} s{'  ' + '; '.join(r['warnings']) if r['warnings'] else ''}",
-              flush=True)
+              f"{r['seconds']:.1f} s, R-hat <= {r['rhat_max']:.2f}, "
+              f"{r['divergences']} divergences, "
+              + " ".join(f"{q}:{'+' if r[q]['lo'] <= r[q]['value'] <= r[q]['hi'] else '-'}"
+                         f"{'+' if r[q]['gn_lo'] <= r[q]['value'] <= r[q]['gn_hi'] else '-'}"
+                         for q in QUANTITIES), flush=True)
+        if args.json:   # after every sample: a long run's results survive its end
+            _write(args.json, {}, results)
+    print(f"\n{len(results)} samples in {time.perf_counter() - t0:.0f} s")
+    table = _print_tables(results)
+    secs = sorted(r["seconds"] for r in results.values())
+    if secs:
+        print(f"median posterior {secs[len(secs) // 2]:.1f} s ({args.chains} chains, "
+              f"{args.draws} draws in all, {args.warmup} warm-up steps each)")
+    if args.json:
+        _write(args.json, table, results)
+    return 0
+
+
+def _print_tables(results: dict) -> dict:
+    """The coverage tables (`coverage`) of `results` by group, printed; **returns** them."""
     groups = {"samples 1-9": [k for k in results if k[1] not in HOLDOUT],
               "hold-out 10-12": [k for k in results if k[1] in HOLDOUT]}
-    table = {name: coverage(results, keys) for name, keys in groups.items() if keys}
-    print(f"\n{len(results)} samples in {time.perf_counter() - t0:.0f} s; "
-          "capture 1's 90 % interval holds capture 2's value (same fold count only):")
+    groups.update({f"{name}, chains mixed (R-hat <= {MIXED})":
+                   [k for k in keys if results[k]["rhat_max"] <= MIXED]
+                   for name, keys in list(groups.items())})
+    table = {}
+    for same_n in (True, False):
+        for name, keys in groups.items():
+            if keys:
+                label = f"{name}, {'same fold count' if same_n else 'every pair'}"
+                table[label] = coverage(results, keys, same_n)
+    print("capture 1's 90 % interval holds capture 2's value:")
     for name, cov in table.items():
         print(f"{name}:")
         for q, c in cov.items():
             print(f"  {q:13s} posterior {c['posterior']:5.0%}  Gauss-Newton "
                   f"{c['gauss_newton']:5.0%}  ({c['samples']} samples)")
-    if args.json:
-        args.json.write_text(json.dumps(dict(
-            coverage=table, results={f"{a}-{b}": r for (a, b), r in results.items()}),
-            indent=1))
-    return 0
+    return table
+
+
+def _write(path: Path, table: dict, results: dict):
+    path.write_text(json.dumps(dict(
+        coverage=table, results={f"{a}-{b}": r for (a, b), r in results.items()}), indent=1))
 
 
 if __name__ == "__main__":

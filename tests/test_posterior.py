@@ -121,8 +121,8 @@ def test_the_chains_metric_is_the_density_s_own_curvature(fitted):
     args = jax.tree_util.tree_map(jnp.asarray, args)
     flat, _ = jax.flatten_util.ravel_pytree(theta)
     setup = P._setup(theta, args, spec, r)
-    x0 = jnp.concatenate([flat, jnp.log(jnp.sqrt(setup.sigma2))[None]])
-    x, metric = P._laplace(x0, theta, args, setup.arrays(), spec=spec)
+    x0 = jnp.concatenate([flat, jnp.zeros(P.SCALES), jnp.log(jnp.sqrt(setup.sigma2))[None]])
+    x, metric, _ = P._laplace(x0, theta, args, setup.arrays(), spec=spec)
     value, grad, hess = P._derivatives(x, theta, args, setup.arrays(), spec=spec)
     assert float(value) >= float(P._derivatives(x0, theta, args, setup.arrays(),
                                                  spec=spec)[0])
@@ -158,3 +158,33 @@ def test_a_jitter_free_hem_gets_upper_limits_of_its_amplitudes():
     pts = np.asarray(curve.points) + np.random.default_rng(6).normal(scale=0.1, size=(300, 2))
     r = fk.fit_hem(pts, n=6, fabric=150.0)
     assert P._shifts_detected(*r.solution, r)
+
+
+def test_a_fitted_prior_s_scales_are_sampled_and_peak_at_the_fit_s(fitted):
+    """With `prior="fitted"` the prior's scales (the amplitudes `k` and `f`, empirical Bayes
+    in the fit) are sampled with the latents (`hierarchical`, the default): a log-scale `u`
+    per kind of latent, each latent's Gaussian normaliser and a uniform prior on the scale.
+    The fit's scales maximise the marginal likelihood; the density's joint mode in `u` lies
+    near that (within 0.3) for the shifts, which the data see well (the weakly seen turns'
+    joint mode lies lower: the latents shrink with their scale). A fixed prior's scale is
+    not sampled."""
+    import importlib
+
+    import jax.flatten_util
+    import jax.numpy as jnp
+
+    P = importlib.import_module("fitkoch._fit.posterior")
+    pts, fixed = fitted
+    assert not np.any(P._setup(*fixed.solution, fixed).scales)
+    r = fk.fit_hem(pts, n=6, fabric=150.0, prior="fitted")
+    theta, args, spec = r.solution
+    args = jax.tree_util.tree_map(jnp.asarray, args)
+    setup = P._setup(theta, args, spec, r)
+    assert setup.scales.tolist() == [True, bool(r.turns_fitted)]
+    assert setup.counts[0] == 5                    # the shifts of 6 folds
+    flat, _ = jax.flatten_util.ravel_pytree(theta)
+    x0 = jnp.concatenate([flat, jnp.zeros(P.SCALES), jnp.log(jnp.sqrt(setup.sigma2))[None]])
+    x, _, _ = P._laplace(x0, theta, args, setup.arrays(), spec=spec)
+    u = np.asarray(x[-P.SCALES - 1:-1])
+    assert abs(u[0]) < 0.3, u
+    assert np.all(u[~setup.scales] == 0.0)

@@ -34,6 +34,23 @@ The draws start from the least-squares solution; the mass matrix is the Gauss–
 matrix estimated afresh from a few hundred warm-up draws was worse than Laplace's (R-hat
 1.1-1.5 against 1.00-1.02 on the same hem).
 
+A fitted prior (`prior="fitted"` in the fit: its scales are the amplitudes `k` and `f`, set
+by empirical Bayes) has its scales sampled too (`hierarchical`): a log-scale `u` per kind of
+latent (shifts, turns) divides the prior's weights by `exp(u)`, each of the `m` latents
+under it adds its Gaussian normaliser `−u`, and the scale is uniform, `+u`. With the scale
+held at the fit's, an amplitude's interval was the spread of the draws' rms about that one
+scale and left out how uncertain the scale itself is. A scale is sampled only where the
+data measure its amplitude (the shifts pass the criterion, the turns are fitted): an
+amplitude they only bound would shrink towards 0 with its latents, a funnel that NUTS does
+not cross (108 divergences on a jitter-free hem), and it is an upper limit anyway.
+
+`spread` > 0 starts every chain but the first from its own local mode (a draw of the
+Laplace approximation `spread` times as wide, refined by Newton's steps, with that mode's
+own metric); `Posterior.modes` has each start's log-density and Laplace log-evidence. On a
+real drape (18 folds) the displaced starts reached modes far below the first in density
+(by 500 to 26,000 in log p), so it is not the default: a real drape's chains from one
+mode drift apart by themselves (`benchmarks/posterior_redrape.py`).
+
 Jitter that the data do not see is bounded, not measured (`Posterior.upper_limits`): where
 the fit's criterion held the turns, or would not keep the shifts, the amplitude's interval is
 `[0, U]` (the 90 % quantile of its draws with the jitter free), since an amplitude
@@ -73,6 +90,7 @@ TARGET_ACCEPTANCE = 0.8   # the warm-up tunes the step size to this mean accepta
 INITIAL_STEP = 0.3        # ... from this step (in units of the Laplace metric)
 # How each fit coordinate maps to a bounded quantity, for the prior's Jacobian (`_kinds`).
 _FLAT, _UNIT, _DRAW, _RATIO = 0, 1, 2, 3
+SCALES = 2   # the prior's log-scales in the chain (shifts, turns), sampled where fitted
 
 
 class Posterior(NamedTuple):
@@ -88,6 +106,8 @@ class Posterior(NamedTuple):
     - `divergences`: divergent transitions; `seconds`: the sampling's time (compilation
       included); `warnings`: `"code: text"` where the draws are not to be trusted
       (`rhat`, `ess`, `divergences`).
+    - `modes`: per chain, its start's `log_density` and Laplace `log_evidence` (the chains
+      share one start unless `spread` > 0).
     - `identified`: the quantities that the data determine (the fabric length free: the fold
       height and `(1 − e1)·h`, not `h`, `e1` and the fabric, which trade along a ridge).
     - `upper_limits`: the amplitudes that the data bound rather than measure, `{name: U}`:
@@ -107,6 +127,7 @@ class Posterior(NamedTuple):
     warnings: tuple
     identified: tuple
     upper_limits: dict
+    modes: tuple = ()
 
 
 def fold_probabilities(criterion: dict) -> dict:
@@ -121,14 +142,18 @@ def fold_probabilities(criterion: dict) -> dict:
 
 
 def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
-              seed: int = 0, prior: str = "natural") -> Posterior:
+              seed: int = 0, prior: str = "natural", spread: float = 0.0,
+              hierarchical: bool = True) -> Posterior:
     """Sample the posterior of a fit (`fit_hem` or `fit_closed`'s result) at its fold count.
 
     **Arguments:** `result`, a `FitResult`; `draws` in all, over `chains` chains (started from
     the least-squares solution, each with its own `warmup` adaptation steps); `seed`;
     `prior`: `"natural"`, the prior a density of the model's quantities (`h`, `e1` and the
     bounded draws uniform, module docstring), or `"coordinates"`, flat in the fit's
-    coordinates (the density before 2026-12-23, kept for comparison).
+    coordinates (the density before 2026-12-23, kept for comparison); `spread`: 0, every
+    chain from the density's mode, or > 0, chains but the first from displaced starts;
+    `hierarchical`: a fitted prior's scales sampled where the data measure the amplitudes
+    (module docstring), or held at the fit's (`False`, the density before 2026-12-23).
 
     **Returns:** a `Posterior`."""
     from .._params import ParameterError
@@ -145,8 +170,14 @@ def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
     theta, args, spec = result.solution
     args = jax.tree_util.tree_map(jnp.asarray, args)   # the solve's data, as the programs see it
     keys = jax.random.split(jax.random.key(seed), chains)
-    run = dict(natural=prior == "natural", keys=keys, warmup=warmup, draws=-(-draws // chains))
-    values, divergent = _sampled(theta, args, spec, result, **run)
+    shifts_seen = _shifts_detected(theta, args, spec, result)
+    # A fitted prior's scale is sampled where the data measure its amplitude (an amplitude
+    # they only bound keeps the fit's scale: sampled, it would shrink towards 0 with its
+    # latents, a funnel that NUTS cannot cross).
+    sampled = bool(hierarchical) & np.array([shifts_seen, float(args["turns_on"]) != 0])
+    run = dict(natural=prior == "natural", keys=keys, warmup=warmup, draws=-(-draws // chains),
+               spread=float(spread), seed=seed, hierarchical=sampled)
+    values, divergent, modes = _sampled(theta, args, spec, result, **run)
     names = REPORTED + ("sigma",)
     stacked = {name: values[:, :, i] for i, name in enumerate(names)}
     limits = {}
@@ -158,14 +189,15 @@ def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
         # the weights are data).
         free_args = {**args, "turns_on": jnp.ones_like(args["turns_on"]),
                      "prior": args["prior"].at[1].set(FIXED_PRIOR)}
-        free, more = _sampled(theta, free_args, spec, result, **run)
+        free, more, _ = _sampled(theta, free_args, spec, result, **run)
         limits["f"] = float(np.quantile(free[:, :, names.index("f")], LEVEL))
         divergent += more
-    if not _shifts_detected(theta, args, spec, result):
+    if not shifts_seen:
         # The same for the shifts, which the fit always frees: where the criterion would
         # not keep them (Wald's approximation of the BIC difference), `k` is bounded.
         limits["k"] = float(np.quantile(stacked["k"], LEVEL))
-    return _summarised(stacked, result, divergent, time.perf_counter() - t0, spec, limits)
+    return _summarised(stacked, result, divergent, time.perf_counter() - t0, spec, limits,
+                       modes)
 
 
 def _shifts_detected(theta, args, spec, result) -> bool:
@@ -186,18 +218,48 @@ def _shifts_detected(theta, args, spec, result) -> bool:
     return wald > m * math.log(max(_data_count(args, spec) // 2, 2))
 
 
-def _sampled(theta, args, spec, result, *, natural: bool, keys, warmup: int, draws: int):
-    """The chains' draws of the reported quantities and `σ`, `(chains, draws, ·)`, and their
-    divergent transitions, for the problem `args`: from the density's mode, with its
-    Laplace metric."""
+def _sampled(theta, args, spec, result, *, natural: bool, keys, warmup: int, draws: int,
+             spread: float = 0.0, seed: int = 0, hierarchical=True):
+    """The chains' draws of the reported quantities and `σ`, `(chains, draws, ·)`, their
+    divergent transitions, and each chain's start `{"log_density", "log_evidence"}` at its
+    local mode, for the problem `args`: from the density's mode, with its Laplace metric;
+    with `spread` > 0 every chain but the first from its own local mode (`_starts`)."""
     flat, _ = jax.flatten_util.ravel_pytree(theta)
-    setup = _setup(theta, args, spec, result, natural=natural)
-    x0 = jnp.concatenate([flat, jnp.log(jnp.sqrt(setup.sigma2))[None]])
-    x0, metric = _laplace(x0, theta, args, setup.arrays(), spec=spec)
-    setup = setup._replace(metric=metric)
-    values, divergent = _chains(keys, x0, theta, args, setup.arrays(), spec=spec,
+    setup = _setup(theta, args, spec, result, natural=natural, hierarchical=hierarchical)
+    x0 = jnp.concatenate([flat, jnp.zeros(SCALES), jnp.log(jnp.sqrt(setup.sigma2))[None]])
+    arrays = setup.arrays()
+    x0, metric, value = _laplace(x0, theta, args, arrays, spec=spec)
+    modes = [(x0, metric, value)]
+    rng = np.random.default_rng(seed)
+    for _ in range(1, len(keys)):
+        if spread > 0:
+            modes.append(_displaced(x0, metric, spread, rng, theta, args, arrays, spec))
+        else:
+            modes.append(modes[0])
+    starts = jnp.stack([m[0] for m in modes])
+    metrics = jnp.stack([jnp.asarray(m[1]) for m in modes])
+    values, divergent = _chains(keys, starts, metrics, theta, args, arrays, spec=spec,
                                 warmup=warmup, draws=draws)
-    return np.asarray(values), int(np.sum(np.asarray(divergent)))
+    info = [dict(log_density=float(v), log_evidence=float(v) + 0.5 * _logdet(m))
+            for _, m, v in modes]
+    return np.asarray(values), int(np.sum(np.asarray(divergent))), info
+
+
+def _logdet(cov) -> float:
+    """`log det` of a covariance (the Laplace evidence's volume term, twice)."""
+    sign, logdet = np.linalg.slogdet(np.asarray(cov))
+    return float(logdet) if sign > 0 else float("nan")
+
+
+def _displaced(x0, metric, spread, rng, theta, args, arrays, spec):
+    """A start away from the mode `x0`: a draw of its Laplace approximation (`metric`, the
+    covariance) scaled by `spread`, `log σ` left at the mode's, refined by Newton's steps to
+    the local mode there, with that mode's own Laplace metric: `(x, metric, log p)`."""
+    w, v = np.linalg.eigh(0.5 * (np.asarray(metric) + np.asarray(metric).T))
+    z = (v * np.sqrt(np.maximum(w, 0.0))) @ rng.standard_normal(w.size)
+    z[-SCALES - 1:] = 0.0
+    return _laplace(x0 + spread * jnp.asarray(z), theta, args, arrays, spec=spec,
+                    steps=RESTART_STEPS)
 
 
 class _Setup(NamedTuple):
@@ -207,16 +269,20 @@ class _Setup(NamedTuple):
     prior_rows: np.ndarray  # the prior's rows
     count: int              # N, the independent numbers of the data
     sigma2: float           # σ̂², the fit's noise variance
-    metric: np.ndarray      # the inverse mass matrix (x, log σ)
+    metric: np.ndarray      # the inverse mass matrix (x, u, log σ)
     kinds: np.ndarray       # per flat coordinate: `_FLAT`, `_UNIT`, `_DRAW` or `_RATIO`
+    scales: np.ndarray      # (shifts, turns): whether the prior's scale is sampled (`u`)
+    counts: np.ndarray      # (shifts, turns): the active latents under each scale
 
     def arrays(self) -> dict:
         """The fields as the compiled chains take them (arrays)."""
         return {name: jnp.asarray(v) for name, v in self._asdict().items()}
 
 
-def _setup(theta, args, spec, result, natural: bool = True) -> _Setup:
-    """The sampled coordinates, the likelihood's rows and weights, and the Laplace metric."""
+def _setup(theta, args, spec, result, natural: bool = True, hierarchical=True) -> _Setup:
+    """The sampled coordinates, the likelihood's rows and weights, and the Laplace metric;
+    `hierarchical` (one or two bools, shifts and turns): which of a fitted prior's scales
+    may be sampled."""
     distinct = int(result.points_count)
     c = _covariance(theta, args, spec, result.rss, distinct)
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
@@ -238,12 +304,21 @@ def _setup(theta, args, spec, result, natural: bool = True) -> _Setup:
     sub = 0.5 * (c.cov[np.ix_(on, on)] + c.cov[np.ix_(on, on)].T)
     w, v = np.linalg.eigh(sub)   # a direction seen by nothing gets a floor
     sub = (v * np.maximum(w, 1e-10 * max(w.max(), 1e-30))) @ v.T
-    metric = np.eye(active.size + 1)
+    metric = np.eye(active.size + SCALES + 1)
     metric[np.ix_(on, on)] = sub
     metric[-1, -1] = 1.0 / (2 * max(count, 1))            # the variance of log σ
     kinds = _kinds(theta, spec) if natural else np.zeros(active.size, np.int32)
+    group = _flat_codes(theta, {"div": 1, "gather": 1, "turn": 2})
+    counts = np.array([np.sum(active & (group == j)) for j in (1, 2)], np.float64)
+    # A prior's scale is sampled where the fit fitted it (empirical Bayes: its weight is no
+    # longer the fixed one) and the data see its latents (held turns: no).
+    weights = np.asarray(args["prior"], np.float64)
+    fitted = np.abs(weights - FIXED_PRIOR) > 1e-9 * FIXED_PRIOR
+    seen = np.array([True, float(args["turns_on"]) != 0])
+    scales = np.broadcast_to(np.asarray(hierarchical, bool), (SCALES,)) & fitted & seen
+    scales = scales & (counts > 2)   # (a uniform scale over m latents: proper for m > 2)
     return _Setup(active, share, data_rows, prior_rows, count, sigma2, metric,
-                  np.where(active, kinds, _FLAT).astype(np.int32))
+                  np.where(active, kinds, _FLAT).astype(np.int32), scales, counts)
 
 
 def _kinds(theta, spec) -> np.ndarray:
@@ -275,22 +350,29 @@ def _log_jacobian(x, kinds):
 
 
 def _log_density(x, flat, unravel, args, spec, setup: dict):
-    """`log p(x, σ)` (module docstring) of the sampled coordinates and `log σ` (last)."""
-    theta = unravel(jnp.where(setup["active"], x[:-1], flat))
-    log_sigma = x[-1]
-    r = _residuals(theta, args, spec)
+    """`log p(x, u, σ)` (module docstring) of the sampled coordinates, the prior's log-scales
+    `u` (`SCALES` of them) and `log σ` (last)."""
+    coords, u, log_sigma = x[:-SCALES - 1], x[-SCALES - 1:-1], x[-1]
+    theta = unravel(jnp.where(setup["active"], coords, flat))
+    u_on = jnp.where(setup["scales"], u, 0.0)
+    # a scale `a·exp(u)` divides the prior's weights by `exp(u)`
+    r = _residuals(theta, {**args, "prior": args["prior"] * jnp.exp(-u_on)}, spec)
     data = jnp.sum(r[setup["data_rows"]] ** 2) * setup["share"]
     prior = jnp.sum(r[setup["prior_rows"]] ** 2)
-    nuisance = jnp.sum(jnp.where(setup["active"], 0.0, x[:-1] - flat) ** 2)
+    nuisance = (jnp.sum(jnp.where(setup["active"], 0.0, coords - flat) ** 2)
+                + jnp.sum(jnp.where(setup["scales"], 0.0, u) ** 2))
+    # each latent's Gaussian normaliser `−log(scale)`, and the scale uniform: `(1 − m)·u`
+    hyper = jnp.sum(jnp.where(setup["scales"], (1 - setup["counts"]) * u, 0.0))
     return (-(setup["count"] + 1) * log_sigma - data * jnp.exp(-2 * log_sigma) / 2
-            - prior / (2 * setup["sigma2"]) - nuisance / 2
-            + _log_jacobian(x[:-1], setup["kinds"]))
+            - prior / (2 * setup["sigma2"]) - nuisance / 2 + hyper
+            + _log_jacobian(coords, setup["kinds"]))
 
 
 NEWTON_STEPS = 8   # damped Newton steps from the least-squares solution to the density's mode
+RESTART_STEPS = 30  # ... and from a displaced start (`spread`) to the local mode there
 
 
-def _laplace(x0, theta, args, setup: dict, *, spec):
+def _laplace(x0, theta, args, setup: dict, *, spec, steps: int = NEWTON_STEPS):
     """The density's mode, found by damped Newton steps from `x0` (the least-squares
     solution with `σ̂`), and the Laplace metric there: `(−∇²log p)⁻¹`, its eigenvalues
     floored where the density is not concave. The Gauss–Newton covariance alone is not
@@ -300,7 +382,7 @@ def _laplace(x0, theta, args, setup: dict, *, spec):
     metric's scale and did not mix."""
     x = x0
     value, grad, hess = _derivatives(x, theta, args, setup, spec=spec)
-    for _ in range(NEWTON_STEPS):
+    for _ in range(steps):
         neg = _floored(-np.asarray(hess))
         step = np.linalg.solve(neg, np.asarray(grad))
         for damping in (1.0, 0.5, 0.25, 0.125):
@@ -314,7 +396,7 @@ def _laplace(x0, theta, args, setup: dict, *, spec):
         x, value, grad, hess = trial, v, g, h
         if gain < 1e-6:
             break
-    return x, np.linalg.inv(_floored(-np.asarray(hess)))
+    return x, np.linalg.inv(_floored(-np.asarray(hess))), float(value)
 
 
 def _floored(a: np.ndarray) -> np.ndarray:
@@ -340,9 +422,11 @@ def _derivatives(x, theta, args, setup: dict, *, spec):
 
 
 @functools.partial(jax.jit, static_argnames=("spec", "warmup", "draws"))
-def _chains(keys, x0, theta, args, setup: dict, *, spec, warmup: int, draws: int):
-    """The chains, one per key (one after another), each from `x0` (the least-squares
-    solution): `warmup` steps that tune the step size by dual averaging with the Laplace
+def _chains(keys, starts, metrics, theta, args, setup: dict, *, spec, warmup: int,
+            draws: int):
+    """The chains, one per key (one after another), each from its start (`starts[i]`, a
+    local mode of the density) with its inverse mass matrix (`metrics[i]`, that mode's
+    Laplace covariance): `warmup` steps that tune the step size by dual averaging with the
     metric held, then `draws` NUTS draws.
     **Returns:** the reported quantities of each draw, `(chains, draws, len(REPORTED) + 1)`
     (`REPORTED` and `sigma`), and each chain's divergent transitions."""
@@ -355,29 +439,29 @@ def _chains(keys, x0, theta, args, setup: dict, *, spec, warmup: int, draws: int
         return _log_density(x, flat, unravel, args, spec, setup)
 
     def quantities(x):
-        params, draws_, folds = _unpack(unravel(jnp.where(setup["active"], x[:-1], flat)),
-                                        args, spec)
+        params, draws_, folds = _unpack(
+            unravel(jnp.where(setup["active"], x[:-SCALES - 1], flat)), args, spec)
         return jnp.concatenate([_reported(params, draws_, folds, spec), jnp.exp(x[-1:])])
 
-    def kernel(step_size):
-        return blackjax.nuts(logdensity, step_size=step_size,
-                             inverse_mass_matrix=setup["metric"],
+    def kernel(step_size, metric):
+        return blackjax.nuts(logdensity, step_size=step_size, inverse_mass_matrix=metric,
                              max_num_doublings=MAX_DOUBLINGS).step
 
     da_init, da_update, da_final = dual_averaging_adaptation(target=TARGET_ACCEPTANCE)
 
-    def chain(key):
+    def chain(job):
+        key, x0, metric = job
         warm_key, run_key = jax.random.split(key)
 
         def warm(carry, k):   # the step size by dual averaging; the metric stays Laplace's
             state, da = carry
-            state, info = kernel(jnp.exp(da.log_step_size))(k, state)
+            state, info = kernel(jnp.exp(da.log_step_size), metric)(k, state)
             return (state, da_update(da, info.acceptance_rate)), None
 
         start = blackjax.nuts.init(x0, logdensity)
         (state, da), _ = jax.lax.scan(warm, (start, da_init(INITIAL_STEP)),
                                       jax.random.split(warm_key, warmup))
-        step = kernel(da_final(da))
+        step = kernel(da_final(da), metric)
 
         def one(state, k):
             state, info = step(k, state)
@@ -386,11 +470,12 @@ def _chains(keys, x0, theta, args, setup: dict, *, spec, warmup: int, draws: int
         _, (values, divergent) = jax.lax.scan(one, state, jax.random.split(run_key, draws))
         return values, jnp.sum(divergent)
 
-    return jax.lax.map(chain, keys)   # one after another: NUTS under vmap runs in lockstep
+    # one after another: NUTS under vmap runs in lockstep
+    return jax.lax.map(chain, (keys, starts, metrics))
 
 
 def _summarised(stacked: dict, result, divergent: int, seconds: float, spec,
-                limits: dict) -> Posterior:
+                limits: dict, modes=()) -> Posterior:
     """Medians, intervals and diagnostics of the draws `{name: (chains, draws)}`."""
     import blackjax
 
@@ -430,4 +515,5 @@ def _summarised(stacked: dict, result, divergent: int, seconds: float, spec,
     n_prob = fold_probabilities(result.criterion) or {result.n: 1.0}
     return Posterior(draws=stacked, summary=summary, rhat=rhat, ess=ess,
                      n_probabilities=n_prob, divergences=divergent, seconds=seconds,
-                     warnings=tuple(warnings), identified=identified, upper_limits=limits)
+                     warnings=tuple(warnings), identified=identified, upper_limits=limits,
+                     modes=tuple(modes))
