@@ -141,16 +141,17 @@ def _thetas(spec: _Spec, h, e1, fabric_ratio: float, phase, dtype):
 
 def _resize(theta, spec: _Spec):
     """A solution carried to another capacity or number of fitted turns: the first folds'
-    latents kept, new ones zero (regular), the rest dropped."""
+    latents kept, new ones zero (regular), the rest dropped. (numpy: a solution is on the
+    host, and `jnp.pad` compiled a program for each shape.)"""
     out = dict(theta)
-    div = theta["div"][: spec.capacity - 1]
-    out["div"] = jnp.pad(div, (0, spec.capacity - 1 - div.shape[0]))
-    turn = theta["turn"][: spec.capacity, : spec.turns]
-    out["turn"] = jnp.pad(turn, ((0, spec.capacity - turn.shape[0]),
-                                 (0, spec.turns - turn.shape[1])))
+    div = np.asarray(theta["div"])[: spec.capacity - 1]
+    out["div"] = np.pad(div, (0, spec.capacity - 1 - div.shape[0]))
+    turn = np.asarray(theta["turn"])[: spec.capacity, : spec.turns]
+    out["turn"] = np.pad(turn, ((0, spec.capacity - turn.shape[0]),
+                                (0, spec.turns - turn.shape[1])))
     if "gather" in theta:
-        g = theta["gather"][: spec.capacity - 1]
-        out["gather"] = jnp.pad(g, (0, spec.capacity - 1 - g.shape[0]))
+        g = np.asarray(theta["gather"])[: spec.capacity - 1]
+        out["gather"] = np.pad(g, (0, spec.capacity - 1 - g.shape[0]))
     out.pop("folds", None)
     return out
 

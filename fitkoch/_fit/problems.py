@@ -49,14 +49,15 @@ def _resampled(line, m: int, closed: bool):
     """A target's polyline `line` (already even by arc length) at `m` points."""
     if line.shape[0] == m:
         return line
-    return jnp.asarray(resample_arclength(np.asarray(line), m, closed=closed, xp=np))
+    # numpy: a program's argument as it is (`jnp.asarray` compiled a transfer program)
+    return resample_arclength(np.asarray(line), m, closed=closed, xp=np)
 
 
 def _size_class(points, base: int = 256):
     """Pad a point set to the next power of two (at least `base`) by repeating points
     cyclically, so that targets of similar size share compiled code."""
     m = max(base, 1 << (int(points.shape[0]) - 1).bit_length())
-    return jnp.asarray(np.asarray(points)[np.arange(m) % points.shape[0]])
+    return np.asarray(points)[np.arange(m) % points.shape[0]]
 
 
 def _per(spec: _Spec, ns, signs, dtype, turns_on=1.0, basis: bool = True):
@@ -83,10 +84,17 @@ def _take(tree, i):
 
 
 def _one(tree):
-    """A single problem's tree as a batch of one."""
-    return jax.tree_util.tree_map(lambda v: jnp.asarray(v)[None], tree)
+    """A single problem's tree as a batch of one (numpy arrays stay numpy: on the host, a
+    JAX operation on them would compile a program of its own for each shape)."""
+    return jax.tree_util.tree_map(lambda v: (v if hasattr(v, "shape") else jnp.asarray(v))[None],
+                                  tree)
 
 
 def _stack(trees):
-    """Trees of single problems stacked into a batch."""
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
+    """Trees of single problems stacked into a batch (by numpy where they are numpy, as
+    `_one`)."""
+    def stack(*xs):
+        host = all(isinstance(x, (np.ndarray, np.generic)) for x in xs)
+        return np.stack(xs) if host else jnp.stack(xs)
+
+    return jax.tree_util.tree_map(stack, *trees)
