@@ -4,7 +4,7 @@ against scipy, the fold-count search, the command line on 100 hems).
 
     python benchmarks/run.py                    # a readable table
     python benchmarks/run.py --json             # one JSON object on stdout, nothing else
-    python benchmarks/run.py --only fit,fold    # some sections: hems, fit, fold, cli, photo, images
+    python benchmarks/run.py --only fit,fold    # sections: hems, fit, fold, cli, photo, images, posterior
     python benchmarks/run.py --only cli --cli-hems 10 -v   # fewer hems; progress on stderr
     python benchmarks/run.py --only images [--images-folder ../shared/drape_real]
 
@@ -70,13 +70,21 @@ line). Top-level keys:
 First photo (section `photo`): `first_photo_seconds` and `first_photo_warm_seconds`, the
 whole command `fitkoch fit PHOTO --scale S --json --jobs 1` on one photo (a synthetic render,
 or the first JPEG of `--images-folder`) with empty caches (a fresh `XDG_CACHE_HOME`), then
-again with them warm, Python's start included: what a new user waits.
+again with them warm, Python's start included: what a new user waits. `fit.photo` has each
+run's CPU seconds (user and system, all threads) and the load average at its start: on a
+shared machine the CPU seconds show what the command itself cost.
 
 Images (section `images`, float64 too): `outline_ms_per_image` (read, outline, drape metrics),
 `fit_ms_per_image` (closed fit with the fold-count search round the outline's node count,
 IoU) and `images_per_second`, per image over a second pass of the silhouettes of
 `data_synthetic/images` (the first pass compiles: `fit.images_first_pass_seconds`);
 `--images-folder ../shared/drape_real --images-every 8` measures real drape tests instead.
+
+Posterior (section `posterior`, float64, pinned to one CPU as the fits): `posterior_seconds`,
+`fk.posterior(fit, draws=1000)` (4 chains of 250 draws, 200 warm-up steps each) of the
+fold-search hem fitted at its n, after a first call that compiles
+(`posterior_first_call_seconds`); `posterior_ess_per_second`, the fewest effective draws
+over the reported quantities per second.
 
 The fitting sections' process is pinned to one CPU (the first of the caller's; `--fit-cpus
 all` leaves it unpinned), as the command line's workers are: both fitkoch and the scipy
@@ -143,9 +151,10 @@ TARGETS = {  # key: (target, "min" = at least / "max" = at most); checked where 
     "fit_speedup": (10, "min"),
     "fold_search_seconds": (1.0, "max"),
     "cli_100_hems_seconds": (30.0, "max"),
+    "posterior_seconds": (30.0, "max"),
 }
 
-SECTIONS = ("hems", "fit", "fold", "cli", "photo", "images")   # --only picks some of them
+SECTIONS = ("hems", "fit", "fold", "cli", "photo", "images", "posterior")   # --only: some
 # Fitting: low-jitter open synthetic targets with 6 <= n <= 12 and noise <= FIT_NOISE cm, the
 # least noisy of each n (distinct n, so that each first call compiles): n = 6, 8, 12; the first
 # FIT_TARGETS of them by n. (The low-jitter n = 10 target has 0.3 cm noise: there both fits
@@ -653,19 +662,35 @@ def photo_section(opts) -> dict:
         e = next(e for e in m["files"] if e["file"] == FIRST_PHOTO)
         photo, scale = ROOT / "data_synthetic" / "images" / FIRST_PHOTO, e["scale_cm_per_px"]
     argv = cli_command() + ["fit", str(photo), "--scale", f"{scale:g}", "--json", "--jobs", "1"]
-    times = []
+    times, cpu, load = [], [], []
     with tempfile.TemporaryDirectory(prefix="fitkoch-photo-") as tmp:
         for _ in range(2):
+            load.append(os.getloadavg()[0])
+            used = _children_cpu()
             t0 = time.perf_counter()
             proc = subprocess.run(argv, env=_user_env(XDG_CACHE_HOME=tmp), capture_output=True,
                                   text=True, preexec_fn=_caller_cpus)
             times.append(time.perf_counter() - t0)
+            cpu.append(_children_cpu() - used)
             if proc.returncode != 0:
                 raise RuntimeError(f"fitkoch fit failed ({proc.returncode}):\n"
                                    f"{proc.stderr[-4000:]}")
-    _say(opts, f"first photo: {times[0]:.1f} s with empty caches, {times[1]:.1f} s warm")
+    _say(opts, f"first photo: {times[0]:.1f} s with empty caches, {times[1]:.1f} s warm "
+               f"(CPU {cpu[0]:.1f} s, {cpu[1]:.1f} s; load {load[0]:.1f}, {load[1]:.1f})")
+    # The CPU seconds (user and system, every thread) tell apart a slower command from a
+    # busier machine; the load average is the machine's at each run's start.
     return dict(first_photo_seconds=times[0], first_photo_warm_seconds=times[1],
-                first_photo=str(photo.name))
+                first_photo=str(photo.name),
+                photo=dict(cpu_seconds=cpu[0], warm_cpu_seconds=cpu[1], load=load[0],
+                           warm_load=load[1]))
+
+
+def _children_cpu() -> float:
+    """User and system CPU seconds of this process's waited-for children so far."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def images_section(opts) -> dict:
@@ -718,6 +743,25 @@ def images_section(opts) -> dict:
                 images_source=str(opts.get("images_folder") or "data_synthetic/images"))
 
 
+def posterior_section(opts) -> dict:
+    """`posterior_seconds`: 1,000 posterior draws (`fk.posterior`, 4 chains) of one hem's fit
+    (the fold-search target at its n, its fabric given), after a first call that compiles;
+    `posterior_ess_per_second`: the fewest effective draws over the quantities, per second."""
+    import fitkoch as fk
+
+    e = next(x for x in _manifest() if x["file"] == FOLD_TARGET)
+    r = fk.fit_hem(fk.read_curve(ROOT / "data_synthetic" / "hems" / e["file"]), n=int(e["n"]),
+                   fabric=float(e["fabric"]))
+    _, first = _timed(fk.posterior, r, draws=1000)
+    post, seconds = _timed(fk.posterior, r, draws=1000)
+    ess = min(post.ess.values())
+    _say(opts, f"posterior {e['file']}: first call {first:.1f} s, then {seconds:.1f} s, "
+               f"{ess:.0f} effective draws at least")
+    return dict(posterior_seconds=seconds, posterior_first_call_seconds=first,
+                posterior_ess_per_second=ess / seconds, posterior_ess_min=ess,
+                posterior_warnings=list(post.warnings), posterior_file=e["file"])
+
+
 def fit_figures(opts) -> dict:
     """Every fitting figure of `opts["sections"]` (float64; x64 must be on)."""
     import jax
@@ -726,7 +770,8 @@ def fit_figures(opts) -> dict:
         raise RuntimeError("the fitting figures need JAX_ENABLE_X64=1")
     out, phases = {}, {}
     for name, fn in (("fit", fit_section), ("fold", fold_section), ("cli", cli_section),
-                     ("photo", photo_section), ("images", images_section)):
+                     ("photo", photo_section), ("images", images_section),
+                     ("posterior", posterior_section)):
         if name in opts["sections"]:
             t0 = time.perf_counter()
             out.update(fn(opts))
@@ -851,7 +896,8 @@ def _fit_results(fit: dict) -> dict:
                    fit_rms_rel_diff_max=fit["rms_rel_diff_max"])
     if "fold_search_seconds" in fit:
         res["fold_search_seconds"] = fit["fold_search_seconds"]
-    for key in ("images_per_second", "outline_ms_per_image", "fit_ms_per_image"):
+    for key in ("images_per_second", "outline_ms_per_image", "fit_ms_per_image",
+                "posterior_seconds", "posterior_ess_per_second"):
         if key in fit:
             res[key] = fit[key]
     for key in fit:
