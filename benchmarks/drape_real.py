@@ -213,6 +213,47 @@ def nearest_centroid_accuracy(rows, features, holdout=HOLDOUT, classifier="centr
             "chance": 1 / len(fabrics) if fabrics else None}
 
 
+def gain_interval(rows, better, worse, classifier="lda", holdout=HOLDOUT, draws=2000,
+                  level=0.9, seed=0) -> dict:
+    """How much more often the features `better` name the fabric than `worse`, with a
+    bootstrap interval over specimens: the images of one (fabric, sample) share a specimen,
+    so the specimens are resampled (within each fabric), not the images. For the samples not
+    in `holdout` (`samples_1_9`) and the hold-out ones: {gain, low, high, specimens}, the
+    interval the central `level` of `draws` resamplings (fixed `seed`)."""
+    import numpy as np
+
+    right = {}
+    for feats, key in ((better, "b"), (worse, "w")):
+        for f, s, c, p in nearest_centroid_predictions(rows, feats, classifier=classifier):
+            right.setdefault((f, s, c), {})[key] = float(p == f)
+    both = {k: v for k, v in right.items() if len(v) == 2}
+    rng = np.random.default_rng(seed)
+    out = {}
+    for part, keep in (("samples_1_9", lambda s: s not in holdout),
+                       ("holdout", lambda s: s in holdout)):
+        per = defaultdict(lambda: [0.0, 0])          # specimen: [sum of b - w, images]
+        for (f, s, c), v in both.items():
+            if keep(s):
+                per[(f, s)][0] += v["b"] - v["w"]
+                per[(f, s)][1] += 1
+        if not per:
+            out[part] = {"gain": None, "low": None, "high": None, "specimens": 0}
+            continue
+        by_fabric = defaultdict(list)
+        for (f, _), v in sorted(per.items()):
+            by_fabric[f].append(v)
+        groups = [np.array(v) for v in by_fabric.values()]
+        total = sum(g[:, 0].sum() for g in groups) / sum(g[:, 1].sum() for g in groups)
+        boot = np.empty(draws)
+        for i in range(draws):
+            picks = [g[rng.integers(0, len(g), len(g))] for g in groups]
+            boot[i] = sum(x[:, 0].sum() for x in picks) / sum(x[:, 1].sum() for x in picks)
+        lo, hi = np.quantile(boot, [(1 - level) / 2, (1 + level) / 2])
+        out[part] = {"gain": float(total), "low": float(lo), "high": float(hi),
+                     "specimens": len(per)}
+    return out
+
+
 def separation(rows, holdout=HOLDOUT) -> dict:
     """The re-drape table and the three accuracies (metrics, model, both) of `rows` for each
     classifier (`accuracy` with the discriminant, the one the target is judged by;
@@ -226,9 +267,11 @@ def separation(rows, holdout=HOLDOUT) -> dict:
     if acc["both"]["holdout"]["accuracy"] is not None and \
             acc["metrics"]["holdout"]["accuracy"] is not None:
         gain = acc["both"]["holdout"]["accuracy"] - acc["metrics"]["holdout"]["accuracy"]
+    gains = {f"{b}_over_metrics": gain_interval(usable, FEATURE_SETS[b], METRICS,
+                                                 holdout=holdout) for b in ("both", "model")}
     return {"redrape": redrape_table(rows), "classifier": "lda", "accuracy": acc,
             "accuracy_centroid": accs["centroid"], "holdout_samples": sorted(holdout),
-            "holdout_gain_both_over_metrics": gain}
+            "holdout_gain_both_over_metrics": gain, "gains": gains}
 
 
 def print_separation(sep: dict):
@@ -255,6 +298,12 @@ def print_separation(sep: dict):
                      if a[k]["accuracy"] is not None else f"{'-':>13s}"
                      for k in ("all", "samples_1_9", "holdout")]
             print(f"{name:9s} " + " ".join(f"{c:>13s}" for c in cells))
+    print("\ngain over the metrics alone (discriminant), with a 90 % interval by resampling "
+          "specimens:")
+    for name, g in sep.get("gains", {}).items():
+        cells = [f"{g[k]['gain']:+.3f} [{g[k]['low']:+.3f}, {g[k]['high']:+.3f}]"
+                 if g[k]["gain"] is not None else "-" for k in ("samples_1_9", "holdout")]
+        print(f"{name:17s} samples 1-9 {cells[0]:>24s}   hold-out {cells[1]:>24s}")
 
 
 def run_cli(images, scale: float, summary: Path, env=None, jobs=None, prior=None):

@@ -13,7 +13,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from drape_real import (  # noqa: E402
-    HOLDOUT, METRICS, MODEL, nearest_centroid_accuracy, nearest_centroid_predictions,
+    HOLDOUT, METRICS, MODEL, gain_interval, nearest_centroid_accuracy, nearest_centroid_predictions,
     parse_name, redrape_table, separation, value)
 
 FABRICS = (1, 3, 5, 7, 9)
@@ -166,6 +166,22 @@ def test_discriminant_logs_and_duplicates():
         nearest_centroid_predictions(rows, ["k"], classifier="knn")
 
 
+def test_gain_interval_resamples_specimens():
+    """A separating feature against noise: a gain near 1 - chance, its interval around it;
+    a feature against itself: exactly 0; the specimens counted, not the images."""
+    rng = np.random.default_rng(7)
+    rows = _rows(lambda i, f, s, c: {"good": 10.0 * i + rng.normal(), "noise": rng.normal()})
+    g = gain_interval(rows, ["good"], ["noise"])
+    for part, n in (("samples_1_9", 45), ("holdout", 15)):
+        assert g[part]["specimens"] == n
+        assert g[part]["low"] <= g[part]["gain"] <= g[part]["high"]
+        assert 0.6 < g[part]["gain"] < 0.95 and g[part]["high"] - g[part]["low"] < 0.4
+    same = gain_interval(rows, ["good"], ["good"])
+    assert same["holdout"] == {"gain": 0.0, "low": 0.0, "high": 0.0, "specimens": 15}
+    # deterministic for the same seed
+    assert gain_interval(rows, ["good"], ["noise"]) == g
+
+
 def test_holdout_split_and_missing_rows():
     # Hold-out samples sharp, the others blurred: the split is by sample number.
     rng = np.random.default_rng(3)
@@ -194,6 +210,8 @@ def test_separation_report():
 
     sep = separation(_rows(make))
     assert sep["classifier"] == "lda" and set(sep["accuracy_centroid"]) == set(sep["accuracy"])
+    assert sep["gains"]["both_over_metrics"]["holdout"]["gain"] == pytest.approx(
+        sep["holdout_gain_both_over_metrics"])
     assert set(sep["redrape"]) == set(MODEL + METRICS)
     assert sep["redrape"]["drape_coefficient"]["ratio"] < 0.5 < sep["redrape"]["k"]["ratio"]
     assert sep["accuracy"]["metrics"]["all"]["accuracy"] > 0.5   # one of four separates
