@@ -60,8 +60,10 @@ import importlib.metadata
 import os
 import tempfile
 import time
-import warnings
 from pathlib import Path
+
+from . import _compiling
+from ._compiling import watch_cache_warnings  # noqa: F401  (the command line's set-up)
 
 # JAX is imported where it is used: the command line's parent process, which starts the
 # workers and prints their notes, never imports it (three seconds).
@@ -74,6 +76,10 @@ MAGIC = b"fitkoch traced program 1\n"   # a program file's first line
 WAIT_LIMIT = 300.0           # seconds a first use waits for another holder of its lock
 STALE_TMP = 600.0            # seconds after which another writer's `*.tmp` is left over
 NOTES: dict = {}             # kind -> [count, detail]: what this process skipped or redid
+# Compile options (`program(options=...)`) of a program that runs once or a few times a fit
+# on small arrays: LLVM's optimisations off, so that it compiles far sooner, for code that
+# runs a little slower. The same numbers to rounding (no fast-math either way).
+QUICK = {"xla_backend_optimization_level": 0}
 
 
 def note(kind: str, detail: str = "", count: int = 1) -> None:
@@ -123,67 +129,6 @@ def note_lines(notes: dict) -> list:
     }
     return [f"fitkoch: note: {text.get(kind, lambda n, d: f'{kind}: {d}')(count, detail)}"
             for kind, (count, detail) in notes.items()]
-
-
-_JAX_CACHE_WARNINGS = (("Error writing persistent compilation cache entry", "cache_write"),
-                       ("Error reading persistent compilation cache entry", "cache_read"))
-
-
-def watch_cache_warnings() -> None:
-    """Count JAX's warnings of compilation-cache entries it could not write or read (one
-    per program: a read-only folder or a full disk filled stderr with them) as notes
-    instead of printing them. Other warnings are shown as before."""
-    shown = warnings.showwarning
-    if getattr(shown, "_fitkoch", False):
-        return
-
-    def showwarning(message, category, filename, lineno, file=None, line=None):
-        text = str(message)
-        for start, kind in _JAX_CACHE_WARNINGS:
-            if text.startswith(start):
-                import jax
-
-                # "Error writing ... entry for 'jit_f': OSError: [Errno 28] No space left"
-                reason = text.split("': ", 1)[-1] if "': " in text else text
-                note(kind, f"{jax.config.jax_compilation_cache_dir}: {reason}")
-                return
-        shown(message, category, filename, lineno, file, line)
-
-    showwarning._fitkoch = True
-    warnings.showwarning = showwarning
-    _drop_unreadable_entries()
-
-
-def _drop_unreadable_entries() -> None:
-    """Remove a compilation-cache entry that JAX cannot read (a file truncated by a full
-    disk or a killed writer): JAX compiles the program again but never overwrites an entry
-    that exists, so it warned and compiled again on every run. Removed, the entry is
-    written anew by that compile. (Wraps a private function of JAX; where JAX has changed,
-    nothing is wrapped and such entries are only noted.)"""
-    try:
-        from jax._src import compilation_cache, lru_cache
-
-        get, suffix = compilation_cache.get_executable_and_time, lru_cache._CACHE_SUFFIX
-    except (ImportError, AttributeError):  # pragma: no cover (another JAX)
-        return
-    if getattr(get, "_fitkoch", False):
-        return
-
-    @functools.wraps(get)
-    def checked(cache_key, *args, **kwargs):
-        try:
-            return get(cache_key, *args, **kwargs)
-        except Exception:
-            import jax
-
-            folder = jax.config.jax_compilation_cache_dir
-            if folder and isinstance(cache_key, str) and "/" not in cache_key:
-                with contextlib.suppress(OSError):
-                    (Path(folder) / f"{cache_key}{suffix}").unlink()
-            raise
-
-    checked._fitkoch = True
-    compilation_cache.get_executable_and_time = checked
 
 
 @functools.cache
@@ -268,43 +213,45 @@ def _set_aside(path: Path, why: str) -> None:
     note("damaged", f"first: {path.name}: {why}")
 
 
-def _load_or_export(fn, name: str, digest: str, args, static: dict):
+def _load_or_export(fn, name: str, digest: str, args, static: dict, options=None):
     """The program, ready to call on `args`: read back from its file, checked, lowered and
     compiled (the compiled code, as a rule, from the compilation cache); or, where there is
-    no file or it is damaged, traced, exported and written anew."""
-    prog, read = _load(fn, name, digest, args, static)
+    no file or it is damaged, traced, exported and written anew. `options`: XLA's compile
+    options for it (`program`)."""
+    prog, read = _load(fn, name, digest, args, static, options)
     if read:
         try:
             prog.lower(*args).compile()   # a later call finds it compiled
         except Exception as err:
-            return _rebuild(fn, name, digest, args, static, err)
+            return _rebuild(fn, name, digest, args, static, options, err)
     return prog
 
 
-def _load(fn, name: str, digest: str, args, static: dict):
+def _load(fn, name: str, digest: str, args, static: dict, options=None):
     """`(program, read)`: the program read back from its file and checked (`read` True;
     not compiled yet), or, where there is no file or it is damaged, traced, exported and
-    written anew (`read` False)."""
+    written anew (`read` False). The exported program is the same whatever the compile
+    `options`; the compilation cache keeps each set of options apart."""
     import jax
 
     path = _path(name, digest, ".jaxexport")
     try:
         exported = _read(path, digest, args)
         if exported is not None:
-            return jax.jit(exported.call), True
+            return jax.jit(exported.call, compiler_options=options), True
     except _Damaged as err:
         if err.set_aside:
             _set_aside(path, str(err))
     exported = jax.export.export(jax.jit(functools.partial(fn, **static)))(*args)
     _write(path, exported, digest)
-    return jax.jit(exported.call), False
+    return jax.jit(exported.call, compiler_options=options), False
 
 
-def _rebuild(fn, name: str, digest: str, args, static: dict, err):
+def _rebuild(fn, name: str, digest: str, args, static: dict, options, err):
     """A program read back from its file that did not compile (`err`): the file set aside,
     the program traced, exported and written anew."""
     _set_aside(_path(name, digest, ".jaxexport"), f"does not compile: {_first_line(err)}")
-    return _load(fn, name, digest, args, static)[0]
+    return _load(fn, name, digest, args, static, options)[0]
 
 
 def _write(path: Path, exported, digest: str) -> None:
@@ -401,7 +348,7 @@ def ahead(calls, spare=None) -> list:
     class), compiled meanwhile rather than waiting idle.
 
     The programs are compiled side by side, by as many threads as this process has CPUs
-    (`_compile_threads`): XLA compiles without Python's lock, so while one program
+    (`_compiling.threads`): XLA compiles without Python's lock, so while one program
     compiles, the next is traced, exported or read here, and two compile at once on two
     cores. The compiled code is the same as one by one. Each program's lock is held until
     every compile of the call is done.
@@ -412,7 +359,7 @@ def ahead(calls, spare=None) -> list:
     done, passed = [], False
     with contextlib.ExitStack() as locks:
         jobs = []
-        with _Compiler(_compile_threads()) as compiler:
+        with _compiling.Compiler(_compiling.threads()) as compiler:
             for prog, args, static in calls:
                 job = prog.start_ahead(locks, compiler, *args, **static)
                 passed |= job is False
@@ -424,48 +371,6 @@ def ahead(calls, spare=None) -> list:
     return done
 
 
-def _compile_threads() -> int:
-    """How many programs `ahead` compiles at once: the CPUs this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover (no affinity on this platform)
-        return max(1, os.cpu_count() or 1)
-
-
-class _Compiler:
-    """Compiles lowered programs on `threads` threads (`submit(lowered)`, a future of the
-    compiled program); with one thread, at once in the caller's. Leaving the block waits
-    for every compile."""
-
-    def __init__(self, threads: int):
-        self.threads, self.pool = threads, None
-        self.started = set()   # the digests of the programs handed to it
-
-    def __enter__(self):
-        if self.threads > 1:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self.pool = ThreadPoolExecutor(self.threads, thread_name_prefix="fitkoch-compile")
-        return self
-
-    def __exit__(self, *exc):
-        if self.pool is not None:
-            self.pool.shutdown(wait=True, cancel_futures=exc[0] is not None)
-        return False
-
-    def submit(self, lowered):
-        from concurrent.futures import Future
-
-        if self.pool is not None:
-            return self.pool.submit(lowered.compile)
-        future = Future()
-        try:
-            future.set_result(lowered.compile())
-        except Exception as err:
-            future.set_exception(err)
-        return future
-
-
 def _array(x):
     if hasattr(x, "shape") and hasattr(x, "dtype"):
         return x
@@ -474,11 +379,13 @@ def _array(x):
     return jnp.asarray(x)
 
 
-def program(flags=lambda: ()):
+def program(flags=lambda: (), options=None):
     """Decorate `fn(*arrays, **static)`: `jax.jit` of it, or (with `FOLDER` set)
     its exported program. Array arguments are positional pytrees of arrays; the keyword
     arguments are static (hashable, with a stable `repr`). `flags`: a callable returning the
-    module settings that change what `fn` traces (part of the program's name)."""
+    module settings that change what `fn` traces (part of the program's name). `options`:
+    XLA's compile options for this program (`jax.jit(compiler_options=...)`), the same with
+    `FOLDER` set or not, e.g. `QUICK`."""
 
     def wrap(fn):
         import jax
@@ -495,7 +402,7 @@ def program(flags=lambda: ()):
                 # A function object of its own: JAX keeps traces by function, and the same
                 # function under another setting must not find the old trace.
                 jits[key] = jax.jit(functools.wraps(fn)(lambda *a, **k: fn(*a, **k)),
-                                    static_argnames=key[0])
+                                    static_argnames=key[0], compiler_options=options)
             return jits[key](*args, **static)
 
         name = fn.__name__.lstrip("_")
@@ -516,7 +423,7 @@ def program(flags=lambda: ()):
             if prog is not None:
                 return prog(*args)
             with _first_use(_path(name, digest, ".lock")):
-                prog = _load_or_export(fn, name, digest, args, static)
+                prog = _load_or_export(fn, name, digest, args, static, options)
                 out = prog(*args)  # compiled here, or read from the compilation cache
             _PROGRAMS[digest] = prog
             return out
@@ -527,11 +434,11 @@ def program(flags=lambda: ()):
             compiled or read here, None where it is in this process already, False where
             another process holds it."""
             with contextlib.ExitStack() as locks:
-                finish = start_ahead(locks, _Compiler(1), *args, **static)
+                finish = start_ahead(locks, _compiling.Compiler(1), *args, **static)
                 return finish() if finish else finish
 
         def start_ahead(locks, compiler, *args, **static):
-            """`compile_ahead`, its compile handed to `compiler` (`_Compiler`) and its lock
+            """`compile_ahead`, its compile handed to `compiler` (`_compiling.Compiler`) and its lock
             held in `locks` (a `contextlib.ExitStack`): None where the program is in this
             process already, False where another process holds it, else a callable to call
             once the compile has ended, which returns the program's name."""
@@ -541,7 +448,7 @@ def program(flags=lambda: ()):
             if not locks.enter_context(_first_use(_path(name, digest, ".lock"), wait=False)):
                 return False
             compiler.started.add(digest)
-            prog, read = _load(fn, name, digest, args, static)
+            prog, read = _load(fn, name, digest, args, static, options)
             # fills jit's own caches and the persistent one
             compiled = compiler.submit(prog.lower(*args))
 
@@ -552,7 +459,7 @@ def program(flags=lambda: ()):
                 except Exception as err:
                     if not read:
                         raise
-                    prog = _rebuild(fn, name, digest, args, static, err)
+                    prog = _rebuild(fn, name, digest, args, static, options, err)
                     prog.lower(*args).compile()
                 _PROGRAMS[digest] = prog
                 return f"{name}-{digest}"

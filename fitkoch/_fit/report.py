@@ -203,7 +203,8 @@ def _excess_cv(params, draws, folds, spec: _Spec):
     return jnp.where(var > 0, jnp.sqrt(jnp.where(var > 0, var, 1.0)), 0.0) / mean
 
 
-@_traced.program()
+# Compiled for compile time (`_traced.QUICK`): a fit calls it once, on small arrays.
+@_traced.program(options=_traced.QUICK)
 def _jacobians(theta, args, spec: _Spec):
     """At the solution, with respect to the flattened fit coordinates: the residuals `r` and
     their Jacobian `J`, the reported quantities (`REPORTED`) and their Jacobian `G`, and the
