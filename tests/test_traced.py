@@ -223,8 +223,9 @@ def test_a_fit_compiles_ahead_exactly_the_programs_it_calls(folder, monkeypatch,
     if closed:
         t = np.linspace(0, 2 * np.pi, 240, endpoint=False)
         r = 20 + 1.5 * np.cos(6 * t)
+        # The node rule: its first try's programs are compiled with the search's.
         result = fk.fit_closed(np.c_[r * np.cos(t), r * np.sin(t)], n_range=(4, 10),
-                                 fabric=150.0, max_steps=20)
+                                 fabric=150.0, max_steps=20, count="nodes")
     else:
         p = fk.KochParams(n=5, chord=100.0, fabric=150.0, h=0.55, e1=0.2, k=1.0, f=0.1)
         pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(2), points=200).points)

@@ -19,7 +19,8 @@ from .options import FitOptions, _checked
 from .report import FitResult, polyline_distance
 from .residuals import FIXED_PRIOR
 from .search import DECISIVE, _check_decisive, _check_n, _fold_search, fold_search
-from .staged import _fit_fixed
+from .problems import _take
+from .staged import _fit_fixed, _plan
 from .targets import (SAMPLES, ClosedTarget, HemTarget, _checked_points, prepare_closed_target,
                       prepare_target)
 
@@ -160,8 +161,20 @@ def _fit_closed_target(target: ClosedTarget, *, n, fabric, n_range, prior, fitte
                                options=options)
     if n is not None:
         return fit_at(_check_n(n, closed=True), seed=None, criterion={})
+
+    def following(ns, grid):
+        # The node rule's first try is, as a rule, the middle count of the range (a drape
+        # test's range is centred on its node count): that fit's programs are compiled with
+        # the search's. Only shapes shape a program, so a grid start stands in for its seed.
+        plan = _plan(target, ns[len(ns) // 2], fabric, _take(grid.thetas, 0),
+                     float(grid.signs[0]), loss="chamfer", prior=prior, samples=samples,
+                     polish=False, solver=solver, settle=settle, ends_free=False,
+                     options=options)
+        return plan.calls
+
     n, table, solved = _fold_search(target, fabric=fabric, n_range=n_range, loss="chamfer",
-                                    prior=prior, solver=solver, options=options)
+                                    prior=prior, solver=solver, options=options,
+                                    also=following if count == "nodes" else None)
     criterion = {m: round(v["bic"], 3) for m, v in table.items()}
     if count == "bic":
         return fit_at(n, seed=solved[n], criterion=criterion)

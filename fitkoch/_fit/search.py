@@ -75,7 +75,7 @@ def _check_n(n, closed: bool) -> int:
 
 
 def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_steps,
-               enough=None, ends_free=False, options: FitOptions):
+               enough=None, ends_free=False, also=None, options: FitOptions):
     """Fit fold counts `ns` with the apex turns held at zero: `h`, `e1`, the shifts (and a
     closed curve's size and place) settle the folds' shape before turns can absorb noise.
     The counts are solved together by capacity class (`_capacity`), one batched solve per
@@ -84,7 +84,9 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
     order; `enough(spec, shared, solved)`, where given, is asked after each class whether
     the counts solved so far settle the search, and the classes left are then not solved
     (nor compiled). Without `enough` every count is solved in one class, the largest.
-    Every solve runs with `options`.
+    `also(grid)`, where given, returns more program calls to compile with the first class's
+    (from its `_Grid`): the programs of the fit that will follow, traced and compiled while
+    the search's compile. Every solve runs with `options`.
     **Returns:** `(spec, shared data, {n: best solve})`, `spec` that of the largest class
     solved (the classes differ in capacity alone), the solves of the counts solved."""
     closed = isinstance(target, ClosedTarget)
@@ -125,7 +127,8 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
     solved = {}
     for k, batch in enumerate(batches):
         later = batches[k + 1] if k + 1 < len(batches) else []
-        _traced.ahead(calls(batch), spare=lambda later=later: calls(later))
+        extra = also(grid(batch[0])) if also is not None and k == 0 else []
+        _traced.ahead(calls(batch) + extra, spare=lambda later=later: calls(later))
         for i in batch:
             thetas, per, labels = _chosen_starts(grid(i), keep)
             solved.update(_solve(thetas, per, shared, specs[i], max_steps, labels=labels))
@@ -200,9 +203,9 @@ def _check_decisive(decisive):
 
 def _fold_search(target, *, fabric, n_range, loss, prior, max_steps=STAGE_ONE_STEPS,
                  samples=STAGE_ONE_SAMPLES, keep=1, solver="lm", decisive=None,
-                 ends_free=False, options: FitOptions):
+                 ends_free=False, also=None, options: FitOptions):
     """`fold_search`, returning every fitted candidate's solve (`{n: _Solved}`) in place of
-    the chosen one's."""
+    the chosen one's; `also(ns, grid)`: as `_stage_one`'s `also`, with the candidates."""
     _check_decisive(decisive)
     ns = _candidates(isinstance(target, ClosedTarget), n_range)
 
@@ -220,7 +223,9 @@ def _fold_search(target, *, fabric, n_range, loss, prior, max_steps=STAGE_ONE_ST
     spec, shared, solved = _stage_one(target, ns, fabric=fabric, loss=loss, prior=prior,
                                       samples=samples, keep=keep, solver=solver,
                                       max_steps=max_steps, enough=enough,
-                                      ends_free=ends_free, options=options)
+                                      ends_free=ends_free, options=options,
+                                      also=None if also is None else
+                                      lambda grid: also(ns, grid))
     table = _bic_table(solved, spec, shared)
     if not table:
         raise FitError("the fold-count search failed for every candidate (non-finite residuals)")

@@ -5,6 +5,7 @@ the final residuals, BIC between the two; and the fitted prior (empirical Bayes 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
@@ -53,28 +54,14 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
                                   max_steps=STAGE_ONE_STEPS, ends_free=ends_free,
                                   options=options)
         seed = solved[n]
-    closed = isinstance(target, ClosedTarget)
-    ends_free = ends_free and not closed
-    dt = np.dtype(target.resampled.dtype)
-    spec = _Spec(capacity=max(_capacity(n), FIT_CAPACITY), samples=samples,
-                 loss="chamfer" if closed or ends_free else loss,
-                 fabric_free=fabric is None, turns=2**FREE_DEPTH - 1, closed=closed,
-                 solver=solver, polyline=target.ordered or closed, ends_free=ends_free,
-                 options=options)
-    sign = float(seed.args["sign"])
-    held = free = _resize(seed.theta, spec)
-    per = {on: _per(spec, [n], [sign], dt, turns_on=float(on)) for on in (0, 1)}
-    middle = spec.loss == "arclength"
-    final = spec._replace(loss="chamfer") if middle and polish else spec
-    shared = _shared(target, final, fabric, prior)
-    # The programs this fit calls, compiled ahead where no other process is compiling them:
-    # the middle solve, the final solves (one program: `turns_on` is data), the Jacobians.
-    calls = [_solve_call(_one(held), per[0], shared, final, settle[0]),
-             (_jacobians, (held, {**shared, **_take(per[0], 0)}), dict(spec=final))]
-    if middle:
-        shared_middle = _shared(target, spec, fabric, prior)
-        calls.insert(0, _solve_call(_one(free), per[1], shared_middle, spec, MIDDLE_STEPS))
-    _traced.ahead(calls)
+    plan = _plan(target, n, fabric, seed.theta, float(seed.args["sign"]), loss=loss,
+                 prior=prior, samples=samples, polish=polish, solver=solver, settle=settle,
+                 ends_free=ends_free, options=options)
+    spec, final, per, shared, shared_middle = (plan.spec, plan.final, plan.per, plan.shared,
+                                               plan.shared_middle)
+    held = free = plan.held
+    middle = shared_middle is not None
+    _traced.ahead(plan.calls)
     if middle:
         turned = _solve(_one(free), per[1], shared_middle, spec, MIDDLE_STEPS)[0]
         if np.isfinite(turned.cost):
@@ -95,6 +82,48 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
     if fitted_prior:
         best = _refit_fitted_prior(target, best, per[on], shared, spec, max_steps, settle)
     return _result(target, best, spec, n, criterion)
+
+
+class _Plan(NamedTuple):
+    """What a staged fit at a count solves (`_plan`): its specs, problems and the programs
+    it calls."""
+
+    spec: _Spec           # of the middle solve (the fit's capacity, all turns)
+    final: _Spec          # of the final solves
+    held: dict            # the start, carried to the fit's capacity
+    per: dict             # {0: turns held, 1: turns fitted}
+    shared: dict          # the final solves' shared data
+    shared_middle: dict | None   # the middle solve's (None: no middle solve)
+    calls: list           # the programs it calls, `(program, args, static)`, in order
+
+
+def _plan(target, n: int, fabric, theta, sign: float, *, loss, prior, samples, polish,
+          solver, settle, ends_free, options) -> _Plan:
+    """The problems of `_fit_fixed` at count `n` from the stage-one coordinates `theta`
+    and fold 1's side `sign`: only their shapes shape the programs (`calls`), so any start
+    of the fold search's grid gives the programs of the fit that will follow it."""
+    closed = isinstance(target, ClosedTarget)
+    ends_free = ends_free and not closed
+    dt = np.dtype(target.resampled.dtype)
+    spec = _Spec(capacity=max(_capacity(n), FIT_CAPACITY), samples=samples,
+                 loss="chamfer" if closed or ends_free else loss,
+                 fabric_free=fabric is None, turns=2**FREE_DEPTH - 1, closed=closed,
+                 solver=solver, polyline=target.ordered or closed, ends_free=ends_free,
+                 options=options)
+    held = _resize(theta, spec)
+    per = {on: _per(spec, [n], [sign], dt, turns_on=float(on)) for on in (0, 1)}
+    middle = spec.loss == "arclength"
+    final = spec._replace(loss="chamfer") if middle and polish else spec
+    shared = _shared(target, final, fabric, prior)
+    # The programs this fit calls, compiled ahead where no other process is compiling them:
+    # the middle solve, the final solves (one program: `turns_on` is data), the Jacobians.
+    calls = [_solve_call(_one(held), per[0], shared, final, settle[0]),
+             (_jacobians, (held, {**shared, **_take(per[0], 0)}), dict(spec=final))]
+    shared_middle = None
+    if middle:
+        shared_middle = _shared(target, spec, fabric, prior)
+        calls.insert(0, _solve_call(_one(held), per[1], shared_middle, spec, MIDDLE_STEPS))
+    return _Plan(spec, final, held, per, shared, shared_middle, calls)
 
 
 def _refit_fitted_prior(target, s: _Solved, per, shared, spec: _Spec, max_steps: int,
