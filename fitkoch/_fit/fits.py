@@ -16,11 +16,11 @@ from .._params import ParameterError
 from .batch import CHUNK, STATIONARY
 from .lm import SOLVERS
 from .options import FitOptions, _checked
+from .problems import _take
 from .report import FitResult, polyline_distance
 from .residuals import FIXED_PRIOR
-from .search import DECISIVE, _check_decisive, _check_n, _fold_search, fold_search
-from .problems import _take
-from .staged import _fit_fixed, _plan
+from .search import DECISIVE, _check_decisive, _check_n, _fold_search
+from .staged import FIT_CAPACITY, _fit_fixed, _plan
 from .targets import (SAMPLES, ClosedTarget, HemTarget, _checked_points, prepare_closed_target,
                       prepare_target)
 
@@ -102,9 +102,23 @@ def _fit_hem_target(target: HemTarget, *, n, fabric, n_range, loss, prior, fitte
                              f"{float(target.chord):g}")
     criterion, seed = {}, None
     if n is None:
-        n, table, seed = fold_search(target, fabric=fabric, n_range=n_range, loss=loss,
-                                     prior=prior, solver=solver, decisive=decisive,
-                                     whole=whole, options=options)
+        def following(ns, grid):
+            # Free ends: the search fits the classes up to FIT_CAPACITY at least, and where it
+            # stops there, the fit at its count has that capacity: its programs are compiled
+            # with the first classes'. Only shapes shape a program: a grid start stands in.
+            small = [m for m in ns if m <= FIT_CAPACITY]
+            if not small:
+                return []
+            return _plan(target, max(small), fabric, _take(grid.thetas, 0),
+                         float(grid.signs[0]), loss=loss, prior=prior, samples=samples,
+                         polish=polish, solver=solver, settle=settle, ends_free=not whole,
+                         options=options).calls
+
+        n, table, solved = _fold_search(target, fabric=fabric, n_range=n_range, loss=loss,
+                                        prior=prior, solver=solver, decisive=decisive,
+                                        ends_free=not whole, options=options,
+                                        also=None if whole else following)
+        seed = solved[n]
         criterion = {m: round(v["bic"], 3) for m, v in table.items()}
     n = _check_n(n, closed=False)
     return _fit_fixed(target, n, fabric, loss=loss, prior=prior, max_steps=max_steps,

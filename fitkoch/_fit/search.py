@@ -75,7 +75,8 @@ def _check_n(n, closed: bool) -> int:
 
 
 def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_steps,
-               enough=None, ends_free=False, also=None, options: FitOptions):
+               enough=None, ends_free=False, also=None, together: int = 1,
+               options: FitOptions):
     """Fit fold counts `ns` with the apex turns held at zero: `h`, `e1`, the shifts (and a
     closed curve's size and place) settle the folds' shape before turns can absorb noise.
     The counts are solved together by capacity class (`_capacity`), one batched solve per
@@ -83,7 +84,9 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
     zero size) at a cost that grows with the capacity. The classes are solved in ascending
     order; `enough(spec, shared, solved)`, where given, is asked after each class whether
     the counts solved so far settle the search, and the classes left are then not solved
-    (nor compiled). Without `enough` every count is solved in one class, the largest.
+    (nor compiled); `together`: how many classes are solved (and compiled) before it is
+    first asked (a search that cannot stop sooner). Without `enough` every count is solved
+    in one class, the largest.
     `also(grid)`, where given, returns more program calls to compile with the first class's
     (from its `_Grid`): the programs of the fit that will follow, traced and compiled while
     the search's compile. Every solve runs with `options`.
@@ -124,6 +127,8 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
                  for g in gs] + [g.costs_call() for g in gs])
 
     batches = [list(range(len(caps)))] if enough is None else [[i] for i in range(len(caps))]
+    if together > 1:
+        batches = [sum(batches[:together], [])] + batches[together:]
     solved = {}
     for k, batch in enumerate(batches):
         later = batches[k + 1] if k + 1 < len(batches) else []
@@ -225,7 +230,10 @@ def _fold_search(target, *, fabric, n_range, loss, prior, max_steps=STAGE_ONE_ST
                                       max_steps=max_steps, enough=enough,
                                       ends_free=ends_free, options=options,
                                       also=None if also is None else
-                                      lambda grid: also(ns, grid))
+                                      lambda grid: also(ns, grid),
+                                      # free ends: the class after the best count's is
+                                      # fitted too, so never fewer than two classes
+                                      together=2 if ends_free and decisive is not None else 1)
     table = _bic_table(solved, spec, shared)
     if not table:
         raise FitError("the fold-count search failed for every candidate (non-finite residuals)")
