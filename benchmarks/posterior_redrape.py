@@ -19,7 +19,9 @@ apart into different latent configurations (turn and shift patterns that fit the
 about equally) and do not come back within a few hundred draws. The chains are pooled (a
 mixture, each chain one equal part), so an interval spans what the chains visited, and each
 sample's between-chain split R-hat (`rhat_max`, over the quantities counted) is kept and the
-coverage is also given for the samples whose chains agree (`rhat_max` <= `MIXED`).
+coverage is also given for the samples whose chains agree (`rhat_max` <= `MIXED`). Beside
+each coverage, `(xW)`: how much wider the intervals would have to be (about their centres)
+to hold capture 2's value in 90 % of the samples.
 
 The images have no licence: they are read from the folder given, never copied. Without the
 folder the script says so and exits with status 0.
@@ -122,8 +124,28 @@ def coverage(results: dict, keys, same_n: bool = True) -> dict:
             hit += v["lo"] <= v["value"] <= v["hi"]
             gn += v["gn_lo"] <= v["value"] <= v["gn_hi"]
         out[q] = dict(posterior=hit / count if count else math.nan,
-                      gauss_newton=gn / count if count else math.nan, samples=count)
+                      gauss_newton=gn / count if count else math.nan, samples=count,
+                      posterior_widening=_widening(results, keys, q, same_n, ""),
+                      gauss_newton_widening=_widening(results, keys, q, same_n, "gn_"))
     return out
+
+
+def _widening(results: dict, keys, q: str, same_n: bool, kind: str) -> float:
+    """The factor by which capture 1's intervals (`kind` "": the posterior's, "gn_": the
+    Gauss-Newton ones) would have to widen about their centres to hold capture 2's value in
+    90 % of the samples: the 90 % quantile of `|value − centre| / half-width`."""
+    import numpy as np
+
+    ratios = []
+    for key in keys:
+        r = results[key]
+        if same_n and r["n"][0] != r["n"][1]:
+            continue
+        v = r[q]
+        lo, hi = v[kind + "lo"], v[kind + "hi"]
+        if math.isfinite(lo) and math.isfinite(hi) and hi > lo and math.isfinite(v["value"]):
+            ratios.append(abs(v["value"] - (lo + hi) / 2) / ((hi - lo) / 2))
+    return float(np.quantile(ratios, 0.9)) if ratios else math.nan
 
 
 def main(argv=None) -> int:
@@ -192,10 +214,13 @@ def _print_tables(results: dict) -> dict:
                 table[label] = coverage(results, keys, same_n)
     print("capture 1's 90 % interval holds capture 2's value:")
     for name, cov in table.items():
+        if not any(c["samples"] for c in cov.values()):
+            continue
         print(f"{name}:")
         for q, c in cov.items():
-            print(f"  {q:13s} posterior {c['posterior']:5.0%}  Gauss-Newton "
-                  f"{c['gauss_newton']:5.0%}  ({c['samples']} samples)")
+            print(f"  {q:13s} posterior {c['posterior']:5.0%} (x{c['posterior_widening']:5.1f})"
+                  f"  Gauss-Newton {c['gauss_newton']:5.0%} (x{c['gauss_newton_widening']:5.1f})"
+                  f"  ({c['samples']} samples)")
     return table
 
 
