@@ -68,8 +68,8 @@ def test_ninety_percent_intervals_of_h_and_e1_cover_the_truth_on_a_dozen_hems():
     jittered and not, some with cut ends or stray points), fitted with the fitted prior:
     the 90 % intervals of `h` and `e1` hold the truth on at least as many hems as a 90 %
     interval misses with probability below 2 % (binomial). (The amplitudes `k` and `f` are
-    not calibrated yet: their posteriors carry the noise's upward bias of an amplitude;
-    `benchmarks/posterior.py` measures them.)"""
+    left to `benchmarks/posterior.py`: on 40 hems `k` reached 85 % and `f` 98 %, too near
+    and beyond the aim's edges for a dozen hems to test.)"""
     spec = importlib.util.spec_from_file_location("posterior_bench",
                                                   ROOT / "benchmarks" / "posterior.py")
     bench = importlib.util.module_from_spec(spec)
@@ -94,15 +94,15 @@ def test_the_natural_prior_is_uniform_in_the_model_s_quantities():
 
     import jax.numpy as jnp
 
-    P = importlib.import_module("fitkoch._fit.posterior")
+    D = importlib.import_module("fitkoch._fit.density")
     x = np.array([-3.0, 0.4, 2.5, -0.7, 0.0, 6.0])
-    kinds = np.array([P._UNIT, P._UNIT, P._DRAW, P._DRAW, P._RATIO, P._FLAT])
-    maps = {P._UNIT: lambda v: 1 / (1 + np.exp(-v)), P._DRAW: np.tanh,
-            P._RATIO: lambda v: np.log1p(np.exp(v)), P._FLAT: lambda v: v}
+    kinds = np.array([D._UNIT, D._UNIT, D._DRAW, D._DRAW, D._RATIO, D._FLAT])
+    maps = {D._UNIT: lambda v: 1 / (1 + np.exp(-v)), D._DRAW: np.tanh,
+            D._RATIO: lambda v: np.log1p(np.exp(v)), D._FLAT: lambda v: v}
     eps = 1e-6
     slopes = [(maps[k](v + eps) - maps[k](v - eps)) / (2 * eps) for v, k in zip(x, kinds)]
     expected = float(np.sum(np.log(slopes)))
-    assert float(P._log_jacobian(jnp.asarray(x), jnp.asarray(kinds))) == pytest.approx(
+    assert float(D._log_jacobian(jnp.asarray(x), jnp.asarray(kinds))) == pytest.approx(
         expected, rel=1e-7)
 
 
@@ -115,16 +115,16 @@ def test_the_chains_metric_is_the_density_s_own_curvature(fitted):
     import jax.flatten_util
     import jax.numpy as jnp
 
-    P = importlib.import_module("fitkoch._fit.posterior")
+    D = importlib.import_module("fitkoch._fit.density")
     _, r = fitted
     theta, args, spec = r.solution
     args = jax.tree_util.tree_map(jnp.asarray, args)
     flat, _ = jax.flatten_util.ravel_pytree(theta)
-    setup = P._setup(theta, args, spec, r)
-    x0 = jnp.concatenate([flat, jnp.zeros(P.SCALES), jnp.log(jnp.sqrt(setup.sigma2))[None]])
-    x, metric, _ = P._laplace(x0, theta, args, setup.arrays(), spec=spec)
-    value, grad, hess = P._derivatives(x, theta, args, setup.arrays(), spec=spec)
-    assert float(value) >= float(P._derivatives(x0, theta, args, setup.arrays(),
+    setup = D._setup(theta, args, spec, r)
+    x0 = jnp.concatenate([flat, jnp.zeros(D.SCALES), jnp.log(jnp.sqrt(setup.sigma2))[None]])
+    x, metric, _ = D._laplace(x0, theta, args, setup.arrays(), spec=spec)
+    value, grad, hess = D._derivatives(x, theta, args, setup.arrays(), spec=spec)
+    assert float(value) >= float(D._derivatives(x0, theta, args, setup.arrays(),
                                                  spec=spec)[0])
     chol = np.linalg.cholesky(metric)
     curv = np.linalg.eigvalsh(chol.T @ -np.asarray(hess) @ chol)
@@ -173,18 +173,18 @@ def test_a_fitted_prior_s_scales_are_sampled_and_peak_at_the_fit_s(fitted):
     import jax.flatten_util
     import jax.numpy as jnp
 
-    P = importlib.import_module("fitkoch._fit.posterior")
+    D = importlib.import_module("fitkoch._fit.density")
     pts, fixed = fitted
-    assert not np.any(P._setup(*fixed.solution, fixed).scales)
+    assert not np.any(D._setup(*fixed.solution, fixed).scales)
     r = fk.fit_hem(pts, n=6, fabric=150.0, prior="fitted")
     theta, args, spec = r.solution
     args = jax.tree_util.tree_map(jnp.asarray, args)
-    setup = P._setup(theta, args, spec, r)
+    setup = D._setup(theta, args, spec, r)
     assert setup.scales.tolist() == [True, bool(r.turns_fitted)]
     assert setup.counts[0] == 5                    # the shifts of 6 folds
     flat, _ = jax.flatten_util.ravel_pytree(theta)
-    x0 = jnp.concatenate([flat, jnp.zeros(P.SCALES), jnp.log(jnp.sqrt(setup.sigma2))[None]])
-    x, _, _ = P._laplace(x0, theta, args, setup.arrays(), spec=spec)
-    u = np.asarray(x[-P.SCALES - 1:-1])
+    x0 = jnp.concatenate([flat, jnp.zeros(D.SCALES), jnp.log(jnp.sqrt(setup.sigma2))[None]])
+    x, _, _ = D._laplace(x0, theta, args, setup.arrays(), spec=spec)
+    u = np.asarray(x[-D.SCALES - 1:-1])
     assert abs(u[0]) < 0.3, u
     assert np.all(u[~setup.scales] == 0.0)

@@ -33,6 +33,8 @@ The modules, in the order of the pipeline (each imports only modules before it, 
   stop), `relaxed_fold_search`, `loss_landscape`;
 - `report`: `FitResult` from a solve, amplitudes, covariance and standard errors,
   `polyline_distance`;
+- `density`: the posterior's log-density (the natural prior, the sampled scales) and its
+  mode with the Laplace metric there;
 - `posterior`: NUTS draws of a fit's coordinates (BlackJAX), fold-count probabilities;
 - `staged`: the staged fit at a fold count, the fitted prior;
 - `fits`: `fit_hem`, `fit_closed` (outliers, the node rule);
@@ -60,4 +62,4 @@ __all__ = ["HemTarget", "ClosedTarget", "prepare_target", "prepare_closed_target
 
 # The modules in import order: each imports only modules before it (tests/test_package.py).
 _PIPELINE = ("options", "targets", "coords", "sampling", "problems", "residuals", "lm", "batch",
-             "starts", "search", "report", "posterior", "staged", "fits", "image")
+             "starts", "search", "report", "density", "posterior", "staged", "fits", "image")
