@@ -4,6 +4,7 @@ module's object, and importing fitkoch (or starting its command line) does not i
 import importlib
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -47,6 +48,27 @@ def test_importing_fitkoch_and_starting_its_command_line_import_no_jax(tmp_path)
         "print('ok')\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=tmp_path, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
+
+
+def test_the_fitting_subpackage_imports_no_optimistix_until_a_program_is_traced():
+    """`fitkoch._fit` (and a solver name checked) without optimistix and lineax: a command
+    whose programs are all cached loads them without importing either (some 0.3 s a start);
+    tracing a solve imports them."""
+    code = (
+        "import sys\n"
+        "import fitkoch as fk\n"
+        "from fitkoch import _fit\n"
+        "from fitkoch._fit.fits import _check_solver\n"
+        "_check_solver('dogleg')\n"
+        "assert fk.fit_hem is _fit.fit_hem\n"
+        "assert 'optimistix' not in sys.modules and 'lineax' not in sys.modules\n"
+        "from fitkoch._fit import lm\n"
+        "assert set(lm.SOLVERS) == set(_fit.options.SOLVER_NAMES)\n"
+        "print('ok')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=Path(__file__).parent, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
 

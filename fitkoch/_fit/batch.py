@@ -10,11 +10,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from .. import _traced
 from .coords import _Spec
-from .lm import _solver
 from .problems import _one, _stack, _take
 from .residuals import _data_count, _residuals
 
@@ -29,6 +27,12 @@ class FitError(RuntimeError):
 def _solve_one(theta0, args, spec: _Spec, max_steps: int):
     """Solve one problem from `theta0`: `(solution, result code, steps, data RSS, cost)`,
     the solution NaN where the residuals are not finite."""
+    # Imported where a program is traced: a command whose programs are all cached loads
+    # them without optimistix (and lineax) being imported at all.
+    import optimistix as optx
+
+    from .lm import _solver
+
     solver = _solver(spec.solver, spec.options)
     sol = optx.least_squares(lambda th, a: _residuals(th, a, spec), solver, theta0, args,
                              max_steps=max_steps, throw=False)
@@ -103,6 +107,8 @@ def _status(code: int, steps: int) -> str:
     """The solver's result as a short status."""
     if code == 0:
         return "converged"
+    import optimistix as optx
+
     if code in (int(optx.RESULTS.max_steps_reached._value),
                 int(optx.RESULTS.nonlinear_max_steps_reached._value)):
         return f"the solver stopped at its step limit ({steps} steps) before converging"

@@ -14,8 +14,7 @@ import numpy as np
 
 from .._params import ParameterError
 from .batch import CHUNK, STATIONARY
-from .lm import SOLVERS
-from .options import FitOptions, _checked
+from .options import SOLVER_NAMES, FitOptions, _checked
 from .problems import _take
 from .report import FitResult, polyline_distance
 from .residuals import FIXED_PRIOR
@@ -211,9 +210,9 @@ def _check_prior(prior) -> tuple[float, bool]:
 
 
 def _check_solver(solver: str):
-    """`solver` names one of `SOLVERS`."""
-    if solver not in SOLVERS:
-        raise ParameterError(f"solver = {solver!r}; valid solvers: {', '.join(SOLVERS)}")
+    """`solver` names one of `SOLVER_NAMES` (`lm.SOLVERS`)."""
+    if solver not in SOLVER_NAMES:
+        raise ParameterError(f"solver = {solver!r}; valid solvers: {', '.join(SOLVER_NAMES)}")
 
 
 def _robust(raw: np.ndarray, prepare, fit, *, robust: bool, closed: bool) -> FitResult:

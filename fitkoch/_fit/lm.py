@@ -12,10 +12,10 @@ import jax.numpy as jnp
 import lineax as lx
 import optimistix as optx
 
-from .options import FitOptions
+from .options import SOLVER_NAMES, FitOptions
 
-# The solvers by name (`fit_hem(solver=...)`), made by `_solver`.
-SOLVERS = {"lm": optx.LevenbergMarquardt, "dogleg": optx.Dogleg, "bfgs": optx.BFGS}
+# The solvers by name (`fit_hem(solver=...)`, `SOLVER_NAMES`), made by `_solver`.
+SOLVERS = dict(zip(SOLVER_NAMES, (optx.LevenbergMarquardt, optx.Dogleg, optx.BFGS)))
 
 
 class _NormalState(eqx.Module):

@@ -13,6 +13,10 @@ import math
 
 from .._params import ParameterError
 
+# The solvers by name (`fit_hem(solver=...)`; `lm.SOLVERS` makes them): here, so that a
+# name is checked without importing optimistix.
+SOLVER_NAMES = ("lm", "dogleg", "bfgs")
+
 __all__ = ["FitOptions"]
 
 
