@@ -42,6 +42,14 @@ import fitkoch as fk  # noqa: E402
 from _cases import GRID  # noqa: E402
 
 
+def pytest_collection_modifyitems(config, items):
+    """The notebooks' cells (nbval) count as slow: `./dev test -m "not slow"`, the quick
+    loop, runs the tests of tests/ that take seconds, not the notebooks (minutes each)."""
+    for item in items:
+        if item.path.suffix == ".ipynb":
+            item.add_marker(pytest.mark.slow)
+
+
 @pytest.fixture
 def key():
     return jax.random.key(0)

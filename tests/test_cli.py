@@ -467,6 +467,7 @@ def test_cli_reads_npy_and_npz_targets(target, tmp_path, capsys, monkeypatch, su
     assert row["n"] == 8 and abs(row["h"] - TRUTH["h"]) <= 0.05 and row["rms"] <= 0.2
 
 
+@pytest.mark.slow
 def test_cli_posterior_adds_its_summary_and_writes_the_draws(jittered_hem, tmp_path, capsys):
     pts = jittered_hem
     hem = fk.write_curve(tmp_path / "hem.csv", pts)
