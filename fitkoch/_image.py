@@ -26,6 +26,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ._pixels import dilate, fill_holes, hull_area, label, otsu, smooth_periodic
+
 __all__ = ["ImageError", "Outline", "IMAGE_SUFFIXES", "read_image", "outline_from_image",
            "image_outline", "outline_iou", "DrapeMetrics", "drape_metrics"]
 
@@ -104,9 +106,7 @@ def read_image(path) -> np.ndarray:
 
 
 def _components(mask):
-    import skimage.measure
-
-    labels = skimage.measure.label(mask, connectivity=2)
+    labels = label(mask, connectivity=2)
     areas = np.bincount(labels.ravel())[1:]
     order = np.argsort(areas)[::-1]
     return labels, areas, order
@@ -123,10 +123,6 @@ def outline_from_image(image, *, kind: str = "auto", threshold: float | None = N
 
     **Raises:** `ImageError` when there is no object, the object touches the image border,
     two or more comparable objects are found, or a line branches beyond repair."""
-    import scipy.ndimage as ndi
-    import skimage.filters
-    import skimage.morphology
-
     if kind not in ("auto", "silhouette", "line"):
         raise ImageError(f"kind = {kind!r}; valid kinds: auto, silhouette, line")
     grey = np.asarray(image, dtype=float)
@@ -137,7 +133,7 @@ def outline_from_image(image, *, kind: str = "auto", threshold: float | None = N
     if float(np.ptp(grey)) < 1e-3:
         raise ImageError(f"{name}: no object: the image is uniform")
     if threshold is None:
-        t = float(skimage.filters.threshold_otsu(grey))
+        t = otsu(grey)
     else:
         t = float(threshold)
         if not 0 < t < 1:
@@ -148,20 +144,19 @@ def outline_from_image(image, *, kind: str = "auto", threshold: float | None = N
     obj = dark_px if dark else ~dark_px
     if not obj.any() or obj.all():
         raise ImageError(f"{name}: no object at threshold {t:.3f}")
-    obj = skimage.morphology.remove_small_objects(obj, max_size=MIN_AREA - 1, connectivity=2)
     labels, areas, order = _components(obj)
-    if areas.size == 0:
+    order = order[areas[order] >= MIN_AREA]   # specks left out
+    if order.size == 0:
         raise ImageError(f"{name}: no object at threshold {t:.3f} (only specks)")
-    if areas.size > 1 and areas[order[1]] >= COMPARABLE * areas[order[0]]:
+    if order.size > 1 and areas[order[1]] >= COMPARABLE * areas[order[0]]:
         raise ImageError(f"{name}: two or more comparable objects ({int(areas[order[0]])} and "
                          f"{int(areas[order[1]])} pixels): crop the image to one")
     main = labels == order[0] + 1
     if main[0].any() or main[-1].any() or main[:, 0].any() or main[:, -1].any():
         raise ImageError(f"{name}: the object is cut by the image border")
-    filled = ndi.binary_fill_holes(main)
+    filled = fill_holes(main)
     if kind == "auto":
-        hull = skimage.morphology.convex_hull_image(filled)
-        solid = filled.sum() / max(hull.sum(), 1)
+        solid = filled.sum() / max(hull_area(filled), 1.0)
         kind = "silhouette" if solid >= SOLID and main.sum() >= SOLID * filled.sum() else "line"
     if kind == "silhouette":
         points = _boundary(grey, filled, t, dark, name)
@@ -178,10 +173,9 @@ def _boundary(grey, filled, t: float, dark: bool, name: str) -> np.ndarray:
     """The silhouette's boundary with sub-pixel precision: the iso-line of the grey levels at
     the threshold, with everything away from the object set to background and its holes to
     object, so that the one closed contour left is the object's outer boundary."""
-    import scipy.ndimage as ndi
     import skimage.measure
 
-    near = ndi.binary_dilation(filled, iterations=2)
+    near = dilate(filled, 2)
     inside, outside = (0.0, 1.0) if dark else (1.0, 0.0)
     g = np.where(near, grey, outside)
     g = np.where(filled & ((grey >= t) if dark else (grey < t)), inside, g)  # holes: object
@@ -322,8 +316,6 @@ def radius_profile(points, centre=None, bins: int = PROFILE_BINS):
     largest radius in each (the shadow's edge), gaps filled periodically, lightly smoothed.
     Angles counter-clockwise as displayed (image `y` down). **Returns:** `(angles, radius,
     centre)`, angles in radians at the bins' centres."""
-    import scipy.ndimage as ndi
-
     p = np.asarray(points, dtype=float)
     if centre is None:
         centre = _centroid(p)
@@ -341,7 +333,7 @@ def radius_profile(points, centre=None, bins: int = PROFILE_BINS):
     have = np.isfinite(prof)
     centres = (np.arange(bins) + 0.5) * 2 * np.pi / bins
     prof = np.interp(centres, centres[have], prof[have], period=2 * np.pi)
-    return centres, ndi.gaussian_filter1d(prof, 1.5, mode="wrap"), centre
+    return centres, smooth_periodic(prof, 1.5), centre
 
 
 def _centroid(p):

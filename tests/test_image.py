@@ -255,3 +255,65 @@ def test_peak_prominences_are_scipy_s(seed):
     np.testing.assert_allclose(got[1], props["prominences"], rtol=0, atol=1e-15)
     np.testing.assert_array_equal(got[2], props["left_bases"])
     np.testing.assert_array_equal(got[3], props["right_bases"])
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_binary_operations_of_an_outline_are_scipy_s(seed):
+    """`fitkoch._pixels` against the functions it stands in for (the oracles): `label`
+    against `skimage.measure.label`, `fill_holes`, `dilate` and `smooth_periodic` against
+    `scipy.ndimage`, `otsu` against `skimage.filters.threshold_otsu`, `hull_area` against
+    `skimage.morphology.convex_hull_image`'s pixel count; blobs with holes and specks,
+    touching the border or not."""
+    import scipy.ndimage as ndi
+    import skimage.filters
+    import skimage.measure
+    import skimage.morphology
+
+    from fitkoch._pixels import dilate, fill_holes, hull_area, label, otsu, smooth_periodic
+
+    rng = np.random.default_rng(seed)
+    shape = (60 + 17 * seed, 90 - 9 * seed)
+    rr, cc = np.mgrid[: shape[0], : shape[1]]
+    blob = ((rr - shape[0] / 2) / (0.3 * shape[0])) ** 2 + ((cc - shape[1] / 2) / (0.35 * shape[1])) ** 2 \
+        < 1 + 0.3 * np.sin(5 * np.arctan2(rr - shape[0] / 2, cc - shape[1] / 2))
+    mask = blob & ~(rng.random(shape) < 0.05)          # holes inside
+    mask |= rng.random(shape) < 0.02                     # specks, some on the border
+    if seed % 2:
+        mask[:, : 3] = rng.random((shape[0], 3)) < 0.5   # a ragged border
+    for c in (1, 2):
+        for m in (mask, ~mask):
+            np.testing.assert_array_equal(label(m, c), skimage.measure.label(m, connectivity=c))
+    np.testing.assert_array_equal(label(np.zeros(shape, bool)), 0)
+    np.testing.assert_array_equal(fill_holes(mask), ndi.binary_fill_holes(mask))
+    for it in (1, 2, 3):
+        np.testing.assert_array_equal(dilate(mask, it), ndi.binary_dilation(mask, iterations=it))
+    x = rng.normal(size=shape[1])
+    np.testing.assert_allclose(smooth_periodic(x, 1.5),
+                               ndi.gaussian_filter1d(x, 1.5, mode="wrap"), rtol=0, atol=1e-14)
+    grey = rng.random(shape) ** (0.5 + seed)
+    for g in (grey, np.round(grey, 1), np.where(mask, 0.2, 0.9) + 0.05 * rng.random(shape)):
+        assert otsu(g) == float(skimage.filters.threshold_otsu(g))
+    filled = ndi.binary_fill_holes(blob)
+    hull = skimage.morphology.convex_hull_image(filled).sum()
+    assert hull_area(filled) == pytest.approx(hull, rel=0.03)
+    assert hull_area(np.zeros(shape, bool)) == 0.0
+
+
+def test_an_outline_imports_neither_scipy_ndimage_nor_skimage_morphology(drape_png):
+    """A silhouette's outline and its drape metrics need neither (about 0.3 s of a photo's
+    start to import); the outline is the drawn one."""
+    import subprocess
+    import sys
+
+    path, _ = drape_png
+    code = ("import sys\n"
+            "import fitkoch._image as im\n"
+            f"o = im.image_outline({str(path)!r})\n"
+            "m = im.drape_metrics(o.points)\n"
+            "assert o.kind == 'silhouette', o.kind\n"
+            "bad = [m for m in ('scipy.ndimage', 'skimage.morphology') if m in sys.modules]\n"
+            "assert not bad, bad\n"
+            "print('ok')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"

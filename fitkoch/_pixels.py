@@ -1,0 +1,112 @@
+"""The pixel operations of an image's outline, in numpy (and scipy's sparse graphs): a
+region's labels, holes filled, a dilation, the convex hull's area, Otsu's threshold and a
+periodic Gaussian smoothing.
+
+They stand in for `scipy.ndimage`, `skimage.morphology`, `skimage.filters` and
+`skimage.measure.label`, which took some 0.3 s of every photo's start to import (scipy builds
+its docstrings at import); each gives what its original gives (tests/test_image.py holds them
+against it, and every outline of the 240 real drape tests came out the same).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def label(mask, connectivity: int = 2):
+    """`skimage.measure.label(mask, connectivity=...)` (whose module imports
+    `scipy.ndimage`): the connected regions of a boolean image numbered 1, 2, ... in the
+    order a raster scan meets them, 0 the background; `connectivity` 1 joins a pixel's 4
+    neighbours, 2 its 8. Found on the rows' runs of pixels: a run joins the runs of the next
+    row that it touches, and the runs' graph has few nodes (a silhouette: two a row)."""
+    import scipy.sparse
+    import scipy.sparse.csgraph
+
+    mask = np.asarray(mask, bool)
+    rows, cols = mask.shape
+    edges = np.diff(np.pad(mask, ((0, 0), (1, 1))).astype(np.int8), axis=1)
+    r, s = np.nonzero(edges == 1)     # each run: its row, first column, column after it
+    e = np.nonzero(edges == -1)[1]
+    labels = np.zeros(mask.shape, np.int64)
+    if r.size == 0:
+        return labels
+    width, k = cols + 2, connectivity - 1   # runs' keys in raster order; 8-neighbours reach 1 further
+    start_key, end_key = r * width + s, r * width + e
+    lo = np.searchsorted(end_key, (r + 1) * width + s - k, side="right")
+    hi = np.searchsorted(start_key, (r + 1) * width + e + k, side="left")
+    count = np.maximum(hi - lo, 0)
+    a = np.repeat(np.arange(r.size), count)
+    b = np.repeat(lo - np.cumsum(count) + count, count) + np.arange(count.sum())
+    graph = scipy.sparse.coo_matrix((np.ones(a.size, np.int8), (a, b)), shape=(r.size,) * 2)
+    _, comp = scipy.sparse.csgraph.connected_components(graph, directed=False)
+    labels[mask] = np.repeat(comp + 1, e - s)   # the runs cover the mask in raster order
+    return labels
+
+
+def fill_holes(mask):
+    """`scipy.ndimage.binary_fill_holes(mask)`: the mask with every background region that
+    does not reach the border (4-connected, as scipy's default structure) filled."""
+    bg = ~mask
+    lab = label(bg, connectivity=1)
+    edge = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
+    return mask | (bg & ~np.isin(lab, edge))
+
+
+def dilate(mask, iterations: int):
+    """`scipy.ndimage.binary_dilation(mask, iterations=...)`: grown by the 4-neighbourhood
+    (scipy's default structure) `iterations` times, nothing beyond the border."""
+    d = np.asarray(mask, bool)
+    for _ in range(iterations):
+        e = d.copy()
+        e[1:] |= d[:-1]
+        e[:-1] |= d[1:]
+        e[:, 1:] |= d[:, :-1]
+        e[:, :-1] |= d[:, 1:]
+        d = e
+    return d
+
+
+def hull_area(mask) -> float:
+    """The area (pixels) of the convex hull of the mask's pixel squares, which is about the
+    pixel count of `skimage.morphology.convex_hull_image(mask)`: the hull of each row's
+    outermost pixels' corners."""
+    import scipy.spatial
+
+    rows = np.flatnonzero(mask.any(axis=1))
+    if rows.size == 0:
+        return 0.0
+    sub = mask[rows]
+    first = np.argmax(sub, axis=1)
+    last = sub.shape[1] - 1 - np.argmax(sub[:, ::-1], axis=1)
+    x = np.concatenate([first - 0.5, last + 0.5])
+    y = np.concatenate([rows, rows]).astype(float)
+    pts = np.concatenate([np.stack([x, y - 0.5], 1), np.stack([x, y + 0.5], 1)])
+    try:
+        return float(scipy.spatial.ConvexHull(pts).volume)
+    except scipy.spatial.QhullError:   # all on one line: no area
+        return float(mask.sum())
+
+
+def otsu(grey, bins: int = 256) -> float:
+    """Otsu's threshold, as `skimage.filters.threshold_otsu(grey)` gives it (whose module
+    imports `scipy.ndimage`): of 256 equal bins over the grey levels' range, the centre of
+    the bin after which a split makes the between-class variance largest."""
+    counts, edges = np.histogram(grey, bins=bins, range=(float(grey.min()), float(grey.max())))
+    counts = counts.astype(np.float32)   # as scikit-image keeps them: its near-ties, broken alike
+    centres = (edges[:-1] + edges[1:]) / 2
+    below, above = np.cumsum(counts), np.cumsum(counts[::-1])[::-1]
+    mean_below = np.cumsum(counts * centres) / np.maximum(below, 1)
+    mean_above = (np.cumsum((counts * centres)[::-1]) / np.maximum(above[::-1], 1))[::-1]
+    between = below[:-1] * above[1:] * (mean_below[:-1] - mean_above[1:]) ** 2
+    return float(centres[np.argmax(between)])
+
+
+def smooth_periodic(x, sigma: float):
+    """`scipy.ndimage.gaussian_filter1d(x, sigma, mode="wrap")`: the same kernel (truncated
+    at 4 sigma, normalised), the series taken as periodic."""
+    radius = int(4.0 * sigma + 0.5)
+    offsets = np.arange(-radius, radius + 1)
+    w = np.exp(-0.5 * (offsets / sigma) ** 2)
+    w /= w.sum()
+    idx = (np.arange(x.size)[None, :] + offsets[:, None]) % x.size
+    return np.sum(w[:, None] * np.asarray(x)[idx], axis=0)
