@@ -32,6 +32,7 @@ def test_fold_probabilities_follow_the_bic_differences():
     assert fk.fold_probabilities({}) == {}
 
 
+@pytest.mark.slow
 def test_posterior_draws_diagnostics_and_intervals(fitted):
     _, r = fitted
     post = fk.posterior(r, draws=400, chains=2, warmup=150, seed=1)
@@ -132,6 +133,7 @@ def test_the_chains_metric_is_the_density_s_own_curvature(fitted):
     assert float(np.sqrt(grad @ metric @ grad)) < 0.1   # at the mode, in the metric's units
 
 
+@pytest.mark.slow
 def test_a_jitter_free_hem_gets_upper_limits_of_its_amplitudes():
     """A jitter-free hem: the criterion holds the turns (they do not stand above the noise),
     and the posterior bounds `f` instead of claiming it is 0: `[0, U]`, `U` from the same
