@@ -1,15 +1,17 @@
 """Calibration of the posterior (`fk.posterior`) on hems with known truth.
 
-    .venv/bin/python benchmarks/posterior.py [--hems N] [--draws D] [--prior P]
-        [--scales sampled|fixed] [--json OUT]
+    .venv/bin/python benchmarks/posterior.py [--hems N] [--start I] [--draws D] [--prior P]
+        [--scales sampled|fixed] [--turns marginal|held] [--json OUT]
 
-Makes `N` synthetic hems (open and closed, several fold counts, noise 0.05-0.3 cm,
-jitter-free and jittered, some open ones with cut ends or stray points; fixed seeds), fits each
+Makes `N` synthetic hems from hem `I` on (two processes can share the set: `--start 0` and
+`--start 50` of 100), open and closed, several fold counts, noise 0.05-0.3 cm, jitter-free
+and jittered, some open ones with cut ends or stray points (fixed seeds), fits each
 at its fold count with the fabric given (`fit_hem` / `fit_closed`, defaults otherwise),
 samples its posterior, and counts how often the 90 % interval contains the truth of `h`, `e1`,
 `k` and `f` (for `k` and `f`: the amplitudes of the hem's own draws, `sqrt(3)·rms`, as the fit
 reports them), beside the same count for the Gauss–Newton interval `fit ± 1.645·stderr`.
-Prints the coverage per parameter, the time per posterior, and its effective draws per second.
+Prints the coverage per parameter, the time per posterior, and its effective draws per second;
+`--json` is written after every hem (a run cut off keeps the hems it did).
 """
 
 from __future__ import annotations
@@ -35,8 +37,10 @@ PARAMS = ("h", "e1", "k", "f")
 Z90 = 1.6448536269514722
 
 
-def make_hem(i: int):
-    """Hem `i` of the calibration set: `(points, truth, closed, fabric, n)`."""
+def make_hem(i: int, noise_seed: int | None = None, noise_scale: float = 1.0):
+    """Hem `i` of the calibration set: `(points, truth, closed, fabric, n)`; `noise_seed`,
+    `noise_scale`: the same hem with another draw of its noise, or its noise scaled (0: none),
+    for diagnosis."""
     rng = np.random.default_rng(7000 + i)
     closed = i % 4 == 3
     n = int(rng.choice([10, 12, 14, 16])) if closed else int(rng.choice([6, 8, 10, 12]))
@@ -56,7 +60,10 @@ def make_hem(i: int):
         p = fk.KochParams(n=n, chord=chord, fabric=fabric, h=h, e1=e1, k=k,
                           f=(0.0, 0.1, 0.4)[jitter])
     curve = fk.buckling_curve(p, key=jax.random.key(7000 + i), points=300, arclength=True)
-    pts = np.asarray(curve.points) + rng.normal(scale=noise, size=(300, 2))
+    eps = rng.normal(scale=noise, size=(300, 2))
+    if noise_seed is not None:
+        eps = np.random.default_rng(noise_seed).normal(scale=noise, size=(300, 2))
+    pts = np.asarray(curve.points) + noise_scale * eps
     div, turn = np.asarray(curve.draws.div), np.asarray(curve.draws.turn)
     if closed:   # shifts about their mean, all n crossings (as the fit reports k)
         shifts = np.append(div * p.k, 0.0)
@@ -77,25 +84,30 @@ def make_hem(i: int):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hems", type=int, default=100)
+    ap.add_argument("--start", type=int, default=0, help="the first hem's index")
     ap.add_argument("--draws", type=int, default=1000)
     ap.add_argument("--density", default="natural", choices=("natural", "coordinates"),
                     help="the posterior's prior (fk.posterior's `prior`)")
     ap.add_argument("--scales", default="sampled", choices=("sampled", "fixed"),
                     help="a fitted prior's scales sampled with the latents (fk.posterior's "
                          "`hierarchical`, the default) or held at the fit's")
+    ap.add_argument("--turns", default="marginal", choices=("marginal", "held"),
+                    help="turns the criterion held: sampled (fk.posterior's `turns`, the "
+                         "default) or held at zero")
     ap.add_argument("--json", help="write the per-hem results here")
     ap.add_argument("--prior", default="0.05", help="the fits' prior: a weight or 'fitted'")
     args = ap.parse_args(argv)
     rows, t_all = [], time.perf_counter()
-    for i in range(args.hems):
+    for i in range(args.start, args.start + args.hems):
         pts, truth, closed, fabric, n = make_hem(i)
         fit = fk.fit_closed if closed else fk.fit_hem
         prior = args.prior if args.prior == "fitted" else float(args.prior)
         r = fit(pts, n=n, fabric=fabric, prior=prior)
         post = fk.posterior(r, draws=args.draws, prior=args.density,
-                            hierarchical=args.scales == "sampled")
+                            hierarchical=args.scales == "sampled", turns=args.turns)
         row = dict(hem=i, closed=closed, n=n, seconds=post.seconds, warnings=list(post.warnings),
-                   ess_min=min(post.ess.values()), divergences=post.divergences)
+                   ess_min=min(post.ess.values()), divergences=post.divergences,
+                   turns_fitted=bool(r.turns_fitted))
         for p in PARAMS:
             s = post.summary[p]
             row[p] = dict(truth=truth[p], fit=getattr(r, p), lo=s["lo"], hi=s["hi"],
@@ -107,6 +119,8 @@ def main(argv=None) -> int:
                          for p in PARAMS)
               + f"  {post.seconds:5.1f} s  ess>={row['ess_min']:.0f} {row['warnings'] or ''}",
               flush=True)
+        if args.json:
+            Path(args.json).write_text(json.dumps(rows, indent=1))
     print(f"\n{len(rows)} hems in {time.perf_counter() - t_all:.0f} s; coverage of the 90 % "
           "intervals (posterior / Gauss-Newton stderr):")
     for p in PARAMS:
@@ -115,8 +129,6 @@ def main(argv=None) -> int:
         print(f"  {p:3s} {post:6.1%}   {se:6.1%}")
     secs = np.median([r["seconds"] for r in rows])
     print(f"median posterior time {secs:.1f} s ({args.draws} draws)")
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1))
     return 0
 
 

@@ -61,6 +61,8 @@ def test_posterior_arguments_are_checked(fitted):
         fk.posterior(dataclasses.replace(r, solution=None))
     with pytest.raises(fk.ParameterError, match="prior"):
         fk.posterior(r, prior="flat")
+    with pytest.raises(fk.ParameterError, match="turns"):
+        fk.posterior(r, turns="zero")
 
 
 @pytest.mark.slow
@@ -136,10 +138,11 @@ def test_the_chains_metric_is_the_density_s_own_curvature(fitted):
 @pytest.mark.slow
 def test_a_jitter_free_hem_gets_upper_limits_of_its_amplitudes():
     """A jitter-free hem: the criterion holds the turns (they do not stand above the noise),
-    and the posterior bounds `f` instead of claiming it is 0: `[0, U]`, `U` from the same
-    posterior with the turns free; the held model's draws of `f` stay 0. Its fitted shifts
-    do not pass the criterion either, so `k` is bounded too; a hem with large shifts gets
-    its `k` measured."""
+    and the posterior bounds `f` instead of claiming it is 0: the held turns are sampled, and
+    `f`'s interval is `[0, U]`, `U` its draws' 90 % quantile, tighter than the bound that
+    turns free under the fixed prior give (`turns="held"`, whose draws of `f` stay 0). Its
+    fitted shifts do not pass the criterion either, so `k` is bounded too; a hem with large
+    shifts gets its `k` measured."""
     p = fk.KochParams(n=6, chord=100.0, fabric=150.0, h=0.55, e1=0.2, k=0.0, f=0.0)
     curve = fk.buckling_curve(p, points=300, arclength=True)
     pts = np.asarray(curve.points) + np.random.default_rng(5).normal(scale=0.1, size=(300, 2))
@@ -147,10 +150,13 @@ def test_a_jitter_free_hem_gets_upper_limits_of_its_amplitudes():
     assert not r.turns_fitted and r.f == 0.0
     post = fk.posterior(r, draws=200, chains=2, warmup=50)
     limit = post.upper_limits["f"]
-    assert 0.0 < limit < 0.5
-    assert post.summary["f"] == {"median": 0.0, "lo": 0.0, "hi": limit}
-    assert np.all(post.draws["f"] == 0.0) and set(post.upper_limits) == {"f", "k"}
+    assert 0.0 < limit < 0.2
+    assert limit == pytest.approx(float(np.quantile(post.draws["f"], 0.9)))
+    assert post.summary["f"]["lo"] == 0.0 < post.summary["f"]["median"] < limit
+    assert np.all(post.draws["f"] > 0.0) and set(post.upper_limits) == {"f", "k"}
     assert post.summary["k"]["lo"] == 0.0 < post.summary["k"]["median"] < post.upper_limits["k"]
+    held = fk.posterior(r, draws=200, chains=2, warmup=50, turns="held")
+    assert np.all(held.draws["f"] == 0.0) and held.upper_limits["f"] > limit
     import importlib
 
     P = importlib.import_module("fitkoch._fit.posterior")
@@ -160,6 +166,29 @@ def test_a_jitter_free_hem_gets_upper_limits_of_its_amplitudes():
     pts = np.asarray(curve.points) + np.random.default_rng(6).normal(scale=0.1, size=(300, 2))
     r = fk.fit_hem(pts, n=6, fabric=150.0)
     assert P._shifts_detected(*r.solution, r)
+
+
+def test_held_turns_are_sampled_so_that_a_low_jitter_hem_s_intervals_hold_its_truth():
+    """A hem with small turns (f = 0.12 rad) under 0.2 cm of noise: the criterion holds
+    them, yet they are not 0. The posterior samples them (`turns="marginal"`, the default)
+    at the scale the data allow: its draws of `f` are positive, `[0, U]` holds the hem's
+    own amplitude, and the intervals of `h` and `e1` hold the truth; held at zero, `h`'s
+    interval is no wider."""
+    p = fk.KochParams(n=6, chord=100.0, fabric=150.0, h=0.55, e1=0.2, k=0.8, f=0.12)
+    curve = fk.buckling_curve(p, key=jax.random.key(3), points=300, arclength=True)
+    pts = np.asarray(curve.points) + np.random.default_rng(3).normal(scale=0.2, size=(300, 2))
+    f_real = float(np.sqrt(3 * np.mean((np.asarray(curve.draws.turn) * p.f) ** 2)))
+    r = fk.fit_hem(pts, n=6, fabric=150.0, prior="fitted")
+    assert not r.turns_fitted and r.f == 0.0
+    post = fk.posterior(r, draws=400, chains=2, warmup=100)
+    assert not post.divergences and max(post.rhat.values()) < 1.1
+    assert np.all(post.draws["f"] > 0.0)
+    assert post.summary["f"]["lo"] == 0.0 < f_real <= post.upper_limits["f"] < 0.6
+    for name, truth in (("h", p.h), ("e1", p.e1)):
+        assert post.summary[name]["lo"] <= truth <= post.summary[name]["hi"], name
+    held = fk.posterior(r, draws=400, chains=2, warmup=100, turns="held")
+    width = {q: v.summary["h"]["hi"] - v.summary["h"]["lo"] for q, v in (("m", post), ("h", held))}
+    assert width["h"] <= width["m"] * 1.05, width
 
 
 def test_a_fitted_prior_s_scales_are_sampled_and_peak_at_the_fit_s(fitted):

@@ -1,19 +1,23 @@
 """The posterior's density and its mode (`posterior` samples it).
 
-The density, in the coordinates `x` that the fit moves (the padded folds' latents and, where
-the criterion held the turns, the turns are left at the solution: the data do not see them),
-with the noise `σ` a parameter:
+The density, in the coordinates `x` that the fit moves (the padded folds' latents are left
+at the solution: the data do not see them), with the noise `σ` a parameter:
 
-    log p(x, σ) = −N·log σ − share·Σ r_data(x)² / (2σ²) − Σ r_prior(x)² / (2σ̂²) − log σ
+    log p(x, σ) = −N·log σ − Σ wᵢ·r_data,i(x)² / (2σ²) − Σ r_prior(x)² / (2σ̂²) − log σ
                   + log |det ∂(natural)/∂x|
 
-`r_data` are the rows the Gauss–Newton covariance counts as data (all arc-length rows; of the
-nearest-point residuals, the target's points to the model, `share` = distinct points over
-rows, as in `report._covariance`: the rows from the model back to the target measure the same
-noise again), `N` as many independent numbers (a nearest-point residual is one number across
-its segment), `r_prior` the latents' prior of the fit (for `prior="fitted"` its scales are the
-fitted amplitudes `k` and `f`: an empirical-Bayes prior), held at the fit's noise `σ̂`, and
-`1/σ` Jeffreys' prior.
+`r_data` are the data rows of the fit's own objective: all arc-length rows (`wᵢ = 1`); of the
+nearest-point residuals, both ways, the target's points to the model and the model's samples
+back to the target, each way weighted to half of the `N` independent numbers (`N` the
+distinct points, a nearest-point residual one number across its segment): the two ways
+measure the same noise twice, so together they count once. With the forward rows alone (the
+density before 2026-12-23, as `report._covariance` counts the information) the model was free
+to run where the target is not: over 8 noise draws of each of two calibration hems the
+posterior's medians of `h` and `e1` scattered by 1.18-1.27 times the posterior's own
+standard deviation, and were no closer to the truth than the fit (on one draw −0.038 in `h`
+against the fit's −0.024); with both ways, by 0.92-1.20 times, centred on the fit. `r_prior` is
+the latents' prior of the fit (for `prior="fitted"` its scales are the fitted amplitudes `k`
+and `f`: an empirical-Bayes prior), held at the fit's noise `σ̂`, and `1/σ` Jeffreys' prior.
 
 The last term makes the prior a density of the model's own quantities rather than of the
 fit's unbounded coordinates (`prior="natural"`, the default): `h` and `e1` uniform on (0, 1),
@@ -34,7 +38,21 @@ held at the fit's, an amplitude's interval was the spread of the draws' rms abou
 scale and left out how uncertain the scale itself is. A scale is sampled only where the
 data measure its amplitude (the shifts pass the criterion, the turns are fitted): an
 amplitude they only bound would shrink towards 0 with its latents, a funnel that NUTS does
-not cross (108 divergences on a jitter-free hem), and it is an upper limit anyway.
+not cross (108 divergences on a jitter-free hem).
+
+Turns that the fit's criterion held at zero (`free_turns`) are sampled all the same: the
+criterion says that they do not stand above the noise, not that they are 0, and a posterior
+that held them conditioned `h`, `e1` and `k` on turns of exactly 0 and could only bound `f`
+by a second run (with the turns free under the fixed prior, nearly uniform up to their cap:
+`U` about 1 rad on most jittered hems). They are standard normal coordinates `η`, the turns
+`≈ τ·η` (non-centred), at a fixed scale `τ`: the `TAU_QUANTILE` (90 %) quantile of `τ`'s
+marginal posterior, its prior uniform up to the turns' cap and its evidence from the model
+linearised at the density's mode with the turns free (`_scaled`, `_turn_scale`), the other
+coordinates integrated out. So the draws of `h`, `e1` and `k` carry turns as large as the
+data allow, and `f`'s 90 % quantile is an upper limit that the data set. A sampled `τ`
+(non-centred, uniform prior) mixed badly (split R-hat 1.4-1.5, 4 effective draws of `f` and
+`σ` in 300 on a 12-fold skirt): the turns' norm and their scale trade along a curved ridge
+that one metric does not follow; with `τ` fixed, R-hat 1.02-1.06 and no divergences.
 """
 
 from __future__ import annotations
@@ -47,17 +65,22 @@ import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 
+from .coords import F_CAP
 from .report import _covariance
 from .residuals import FIXED_PRIOR, _data_count, _residuals
 
 # How each fit coordinate maps to a bounded quantity, for the prior's Jacobian (`_kinds`).
 _FLAT, _UNIT, _DRAW, _RATIO = 0, 1, 2, 3
 SCALES = 2   # the prior's log-scales in the chain (shifts, turns), sampled where fitted
+# Held turns sampled (`free_turns`): their scale `τ` (radians, the turns' standard deviation)
+# has a prior uniform on (0, TURN_SCALE), an amplitude `√3·τ` up to the turns' cap.
+TURN_SCALE = F_CAP / 3**0.5
+BACK_ROWS = True   # nearest-point data both ways (False: forward only, for comparison)
 
 
 class _Setup(NamedTuple):
     active: np.ndarray      # which of the flat coordinates are sampled (a mask)
-    share: float            # the weight of each data row
+    share: np.ndarray       # the weight of each data row
     data_rows: np.ndarray   # the rows of the residuals that are data (indices)
     prior_rows: np.ndarray  # the prior's rows
     count: int              # N, the independent numbers of the data
@@ -66,16 +89,21 @@ class _Setup(NamedTuple):
     kinds: np.ndarray       # per flat coordinate: `_FLAT`, `_UNIT`, `_DRAW` or `_RATIO`
     scales: np.ndarray      # (shifts, turns): whether the prior's scale is sampled (`u`)
     counts: np.ndarray      # (shifts, turns): the active latents under each scale
+    free_mask: np.ndarray   # which flat coordinates are held turns sampled (`η`, `_theta`)
+    tau: float              # their scale `τ` (radians, `_turn_scale`)
 
     def arrays(self) -> dict:
         """The fields as the compiled chains take them (arrays)."""
         return {name: jnp.asarray(v) for name, v in self._asdict().items()}
 
 
-def _setup(theta, args, spec, result, natural: bool = True, hierarchical=True) -> _Setup:
+def _setup(theta, args, spec, result, natural: bool = True, hierarchical=True,
+           free_turns: bool = False) -> _Setup:
     """The sampled coordinates, the likelihood's rows and weights, and the Laplace metric;
     `hierarchical` (one or two bools, shifts and turns): which of a fitted prior's scales
-    may be sampled."""
+    may be sampled; `free_turns`: turns that the criterion held are sampled, standard
+    normal at a scale `τ` (`args` from `_marginal_args`; module docstring), here the broad
+    `TURN_SCALE / 2` that `_scaled` starts from and replaces."""
     distinct = int(result.points_count)
     c = _covariance(theta, args, spec, result.rss, distinct)
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
@@ -85,9 +113,14 @@ def _setup(theta, args, spec, result, natural: bool = True, hierarchical=True) -
     if spec.loss == "chamfer":
         fwd = 2 * int(args["points"].shape[0])
         n = min(distinct, fwd // 2)
-        data_rows, share, count = np.arange(fwd), n / (fwd // 2), n
+        if BACK_ROWS:   # both ways, each half of the `n` numbers
+            data_rows = np.arange(rows)
+            share = np.where(data_rows < fwd, 0.5 * n / (fwd // 2), 0.5 * n / spec.samples)
+        else:
+            data_rows, share = np.arange(fwd), np.full(fwd, n / (fwd // 2))
+        count = n
     else:
-        data_rows, share, count = np.arange(rows), 1.0, rows
+        data_rows, share, count = np.arange(rows), np.ones(rows), rows
     prior_rows = np.arange(rows, J.shape[0])
     sigma2 = max(float(c.sigma2), 1e-12)
     # The chain moves every coordinate, so that the compiled chains serve every fold count
@@ -110,8 +143,70 @@ def _setup(theta, args, spec, result, natural: bool = True, hierarchical=True) -
     seen = np.array([True, float(args["turns_on"]) != 0])
     scales = np.broadcast_to(np.asarray(hierarchical, bool), (SCALES,)) & fitted & seen
     scales = scales & (counts > 2)   # (a uniform scale over m latents: proper for m > 2)
+    free_mask = active & (group == 2) & bool(free_turns)
+    if np.any(free_mask):   # standard normal coordinates, no `tanh` Jacobian (`_theta`)
+        kinds = np.where(free_mask, _FLAT, kinds)
+        scales = scales & np.array([True, False])
     return _Setup(active, share, data_rows, prior_rows, count, sigma2, metric,
-                  np.where(active, kinds, _FLAT).astype(np.int32), scales, counts)
+                  np.where(active, kinds, _FLAT).astype(np.int32), scales, counts,
+                  free_mask, TURN_SCALE / 2)
+
+
+TAU_GRID = 400   # points of the held turns' scale's marginal (`_turn_scale`)
+TAU_QUANTILE = 0.9
+
+
+def _scaled(setup: _Setup, x0, theta, args, spec) -> _Setup:
+    """`setup` (with held turns sampled) at their scale `τ` (`_turn_scale`), linearised at
+    the density's mode with the turns free at the broad scale `setup.tau`, found by Newton's
+    steps from `x0` (the held solution)."""
+    x, _, _ = _laplace(x0, theta, args, setup.arrays(), spec=spec, steps=RESTART_STEPS)
+    flat, unravel = jax.flatten_util.ravel_pytree(theta)
+    point = jax.flatten_util.ravel_pytree(_theta(x, flat, unravel, setup.arrays()))[0]
+
+    def residuals(y):
+        r = _residuals(unravel(y), args, spec)
+        return r, r
+
+    J, r = (np.asarray(v) for v in jax.jacfwd(residuals, has_aux=True)(point))
+    tau = _turn_scale(J, r, setup, np.asarray(point))
+    return setup._replace(tau=tau)
+
+
+def _turn_scale(J, r, setup: _Setup, point) -> float:
+    """The held turns' scale `τ`: the `TAU_QUANTILE` quantile of its marginal posterior,
+    uniform on (0, TURN_SCALE), its evidence from the model linearised at `point` (turns
+    `~ N(0, τ²)`, the other coordinates integrated out):
+    `Σ −½ log(1 + τ'²λ) − ½ ŵ²λ/(1 + τ'²λ)`, `λ` the eigenvalues of the turns' precision
+    given the rest, `ŵ` the turns' least-squares values along their eigenvectors, `τ' =
+    τ/F_CAP`. The noise is the residuals' over the `count` numbers less the effective
+    parameters of the rest (the trace of its hat matrix). Linearised at the held solution
+    (turns 0) instead, `τ` came out well below the truth where the shifts had taken up the
+    turns' effect (calibration hem 8: `f` ≤ 0.14 against a true 0.39, turns that the fit
+    finds at half the noise; from the free mode, ≤ 0.45)."""
+    on = np.flatnonzero(setup.active)
+    rows, share = setup.data_rows, setup.share
+    Jd, Jp = J[rows][:, on], J[setup.prior_rows][:, on]
+    t = setup.free_mask[on]
+    rest = ~t
+    data_info = (Jd.T * share) @ Jd
+    prec = data_info + Jp.T @ Jp
+    c_inv = np.linalg.pinv(prec[np.ix_(rest, rest)], rcond=1e-12)
+    dof = float(np.trace(data_info[np.ix_(rest, rest)] @ c_inv))
+    sigma2 = max(float(np.sum(share * r[rows] ** 2)) / max(setup.count - dof, 1.0), 1e-12)
+    grad = -(Jd.T @ (share * r[rows]) + Jp.T @ r[setup.prior_rows])
+    b = prec[np.ix_(t, rest)]
+    schur = (prec[np.ix_(t, t)] - b @ c_inv @ b.T) / sigma2
+    g = (grad[t] - b @ c_inv @ grad[rest]) / sigma2
+    lam, vec = np.linalg.eigh(0.5 * (schur + schur.T))
+    lam = np.maximum(lam, 0.0)
+    w_hat = vec.T @ (point[on][t] + np.linalg.pinv(schur, rcond=1e-12) @ g)
+    taus = TURN_SCALE * (np.arange(TAU_GRID) + 0.5) / TAU_GRID
+    s2 = (taus / F_CAP)[:, None] ** 2
+    log_ev = np.sum(-0.5 * np.log1p(s2 * lam) - 0.5 * w_hat**2 * lam / (1 + s2 * lam), axis=1)
+    w = np.exp(log_ev - log_ev.max())
+    cdf = np.cumsum(w) / np.sum(w)
+    return float(taus[min(np.searchsorted(cdf, TAU_QUANTILE), TAU_GRID - 1)])
 
 
 def _kinds(theta, spec) -> np.ndarray:
@@ -142,20 +237,38 @@ def _log_jacobian(x, kinds):
                               [log_sig(x) + log_sig(-x), sech2, log_sig(x)], 0.0))
 
 
+def _marginal_args(args):
+    """The problem whose held turns are sampled (`free_turns`): the turns seen by the model,
+    and no prior residuals on them (their prior is the standard normal of `η`, `_theta`)."""
+    return {**args, "turns_on": jnp.ones_like(args["turns_on"]),
+            "prior": args["prior"].at[1].set(0.0)}
+
+
+def _theta(x, flat, unravel, setup: dict):
+    """The fit coordinates of a point `x` of the chain: the active ones from `x`, the rest at
+    the solution `flat`; held turns that are sampled (`free_mask`) are `η·τ/F_CAP`, so that
+    a turn `F_CAP·tanh(τ·η/F_CAP)` is `≈ τ·η`, `η` standard normal."""
+    coords = jnp.where(setup["free_mask"], x[:-SCALES - 1] * setup["tau"] / F_CAP,
+                       x[:-SCALES - 1])
+    return unravel(jnp.where(setup["active"], coords, flat))
+
+
 def _log_density(x, flat, unravel, args, spec, setup: dict):
     """`log p(x, u, σ)` (module docstring) of the sampled coordinates, the prior's log-scales
     `u` (`SCALES` of them) and `log σ` (last)."""
     coords, u, log_sigma = x[:-SCALES - 1], x[-SCALES - 1:-1], x[-1]
-    theta = unravel(jnp.where(setup["active"], coords, flat))
+    theta = _theta(x, flat, unravel, setup)
     u_on = jnp.where(setup["scales"], u, 0.0)
     # a scale `a·exp(u)` divides the prior's weights by `exp(u)`
     r = _residuals(theta, {**args, "prior": args["prior"] * jnp.exp(-u_on)}, spec)
-    data = jnp.sum(r[setup["data_rows"]] ** 2) * setup["share"]
+    data = jnp.sum(setup["share"] * r[setup["data_rows"]] ** 2)
     prior = jnp.sum(r[setup["prior_rows"]] ** 2)
     nuisance = (jnp.sum(jnp.where(setup["active"], 0.0, coords - flat) ** 2)
                 + jnp.sum(jnp.where(setup["scales"], 0.0, u) ** 2))
-    # each latent's Gaussian normaliser `−log(scale)`, and the scale uniform: `(1 − m)·u`
-    hyper = jnp.sum(jnp.where(setup["scales"], (1 - setup["counts"]) * u, 0.0))
+    # each latent's Gaussian normaliser `−log(scale)`, and the scale uniform: `(1 − m)·u`;
+    # held turns that are sampled: standard normal `η`
+    hyper = (jnp.sum(jnp.where(setup["scales"], (1 - setup["counts"]) * u, 0.0))
+             - jnp.sum(jnp.where(setup["free_mask"], coords, 0.0) ** 2) / 2)
     return (-(setup["count"] + 1) * log_sigma - data * jnp.exp(-2 * log_sigma) / 2
             - prior / (2 * setup["sigma2"]) - nuisance / 2 + hyper
             + _log_jacobian(coords, setup["kinds"]))

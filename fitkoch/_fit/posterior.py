@@ -19,9 +19,10 @@ mode drift apart by themselves (`benchmarks/posterior_redrape.py`).
 
 Jitter that the data do not see is bounded, not measured (`Posterior.upper_limits`): where
 the fit's criterion held the turns, or would not keep the shifts, the amplitude's interval is
-`[0, U]` (the 90 % quantile of its draws with the jitter free), since an amplitude
-`sqrt(3)·rms` is positive in every draw and a central interval could never hold a jitter of
-0, and the held model's `f = 0` would claim more than the data say.
+`[0, U]` (`U` the 90 % quantile of its draws), since an amplitude `sqrt(3)·rms` is positive in
+every draw and a central interval could never hold a jitter of 0. Held turns are sampled
+(`turns="marginal"`, `density`), at the largest scale the data allow, so that the other
+quantities' draws are not conditioned on turns of exactly 0.
 
 BlackJAX rather than NumPyro: the density is a plain function of an array (the model is
 fitkoch's own residual function, not a probabilistic program), and BlackJAX takes exactly
@@ -42,7 +43,8 @@ import numpy as np
 
 from .coords import _unpack
 from .residuals import FIXED_PRIOR, _data_count
-from .density import RESTART_STEPS, SCALES, _flat_codes, _laplace, _log_density, _setup
+from .density import (RESTART_STEPS, SCALES, _flat_codes, _laplace, _log_density,
+                      _marginal_args, _scaled, _setup, _theta)
 from .report import CLOSED_ONLY, REPORTED, _covariance, _reported
 
 __all__ = ["Posterior", "posterior", "fold_probabilities"]
@@ -76,10 +78,12 @@ class Posterior(NamedTuple):
       height and `(1 − e1)·h`, not `h`, `e1` and the fabric, which trade along a ridge).
     - `upper_limits`: the amplitudes that the data bound rather than measure, `{name: U}`:
       `f` where the fit's criterion held the turns at zero (they do not stand above the
-      noise; `U` is the `LEVEL` quantile of `f` with the turns free, and `f`'s draws are the
-      held model's zeros), `k` where the shifts would not pass that criterion
-      (`_shifts_detected`; `U` from its own draws). Their summary is `[0, U]`: an amplitude
-      is positive in every draw, so a central interval could never hold a jitter of 0."""
+      noise; `U` is the `LEVEL` quantile of its draws, the held turns sampled; with
+      `turns="held"` `f`'s draws are the held model's zeros and `U` comes from a second run
+      with the turns free under the fixed prior), `k` where the shifts would not pass that
+      criterion (`_shifts_detected`; `U` from its own draws). Their summary is `[0, U]`: an
+      amplitude is positive in every draw, so a central interval could never hold a jitter
+      of 0."""
 
     draws: dict
     summary: dict
@@ -107,7 +111,7 @@ def fold_probabilities(criterion: dict) -> dict:
 
 def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
               seed: int = 0, prior: str = "natural", spread: float = 0.0,
-              hierarchical: bool = True) -> Posterior:
+              hierarchical: bool = True, turns: str = "marginal") -> Posterior:
     """Sample the posterior of a fit (`fit_hem` or `fit_closed`'s result) at its fold count.
 
     **Arguments:** `result`, a `FitResult`; `draws` in all, over `chains` chains (started from
@@ -117,7 +121,10 @@ def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
     coordinates (the density before 2026-12-23, kept for comparison); `spread`: 0, every
     chain from the density's mode, or > 0, chains but the first from displaced starts;
     `hierarchical`: a fitted prior's scales sampled where the data measure the amplitudes
-    (module docstring), or held at the fit's (`False`, the density before 2026-12-23).
+    (module docstring), or held at the fit's (`False`, the density before 2026-12-23);
+    `turns`: where the fit's criterion held the turns, `"marginal"`, the turns sampled at the
+    scale the data allow (`density`), or `"held"`, held at zero (before 2026-12-23, kept for
+    comparison).
 
     **Returns:** a `Posterior`."""
     from .._params import ParameterError
@@ -130,6 +137,8 @@ def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
             raise ParameterError(f"{name} = {v!r} must be an integer >= {least}")
     if prior not in ("natural", "coordinates"):
         raise ParameterError(f"prior = {prior!r} must be 'natural' or 'coordinates'")
+    if turns not in ("marginal", "held"):
+        raise ParameterError(f"turns = {turns!r} must be 'marginal' or 'held'")
     t0 = time.perf_counter()
     theta, args, spec = result.solution
     args = jax.tree_util.tree_map(jnp.asarray, args)   # the solve's data, as the programs see it
@@ -138,19 +147,26 @@ def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
     # A fitted prior's scale is sampled where the data measure its amplitude (an amplitude
     # they only bound keeps the fit's scale: sampled, it would shrink towards 0 with its
     # latents, a funnel that NUTS cannot cross).
-    sampled = bool(hierarchical) & np.array([shifts_seen, float(args["turns_on"]) != 0])
+    held = float(args["turns_on"]) == 0
+    sampled = bool(hierarchical) & np.array([shifts_seen, not held])
     run = dict(natural=prior == "natural", keys=keys, warmup=warmup, draws=-(-draws // chains),
                spread=float(spread), seed=seed, hierarchical=sampled)
-    values, divergent, modes = _sampled(theta, args, spec, result, **run)
+    if held and turns == "marginal":   # the held turns sampled, at the scale they allow
+        values, divergent, modes = _sampled(theta, _marginal_args(args), spec, result,
+                                            free_turns=True, **run)
+    else:
+        values, divergent, modes = _sampled(theta, args, spec, result, **run)
     names = REPORTED + ("sigma",)
     stacked = {name: values[:, :, i] for i, name in enumerate(names)}
     limits = {}
-    if float(args["turns_on"]) == 0:
-        # The criterion held the turns: they do not stand above the noise, which says that
-        # `f` is small, not that it is 0. Its interval is an upper limit, from the same
-        # posterior with the turns free under the fixed prior (a fitted prior's weight for
-        # held turns would pin them at zero again; the same compiled chains: `turns_on` and
-        # the weights are data).
+    if held and turns == "marginal":
+        limits["f"] = float(np.quantile(stacked["f"], LEVEL))
+    elif held:
+        # (`turns="held"`) The criterion held the turns: they do not stand above the noise,
+        # which says that `f` is small, not that it is 0. Its interval is an upper limit,
+        # from the same posterior with the turns free under the fixed prior (a fitted
+        # prior's weight for held turns would pin them at zero again; the same compiled
+        # chains: `turns_on` and the weights are data).
         free_args = {**args, "turns_on": jnp.ones_like(args["turns_on"]),
                      "prior": args["prior"].at[1].set(FIXED_PRIOR)}
         free, more, _ = _sampled(theta, free_args, spec, result, **run)
@@ -183,14 +199,17 @@ def _shifts_detected(theta, args, spec, result) -> bool:
 
 
 def _sampled(theta, args, spec, result, *, natural: bool, keys, warmup: int, draws: int,
-             spread: float = 0.0, seed: int = 0, hierarchical=True):
+             spread: float = 0.0, seed: int = 0, hierarchical=True, free_turns=False):
     """The chains' draws of the reported quantities and `σ`, `(chains, draws, ·)`, their
     divergent transitions, and each chain's start `{"log_density", "log_evidence"}` at its
     local mode, for the problem `args`: from the density's mode, with its Laplace metric;
     with `spread` > 0 every chain but the first from its own local mode (`_starts`)."""
     flat, _ = jax.flatten_util.ravel_pytree(theta)
-    setup = _setup(theta, args, spec, result, natural=natural, hierarchical=hierarchical)
+    setup = _setup(theta, args, spec, result, natural=natural, hierarchical=hierarchical,
+                   free_turns=free_turns)
     x0 = jnp.concatenate([flat, jnp.zeros(SCALES), jnp.log(jnp.sqrt(setup.sigma2))[None]])
+    if free_turns:
+        setup = _scaled(setup, x0, theta, args, spec)
     arrays = setup.arrays()
     x0, metric, value = _laplace(x0, theta, args, arrays, spec=spec)
     modes = [(x0, metric, value)]
@@ -244,8 +263,7 @@ def _chains(keys, starts, metrics, theta, args, setup: dict, *, spec, warmup: in
         return _log_density(x, flat, unravel, args, spec, setup)
 
     def quantities(x):
-        params, draws_, folds = _unpack(
-            unravel(jnp.where(setup["active"], x[:-SCALES - 1], flat)), args, spec)
+        params, draws_, folds = _unpack(_theta(x, flat, unravel, setup), args, spec)
         return jnp.concatenate([_reported(params, draws_, folds, spec), jnp.exp(x[-1:])])
 
     def kernel(step_size, metric):
