@@ -66,20 +66,20 @@ def test_posterior_arguments_are_checked(fitted):
 
 
 @pytest.mark.slow
-def test_ninety_percent_intervals_of_h_and_e1_cover_the_truth_on_a_dozen_hems():
+def test_ninety_percent_intervals_cover_the_truth_on_a_dozen_hems():
     """The calibration benchmark's first 12 hems (open and closed, noise 0.05-0.3 cm,
     jittered and not, some with cut ends or stray points), fitted with the fitted prior:
-    the 90 % intervals of `h` and `e1` hold the truth on at least as many hems as a 90 %
-    interval misses with probability below 2 % (binomial). (The amplitudes `k` and `f` are
-    left to `benchmarks/posterior.py`: on 40 hems `k` reached 85 % and `f` 98 %, too near
-    and beyond the aim's edges for a dozen hems to test.)"""
+    the 90 % intervals of `h`, `e1`, `k` and `f` (for the amplitudes, the hem's own, and
+    `[0, U]` where the data only bound them) hold the truth on at least as many hems as a
+    90 % interval misses with probability below 2 % (binomial). (`benchmarks/posterior.py`
+    on 100 hems: h 91 %, e1 95 %, k 91 %, f 89 %.)"""
     spec = importlib.util.spec_from_file_location("posterior_bench",
                                                   ROOT / "benchmarks" / "posterior.py")
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     hems = 12
     lowest = int(stats.binom.ppf(0.02, hems, 0.9))
-    covered = {p: 0 for p in ("h", "e1")}
+    covered = {p: 0 for p in ("h", "e1", "k", "f")}
     for i in range(hems):
         pts, truth, closed, fabric, n = bench.make_hem(i)
         r = (fk.fit_closed if closed else fk.fit_hem)(pts, n=n, fabric=fabric, prior="fitted")
