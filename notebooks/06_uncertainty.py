@@ -145,41 +145,35 @@ plt.show()
 # ## 6.2 Coverage: how often the 90 % intervals hold the truth
 #
 # One hem says little about calibration. `benchmarks/posterior.py` fits many synthetic hems
-# with known truth and counts how often each 90 % interval holds it; it takes an hour or
-# more, so it is not run here. Its result, quoted from `docs/benchmarks.md` (section
-# "2026-12-23: the posterior, calibrated on 100 hems; real drapes",
-# `benchmarks/posterior.py --hems 100 --draws 1000 --prior fitted`):
+# with known truth and counts how often each 90 % interval holds it; it takes about half an
+# hour on two cores, so it is not run here. Its result, quoted from `docs/benchmarks.md`
+# (section "2026-12-23 (evening): the posterior calibrated on 100 hems",
+# `benchmarks/posterior.py --hems 100 --draws 1000 --prior fitted`; open and closed hems,
+# 6–16 folds, noise 0.05–0.3 cm, a third each jitter-free, low and high jitter, some cut or
+# with stray points):
 #
-# | | h | e1 | k | f |
+# | 100 hems | h | e1 | k | f |
 # |---|---:|---:|---:|---:|
-# | posterior, central intervals (d1c0b6b) | **87 %** | **87 %** | 48 % | 51 % |
-# | posterior with upper limits for unseen jitter (3bfe3a5) | **87 %** | **87 %** | 79 % | **87 %** |
+# | posterior (de60e65: held turns sampled, the fit's own likelihood) | **91 %** | **95 %** | **91 %** | **89 %** |
+# | posterior before (3bfe3a5: held turns at 0, `f` bounded by a second run) | 87 % | 87 % | 79 % | 87 % |
 # | Gauss–Newton `± 1.645·stderr` | 95 % | 93 % | 92 % | 63 % |
 #
-# and, with the prior's scales sampled (the default since 2a32526), on the first 40 of
-# those hems (section "2026-12-23: the posterior on repeated drapes"):
-#
-# | 40 hems | h | e1 | k | f |
-# |---|---:|---:|---:|---:|
-# | scales held (3bfe3a5) | 78 % | 80 % | 80 % | 88 % |
-# | scales sampled (2a32526) | 78 % | 80 % | **85 %** | 98 % |
-# | Gauss–Newton | 92 % | 90 % | 90 % | 60 % |
-#
-# The same numbers as bars, typed into the cell below from those tables.
+# With 100 hems a coverage is known to about ±3 points (binomial), so all four posterior
+# figures are within the 85–95 % a calibrated 90 % interval should give. The same numbers
+# as bars, typed into the cell below from that table.
 
 # %%
 QUANTITIES = ["h", "e1", "k", "f"]
 COVERAGE = {   # docs/benchmarks.md, 2026-12-23 (percent of hems whose interval holds the truth)
-    "100 hems, central intervals": [87, 87, 48, 51],
-    "100 hems, upper limits": [87, 87, 79, 87],
-    "100 hems, Gauss–Newton": [95, 93, 92, 63],
-    "40 hems, scales sampled": [78, 80, 85, 98],
+    "posterior (de60e65)": [91, 95, 91, 89],
+    "posterior before (3bfe3a5)": [87, 87, 79, 87],
+    "Gauss–Newton": [95, 93, 92, 63],
 }
 fig, ax = plt.subplots(figsize=(7, 3.2), layout="constrained")
 width = 0.8 / len(COVERAGE)
 for i, (label, values) in enumerate(COVERAGE.items()):
-    ax.bar(np.arange(4) + (i - 1.5) * width, values, width, label=label)
-ax.axhline(90, color="k", lw=0.8, ls="--", label="90 % (calibrated)")
+    ax.bar(np.arange(4) + (i - 1) * width, values, width, label=label)
+ax.axhspan(85, 95, color="0.85", zorder=0, label="85–95 % (calibrated, 100 hems)")
 ax.set_xticks(range(4), QUANTITIES)
 ax.set_ylabel("coverage of the 90 % interval (%)")
 ax.set_ylim(0, 105)
@@ -187,9 +181,15 @@ ax.legend(fontsize="small", ncol=2, loc="lower left")
 plt.show()
 
 # %% [markdown]
-# `h` and `e1` are a little under-covered (87 % on 100 hems); the amplitudes need the upper
-# limits (a jitter-free hem's `k` is positive in every draw, so a central interval can
-# never hold 0), and `k` on low-jitter hems stays the weakest (61–77 %).
+# Two changes brought every quantity into the band (first 40 hems, `--turns held` to take
+# them apart). The likelihood now counts the nearest-point residuals both ways, as the fit's
+# own objective does (with only the target's points to the model, the model could run where
+# the target has no points): `h` 78 -> 85 %. And turns that the fit's criterion held at zero
+# are sampled at the scale the data allow, instead of being held at exactly 0: `e1` 83 ->
+# 93 %, `k` 85 -> 93 % (on the 15 jittered hems whose turns were held, `e1` 73 -> 100 %, `k`
+# 67 -> 87 %), and `f` gets a real bound `[0, U]` from the same chains (median `U` 0.18 rad
+# where the turns are held, against 0.90 rad before). Gauss–Newton's intervals cover `h`,
+# `e1` and `k` as well here, but not the turns' amplitude `f` (63 %).
 
 # %% [markdown]
 # ## 6.3 The ridge of h, e1 and the fabric length
@@ -274,11 +274,13 @@ plt.show()
 # do, and nbval does not compare them.
 #
 # Two things to say plainly. A real drape's chains do not mix: from one start they drift
-# apart into different latent configurations (split R-hat well above 1.05; 1.1–3.0 over 45
-# samples in `docs/benchmarks.md`), so its intervals pool what the chains visited near the
-# mode, not the whole posterior. And they do not describe the cloth: a second drape of the
-# same specimen falls inside the first one's 90 % fold-height interval in only 19 % of 31
-# pairs (Gauss–Newton 61 %; `docs/benchmarks.md`, "the posterior on repeated drapes").
+# apart into different latent configurations (split R-hat well above 1.05: 1.1–3.0 over 45
+# samples in `docs/benchmarks.md`, measured before the held turns were sampled; on this
+# drape, after, still up to about 2), so its intervals pool what the chains visited near
+# the mode, not the whole posterior. And they do not describe the cloth: a second drape of
+# the same specimen falls inside the first one's 90 % fold-height interval in only 19 % of
+# 31 pairs (Gauss–Newton 61 %; `docs/benchmarks.md`, "the posterior on repeated drapes",
+# the posterior of before).
 
 # %%
 # NBVAL_IGNORE_OUTPUT
@@ -301,8 +303,8 @@ else:
     print(f"{image}: not found; section skipped")
 
 # %% [markdown]
-# Summary: on synthetic hems the posterior's medians sit on the truth and its intervals
-# hold it in some 80–90 % of hems (`h`, `e1`); without the fabric length only the fold
+# Summary: on synthetic hems the posterior's medians sit on the truth and its 90 % intervals
+# hold it in 89–95 % of 100 hems (`h`, `e1`, `k`, `f`); without the fabric length only the fold
 # height and `(1 − e1)·h` are measured; the fold count is chosen by the criterion, not
 # sampled; and on real drapes the chains do not mix and the intervals describe one drape's
 # outline, not the cloth.
