@@ -168,6 +168,7 @@ def test_a_jitter_free_hem_gets_upper_limits_of_its_amplitudes():
     assert P._shifts_detected(*r.solution, r)
 
 
+@pytest.mark.slow
 def test_held_turns_are_sampled_so_that_a_low_jitter_hem_s_intervals_hold_its_truth():
     """A hem with small turns (f = 0.12 rad) under 0.2 cm of noise: the criterion holds
     them, yet they are not 0. The posterior samples them (`turns="marginal"`, the default)
