@@ -1,7 +1,8 @@
 """The posterior on repeated drapes: does capture 1's 90 % interval hold capture 2's value?
 
     .venv/bin/python benchmarks/posterior_redrape.py ../shared/drape_real [--draws D]
-        [--chains C] [--warmup W] [--spread S] [--samples 1-9] [--json OUT]
+        [--chains C] [--warmup W] [--spread S] [--samples 1-9] [--against fit|posterior]
+        [--json OUT]
 
 Captures 1 and 2 of a sample are the same face of one specimen draped twice. For each sample
 (of the `--samples` given, default all), both captures are fitted as the command line fits an
@@ -9,7 +10,11 @@ image (`fk.fit_image`, scale 0.137 cm per pixel), capture 1's posterior is drawn
 (`fk.posterior`), and the script counts how often capture 1's 90 % interval contains the
 value fitted on capture 2, for the quantities the fit identifies with the fabric free
 (`fold_height`, `second_level`, `k`, `f`, `excess_cv`, `radius`), beside the same count for
-the Gauss–Newton interval `fit ± 1.645·stderr`. A second drape differs from the first by more
+the Gauss–Newton interval `fit ± 1.645·stderr`. With `--against posterior` capture 2's
+posterior is drawn too, and capture 1's posterior interval is held against capture 2's
+posterior median (the same estimator on both captures: on a real drape the posterior's
+median can lie off the least-squares fit, and the tables say how often capture 1's own fit
+lies inside its own interval). A second drape differs from the first by more
 than the measurement's noise (the cloth falls differently), so a coverage well below 90 %
 says how much of the re-drape difference is the cloth's and not the fit's. Samples 10-12 are
 reported apart (the project's hold-out set).
@@ -76,13 +81,18 @@ def pairs(folder: Path, samples: set | None):
 
 
 def one(paths: dict, draws: int, chains: int, density: str = "natural", warmup: int = 100,
-        spread: float = 0.0) -> dict:
-    """Capture 1's posterior and GN intervals, and capture 2's fitted values."""
+        spread: float = 0.0, against: str = "fit") -> dict:
+    """Capture 1's posterior and GN intervals, and capture 2's fitted values (and, with
+    `against="posterior"`, capture 2's posterior medians)."""
     first, second = (fk.fit_image(paths[c], scale=SCALE) for c in (1, 2))
     t0 = time.perf_counter()
     post = fk.posterior(first.result, draws=draws, chains=chains, warmup=warmup, seed=0,
                         prior=density, spread=spread)
     seconds = time.perf_counter() - t0
+    post2 = None
+    if against == "posterior":
+        post2 = fk.posterior(second.result, draws=draws, chains=chains, warmup=warmup,
+                             seed=0, prior=density, spread=spread)
     out = dict(seconds=seconds, warnings=list(post.warnings), n=(first.result.n,
                                                                  second.result.n),
                fit_warnings=list(first.result.warnings), divergences=post.divergences,
@@ -99,7 +109,16 @@ def one(paths: dict, draws: int, chains: int, density: str = "natural", warmup: 
                       gn_hi=centre + Z90 * se, rhat=post.rhat.get(q, math.nan),
                       chain_medians=[float(v) for v in
                                      _chain_medians(post.draws.get(q))])
+        if post2 is not None and q in post2.summary:
+            out[q]["value_posterior"] = post2.summary[q]["median"]
     return out
+
+
+def _value(v: dict, kind: str) -> float:
+    """Capture 2's value that capture 1's interval (`kind` "": the posterior's, "gn_": the
+    Gauss-Newton one) is held against: the same estimator on both captures, capture 2's
+    posterior median where it was drawn (`--against posterior`), else its fit."""
+    return v.get("value_posterior", v["value"]) if kind == "" else v["value"]
 
 
 def _chain_medians(v):
@@ -114,17 +133,19 @@ def coverage(results: dict, keys, same_n: bool = True) -> dict:
     on both captures with `same_n`)."""
     out = {}
     for q in QUANTITIES:
-        hit, gn, count = 0, 0, 0
+        hit, gn, own, count = 0, 0, 0, 0
         for key in keys:
             r = results[key]
             if same_n and r["n"][0] != r["n"][1]:
                 continue
             v = r[q]
             count += 1
-            hit += v["lo"] <= v["value"] <= v["hi"]
-            gn += v["gn_lo"] <= v["value"] <= v["gn_hi"]
+            hit += v["lo"] <= _value(v, "") <= v["hi"]
+            gn += v["gn_lo"] <= _value(v, "gn_") <= v["gn_hi"]
+            own += v["lo"] <= v["fit"] <= v["hi"]
         out[q] = dict(posterior=hit / count if count else math.nan,
                       gauss_newton=gn / count if count else math.nan, samples=count,
+                      own_fit=own / count if count else math.nan,
                       posterior_widening=_widening(results, keys, q, same_n, ""),
                       gauss_newton_widening=_widening(results, keys, q, same_n, "gn_"))
     return out
@@ -142,9 +163,9 @@ def _widening(results: dict, keys, q: str, same_n: bool, kind: str) -> float:
         if same_n and r["n"][0] != r["n"][1]:
             continue
         v = r[q]
-        lo, hi = v[kind + "lo"], v[kind + "hi"]
-        if math.isfinite(lo) and math.isfinite(hi) and hi > lo and math.isfinite(v["value"]):
-            ratios.append(abs(v["value"] - (lo + hi) / 2) / ((hi - lo) / 2))
+        lo, hi, value = v[kind + "lo"], v[kind + "hi"], _value(v, kind)
+        if math.isfinite(lo) and math.isfinite(hi) and hi > lo and math.isfinite(value):
+            ratios.append(abs(value - (lo + hi) / 2) / ((hi - lo) / 2))
     return float(np.quantile(ratios, 0.9)) if ratios else math.nan
 
 
@@ -159,6 +180,9 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=_samples, default=None, help="e.g. 1-9 (default: all)")
     ap.add_argument("--density", default="natural", choices=("natural", "coordinates"),
                     help="the posterior's prior (fk.posterior's `prior`)")
+    ap.add_argument("--against", default="fit", choices=("fit", "posterior"),
+                    help="what capture 1's posterior interval is held against: capture 2's "
+                         "fit, or (drawing capture 2's posterior too) its posterior median")
     ap.add_argument("--json", type=Path, help="write the results here")
     ap.add_argument("--tables", type=Path, nargs="+", metavar="JSON",
                     help="no sampling: the tables of earlier runs' --json files, pooled")
@@ -178,13 +202,13 @@ def main(argv=None) -> int:
     results = {}
     for key, paths in sorted(found.items()):
         results[key] = one(paths, args.draws, args.chains, args.density, args.warmup,
-                           args.spread)
+                           args.spread, args.against)
         r = results[key]
         print(f"fabric {key[0]} sample {key[1]:2d}: n {r['n'][0]}/{r['n'][1]}, "
               f"{r['seconds']:.1f} s, R-hat <= {r['rhat_max']:.2f}, "
               f"{r['divergences']} divergences, "
-              + " ".join(f"{q}:{'+' if r[q]['lo'] <= r[q]['value'] <= r[q]['hi'] else '-'}"
-                         f"{'+' if r[q]['gn_lo'] <= r[q]['value'] <= r[q]['gn_hi'] else '-'}"
+              + " ".join(f"{q}:{'+' if r[q]['lo'] <= _value(r[q], '') <= r[q]['hi'] else '-'}"
+                         f"{'+' if r[q]['gn_lo'] <= _value(r[q], 'gn_') <= r[q]['gn_hi'] else '-'}"
                          for q in QUANTITIES), flush=True)
         if args.json:   # after every sample: a long run's results survive its end
             _write(args.json, {}, results)
@@ -212,7 +236,11 @@ def _print_tables(results: dict) -> dict:
             if keys:
                 label = f"{name}, {'same fold count' if same_n else 'every pair'}"
                 table[label] = coverage(results, keys, same_n)
-    print("capture 1's 90 % interval holds capture 2's value:")
+    drawn = any("value_posterior" in r[q] for r in results.values() for q in QUANTITIES
+                if q in r)
+    print("capture 1's 90 % interval holds capture 2's value"
+          + (" (the posterior's: capture 2's posterior median; Gauss-Newton's: its fit):"
+             if drawn else " (its fit):"))
     for name, cov in table.items():
         if not any(c["samples"] for c in cov.values()):
             continue
@@ -220,7 +248,8 @@ def _print_tables(results: dict) -> dict:
         for q, c in cov.items():
             print(f"  {q:13s} posterior {c['posterior']:5.0%} (x{c['posterior_widening']:5.1f})"
                   f"  Gauss-Newton {c['gauss_newton']:5.0%} (x{c['gauss_newton_widening']:5.1f})"
-                  f"  ({c['samples']} samples)")
+                  f"  ({c['samples']} samples; capture 1's own fit inside its posterior "
+                  f"interval {c['own_fit']:.0%})")
     return table
 
 

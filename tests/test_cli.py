@@ -89,6 +89,22 @@ def test_generate_open_curve(tmp_path, capsys):
     np.testing.assert_array_equal(pts, np.asarray(want))           # same seed, same curve
 
 
+def test_the_command_line_collects_garbage_lazily(tmp_path, capsys, monkeypatch):
+    """A command sets Python's collector to `GC_THRESHOLD` (tracing allocates millions of
+    objects, and the default threshold collected hundreds of times a cold fit); here the
+    setting is only recorded."""
+    import gc
+
+    from fitkoch._cli.setup import GC_THRESHOLD
+
+    monkeypatch.setattr(gc, "set_threshold", lambda *t: calls.append(t))
+    calls = []
+    rc, _, err = run(["generate", "curve", *curve_args(open_params()), "-o", tmp_path / "c.csv"],
+                     capsys)
+    assert rc == 0, err
+    assert calls == [GC_THRESHOLD] and GC_THRESHOLD[0] >= 10 * 700   # Python's default: 700
+
+
 def test_generate_closed_curve(tmp_path, capsys):
     p = closed_params()
     out_csv = tmp_path / "ring.csv"

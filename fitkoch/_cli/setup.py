@@ -13,6 +13,13 @@ from pathlib import Path
 # run as fast (its warm passes 3.07 against 2.74 s, 4.55 against 2.95 s, in the same pairs).
 # The command line is compile-bound on a cold cache. The user's own setting of the flag wins.
 COMPILE_FLAG = "--xla_cpu_use_fusion_emitters=false"
+# Python's cyclic garbage collector, made lazier in the command line's processes. Tracing
+# the solver programs allocates millions of small objects; at the default threshold (700
+# allocations) the collector ran some 700 times in the cold fit of one photo, 5 of them over
+# every object of JAX and its libraries. At 50,000 it ran 8 times, the peak memory the same
+# (docs/benchmarks.md, "the collector"). The same collections, only fewer: cycles are still
+# freed.
+GC_THRESHOLD = (50_000, 10, 10)
 
 
 def _compile_flags():
@@ -28,6 +35,9 @@ def _compile_flags():
 
 
 def _setup_jax():
+    import gc
+
+    gc.set_threshold(*GC_THRESHOLD)   # before JAX's imports, which allocate as much
     import jax
 
     _compile_flags()
