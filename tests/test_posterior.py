@@ -32,6 +32,29 @@ def test_fold_probabilities_follow_the_bic_differences():
     assert fk.fold_probabilities({}) == {}
 
 
+def test_chains_far_apart_are_not_told_to_draw_more():
+    """Chains a little apart get "draw more"; chains that stay apart (split R-hat above
+    `RHAT_APART`, as on real drape outlines, where more draws did not join them) get a
+    warning that says the intervals pool what the chains visited."""
+    from types import SimpleNamespace
+
+    from fitkoch._fit.posterior import RHAT_APART, RHAT_LIMIT, _summarised
+
+    rng = np.random.default_rng(0)
+    result = SimpleNamespace(criterion={6: 0.0}, n=6)
+    spec = SimpleNamespace(fabric_free=False, closed=False)
+    texts = {}
+    for apart in (0.25, 3.0):   # chain means this many draw deviations apart
+        v = rng.normal(size=(4, 400)) + apart * np.arange(4)[:, None]
+        post = _summarised({"h": v}, result, 0, 0.0, spec, {})
+        assert post.rhat["h"] > RHAT_LIMIT
+        texts[apart] = (post.rhat["h"], [w for w in post.warnings if w.startswith("rhat:")])
+    (near, [w_near]), (far, [w_far]) = texts[0.25], texts[3.0]
+    assert near <= RHAT_APART < far
+    assert w_near.endswith("draw more")
+    assert "draw more" not in w_far and "pool what the chains visited" in w_far
+
+
 @pytest.mark.slow
 def test_posterior_draws_diagnostics_and_intervals(fitted):
     _, r = fitted

@@ -51,6 +51,10 @@ __all__ = ["Posterior", "posterior", "fold_probabilities"]
 
 RHAT_LIMIT = 1.05   # a quantity whose split R-hat exceeds this has not mixed ...
 ESS_LIMIT = 100     # ... nor one with fewer effective draws than this
+# Chains whose split R-hat exceeds this stay apart in different latent configurations: on
+# real drape outlines four times as many draws (4 x 1000) left it as high (2.3 -> 2.0 for `k`
+# on one, docs/benchmarks.md), so the warning says that more draws may not help.
+RHAT_APART = 1.2
 LEVEL = 0.9         # the central interval reported
 # NUTS trees of at most 2**7 leapfrog steps: with the Laplace metric a draw takes some 8, and
 # the cap keeps the adaptation's first, too long steps from costing a thousand each.
@@ -323,8 +327,13 @@ def _summarised(stacked: dict, result, divergent: int, seconds: float, spec,
     warnings = []
     bad = [n for n, r in rhat.items() if r > RHAT_LIMIT]
     if bad:
+        worst = max(rhat[n] for n in bad)
+        advice = ("draw more" if worst <= RHAT_APART else
+                  "the chains stay apart (in different configurations of the latents, or "
+                  "along a ridge the data do not close), which more draws may not join: the "
+                  "intervals pool what the chains visited, not the whole posterior")
         warnings.append(f"rhat: the chains have not mixed for {', '.join(bad)} (split R-hat "
-                        f"up to {max(rhat[n] for n in bad):.3f} > {RHAT_LIMIT}); draw more")
+                        f"up to {worst:.3f} > {RHAT_LIMIT}); {advice}")
     few = [n for n, e in ess.items() if e < ESS_LIMIT]
     if few:
         warnings.append(f"ess: fewer than {ESS_LIMIT} effective draws for {', '.join(few)} "
