@@ -16,7 +16,7 @@ COMPILE_FLAG = "--xla_cpu_use_fusion_emitters=false"
 # Python's cyclic garbage collector, made lazier in the command line's processes. Tracing
 # the solver programs allocates millions of small objects; at the default threshold (700
 # allocations) the collector ran some 700 times in the cold fit of one photo, 5 of them over
-# every object of JAX and its libraries. At 50,000 it ran 8 times, the peak memory the same
+# every object of JAX and its libraries. At 50,000 it ran 17 times, the peak memory the same
 # (docs/benchmarks.md, "the collector"). The same collections, only fewer: cycles are still
 # freed.
 GC_THRESHOLD = (50_000, 10, 10)
