@@ -66,7 +66,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .coords import F_CAP
-from .report import _covariance
+from .report import _covariance, _jacobians
 from .residuals import FIXED_PRIOR, _data_count, _residuals
 
 # How each fit coordinate maps to a bounded quantity, for the prior's Jacobian (`_kinds`).
@@ -75,7 +75,6 @@ SCALES = 2   # the prior's log-scales in the chain (shifts, turns), sampled wher
 # Held turns sampled (`free_turns`): their scale `τ` (radians, the turns' standard deviation)
 # has a prior uniform on (0, TURN_SCALE), an amplitude `√3·τ` up to the turns' cap.
 TURN_SCALE = F_CAP / 3**0.5
-BACK_ROWS = True   # nearest-point data both ways (False: forward only, for comparison)
 
 
 class _Setup(NamedTuple):
@@ -106,18 +105,14 @@ def _setup(theta, args, spec, result, natural: bool = True, hierarchical=True,
     `TURN_SCALE / 2` that `_scaled` starts from and replaces."""
     distinct = int(result.points_count)
     c = _covariance(theta, args, spec, result.rss, distinct)
-    flat, unravel = jax.flatten_util.ravel_pytree(theta)
-    J = np.asarray(jax.jacfwd(lambda x: _residuals(unravel(x), args, spec))(flat))
+    J = c.J
     active = np.any(J != 0, axis=0)
     rows = _data_count(args, spec)
     if spec.loss == "chamfer":
         fwd = 2 * int(args["points"].shape[0])
         n = min(distinct, fwd // 2)
-        if BACK_ROWS:   # both ways, each half of the `n` numbers
-            data_rows = np.arange(rows)
-            share = np.where(data_rows < fwd, 0.5 * n / (fwd // 2), 0.5 * n / spec.samples)
-        else:
-            data_rows, share = np.arange(fwd), np.full(fwd, n / (fwd // 2))
+        data_rows = np.arange(rows)   # both ways, each half of the `n` numbers
+        share = np.where(data_rows < fwd, 0.5 * n / (fwd // 2), 0.5 * n / spec.samples)
         count = n
     else:
         data_rows, share, count = np.arange(rows), np.ones(rows), rows
@@ -162,14 +157,9 @@ def _scaled(setup: _Setup, x0, theta, args, spec) -> _Setup:
     steps from `x0` (the held solution)."""
     x, _, _ = _laplace(x0, theta, args, setup.arrays(), spec=spec, steps=RESTART_STEPS)
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
-    point = jax.flatten_util.ravel_pytree(_theta(x, flat, unravel, setup.arrays()))[0]
-
-    def residuals(y):
-        r = _residuals(unravel(y), args, spec)
-        return r, r
-
-    J, r = (np.asarray(v) for v in jax.jacfwd(residuals, has_aux=True)(point))
-    tau = _turn_scale(J, r, setup, np.asarray(point))
+    free = _theta(x, flat, unravel, setup.arrays())
+    r, J = (np.asarray(v) for v in _jacobians(free, args, spec=spec)[:2])
+    tau = _turn_scale(J, r, setup, np.asarray(jax.flatten_util.ravel_pytree(free)[0]))
     return setup._replace(tau=tau)
 
 

@@ -239,6 +239,8 @@ class _Covariance(NamedTuple):
     reported: dict    # the reported quantities (`REPORTED`) ...
     G: np.ndarray     # ... and their Jacobian
     values: tuple     # (spread, value, active) of the shifts and of the turns (numpy)
+    r: np.ndarray     # the residuals at the solution ...
+    J: np.ndarray     # ... and their Jacobian (`_jacobians`)
 
 
 def _covariance(theta, args, spec: _Spec, rss: float, distinct: int | None) -> _Covariance:
@@ -262,7 +264,7 @@ def _covariance(theta, args, spec: _Spec, rss: float, distinct: int | None) -> _
         (np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", np.asarray(jac), cov, np.asarray(jac)),
                             0.0)), np.asarray(v), np.asarray(on)) for jac, v, on in jitter)
     return _Covariance(sigma2, cov, dict(zip(REPORTED, np.asarray(reported).tolist())), G,
-                       values)
+                       values, r, J)
 
 
 def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -> dict:
