@@ -80,6 +80,29 @@ def test_decisive_fold_search_stops_early_with_the_full_search_s_choice(target):
         _fit.fit_hem(target, fabric=150.0, decisive=float("nan"))
 
 
+def test_free_ended_search_solves_its_first_two_classes_as_one(target, monkeypatch):
+    """A free-ended search never stops before its second class: counts 2..16 are solved in
+    one batch at capacity 16 (one solve program and one costs program to compile, not two
+    each), with the fits of the full search, whose one class has capacity 24."""
+    t = _fit.prepare_target(target)
+    calls, solve = [], search._solve
+
+    def spy(thetas, per, shared, spec, max_steps, labels=None):
+        calls.append((spec.capacity, sorted(set(np.asarray(labels).tolist()))))
+        return solve(thetas, per, shared, spec, max_steps, labels)
+
+    monkeypatch.setattr(search, "_solve", spy)
+    n_dec, dec, _ = _fit.fold_search(t, fabric=150.0, n_range=(2, 24), whole=False,
+                                     decisive=search.DECISIVE)
+    assert calls == [(16, list(range(2, 17)))]   # 8 is decisive: 17..24 left unsolved
+    calls.clear()
+    n_full, full, _ = _fit.fold_search(t, fabric=150.0, n_range=(2, 24), whole=False)
+    assert calls == [(24, list(range(2, 25)))]
+    assert n_dec == n_full == TRUTH["n"]
+    for m in dec:
+        assert dec[m]["bic"] == pytest.approx(full[m]["bic"], rel=1e-8)
+
+
 def test_a_count_is_decisive_with_its_margin_and_both_neighbours():
     ns = [2, 3, 4, 5, 6]
     table = {m: {"bic": b} for m, b in zip(ns, [50.0, 40.0, 0.0, 30.0, 35.0])}

@@ -84,9 +84,9 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
     zero size) at a cost that grows with the capacity. The classes are solved in ascending
     order; `enough(spec, shared, solved)`, where given, is asked after each class whether
     the counts solved so far settle the search, and the classes left are then not solved
-    (nor compiled); `together`: how many classes are solved (and compiled) before it is
-    first asked (a search that cannot stop sooner). Without `enough` every count is solved
-    in one class, the largest.
+    (nor compiled); `together`: how many classes are solved before it is first asked (a
+    search that cannot stop sooner): their counts are solved as one class, the largest of
+    them. Without `enough` every count is solved in one class, the largest.
     `also(grid)`, where given, returns more program calls to compile with the first class's
     (from its `_Grid`): the programs of the fit that will follow, traced and compiled while
     the search's compile. Every solve runs with `options`.
@@ -95,11 +95,14 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
     closed = isinstance(target, ClosedTarget)
     caps = sorted({_capacity(m) for m in ns})
     if enough is None:
-        # Every class is solved anyway: all the counts in one, of the largest capacity. The
-        # same fits (padded folds have zero size), one pair of programs to compile instead
-        # of one per class (a drape test's five counts span two), for the smaller counts
-        # solved at the larger capacity.
-        caps = caps[-1:]
+        together = len(caps)
+    if together > 1:
+        # Classes solved anyway (every class without `enough`, the first `together` with
+        # it): their counts in one class, the largest of them. The same fits (padded folds
+        # have zero size), one pair of programs to trace and compile instead of one per
+        # class (a drape test's five counts span two; a free-ended hem's first classes
+        # are 2-8 and 9-16), for the smaller counts solved at the larger capacity.
+        caps = caps[min(together, len(caps)) - 1:]
     member = lambda m: min(c for c in caps if c >= m)   # noqa: E731  (m's class)
     ends_free = ends_free and not closed
     specs = [_Spec(capacity=cap, samples=samples,
@@ -121,23 +124,19 @@ def _stage_one(target, ns, *, fabric, loss, prior, samples, keep, solver, max_st
     # that workers side by side end their share at about the same time. A search that may
     # stop early compiles one class at a time, as it reaches it; where another process holds
     # one of that class's programs, the next class's are compiled meanwhile.
-    def calls(classes):
-        gs = [grid(i) for i in classes]
-        return ([_solve_call(*g.starts(g.first(keep)), g.shared, g.spec, max_steps)
-                 for g in gs] + [g.costs_call() for g in gs])
+    def calls(i):
+        if i >= len(caps):
+            return []
+        g = grid(i)
+        return [_solve_call(*g.starts(g.first(keep)), g.shared, g.spec, max_steps),
+                g.costs_call()]
 
-    batches = [list(range(len(caps)))] if enough is None else [[i] for i in range(len(caps))]
-    if together > 1:
-        batches = [sum(batches[:together], [])] + batches[together:]
     solved = {}
-    for k, batch in enumerate(batches):
-        later = batches[k + 1] if k + 1 < len(batches) else []
-        extra = also(grid(batch[0])) if also is not None and k == 0 else []
-        _traced.ahead(calls(batch) + extra, spare=lambda later=later: calls(later))
-        for i in batch:
-            thetas, per, labels = _chosen_starts(grid(i), keep)
-            solved.update(_solve(thetas, per, shared, specs[i], max_steps, labels=labels))
-        spec = specs[batch[-1]]
+    for i, spec in enumerate(specs):
+        extra = also(grid(i)) if also is not None and i == 0 else []
+        _traced.ahead(calls(i) + extra, spare=lambda i=i: calls(i + 1))
+        thetas, per, labels = _chosen_starts(grid(i), keep)
+        solved.update(_solve(thetas, per, shared, spec, max_steps, labels=labels))
         if enough is not None and enough(spec, shared, solved):
             break
     return spec, shared, {m: solved[m] for m in ns if m in solved}
