@@ -58,7 +58,6 @@ MISFIT_RATIO = 1.5        # misfit: rms above this times the noise estimate ...
 MISFIT_FLOOR = 5e-4       # ... plus this times the length scale (chord, 2π·radius) ...
 MAX_AUTOCORRELATION = 0.5  # ... and a lag-1 autocorrelation above this ...
 MIN_RUNS_Z = -3.0         # ... or a runs-test z below this
-CHUNK = 2_000_000         # point-segment pairs per block of the nearest-segment search
 
 
 class Residuals(NamedTuple):
@@ -75,24 +74,40 @@ class Residuals(NamedTuple):
     order: np.ndarray
 
 
-def _nearest_segments(points: np.ndarray, curve: np.ndarray, chunk: int = CHUNK):
-    """The nearest segment of the polyline `curve` `(M, 2)` to each of `points` `(N, 2)`,
-    in blocks of at most `chunk` point-segment pairs. **Returns:** `(index, t, distance)`:
-    the segment, the fraction along it of the nearest point, the distance."""
+def _nearest_segments(points: np.ndarray, curve: np.ndarray):
+    """The nearest segment of the polyline `curve` `(M, 2)` to each of `points` `(N, 2)`.
+    **Returns:** `(index, t, distance)`: the segment, the fraction along it of the nearest
+    point, the distance; among segments equally near, the first.
+
+    Exact, without trying every pair: a point's nearest segment is no further than its
+    nearest vertex (at `d0`), and no point of a segment of length `L` is nearer than its
+    nearer end less `L/2`; so an end of the nearest segment lies within `d0 + L_max/2` of
+    the point. The segments at the vertices within that distance (a KD-tree's ball query)
+    are the candidates (on a fitted drape outline, 826 points against 1025 vertices: a
+    few dozen pairs a point instead of a thousand)."""
+    from scipy.spatial import cKDTree
+
+    points, curve = np.asarray(points, float), np.asarray(curve, float)
+    if len(points) == 0:
+        return np.zeros(0, int), np.zeros(0), np.zeros(0)
     a, ab = curve[:-1], curve[1:] - curve[:-1]
     ab2 = np.maximum(np.sum(ab * ab, -1), 1e-300)
-    index = np.empty(len(points), int)
-    t_out, dist = np.empty(len(points)), np.empty(len(points))
-    step = max(1, chunk // max(len(a), 1))
-    for lo in range(0, len(points), step):
-        p = points[lo:lo + step, None]
-        t = np.clip(np.sum((p - a) * ab, -1) / ab2, 0.0, 1.0)
-        d2 = np.sum((p - (a + t[..., None] * ab)) ** 2, -1)
-        j = np.argmin(d2, axis=1)
-        rows = np.arange(len(j))
-        index[lo:lo + step], t_out[lo:lo + step] = j, t[rows, j]
-        dist[lo:lo + step] = np.sqrt(d2[rows, j])
-    return index, t_out, dist
+    tree = cKDTree(curve)
+    d0 = tree.query(points)[0]
+    reach = d0 + 0.5 * math.sqrt(float(np.max(ab2))) + 1e-9 * (1.0 + d0)
+    near = tree.query_ball_point(points, reach)
+    owner = np.repeat(np.arange(len(points)), [len(v) for v in near])
+    vertex = np.concatenate([np.asarray(v, int) for v in near])
+    seg = np.concatenate([vertex - 1, vertex])     # the segments on either side
+    owner = np.concatenate([owner, owner])
+    ok = (seg >= 0) & (seg < len(a))
+    seg, owner = seg[ok], owner[ok]
+    p = points[owner]
+    t = np.clip(np.sum((p - a[seg]) * ab[seg], -1) / ab2[seg], 0.0, 1.0)
+    d2 = np.sum((p - (a[seg] + t[:, None] * ab[seg])) ** 2, -1)
+    order = np.lexsort((seg, d2, owner))           # by point, then distance, then segment
+    first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]]
+    return seg[first], t[first], np.sqrt(d2[first])
 
 
 def _closed_curve(curve: np.ndarray, closed: bool | None) -> np.ndarray:

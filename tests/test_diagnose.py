@@ -96,13 +96,36 @@ def test_residual_signs_and_positions_on_a_line():
     assert list(seen.order) == [2, 1, 0]
 
 
-def test_the_nearest_segment_search_in_blocks_is_the_same(rng):
+def _every_pair(points, curve):
+    """The oracle: every point against every segment."""
+    a, ab = curve[:-1], curve[1:] - curve[:-1]
+    t = np.clip(np.sum((points[:, None] - a) * ab, -1) / np.sum(ab * ab, -1), 0.0, 1.0)
+    d2 = np.sum((points[:, None] - (a + t[..., None] * ab)) ** 2, -1)
+    j = np.argmin(d2, axis=1)
+    rows = np.arange(len(j))
+    return j, t[rows, j], np.sqrt(d2[rows, j])
+
+
+@pytest.mark.parametrize("case", ["wave", "uneven", "closed", "zigzag", "far"])
+def test_the_nearest_segment_search_is_every_pair_s(rng, case):
+    """The pruned search (a KD-tree's ball query) finds what trying every pair finds:
+    the same segment (the first of equally near ones), fraction and distance."""
     curve, points = wave(500), rng.uniform(0, 100, (1000, 2))
-    whole = _diagnose._nearest_segments(points, curve)
-    assert len(points) * (len(curve) - 1) <= _diagnose.CHUNK       # one block
-    blocks = _diagnose._nearest_segments(points, curve, chunk=3000)  # 6 points per block
-    for a, b in zip(whole, blocks):
-        np.testing.assert_array_equal(a, b)
+    if case == "uneven":     # segments of very different lengths
+        keep = np.sort(rng.choice(len(curve), 120, replace=False))
+        curve = curve[np.r_[0, keep, len(curve) - 1]]
+    elif case == "closed":   # first vertex repeated: ties at the join
+        curve = np.vstack([curve, curve[:1]])
+        points = np.vstack([points, curve[:1], curve[:1] + [0.0, 3.0]])
+    elif case == "zigzag":   # a curve folded back on itself, points on its vertices
+        curve = np.column_stack([np.tile([0.0, 10.0], 30), np.arange(60.0)])
+        points = np.vstack([points[:200] * [0.1, 0.6], curve[::3]])
+    elif case == "far":      # points far from a small curve
+        points = points * 1e3
+    got, want = _diagnose._nearest_segments(points, curve), _every_pair(points, curve)
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_allclose(got[1], want[1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got[2], want[2], rtol=1e-12, atol=1e-12)
 
 
 # ----------------------------------------------------------------------- statistics
