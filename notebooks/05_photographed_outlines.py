@@ -325,8 +325,9 @@ if rows:
 # the fit nearly always had one or two nodes more: a narrow fold on a shoulder of the
 # outline, which fits markedly better but which the drape-test rule (a node rises by at
 # least a fifth of the largest rise) does not count. The node rule (`count="nodes"`, the
-# command line's default for silhouettes) takes, in BIC order, the first count whose fitted
-# folds are all nodes by that rule: then the counts agree on 93 to 95 %. Since the rule reads
+# command line's default for silhouettes) takes the first count whose fitted folds are all
+# nodes by that rule, trying the outline's own count first and then the others in BIC
+# order: then the counts agree on about 99 %. Since the rule reads
 # the fitted curve as `drape_metrics` reads the outline, this says that the model's folds are
 # the drape's nodes, not that the count was found apart from the rule; the outline's own
 # count (`drape_metrics`) stays the drape test's node count to report.

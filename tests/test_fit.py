@@ -205,9 +205,37 @@ def test_node_rule_takes_the_first_count_whose_folds_are_all_nodes():
     made.clear()
     r = _first_with_its_nodes([16, 18], fit, lambda f: nodes[f.n])
     assert r.n == 16 and made == [16] and r.node_check == {16: 8}
-    # None passes: the BIC choice, with every tried count recorded.
+    # None passes: the first tried, or the fallback (the BIC choice), with every tried
+    # count recorded.
     r = _first_with_its_nodes([18, 20], fit, lambda f: {18: 7, 20: 8}[f.n])
     assert r.n == 18 and r.node_check == {18: 7, 20: 8}
+    r = _first_with_its_nodes([18, 20], fit, lambda f: {18: 7, 20: 8}[f.n], fallback=20)
+    assert r.n == 20 and r.node_check == {18: 7, 20: 8}
+
+
+def test_node_rule_tries_the_target_s_own_count_first(monkeypatch):
+    """`fit_closed(count="nodes")` fits first the count of the target's own drape-test
+    nodes, then the others in BIC order; a count that passes at once is the only fit made."""
+    from fitkoch._fit import fits
+
+    p = fk.KochParams.round_circle(n=12, radius=20.0, fabric=1.4 * 2 * np.pi * 20.0, h=0.5,
+                                   e1=0.2, k=0.0, f=0.0)
+    pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(3), points=400).points)
+    tried = []
+    fit_fixed = fits._fit_fixed
+
+    def spy(target, n, *a, **k):
+        tried.append(n)
+        return fit_fixed(target, n, *a, **k)
+
+    monkeypatch.setattr(fits, "_fit_fixed", spy)
+    target = _fit.prepare_closed_target(pts)
+    own = fits._own_count(target)
+    assert own == 2 * fk.drape_metrics(pts).nodes
+    r = _fit.fit_closed(target, n_range=(own - 4, own + 4), count="nodes", max_steps=60)
+    assert tried[0] == own and list(r.node_check) == tried
+    if r.node_check[own] == own // 2:
+        assert tried == [own] and r.n == own
 
 
 def test_count_rule_is_checked():

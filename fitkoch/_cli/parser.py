@@ -144,9 +144,10 @@ def _parser() -> argparse.ArgumentParser:
                     help=f"fold-count search to, at most {MAX_FOLDS} (default 24; "
                     "silhouettes: 2 nodes above)")
     ft.add_argument("--count", choices=("bic", "nodes"),
-                    help="closed curves, fold count searched: the BIC choice, or the first in "
-                    "BIC order whose fitted folds are all drape-test nodes (default: nodes "
-                    "for silhouettes, bic for point files)")
+                    help="closed curves, fold count searched: the BIC choice, or the first "
+                    "whose fitted folds are all drape-test nodes, the outline's own count "
+                    "tried first, then the others in BIC order (default: nodes for "
+                    "silhouettes, bic for point files)")
     ft.add_argument("--full-search", action="store_true",
                     help="open hems: fit every fold count of the search (by default it stops "
                     "once a count's BIC beats every other fitted count's by 20)")

@@ -29,7 +29,7 @@ PRIOR_START = FIXED_PRIOR   # the fixed weight that starts a fitted prior
 OUTLIER_SIGMAS = 5.0    # a point off the fitted curve by this many robust sigmas ...
 OUTLIER_FLOOR = 0.01    # ... and by this fraction of the chord (open) or circumference
 COUNT_RULES = ("bic", "nodes")   # the rules of `fit_closed(count=...)`
-NODE_TRIES = 3   # full fits tried, in BIC order, by the node rule
+NODE_TRIES = 3   # full fits tried by the node rule (the target's own count first)
 
 
 def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
@@ -142,12 +142,13 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
 
     `count` (when `n` is searched): `"bic"`, the search's BIC choice; or `"nodes"`, for drape
     tests, where a fold of the model is meant to be a node: the candidates are fitted in full
-    in BIC order (up to `NODE_TRIES` of them) and the first whose fitted curve has `n/2`
-    nodes by the drape-test rule (`drape_metrics`: a node rises above its troughs by a fifth
-    of the largest rise) is taken; if none has, the BIC choice. BIC alone, on real drapes,
-    often buys a narrow extra fold on a node's shoulder, which fits the outline better but is
-    no node (`node_check` records each tried count's nodes). This rule is fitkoch's, not the
-    paper's. `robust`: as in `fit_hem` (stray points and points far off the fit left out)."""
+    (up to `NODE_TRIES` of them), first the count of the target's own nodes (`n/2` the
+    target's node count by the drape-test rule, `drape_metrics`: a node rises above its
+    troughs by a fifth of the largest rise), then the others in BIC order, and the first
+    whose fitted curve has `n/2` nodes by that rule is taken; if none has, the BIC choice.
+    BIC alone, on real drapes, often buys a narrow extra fold on a node's shoulder, which fits
+    the outline better but is no node (`node_check` records each tried count's nodes). This
+    rule is fitkoch's, not the paper's. `robust`: as in `fit_hem` (stray points and points far off the fit left out)."""
     _check_solver(solver)
     prior, fitted = _check_prior(prior)
     if count not in COUNT_RULES:
@@ -175,12 +176,16 @@ def _fit_closed_target(target: ClosedTarget, *, n, fabric, n_range, prior, fitte
     if n is not None:
         return fit_at(_check_n(n, closed=True), seed=None, criterion={})
 
+    own = _own_count(target) if count == "nodes" else None
+
     def following(ns, grid):
-        # The node rule's first try is, as a rule, the middle count of the range (a drape
-        # test's range is centred on its node count): that fit's programs are compiled with
-        # the search's. Only shapes shape a program, so a grid start stands in for its seed.
-        plan = _plan(target, ns[len(ns) // 2], fabric, _take(grid.thetas, 0),
-                     float(grid.signs[0]), loss="chamfer", prior=prior, samples=samples,
+        # The node rule's first try: the target's own count where the range holds it (a
+        # drape test's range is centred on it), else the middle count of the range. That
+        # fit's programs are compiled with the search's. Only shapes shape a program, so a
+        # grid start stands in for its seed.
+        plan = _plan(target, own if own in ns else ns[len(ns) // 2], fabric,
+                     _take(grid.thetas, 0), float(grid.signs[0]), loss="chamfer",
+                     prior=prior, samples=samples,
                      polish=False, solver=solver, settle=settle, ends_free=False,
                      options=options)
         return plan.calls
@@ -191,9 +196,13 @@ def _fit_closed_target(target: ClosedTarget, *, n, fabric, n_range, prior, fitte
     criterion = {m: round(v["bic"], 3) for m, v in table.items()}
     if count == "bic":
         return fit_at(n, seed=solved[n], criterion=criterion)
-    order = sorted(table, key=lambda m: table[m]["bic"])[:NODE_TRIES]
+    order = sorted(table, key=lambda m: table[m]["bic"])
+    if own in table:   # the target's own count first, then the others in BIC order
+        order = [own] + [m for m in order if m != own]
+    order = order[:NODE_TRIES]
     return _first_with_its_nodes(
-        order, lambda m: fit_at(m, seed=solved[m], criterion=criterion), _curve_nodes)
+        order, lambda m: fit_at(m, seed=solved[m], criterion=criterion), _curve_nodes,
+        fallback=n)
 
 
 def _check_prior(prior) -> tuple[float, bool]:
@@ -255,22 +264,36 @@ def _finished(result: FitResult, raw: np.ndarray, dropped, closed: bool) -> FitR
 
 def _curve_nodes(result: FitResult) -> int:
     """The drape-test node count of a closed fit's curve."""
+    return _curve_nodes_of(np.asarray(result.curve)[:-1])
+
+
+def _curve_nodes_of(points: np.ndarray) -> int:
+    """The drape-test node count of a closed outline's points (`drape_metrics`)."""
     from .._image import drape_metrics
 
-    return drape_metrics(np.asarray(result.curve)[:-1]).nodes
+    return drape_metrics(points).nodes
 
 
-def _first_with_its_nodes(order, fit, nodes_of) -> FitResult:
+def _own_count(target: ClosedTarget) -> int | None:
+    """The fold count of a closed target's own nodes (twice its drape-test node count), or
+    None where it has too few points to count them."""
+    try:
+        return 2 * _curve_nodes_of(np.asarray(target.points))
+    except ValueError:
+        return None
+
+
+def _first_with_its_nodes(order, fit, nodes_of, fallback=None) -> FitResult:
     """The node rule of `fit_closed`: fit the counts of `order` in turn, and return the first
-    fit whose curve has `n/2` nodes (`nodes_of`), else the first fit; either with
-    `node_check`, the node count of every fit made."""
-    fits, check = [], {}
+    fit whose curve has `n/2` nodes (`nodes_of`), else the fit of `fallback` (a count of
+    `order`; `None`: the first); either with `node_check`, the node count of every fit
+    made."""
+    fits, check = {}, {}
     for m in order:
-        r = fit(m)
-        fits.append(r)
+        r = fits[m] = fit(m)
         check[m] = nodes_of(r)
         if check[m] == m // 2:
             break
     else:
-        r = fits[0]
+        r = fits[order[0] if fallback not in fits else fallback]
     return dataclasses.replace(r, node_check=check)
