@@ -234,8 +234,8 @@ def test_node_rule_tries_the_target_s_own_count_first(monkeypatch):
     assert own == 2 * fk.drape_metrics(pts).nodes
     r = _fit.fit_closed(target, n_range=(own - 4, own + 4), count="nodes", max_steps=60)
     assert tried[0] == own and list(r.node_check) == tried
-    if r.node_check[own] == own // 2:
-        assert tried == [own] and r.n == own
+    assert r.node_check[own] == own // 2    # the regular 12-fold curve's own count passes ...
+    assert tried == [own] and r.n == own    # ... and is the only full fit made
 
 
 def test_count_rule_is_checked():

@@ -148,7 +148,8 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
     whose fitted curve has `n/2` nodes by that rule is taken; if none has, the BIC choice.
     BIC alone, on real drapes, often buys a narrow extra fold on a node's shoulder, which fits
     the outline better but is no node (`node_check` records each tried count's nodes). This
-    rule is fitkoch's, not the paper's. `robust`: as in `fit_hem` (stray points and points far off the fit left out)."""
+    rule is fitkoch's, not the paper's. `robust`: as in `fit_hem` (stray points and points
+    far off the fit left out)."""
     _check_solver(solver)
     prior, fitted = _check_prior(prior)
     if count not in COUNT_RULES:
