@@ -1,5 +1,7 @@
 """Fitting hem curves (issue: fitting; in progress): recovery on synthetic open hems."""
 
+import re
+
 import equinox as eqx
 import jax
 import jax.flatten_util
@@ -14,6 +16,7 @@ from fitkoch import _fit
 from fitkoch._fit import (batch, coords, lm, problems, report, residuals, sampling, search,
                           starts)
 from fitkoch._fit.coords import _Spec
+from fitkoch._fit import fits
 from fitkoch._fit.fits import _first_with_its_nodes
 from fitkoch._fit.problems import _take
 from fitkoch._fit.residuals import _residuals
@@ -150,6 +153,23 @@ def test_prior_argument_is_checked(target):
             _fit.fit_hem(target, n=8, fabric=150.0, prior=bad)
     with pytest.raises(fk.ParameterError, match="prior"):
         _fit.fit_closed(target, n=8, prior="fited")
+
+
+def test_step_and_sample_arguments_are_checked(target):
+    """`max_steps`, `samples` and `settle` are refused in one line naming them, before any
+    work: they used to end in an IndexError, or in a non-finite fit whose error said
+    nothing of the argument."""
+    bad = [(dict(settle=(25,)), "settle"), (dict(settle="x"), "settle"),
+           (dict(settle=(0, 0.01)), "settle"), (dict(settle=(25, -1.0)), "settle"),
+           (dict(settle=(25, float("nan"))), "settle"), (dict(settle=(2.5, 0.01)), "settle"),
+           (dict(max_steps=0), "max_steps = 0"), (dict(max_steps=2.5), "max_steps = 2.5"),
+           (dict(max_steps=True), "max_steps"),
+           (dict(samples=3), "samples = 3; give a whole number >= 16")]
+    for kwargs, words in bad:
+        for fit in (_fit.fit_hem, _fit.fit_closed):
+            with pytest.raises(fk.ParameterError, match=re.escape(words)):
+                fit(target, n=8, fabric=150.0, **kwargs)
+    assert fits._check_steps(np.int64(10), 16, [25, 1e-2]) == (10, 16, (25, 0.01))
 
 
 def test_solver_status_messages():

@@ -106,3 +106,69 @@ def test_no_module_is_over_500_lines():
     long = {str(p.relative_to(root)): n for p in root.rglob("*.py")
             if (n := len(p.read_text().splitlines())) > 500}
     assert not long, long
+
+
+def _clean_env():
+    """This process's environment without a 64-bit switch: as a user's Python starts."""
+    import os
+
+    return {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+
+
+def test_the_fits_refuse_32_bit_floats_in_one_line_that_names_the_switch(tmp_path):
+    """Without `jax_enable_x64` the generators work (in float32) and every fitting entry
+    point raises `FitError` before any work, naming the switch; in 32-bit floats the solves
+    turned non-finite and the search failed with a message that said nothing of why."""
+    code = (
+        "import jax, numpy as np\n"
+        "import fitkoch as fk\n"
+        "from fitkoch import _fit\n"
+        "p = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.5, e1=0.2, k=2.0, f=0.3)\n"
+        "hem = fk.buckling_curve(p, key=jax.random.key(0))\n"
+        "assert hem.points.dtype == np.float32 and np.all(np.isfinite(hem.points))\n"
+        "pts = np.asarray(hem.points)\n"
+        "calls = {'fit_hem': lambda: fk.fit_hem(pts, fabric=150.0),\n"
+        "         'fit_closed': lambda: fk.fit_closed(pts),\n"
+        "         'fit_image': lambda: fk.fit_image(np.ones((64, 64))),\n"
+        "         'fold_search': lambda: fk.fold_search(pts),\n"
+        "         'relaxed_fold_search': lambda: _fit.relaxed_fold_search(pts),\n"
+        "         'loss_landscape': lambda: _fit.loss_landscape(pts, 8, h=[0.5], e1=[0.2]),\n"
+        "         'posterior': lambda: fk.posterior(None)}\n"
+        "for name, call in calls.items():\n"
+        "    try:\n"
+        "        call()\n"
+        "    except fk.FitError as e:\n"
+        "        msg = str(e)\n"
+        "        assert msg.startswith(name + ' needs 64-bit floats'), msg\n"
+        "        assert \"jax.config.update('jax_enable_x64', True)\" in msg and '\\n' not in msg\n"
+        "    else:\n"
+        "        raise AssertionError(name + ' ran in 32-bit floats')\n"
+        "print('ok')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=tmp_path, timeout=300, env=_clean_env())
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
+
+
+@pytest.mark.slow
+def test_the_readme_library_example_runs_as_written(tmp_path):
+    """The README's library example, in a fresh Python as a user's (no 64-bit switch but
+    its own): its drape photo a synthetic silhouette, its posterior shorter."""
+    from _images import drape, raster, save
+
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    block = text.split("## The library", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    assert block.index("jax_enable_x64") < block.index("import fitkoch")
+    assert '"drape.jpg"' in block and "draws=1000" in block
+    _, px = drape()
+    save(tmp_path / "drape.png", raster(px))
+    code = block.replace('"drape.jpg"', '"drape.png"').replace("draws=1000", "draws=100")
+    code += ("\nassert fit.n == 8 and not fit.warnings, (fit.n, fit.warnings)\n"
+             "assert post.summary['h']['lo'] <= 0.5 <= post.summary['h']['hi'] or post.warnings\n"
+             "assert drape.result.n == 12 and drape.iou > 0.95, (drape.result.n, drape.iou)\n"
+             "print('ok')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=tmp_path, timeout=900, env=_clean_env())
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.strip().endswith("ok")
+    assert (tmp_path / "curtain.obj").stat().st_size > 0

@@ -24,6 +24,17 @@ class FitError(RuntimeError):
     """A fit could not produce a result."""
 
 
+def _require_x64(what: str = "a fit"):
+    """Raise `FitError` unless JAX computes in 64-bit floats: the fits' solves, standard
+    errors and posterior need them (in 32-bit floats the solves stall or turn non-finite).
+    The generators work in either. Called by the fitting entry points before any work."""
+    if not jax.config.jax_enable_x64:
+        raise FitError(f"{what} needs 64-bit floats, and JAX has them off: call "
+                       "jax.config.update('jax_enable_x64', True) at the start (before any "
+                       "JAX array is made), or set JAX_ENABLE_X64=1; the command line does so "
+                       "itself")
+
+
 def _solve_one(theta0, args, spec: _Spec, max_steps: int):
     """Solve one problem from `theta0`: `(solution, result code, steps, data RSS, cost)`,
     the solution NaN where the residuals are not finite."""

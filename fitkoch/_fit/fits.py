@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from .._params import ParameterError
-from .batch import CHUNK, STATIONARY
+from .batch import CHUNK, STATIONARY, _require_x64
 from .options import SOLVER_NAMES, FitOptions, _checked
 from .problems import _take
 from .report import FitResult, polyline_distance
@@ -57,6 +57,10 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     - `solver`: `"lm"` (optimistix Levenberg–Marquardt), `"dogleg"` or `"bfgs"`.
     - `settle`: `(steps, fraction)`: a nearest-point fit runs in rounds of `steps` and has
       converged when a round lowers its cost by less than `fraction` (default `(50, 1e-3)`).
+    - `max_steps`: the final fits' step limit (default 200), counted in whole rounds of
+      `settle`'s steps (at least one round).
+    - `samples`: the arc-length samples of the target (and `DENSE` times as many of the
+      model) in the final fits (default `SAMPLES`, 128; at least `MIN_SAMPLES`).
     - `decisive`: the fold search's early stop (`fold_search`): it ends once a count's BIC
       is lower than every other fitted count's by this much (default `DECISIVE`, 20) with
       both its neighbours fitted; `None` fits every count of `n_range`. `criterion` holds
@@ -74,7 +78,9 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
 
     Gaps in an ordered target (a stretch hidden) are found by `prepare_target` and carry
     no residual. **Returns:** a `FitResult`, with its `warnings` (`fitkoch._diagnose`)."""
+    _require_x64("fit_hem")
     _check_decisive(decisive)
+    max_steps, samples, settle = _check_steps(max_steps, samples, settle)
     if loss not in ("arclength", "chamfer"):
         raise ParameterError(f"loss = {loss!r}; valid losses: arclength, chamfer")
     _check_solver(solver)
@@ -148,8 +154,10 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
     whose fitted curve has `n/2` nodes by that rule is taken; if none has, the BIC choice.
     BIC alone, on real drapes, often buys a narrow extra fold on a node's shoulder, which fits
     the outline better but is no node (`node_check` records each tried count's nodes). This
-    rule is fitkoch's, not the paper's. `robust`: as in `fit_hem` (stray points and points
-    far off the fit left out)."""
+    rule is fitkoch's, not the paper's. `robust`, `max_steps`, `samples`: as in `fit_hem`
+    (stray points and points far off the fit left out)."""
+    _require_x64("fit_closed")
+    max_steps, samples, settle = _check_steps(max_steps, samples, settle)
     _check_solver(solver)
     prior, fitted = _check_prior(prior)
     if count not in COUNT_RULES:
@@ -217,6 +225,30 @@ def _check_prior(prior) -> tuple[float, bool]:
     if not (math.isfinite(weight) and weight >= 0):
         raise ParameterError(f"prior = {prior!r}; give a weight >= 0 or 'fitted'")
     return weight, False
+
+
+MIN_SAMPLES = 16   # `samples` below this cannot carry a hem's folds
+
+
+def _check_steps(max_steps, samples, settle):
+    """`(max_steps, samples, settle)` checked: whole numbers >= 1 (`samples` >= MIN_SAMPLES),
+    `settle` a pair `(steps >= 1, fraction >= 0)`."""
+    def whole(value, name, least):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
+            raise ParameterError(f"{name} = {value!r}; give a whole number >= {least}")
+        return int(value)
+
+    max_steps = whole(max_steps, "max_steps", 1)
+    samples = whole(samples, "samples", MIN_SAMPLES)
+    try:
+        steps, fraction = settle
+        steps = whole(steps, "settle's steps", 1)
+        fraction = float(fraction)
+    except (TypeError, ValueError, ParameterError):
+        fraction = math.nan
+    if isinstance(settle, str) or not (math.isfinite(fraction) and fraction >= 0):
+        raise ParameterError(f"settle = {settle!r}; give (steps >= 1, fraction >= 0)")
+    return max_steps, samples, (steps, fraction)
 
 
 def _check_solver(solver: str):

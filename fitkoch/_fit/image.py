@@ -10,6 +10,7 @@ import numpy as np
 
 from .._image import DrapeMetrics, Outline, drape_metrics, outline_from_image, outline_iou
 from .._image import read_image
+from .batch import _require_x64
 from .fits import fit_closed, fit_hem
 from .report import FitResult
 
@@ -97,6 +98,7 @@ def fit_image(image, *, scale: float | None = None, kind: str = "auto",
 
     **Returns:** an `ImageFit`. Raises `ImageError` for an unreadable file or an image with
     no outline, `ParameterError` for bad options."""
+    _require_x64("fit_image")
     if not isinstance(image, np.ndarray):
         name = str(image) if name is None else name
         image = read_image(image)

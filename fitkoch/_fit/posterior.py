@@ -41,6 +41,7 @@ import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 
+from .batch import _require_x64
 from .coords import _unpack
 from .residuals import FIXED_PRIOR, _data_count
 from .density import (RESTART_STEPS, SCALES, _flat_codes, _laplace, _log_density,
@@ -131,6 +132,7 @@ def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
     comparison).
 
     **Returns:** a `Posterior`."""
+    _require_x64("posterior")
     from .._params import ParameterError
 
     if result.solution is None:

@@ -12,7 +12,7 @@ import numpy as np
 
 from .. import _traced
 from .._params import ParameterError
-from .batch import FitError, _finite, _solve, _solve_call, _start_costs
+from .batch import FitError, _finite, _require_x64, _solve, _solve_call, _start_costs
 from .coords import _Spec, _folds, _free_params, _thetas
 from .options import FitOptions, _checked
 from .problems import _per, _shared, _take
@@ -171,6 +171,7 @@ def fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "arclength"
 
     **Returns:** `(n, table, solution)`: the chosen count; for each candidate fitted its BIC
     and RSS; the chosen candidate's best solve (the start of the full fit)."""
+    _require_x64("fold_search")
     n, table, solved = _fold_search(target, fabric=fabric, n_range=n_range, loss=loss,
                                     prior=prior, max_steps=max_steps, samples=samples,
                                     keep=keep, solver=solver, decisive=decisive,
@@ -259,6 +260,7 @@ def relaxed_fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "ar
 
     **Returns:** a dict: `n` (the fitted real count), `rounded`, `unpriced` (the count of the
     unpriced solve), `rss`, `penalty` (the price per fold) and `steps`."""
+    _require_x64("relaxed_fold_search")
     if isinstance(target, ClosedTarget):
         raise ParameterError("the relaxed fold count covers open curves; use fold_search")
     lo, hi = (float(v) for v in n_range)
@@ -299,6 +301,7 @@ def loss_landscape(target, n: int, *, h, e1, fabric=None, loss: str = "arclength
 
     **Returns:** `(cost, sign)`: `cost` of shape `(len(h), len(e1))`, and the side of fold 1
     used (the better one at the grid's best point unless `sign` is given)."""
+    _require_x64("loss_landscape")
     closed = isinstance(target, ClosedTarget)
     n = _check_n(n, closed)
     hs, es = (np.asarray(v, dtype=float).ravel() for v in (h, e1))
