@@ -292,6 +292,44 @@ def test_outputs_are_checked_before_the_first_fit(case, tmp_path, capsys, stub_f
     assert stub_fit.calls == [] and sorted(p.name for p in tmp_path.iterdir()) == before
 
 
+def clobbering():
+    """Outputs that would overwrite a target or one another: `(flags, words of the error)`;
+    the targets are `{t}/w/h.csv`, `{t}/w/p.png` and `{t}/w/q.npz`."""
+    return {"summary_on_target": (["--summary", "{t}/w/h.csv"], "--summary would write"),
+            "curve_out_into_targets": (["--curve-out", "{t}/w"], "--curve-out would write"),
+            "plot_into_targets": (["--plot", "{t}/w"], "--plot would write"),
+            "posterior_into_targets": (["--posterior", "10", "--posterior-out", "{t}/w"],
+                                       "--posterior-out would write"),
+            "summary_on_a_curve": (["--curve-out", "{t}/c", "--summary", "{t}/c/h.csv"],
+                                   "which --summary writes too"),
+            "summary_by_link": (["--summary", "{t}/link.csv"], "which is the target")}
+
+
+@pytest.mark.parametrize("case", sorted(clobbering()))
+def test_no_output_overwrites_a_target_or_another_output(case, tmp_path, capsys, stub_fit):
+    """Found by a new user's sweep: `--summary x.csv` on the target `x.csv` deleted it, and
+    `--curve-out`, `--plot` or `--posterior-out` into the targets' own folder replaced a
+    tracing, a photo or an `.npz` with the fit's. Refused before any fit, exit 2, every file
+    as it was."""
+    import skimage.io
+
+    target = hem(tmp_path / "w" / "h.csv")
+    skimage.io.imsave(tmp_path / "w" / "p.png", np.full((8, 8), 255, np.uint8),
+                      check_contrast=False)
+    np.savez(tmp_path / "w" / "q.npz", points=fk.read_curve(target))
+    (tmp_path / "c").mkdir()
+    (tmp_path / "link.csv").symlink_to(target)
+    flags, words = clobbering()[case]
+    files = {p: p.read_bytes() for p in (tmp_path / "w").iterdir()}
+    rc, out, err = run(["fit", target, tmp_path / "w" / "p.png", tmp_path / "w" / "q.npz",
+                        "--jobs", "1",
+                        *[f.format(t=tmp_path) for f in flags]], capsys)
+    assert rc == 2 and out == "" and words in one_line(err), err
+    assert stub_fit.calls == []
+    assert {p: p.read_bytes() for p in (tmp_path / "w").iterdir()} == files
+    assert list((tmp_path / "c").iterdir()) == []
+
+
 @pytest.mark.parametrize("argv", [
     ["generate", "skirt", "--rows", "8", "--cols", "8", "--curves", "3", "-o", "{t}/s.vtp",
      "--form", "{t}/nodir/f.vtp"],

@@ -38,6 +38,7 @@ def _cmd_fit(args) -> int:
         raise ValueError(f"--n-min {lo} and --n-max {hi} must satisfy 1 <= n-min <= n-max")
     if args.curve_out or args.plot or args.posterior_out:
         args.output_stems = _output_stems(args.targets)
+    _check_clobbering(args, summary)
     summary = _Summary(summary) if summary is not None else None
     progress = _Progress(len(args.targets), args.progress or (sys.stderr.isatty() and
                                                               len(args.targets) > 1))
@@ -55,6 +56,39 @@ def _cmd_fit(args) -> int:
     if summary is not None:
         summary.finish()
     return status
+
+
+def _planned_outputs(args, summary):
+    """Every file the command will write, as `(flag, path)`: the summary (and its `.part`),
+    each target's `--curve-out`, `--plot` and `--posterior-out` file."""
+    out = []
+    if summary is not None:
+        out += [("--summary", summary), ("--summary", summary.with_name(summary.name + ".part"))]
+    stems = getattr(args, "output_stems", {})
+    for target in args.targets:
+        stem = stems.get(str(Path(target)), Path(target).stem)
+        for flag, folder, suffix in (("--curve-out", args.curve_out, ".csv"),
+                                     ("--plot", args.plot, ".png"),
+                                     ("--posterior-out", args.posterior_out, ".npz")):
+            if folder:
+                out.append((flag, Path(folder) / f"{stem}{suffix}"))
+    return out
+
+
+def _check_clobbering(args, summary):
+    """Refuse (before any fit) an output that would overwrite a target, or another output:
+    `--summary x.csv` on the target `x.csv` deleted it, `--curve-out` or `--plot` into the
+    targets' own folder replaced a tracing or a photo with the fit."""
+    targets = {Path(t).resolve(): t for t in args.targets}
+    written = {}
+    for flag, path in _planned_outputs(args, summary):
+        where = path.resolve()
+        if where in targets:
+            raise ValueError(f"{flag} would write {path}, which is the target "
+                             f"{targets[where]}: give another file or folder")
+        if where in written:
+            raise ValueError(f"{flag} would write {path}, which {written[where]} writes too")
+        written[where] = flag
 
 
 def _every_row(args):

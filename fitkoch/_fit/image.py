@@ -77,7 +77,8 @@ def fit_image(image, *, scale: float | None = None, kind: str = "auto",
               n_range: tuple | None = None, prior: float | str = 0.05,
               count: str = IMAGE_COUNT, whole: bool = False, robust: bool = True,
               solver: str = "lm", specimen_diameter: float = 30.0,
-              disc_diameter: float = 18.0, name: str | None = None) -> ImageFit:
+              disc_diameter: float = 18.0, name: str | None = None,
+              settle=IMAGE_FIT["settle"], max_steps: int = IMAGE_FIT["max_steps"]) -> ImageFit:
     """Fit the modified Koch model to the outline in an image.
 
     **Arguments:**
@@ -95,6 +96,8 @@ def fit_image(image, *, scale: float | None = None, kind: str = "auto",
     - `whole`: a line is the whole hem, its ends held (`fit_hem`).
     - `specimen_diameter`, `disc_diameter`: the drape test's, for the drape coefficient
       (cm).
+    - `settle`, `max_steps`: as in `fit_hem`; an image's defaults are `IMAGE_FIT`'s (a
+      looser stop than a hem's: `benchmarks/settle_real.py` measures what it moves).
 
     **Returns:** an `ImageFit`. Raises `ImageError` for an unreadable file or an image with
     no outline, `ParameterError` for bad options."""
@@ -115,11 +118,12 @@ def fit_image(image, *, scale: float | None = None, kind: str = "auto",
         result = fit_closed(points, n=n, fabric=fabric, ordered=True,
                             n_range=_range(n_range, image_fold_range(metrics.nodes), 4),
                             solver=solver, count=count, prior=prior, robust=robust,
-                            **IMAGE_FIT)
+                            settle=settle, max_steps=max_steps)
     else:
         result = fit_hem(points, n=n, fabric=fabric, ordered=True,
                          n_range=_range(n_range, (2, 24), 2), solver=solver,
-                         prior=prior, whole=whole, robust=robust, **IMAGE_FIT)
+                         prior=prior, whole=whole, robust=robust, settle=settle,
+                         max_steps=max_steps)
     curve_px = np.asarray(result.curve) / unit
     iou = outline_iou(curve_px, outline.mask) if outline.closed else None
     return ImageFit(result=result, outline=outline, kept=kept, metrics=metrics,
