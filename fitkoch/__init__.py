@@ -55,7 +55,7 @@ _EXPORTS = {
         "render_mesh", "render_skirt", "save_figure",
     ),
     "_diagnose": (
-        "fit_warnings", "residuals_along",
+        "fit_warnings", "drape_warnings", "residuals_along",
     ),
 }
 _HOME = {name: module for module, names in _EXPORTS.items() for name in names}

@@ -38,6 +38,10 @@ The codes and their thresholds (module constants, never reassigned):
   correlated along the curve (lag-1 autocorrelation above `MAX_AUTOCORRELATION` = 0.5, or
   the runs test of their signs below `MIN_RUNS_Z` = -3: too few sign changes for white
   noise, at some 0.1 % false alarms).
+- `drape_scale` (silhouettes with a scale; `drape_warnings`): the drape coefficient lies
+  outside [0, 1], the outline's area below the support disc's or above the flat
+  specimen's, which no drape test gives: the scale (cm per pixel) or the diameters are
+  wrong (a scale ten times too large gave a coefficient of 97, ten times too small -0.55).
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ["Residuals", "residuals_along", "lag1_autocorrelation", "runs_z", "noise_estimate",
-           "fit_warnings"]
+           "fit_warnings", "drape_warnings"]
 
 CAP_LEVEL = 0.95          # a standard draw this close to its cap (absolute value) ...
 CAP_SHARE = 0.25          # ... in more than this share of a group: latents_at_cap
@@ -347,3 +351,18 @@ def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...
     return tuple(_warn_converged(result) + _warn_at_bound(result) + _warn_caps(result, closed)
                  + _warn_large(result, closed) + _warn_outliers(len(points), outliers)
                  + _warn_misfit(result, points, closed, outliers))
+
+
+def drape_warnings(metrics, *, specimen_diameter: float = 30.0,
+                   disc_diameter: float = 18.0) -> tuple[str, ...]:
+    """A silhouette's `drape_scale` warning (see the module's documentation): its drape
+    coefficient (`metrics`, a `DrapeMetrics`) outside [0, 1]. `()` without a scale (no
+    coefficient) or where it lies inside."""
+    dc = metrics.drape_coefficient
+    if dc is None or 0 <= dc <= 1:
+        return ()
+    which, d = ("disc", disc_diameter) if dc < 0 else ("flat specimen", specimen_diameter)
+    return (f"drape_scale: the outline's area {metrics.area:.4g} cm² is "
+            f"{'below' if dc < 0 else 'above'} the {which}'s ({math.pi * d * d / 4:.4g} cm², "
+            f"{d:g} cm across), so its drape coefficient {dc:.3g} lies outside [0, 1]: the "
+            "scale (cm per pixel) or the diameters are wrong.",)

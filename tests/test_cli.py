@@ -382,6 +382,24 @@ def test_fit_image_from_python_is_the_command_line_s_fit(drape_png, tmp_path, ca
         fk.fit_image(np.ones((64, 64)))
 
 
+def test_a_wrong_scale_is_a_drape_scale_warning(drape_png, capsys):
+    """A drape test photographed at 0.137 cm per pixel, given ten times that scale: its
+    drape coefficient is far above 1, and the row says so (`drape_scale`, not ok); at its
+    own scale the coefficient lies in [0, 1] and no such warning comes."""
+    path, _ = drape_png
+    rows = {}
+    for scale in (SCALE, 10 * SCALE):
+        rc = main(["fit", str(path), "--scale", str(scale), "--jobs", "1", "--json"])
+        out, err = capsys.readouterr()
+        rows[scale] = json.loads(out)
+    good, bad = rows[SCALE], rows[10 * SCALE]
+    assert 0 <= good["drape_coefficient"] <= 1
+    assert not any(w.startswith("drape_scale") for w in good["warnings"])
+    assert bad["drape_coefficient"] > 1 and not bad["ok"]
+    assert [w for w in bad["warnings"] if w.startswith("drape_scale: ")]
+    assert "warning: drape_scale" in err
+
+
 def test_cli_image_errors_and_options(drape_png, tmp_path, capsys):
     path, _ = drape_png
     rc = main(["fit", str(path), "--scale", "-1"])

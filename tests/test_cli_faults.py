@@ -414,3 +414,16 @@ def test_a_run_that_breaks_off_gives_the_rest_error_rows(tmp_path, capsys, monke
     assert rows_of(out)[2]["error"] == ("not fitted: the run broke off (BrokenProcessPool: A "
                                         "child process terminated abruptly)")
     assert len(list(csv.DictReader(summary.open()))) == 4
+
+
+def test_text_rows_give_no_standard_error_where_it_says_nothing(tmp_path, capsys, stub_fit):
+    """A text row prints `h = … ± …` where `h` is measured, and no `±` where the fit names
+    `h` unidentified (the fabric free) or at its bound: there the standard error collapses
+    (`h = 1.0000 ± 0.0000` read as a precise measurement)."""
+    target = hem(tmp_path / "hem.csv")
+    rc, out, err = run(["fit", target, "--jobs", "1"], capsys)
+    assert rc == 0 and "h = 0.5000 ± 0.0100, e1 = 0.2000 ± 0.0100" in out, out + err
+    for fields in (dict(unidentified=("fabric", "e1", "h")), dict(at_bound=("h", "e1"))):
+        stub_fit.behave = lambda points, fields=fields: fields
+        rc, out, err = run(["fit", target, "--jobs", "1"], capsys)
+        assert rc == 0 and "h = 0.5000, e1 = 0.2000, k = 1.000" in out and "±" not in out, out

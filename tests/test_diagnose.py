@@ -258,3 +258,20 @@ def test_a_clean_hem_fits_without_warnings_and_a_cut_one_warns():
     bad = fk.fit_hem(cut, fabric=fabric, whole=True)
     assert abs(bad.h - 0.472) > 0.05 or bad.f > 0.5
     assert fk.fit_warnings(bad, cut, closed=False) != () and bad.warnings
+
+
+def test_drape_warnings_flag_a_coefficient_outside_0_1():
+    """`drape_scale`: a circle of 12 cm radius at its own scale has a drape coefficient in
+    [0, 1] (no warning); read at a tenth of the scale it lies inside the disc (below 0),
+    at twice it covers more than the flat specimen (above 1); without a scale, nothing."""
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    circle = 120 * np.c_[np.cos(t), np.sin(t)]             # pixels, 0.1 cm each: 12 cm
+    for scale, words in ((0.1, None), (0.01, "below the disc's"),
+                         (0.2, "above the flat specimen's"), (None, None)):
+        m = fk.drape_metrics(circle, scale=scale)
+        out = fk.drape_warnings(m)
+        if words is None:
+            assert out == ()
+        else:
+            assert len(out) == 1 and out[0].startswith("drape_scale: ") and words in out[0]
+            assert not 0 <= m.drape_coefficient <= 1

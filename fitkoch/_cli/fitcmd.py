@@ -109,6 +109,15 @@ def _every_row(args):
         yield row
 
 
+def _error(row: dict, name: str) -> str:
+    """` ± standard error` of a text row's `name`; nothing where the fit names it
+    unidentified or at its bound, where the standard error says nothing (it collapses to
+    zero at a bound: `h = 1.0000 ± 0.0000` read as a precise measurement)."""
+    if name in row.get("unidentified", ()) or name in row.get("at_bound", ()):
+        return ""
+    return f" ± {row['stderr'][name]:.4f}"
+
+
 class _Interrupted(KeyboardInterrupt):
     """Ctrl-C during a run, with what the run had done (`main`: one line, status 130)."""
 
@@ -135,8 +144,8 @@ def _print_rows(args, progress, summary) -> int:
             u = row.get("units", "cm")
             extra = (f", IoU = {row['iou']:.4f}, {row['outline_nodes']} outline nodes"
                      if row.get("iou") is not None else "")
-            print(f"{path}: n = {row['n']}, h = {row['h']:.4f} ± {row['stderr']['h']:.4f}, "
-                  f"e1 = {row['e1']:.4f} ± {row['stderr']['e1']:.4f}, k = {row['k']:.3f} {u}, "
+            print(f"{path}: n = {row['n']}, h = {row['h']:.4f}{_error(row, 'h')}, "
+                  f"e1 = {row['e1']:.4f}{_error(row, 'e1')}, k = {row['k']:.3f} {u}, "
                   f"f = {row['f']:.3f} rad, fabric = {row['fabric']:.2f} {u}, "
                   f"rms = {row['rms']:.3f} {u}{extra}, "
                   + (f"fabric free: {', '.join(row['unidentified'])} trade off (fold height "

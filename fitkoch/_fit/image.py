@@ -4,10 +4,12 @@ the drape-test node rule, a traced line by the open model), and compared with th
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import numpy as np
 
+from .._diagnose import drape_warnings
 from .._image import DrapeMetrics, Outline, drape_metrics, outline_from_image, outline_iou
 from .._image import read_image
 from .batch import _require_x64
@@ -124,6 +126,9 @@ def fit_image(image, *, scale: float | None = None, kind: str = "auto",
                          n_range=_range(n_range, (2, 24), 2), solver=solver,
                          prior=prior, whole=whole, robust=robust, settle=settle,
                          max_steps=max_steps)
+    if metrics is not None:
+        result = dataclasses.replace(result, warnings=result.warnings + drape_warnings(
+            metrics, specimen_diameter=specimen_diameter, disc_diameter=disc_diameter))
     curve_px = np.asarray(result.curve) / unit
     iou = outline_iou(curve_px, outline.mask) if outline.closed else None
     return ImageFit(result=result, outline=outline, kept=kept, metrics=metrics,
