@@ -31,7 +31,7 @@ from ._pixels import dilate, fill_holes, hull_area, label, otsu, smooth_periodic
 __all__ = ["ImageError", "Outline", "IMAGE_SUFFIXES", "read_image", "outline_from_image",
            "image_outline", "outline_iou", "DrapeMetrics", "drape_metrics"]
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 
 MIN_AREA = 20          # components smaller than this many pixels are specks
 COMPARABLE = 0.25      # a second component this large (relative) makes the object ambiguous
@@ -67,9 +67,9 @@ class Outline(NamedTuple):
 
 
 def read_image(path) -> np.ndarray:
-    """An image file (PNG or JPEG: grey, colour, either with alpha, 8 or 16 bits; of an
-    animated image its first frame) as grey levels in [0, 1], float64 `(rows, cols)`; an
-    image with alpha is composited on white. A clear `ImageError` for a missing, empty or
+    """An image file (PNG, JPEG, TIFF or BMP: grey, colour, either with alpha, 8 or 16
+    bits; of an animated image its first frame) as grey levels in [0, 1], float64
+    `(rows, cols)`; an image with alpha is composited on white. A clear `ImageError` for a missing, empty or
     unreadable file, a folder or a symbolic link loop."""
     import imageio.v3 as iio
     import skimage.color

@@ -81,8 +81,17 @@ def write_curve(path, points) -> Path:
 
 
 def _from_csv(path: Path) -> np.ndarray:
-    with open(path, newline="") as fh:
-        rows = [r for r in csv.reader(fh) if r and any(c.strip() for c in r)]
+    # utf-8-sig: a spreadsheet's CSV often starts with a byte-order mark, which would
+    # otherwise stick to the header's first name ("x,y" expected, "\ufeffx,y" found).
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            rows = [r for r in csv.reader(fh) if r and any(c.strip() for c in r)]
+    except UnicodeDecodeError:
+        from ._image import IMAGE_SUFFIXES
+
+        raise CurveFileError(
+            f"{path}: not a text file; a hem is CSV (x,y), .npy or .npz, an image "
+            f"{', '.join(s.lstrip('.').upper() for s in IMAGE_SUFFIXES)}") from None
     if not rows:
         raise CurveFileError(f"{path}: the file is empty")
     header = [c.strip().lower() for c in rows[0]]

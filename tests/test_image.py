@@ -5,6 +5,8 @@ The images are drawn here from known curves (anti-aliased by 4x supersampling), 
 outline has a truth to be compared with."""
 
 
+from pathlib import Path
+
 import imageio.v3
 import numpy as np
 import pytest
@@ -93,6 +95,24 @@ def test_grey_with_alpha_16_bits_and_animations_read_as_grey(drape_png, tmp_path
                                    err_msg=name)
         o = fk.outline_from_image(image)
         assert np.median(_seg_distance(o.points, truth)) < 0.15, name
+
+
+def test_tiff_and_bmp_read_as_the_png_does(drape_png, tmp_path):
+    """A lab camera's TIFF (8 and 16 bits) and a BMP are images (`IMAGE_SUFFIXES`): the
+    same grey levels as the PNG. A TIFF was read as a CSV and refused with a
+    `UnicodeDecodeError`."""
+    from PIL import Image
+
+    path, _ = drape_png
+    grey = skimage.io.imread(path)
+    plain = fk.read_image(path)
+    Image.fromarray(grey).save(tmp_path / "g.tif")
+    Image.fromarray(grey.astype(np.uint16) * 257).save(tmp_path / "g16.tiff")
+    Image.fromarray(grey).convert("RGB").save(tmp_path / "g.bmp")
+    for name in ("g.tif", "g16.tiff", "g.bmp"):
+        assert Path(name).suffix in fk.IMAGE_SUFFIXES
+        np.testing.assert_allclose(fk.read_image(tmp_path / name), plain, atol=1e-12,
+                                   err_msg=name)
 
 
 def test_folders_and_link_loops_are_not_called_missing(tmp_path):

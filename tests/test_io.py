@@ -21,6 +21,14 @@ def test_curve_csv_round_trip(tmp_path, rng):
     np.testing.assert_array_equal(back, pts)          # %.17g: exact
 
 
+def test_curve_csv_with_a_byte_order_mark(tmp_path):
+    """A spreadsheet's CSV (UTF-8 with a byte-order mark, CRLF): it was refused with
+    "expected a header with columns x,y, found x,y"."""
+    path = tmp_path / "excel.csv"
+    path.write_bytes(b"\xef\xbb\xbfx,y\r\n1,2\r\n3,4\r\n5,6\r\n")
+    np.testing.assert_array_equal(fk.read_curve(path), [[1, 2], [3, 4], [5, 6]])
+
+
 def test_curve_csv_header_columns_in_any_order(tmp_path):
     path = tmp_path / "c.csv"
     path.write_text("Y, X ,note\n1,2,a\n3,4,b\n\n5,6,c\n")
@@ -48,7 +56,9 @@ def test_read_curve_numpy_files(tmp_path, rng, kind):
 
 
 def _write(path, content):
-    if isinstance(content, str):
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    elif isinstance(content, str):
         path.write_text(content)
     elif isinstance(content, dict):
         np.savez(path, **content)
@@ -75,6 +85,7 @@ BAD_FILES = [
     ("complex.npy", np.ones((4, 2), complex), "numbers"),
     ("many.npz", dict(a=np.zeros((4, 2)), b=np.zeros((4, 2))), "x and y"),
     ("ragged.npz", dict(x=np.zeros(4), y=np.zeros(5)), "cannot be read"),
+    ("photo.tga", b"\x00\x00\x02\x00\xff\xfe\x89PNG" * 20, "not a text file; a hem is CSV"),
 ]
 
 
