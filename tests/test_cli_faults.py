@@ -132,6 +132,10 @@ def test_keyboard_interrupt_is_not_a_row(tmp_path, monkeypatch):
     (["--n-min", "65"], "at most 64"),
     (["--closed", "--n", "7"], "--n 7: a closed curve has an even fold count"),
     (["--closed", "--n", "2"], "even fold count of 4 or more"),
+    (["--n", "8", "--n-max", "4"], "--n fixes the fold count, --n-min and --n-max bound"),
+    (["--n", "8", "--n-min", "10"], "give one or the other"),
+    (["--closed", "--whole"], "--whole is for open hems"),
+    (["--specimen-diameter", "0"], "--specimen-diameter 0 must be > 0"),
 ])
 def test_bad_fold_counts_are_refused_at_once(flags, words, tmp_path, capsys, stub_fit):
     target, summary = hem(tmp_path / "hem.csv"), tmp_path / "s.csv"

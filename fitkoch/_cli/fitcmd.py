@@ -30,9 +30,17 @@ def _cmd_fit(args) -> int:
         raise ValueError(f"--scale {args.scale:g} must be > 0 (cm per pixel)")
     if args.threshold is not None and not 0 < args.threshold < 1:
         raise ValueError(f"--threshold {args.threshold:g} must be between 0 and 1")
+    if not args.specimen_diameter > 0:
+        raise ValueError(f"--specimen-diameter {args.specimen_diameter:g} must be > 0 (cm)")
     if not 0 < args.disc_diameter < args.specimen_diameter:
         raise ValueError(f"--disc-diameter {args.disc_diameter:g} must be > 0 and below "
                          f"--specimen-diameter {args.specimen_diameter:g}")
+    if args.n is not None and (args.n_min is not None or args.n_max is not None):
+        raise ValueError("--n fixes the fold count, --n-min and --n-max bound its search: "
+                         "give one or the other")
+    if args.whole and args.closed:
+        raise ValueError("--whole is for open hems (their ends held); a --closed curve has "
+                         "no ends")
     lo, hi = args.n_min or 1, args.n_max or max(24, args.n_min or 1)
     if not 1 <= lo <= hi:
         raise ValueError(f"--n-min {lo} and --n-max {hi} must satisfy 1 <= n-min <= n-max")
@@ -79,10 +87,14 @@ def _check_clobbering(args, summary):
     """Refuse (before any fit) an output that would overwrite a target, or another output:
     `--summary x.csv` on the target `x.csv` deleted it, `--curve-out` or `--plot` into the
     targets' own folder replaced a tracing or a photo with the fit."""
-    targets = {Path(t).resolve(): t for t in args.targets}
+    import os
+
+    # realpath, not Path.resolve: a symbolic link loop among the targets is its own row
+    # later (resolve raises on it).
+    targets = {os.path.realpath(t): t for t in args.targets}
     written = {}
     for flag, path in _planned_outputs(args, summary):
-        where = path.resolve()
+        where = os.path.realpath(path)
         if where in targets:
             raise ValueError(f"{flag} would write {path}, which is the target "
                              f"{targets[where]}: give another file or folder")
