@@ -191,13 +191,31 @@ def _mad_scale(x: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(x - np.median(x))))
 
 
+def polyline_corners(points) -> np.ndarray:
+    """The indices of an ordered curve's corners: its two ends and every point that does not
+    lie on the line through its neighbours (to 1e-9 of the curve's extent). The points
+    dropped are those a polyline densified by linear interpolation added; a curve with
+    noise or curvature keeps them all."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(p) < 3:
+        return np.arange(len(p))
+    chord = p[2:] - p[:-2]
+    d2 = p[:-2] - 2 * p[1:-1] + p[2:]
+    cross = np.abs(chord[:, 0] * d2[:, 1] - chord[:, 1] * d2[:, 0])
+    length = np.linalg.norm(chord, axis=1)
+    tol = 1e-9 * max(float(np.ptp(p, axis=0).max()), 1e-300)
+    bent = (length > 0) & (cross > tol * length)
+    return np.concatenate([[0], np.flatnonzero(bent) + 1, [len(p) - 1]])
+
+
 def noise_estimate(points, tangents=None) -> float:
     """The noise of a target estimated from its own points, ordered along the curve: the
     scale of the component across the curve of the second differences
     `p[i-1] − 2·p[i] + p[i+1]` (MAD-based), over `sqrt(6)`. White noise `σ` on each
     coordinate gives `σ` (a second difference's noise has variance `6σ²`); a smooth
     curve's own curvature adds `κ·Δs²/2`, small for dense points, and unevenly spaced
-    points add nothing across the curve.
+    points add nothing across the curve. Where most triples lie exactly on a line (a
+    polyline densified by linear interpolation), the estimate is its corners'.
 
     **Arguments:**
 
@@ -209,6 +227,14 @@ def noise_estimate(points, tangents=None) -> float:
     p = np.asarray(points, dtype=float).reshape(-1, 2)
     if len(p) < 3:
         return float("nan")
+    # A polyline densified by linear interpolation (a drawing program's export, a
+    # digitiser's): most of its triples lie exactly on a line, so the MAD is zero and
+    # every fit would look like a misfit. It carries no more than its corners: estimate
+    # the noise there.
+    corners = polyline_corners(p)
+    if 2 * len(corners) < len(p) and len(corners) >= 3:
+        return noise_estimate(p[corners], None if tangents is None
+                              else np.asarray(tangents, float)[corners])
     d2 = p[:-2] - 2 * p[1:-1] + p[2:]
     tan = p[2:] - p[:-2] if tangents is None else np.asarray(tangents, float)[1:-1]
     norm = np.linalg.norm(tan, axis=1)

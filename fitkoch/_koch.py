@@ -420,6 +420,9 @@ def _check_gather(params: KochParams, gather) -> None:
                              "than its base: every fold needs some excess")
 
 
+SAMPLES_PER_FOLD = 4   # `buckling_curve`'s fewest samples a fold (a fold is 4 segments)
+
+
 def buckling_curve(params: KochParams, *, key=None, draws=None, mode: str = "free",
                    points: int = 1000, max_depth: int = 8, max_tries: int = 100,
                    arclength: bool = False, tau=None) -> BucklingCurve:
@@ -431,6 +434,12 @@ def buckling_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
         raise ParameterError(f"mode = {mode!r} is not valid; valid modes: free, constrained")
     if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or points < 2:
         raise ParameterError(f"points = {points!r} must be an integer >= 2")
+    n = int(params.n)
+    if points < SAMPLES_PER_FOLD * n:
+        # Fewer samples than that alias the folds away: 2000 folds in 1000 samples drew a
+        # flat curve 100.002 cm long for a fabric of 150.
+        raise ParameterError(f"points = {points} cannot draw n = {n} folds: give at least "
+                             f"{SAMPLES_PER_FOLD} a fold ({SAMPLES_PER_FOLD * n}), or fewer folds")
     if mode == "constrained" and not (isinstance(max_depth, (int, np.integer)) and 1 <= max_depth <= 16):
         raise ParameterError(f"max_depth = {max_depth!r} is out of range; valid range: 1..16")
     _require_key_for_jitter(params.k, params.f, key, draws)

@@ -372,6 +372,31 @@ def test_dense_targets_are_thinned_before_the_fit(tmp_path, capsys, stub_fit):
     assert row["outliers"] == {"count": 3, "indices": [0, int(kept[3]), 99_999]}
 
 
+def test_a_densified_polyline_is_fitted_at_its_corners(tmp_path, capsys, stub_fit):
+    """A drawing program's export: a noisy 350-point tracing with 500 points interpolated
+    along each of its segments. The fit gets its 350 corners (all it holds; an even
+    thinning kept few of them, and the warnings' noise estimate came out near zero, a
+    false `misfit`); the row's outliers are indices into the points given."""
+    rng = np.random.default_rng(3)
+    x = np.linspace(0, 100, 350)
+    corners = np.c_[x, 8 * np.sin(x / 10)] + rng.normal(0, 0.1, (350, 2))
+    t = np.linspace(0, 1, 500, endpoint=False)[None, :, None]
+    dense = ((1 - t) * corners[:-1, None] + t * corners[1:, None]).reshape(-1, 2)
+    dense = np.vstack([dense, corners[-1:]])
+    target = fk.write_curve(tmp_path / "traced.csv", dense)
+    given = fk.read_curve(target)
+    stub_fit.behave = lambda points: {"outliers": (1,)}
+    rc, out, _ = run(["fit", target, "--json", "--jobs", "1"], capsys)
+    (row,) = rows_of(out)
+    (fitted,) = stub_fit.calls
+    np.testing.assert_array_equal(fitted, given[::500])
+    assert rc == 0 and row["points"] == len(dense) and row["points_fitted"] == 350
+    assert row["outliers"]["indices"] == [500]
+    from fitkoch._diagnose import noise_estimate
+    assert noise_estimate(given) == noise_estimate(given[::500])
+    assert 0.07 < noise_estimate(given) < 0.13
+
+
 def test_small_targets_are_fitted_whole(tmp_path, capsys, stub_fit):
     target = hem(tmp_path / "hem.csv", 300)
     stub_fit.behave = lambda points: {"outliers": (7,)}

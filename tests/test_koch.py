@@ -436,10 +436,26 @@ def test_regeneration_removes_overlaps(closed):
     (dict(points=0), "points"),
     (dict(points=2.5), "points"),
     (dict(points=True), "points"),
+    (dict(points=4 * N_FOLDS - 1), "points"),
 ])
 def test_buckling_curve_bad_options(kw, name, key):
     with pytest.raises(fk.ParameterError, match=rf"^{name} = "):
         fk.buckling_curve(open_params(), key=key, **kw)
+
+
+def test_too_few_samples_for_the_folds_are_refused_not_aliased(key):
+    """2000 folds in 1000 samples drew a flat curve as long as its chord (the folds aliased
+    away, exit 0 from `generate curve`); at 4 samples a fold the curve is drawn: its
+    length beyond the chord is most of a densely sampled curve's."""
+    p = open_params()
+    with pytest.raises(fk.ParameterError, match=f"at least 4 a fold \\({4 * p.n}\\)"):
+        fk.buckling_curve(p, key=key, points=4 * p.n - 1)
+
+    def excess(points):
+        pts = np.asarray(fk.buckling_curve(p, key=key, points=points).points)
+        return np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)) - float(p.chord)
+
+    assert excess(4 * p.n) > 0.5 * excess(100 * p.n) > 0
 
 
 def _draws(div_shape=(N_FOLDS - 1,), turn_shape=(N_FOLDS, 3), value=0.5):

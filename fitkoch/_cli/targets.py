@@ -75,9 +75,20 @@ def _add_posterior(row: dict, result, args, stem: str) -> None:
 
 
 def _thinned(points):
-    """A dense target thinned before the fit (`fitkoch._fit.image.thinned`)."""
-    from fitkoch._fit.image import thinned
+    """A dense target thinned before the fit (`fitkoch._fit.image.thinned`), to its corners
+    first where it is a polyline densified by linear interpolation (a drawing program's
+    export): those are all it holds, and an even thinning of the dense points kept few of
+    them (the fit looked like a misfit against a noise estimate of nearly zero)."""
+    import numpy as np
 
+    from fitkoch._diagnose import polyline_corners
+    from fitkoch._fit.image import MAX_POINTS, thinned
+
+    if len(points) > MAX_POINTS:
+        corners = polyline_corners(points)
+        if 2 * len(corners) < len(points) and len(corners) >= 8:
+            out, kept = thinned(points[corners])
+            return out, np.asarray(corners if kept is None else corners[kept])
     return thinned(points)
 
 
