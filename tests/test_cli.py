@@ -391,6 +391,7 @@ def test_a_wrong_scale_is_a_drape_scale_warning(drape_png, capsys):
     for scale in (SCALE, 10 * SCALE):
         rc = main(["fit", str(path), "--scale", str(scale), "--jobs", "1", "--json"])
         out, err = capsys.readouterr()
+        assert rc == 0, err   # a warning is no error
         rows[scale] = json.loads(out)
     good, bad = rows[SCALE], rows[10 * SCALE]
     assert 0 <= good["drape_coefficient"] <= 1
