@@ -38,6 +38,10 @@ The codes and their thresholds (module constants, never reassigned):
   correlated along the curve (lag-1 autocorrelation above `MAX_AUTOCORRELATION` = 0.5, or
   the runs test of their signs below `MIN_RUNS_Z` = -3: too few sign changes for white
   noise, at some 0.1 % false alarms).
+- `units`: the hem spans less than `MIN_LENGTH` = 5 (its chord; a closed hem its base
+  circumference), in the units it came in: no cloth hem is that small in cm, the units
+  the fits take (the prior's weight, 0.05, and the floors above are lengths). A hem in
+  metres fitted as if in cm got apex turns of 0.05 rad where the same hem in cm got 0.26.
 - `drape_scale` (silhouettes with a scale; `drape_warnings`): the drape coefficient lies
   outside [0, 1], the outline's area below the support disc's or above the flat
   specimen's, which no drape test gives: the scale (cm per pixel) or the diameters are
@@ -62,6 +66,7 @@ MISFIT_RATIO = 1.5        # misfit: rms above this times the noise estimate ...
 MISFIT_FLOOR = 5e-4       # ... plus this times the length scale (chord, 2π·radius) ...
 MAX_AUTOCORRELATION = 0.5  # ... and a lag-1 autocorrelation above this ...
 MIN_RUNS_Z = -3.0         # ... or a runs-test z below this
+MIN_LENGTH = 5.0          # units: a hem whose chord (closed: circumference) is below this
 
 
 class Residuals(NamedTuple):
@@ -299,6 +304,16 @@ def _warn_caps(result, closed: bool) -> list:
     return out
 
 
+def _warn_units(result, closed: bool) -> list:
+    length = 2 * math.pi * float(result.radius) if closed else float(result.chord)
+    if not length < MIN_LENGTH:
+        return []
+    what = "base circumference" if closed else "chord"
+    return [f"units: the hem spans {length:.3g} (its {what}), smaller than any cloth's hem "
+            f"in cm, the units the fits take (the prior's weight and the warnings' floors "
+            f"are lengths): give the hem in cm (an image its --scale, cm per pixel)."]
+
+
 def _warn_large(result, closed: bool) -> list:
     out = []
     if float(result.f) > MAX_TURN:
@@ -371,12 +386,12 @@ def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...
 
     **Returns:** a tuple of warnings, each `"code: sentence"` (codes: see the module's
     documentation), in the order `not_converged`, `at_bound`, `latents_at_cap`,
-    `large_turns`, `outliers`, `misfit`; `()` when all is well."""
+    `large_turns`, `outliers`, `misfit`, `units`; `()` when all is well."""
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     closed = bool(closed)
     return tuple(_warn_converged(result) + _warn_at_bound(result) + _warn_caps(result, closed)
                  + _warn_large(result, closed) + _warn_outliers(len(points), outliers)
-                 + _warn_misfit(result, points, closed, outliers))
+                 + _warn_misfit(result, points, closed, outliers) + _warn_units(result, closed))
 
 
 def drape_warnings(metrics, *, specimen_diameter: float = 30.0,

@@ -198,6 +198,10 @@ def test_bad_files_each_get_a_row_with_workers(tmp_path, capsys):
     assert [r["error"].split(": ", 1)[1] for r in rows] == [
         "cannot be read (BadZipFile: File is not a zip file)", "a folder, not a file",
         "no such file"]
+    # on stderr too, as the warnings are (a --json run piped to a file still shows them)
+    assert [line.split(": error: ", 1)[1] for line in err.splitlines()] == [
+        "cannot be read (BadZipFile: File is not a zip file)", "a folder, not a file",
+        "no such file"]
 
 
 # --------------------------------------------------------------------- 4. outputs
@@ -443,6 +447,14 @@ def test_a_run_that_breaks_off_gives_the_rest_error_rows(tmp_path, capsys, monke
     assert rows_of(out)[2]["error"] == ("not fitted: the run broke off (BrokenProcessPool: A "
                                         "child process terminated abruptly)")
     assert len(list(csv.DictReader(summary.open()))) == 4
+
+
+def test_demo_into_a_file_is_refused_in_one_line(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    rc, out, err = run(["demo", "-o", afile], capsys)
+    assert rc == 2 and "is a file; give a folder" in one_line(err)
+    assert afile.read_text() == "mine"
 
 
 def test_text_rows_give_no_standard_error_where_it_says_nothing(tmp_path, capsys, stub_fit):

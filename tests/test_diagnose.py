@@ -209,6 +209,19 @@ def test_large_turns_and_shifts(rng):
     assert fk.fit_warnings(stub, points, closed=False) == ()
 
 
+def test_a_hem_too_small_for_cm_gets_a_units_warning(rng):
+    """The clean fit's hem shrunk a hundredfold (a hem in metres, given where cm are
+    taken): `units`, and only that; a closed hem by its base circumference."""
+    stub, points = clean(rng)
+    small = dataclasses.replace(stub, curve=stub.curve / 100, chord=1.0, k=stub.k / 100)
+    (w,) = fk.fit_warnings(small, points / 100, closed=False)
+    assert w.startswith("units: the hem spans 1 (its chord)")
+    ring = dataclasses.replace(stub, radius=0.5)
+    assert "units" in codes(fk.fit_warnings(ring, points, closed=True))
+    assert "units" not in codes(fk.fit_warnings(dataclasses.replace(ring, radius=1.0),
+                                                 points, closed=True))
+
+
 def test_outliers_are_counted_and_left_out_of_the_residuals(rng):
     stub, points = clean(rng)
     points[100:140, 1] += 3.0                       # a stretch of 40 points off the curve

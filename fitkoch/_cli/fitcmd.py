@@ -148,11 +148,12 @@ def _print_rows(args, progress, summary) -> int:
         progress.step(path.name)
         for warning in row.get("warnings", ()):
             print(f"fitkoch: {path}: warning: {warning}", file=sys.stderr)
+        if "error" in row:  # on stderr with --json too, as the warnings are
+            # (messages that already name the file do not name it twice)
+            print(f"{path}: error: {row['error'].removeprefix(f'{path}: ')}", file=sys.stderr)
         if args.json:
             print(json.dumps(row), flush=True)
-        elif "error" in row:  # messages that already name the file do not name it twice
-            print(f"{path}: error: {row['error'].removeprefix(f'{path}: ')}", file=sys.stderr)
-        else:
+        elif "error" not in row:
             u = row.get("units", "cm")
             extra = (f", IoU = {row['iou']:.4f}, {row['outline_nodes']} outline nodes"
                      if row.get("iou") is not None else "")

@@ -86,6 +86,9 @@ def _cmd_skirt(args) -> int:
 
 
 def _cmd_demo(args) -> int:
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"-o {out}: is a file; give a folder for the demo's files")
     import jax
     import matplotlib
 
@@ -94,7 +97,6 @@ def _cmd_demo(args) -> int:
 
     import fitkoch as fk
 
-    out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     written = []
 
