@@ -449,6 +449,18 @@ def test_a_run_that_breaks_off_gives_the_rest_error_rows(tmp_path, capsys, monke
     assert len(list(csv.DictReader(summary.open()))) == 4
 
 
+def test_a_target_given_twice_is_fitted_once(tmp_path, capsys, stub_fit):
+    """`x.csv ./x.csv` (or a link to it): one row, one fit, one line on stderr saying so;
+    it was fitted twice and counted twice in the folder's means."""
+    target = hem(tmp_path / "x.csv")
+    (tmp_path / "link.csv").symlink_to(target)
+    again = tmp_path / "." / "x.csv"
+    rc, out, err = run(["fit", target, again, tmp_path / "link.csv", "--json", "--jobs", "1"],
+                       capsys)
+    assert rc == 0 and len(rows_of(out)) == 1 and len(stub_fit.calls) == 1
+    assert err.count("given more than once; fitted once") == 2
+
+
 def test_demo_into_a_file_is_refused_in_one_line(tmp_path, capsys):
     afile = tmp_path / "afile"
     afile.write_text("mine")

@@ -44,6 +44,7 @@ def _cmd_fit(args) -> int:
     lo, hi = args.n_min or 1, args.n_max or max(24, args.n_min or 1)
     if not 1 <= lo <= hi:
         raise ValueError(f"--n-min {lo} and --n-max {hi} must satisfy 1 <= n-min <= n-max")
+    args.targets = _once(args.targets)
     if args.curve_out or args.plot or args.posterior_out:
         args.output_stems = _output_stems(args.targets)
     _check_clobbering(args, summary)
@@ -64,6 +65,23 @@ def _cmd_fit(args) -> int:
     if summary is not None:
         summary.finish()
     return status
+
+
+def _once(targets) -> list:
+    """The targets in their order, each file once (`a/x.csv`, `./a/x.csv` and a link to it
+    are one): a target given twice was fitted twice and counted twice in its folder's
+    means. Says so on stderr."""
+    import os
+
+    seen, out = set(), []
+    for t in targets:
+        where = os.path.realpath(t)
+        if where in seen:
+            print(f"fitkoch: {t}: given more than once; fitted once", file=sys.stderr)
+            continue
+        seen.add(where)
+        out.append(t)
+    return out
 
 
 def _planned_outputs(args, summary):
