@@ -38,6 +38,12 @@ The codes and their thresholds (module constants, never reassigned):
   correlated along the curve (lag-1 autocorrelation above `MAX_AUTOCORRELATION` = 0.5, or
   the runs test of their signs below `MIN_RUNS_Z` = -3: too few sign changes for white
   noise, at some 0.1 % false alarms).
+- `no_folds`: the fitted folds' height (`fold_height`, the level-1 apex height of a regular
+  fold) is below `FOLD_SIGMAS` = 3 times the target's own noise or `FOLD_FLOOR` = 1e-3 of
+  its length (the chord; a closed hem's base circumference): the target shows no folds
+  that stand above its noise, and the fold count and the shape parameters measure nothing
+  (a straight line was fitted with 19 folds, `e1` at 1, and no warning). The real drape
+  tests' folds stand at 6e-3 of their circumference and more.
 - `units`: the hem spans less than `MIN_LENGTH` = 5 (its chord; a closed hem its base
   circumference), in the units it came in: no cloth hem is that small in cm, the units
   the fits take (the prior's weight, 0.05, and the floors above are lengths). A hem in
@@ -66,6 +72,8 @@ MISFIT_RATIO = 1.5        # misfit: rms above this times the noise estimate ...
 MISFIT_FLOOR = 5e-4       # ... plus this times the length scale (chord, 2π·radius) ...
 MAX_AUTOCORRELATION = 0.5  # ... and a lag-1 autocorrelation above this ...
 MIN_RUNS_Z = -3.0         # ... or a runs-test z below this
+FOLD_SIGMAS = 3.0         # no_folds: a fold height below this many times the noise ...
+FOLD_FLOOR = 1e-3         # ... or this fraction of the length scale
 MIN_LENGTH = 5.0          # units: a hem whose chord (closed: circumference) is below this
 
 
@@ -304,6 +312,22 @@ def _warn_caps(result, closed: bool) -> list:
     return out
 
 
+def _warn_no_folds(result, points: np.ndarray, closed: bool, outliers) -> list:
+    height = float(getattr(result, "fold_height", math.nan))
+    keep = _inliers(len(points), outliers)
+    if not math.isfinite(height) or keep.sum() < 5:
+        return []
+    noise = _residual_stats(result, points[keep], closed).noise
+    noise = noise if math.isfinite(noise) else 0.0
+    limit = max(FOLD_SIGMAS * noise, FOLD_FLOOR * _length_scale(result, closed))
+    if height >= limit:
+        return []
+    return [f"no_folds: the fitted folds' height {height:.3g} is below {limit:.3g} "
+            f"({FOLD_SIGMAS:g} × the target's own noise {noise:.3g}, or {FOLD_FLOOR:g} of its "
+            f"length): the target shows no folds above its noise, and the fold count and "
+            f"the shape parameters measure nothing."]
+
+
 def _warn_units(result, closed: bool) -> list:
     length = 2 * math.pi * float(result.radius) if closed else float(result.chord)
     if not length < MIN_LENGTH:
@@ -386,12 +410,13 @@ def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...
 
     **Returns:** a tuple of warnings, each `"code: sentence"` (codes: see the module's
     documentation), in the order `not_converged`, `at_bound`, `latents_at_cap`,
-    `large_turns`, `outliers`, `misfit`, `units`; `()` when all is well."""
+    `large_turns`, `outliers`, `misfit`, `no_folds`, `units`; `()` when all is well."""
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     closed = bool(closed)
     return tuple(_warn_converged(result) + _warn_at_bound(result) + _warn_caps(result, closed)
                  + _warn_large(result, closed) + _warn_outliers(len(points), outliers)
-                 + _warn_misfit(result, points, closed, outliers) + _warn_units(result, closed))
+                 + _warn_misfit(result, points, closed, outliers)
+                 + _warn_no_folds(result, points, closed, outliers) + _warn_units(result, closed))
 
 
 def drape_warnings(metrics, *, specimen_diameter: float = 30.0,

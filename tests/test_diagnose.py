@@ -45,6 +45,7 @@ class Stub:
     unidentified: tuple = ()
     outliers: tuple = ()
     warnings: tuple = ()
+    fold_height: float = float("nan")
 
 
 def wave(count=2000, amplitude=8.0):
@@ -207,6 +208,23 @@ def test_large_turns_and_shifts(rng):
     assert codes(fk.fit_warnings(stub, points, closed=False)) == ["large_turns"]
     stub, points = clean(rng, k=0.49 * 100 / 8)
     assert fk.fit_warnings(stub, points, closed=False) == ()
+
+
+def test_folds_below_the_noise_are_no_folds(rng):
+    """`no_folds`: a fitted fold height below 3 × the target's noise (0.05 here: 0.15) or
+    1e-3 of the chord (0.1) says the target shows no folds; a fold height of the curve's
+    own kind (a few cm) says nothing; without a fold height (NaN) nothing is said."""
+    stub, points = clean(rng)
+    assert fk.fit_warnings(dataclasses.replace(stub, fold_height=3.0), points,
+                           closed=False) == ()
+    for height in (0.0, 0.01, 0.12):
+        (w,) = fk.fit_warnings(dataclasses.replace(stub, fold_height=height), points,
+                               closed=False)
+        assert w.startswith("no_folds: ") and "0.15" in w, w
+    noisy = wave(400) + rng.normal(0, 1.0, (400, 2))       # noise 1: the limit is 3
+    (w,) = codes(fk.fit_warnings(dataclasses.replace(stub, fold_height=2.0), noisy,
+                                 closed=False))
+    assert w == "no_folds"
 
 
 def test_a_hem_too_small_for_cm_gets_a_units_warning(rng):
