@@ -65,18 +65,31 @@ def atomic_path(path):
 
 
 def write_curve(path, points) -> Path:
-    """Write an `(N, 2)` curve as CSV with the header `x,y`; returns the path. The file
+    """Write an `(N, 2)` curve as `read_curve` reads it: `.npy` (the array), `.npz` (arrays
+    `x` and `y`), anything else CSV with the header `x,y`; returns the path. The file
     appears whole or not at all (`atomic_path`): a write that is cut short leaves no
-    shorter curve behind."""
+    shorter curve behind. Values that are not finite are refused (`read_curve` would
+    refuse the file)."""
     pts = np.asarray(points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise ValueError(f"a curve must be an (N, 2) array, got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("the curve contains values that are not finite (NaN or inf)")
     path = Path(path)
     if path.parent != Path("") and not path.parent.is_dir():
         raise FileNotFoundError(f"{path.parent}: no such folder")
-    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
-        fh.write("x,y\n")
-        np.savetxt(fh, pts, delimiter=",", fmt="%.17g")
+    suffix = path.suffix.lower()
+    with atomic_path(path) as tmp:
+        if suffix in (".npy", ".npz"):
+            with open(tmp, "wb") as fh:
+                if suffix == ".npy":
+                    np.save(fh, pts)
+                else:
+                    np.savez(fh, x=pts[:, 0], y=pts[:, 1])
+        else:
+            with open(tmp, "w", newline="") as fh:
+                fh.write("x,y\n")
+                np.savetxt(fh, pts, delimiter=",", fmt="%.17g")
     return path
 
 

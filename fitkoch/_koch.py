@@ -434,6 +434,16 @@ def buckling_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
         raise ParameterError(f"mode = {mode!r} is not valid; valid modes: free, constrained")
     if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or points < 2:
         raise ParameterError(f"points = {points!r} must be an integer >= 2")
+    if tau is not None:
+        try:
+            t = float(tau) if np.ndim(tau) == 0 and not isinstance(tau, (bool, str)) else math.nan
+        except (TypeError, ValueError):
+            t = math.nan
+        if not (math.isfinite(t) and t >= 0):
+            raise ParameterError(f"tau = {tau!r} must be a number >= 0 (or None)")
+        if mode != "constrained" and t > 0:
+            raise ParameterError(f"tau = {tau!r} relaxes the constrained mode's stopping rule; "
+                                 "the free mode has none (give mode='constrained')")
     n = int(params.n)
     if points < SAMPLES_PER_FOLD * n:
         # Fewer samples than that alias the folds away: 2000 folds in 1000 samples drew a

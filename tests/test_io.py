@@ -21,6 +21,21 @@ def test_curve_csv_round_trip(tmp_path, rng):
     np.testing.assert_array_equal(back, pts)          # %.17g: exact
 
 
+@pytest.mark.parametrize("suffix", [".csv", ".npy", ".npz", ".txt"])
+def test_write_curve_writes_what_read_curve_reads_by_suffix(tmp_path, rng, suffix):
+    """`.npy` and `.npz` are written as such (a `.npy` got CSV text, which `read_curve`
+    then refused as pickled data), anything else as CSV; not-finite values are refused
+    (the file could not be read back)."""
+    pts = rng.normal(size=(20, 2))
+    path = fk.write_curve(tmp_path / f"c{suffix}", pts)
+    np.testing.assert_array_equal(fk.read_curve(path), pts)
+    bad = pts.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(ValueError, match="not finite"):
+        fk.write_curve(tmp_path / f"bad{suffix}", bad)
+    assert not (tmp_path / f"bad{suffix}").exists()
+
+
 def test_curve_csv_with_a_byte_order_mark(tmp_path):
     """A spreadsheet's CSV (UTF-8 with a byte-order mark, CRLF): it was refused with
     "expected a header with columns x,y, found x,y"."""

@@ -437,6 +437,10 @@ def test_regeneration_removes_overlaps(closed):
     (dict(points=2.5), "points"),
     (dict(points=True), "points"),
     (dict(points=4 * N_FOLDS - 1), "points"),
+    (dict(mode="constrained", tau=float("nan")), "tau"),
+    (dict(mode="constrained", tau=-1.0), "tau"),
+    (dict(mode="constrained", tau="0.1"), "tau"),
+    (dict(tau=0.1), "tau"),
 ])
 def test_buckling_curve_bad_options(kw, name, key):
     with pytest.raises(fk.ParameterError, match=rf"^{name} = "):
