@@ -86,6 +86,13 @@ def test_posterior_arguments_are_checked(fitted):
         fk.posterior(r, prior="flat")
     with pytest.raises(fk.ParameterError, match="turns"):
         fk.posterior(r, turns="zero")
+    for bad in (-1.0, float("nan"), "wide"):
+        with pytest.raises(fk.ParameterError, match="spread = "):
+            fk.posterior(r, spread=bad)
+    with pytest.raises(fk.ParameterError, match="^seed must be an integer .*, not a"):
+        fk.posterior(r, seed=jax.random.key(0))
+    with pytest.raises(fk.ParameterError, match="no solution"):
+        fk.posterior(np.zeros((4, 2)))          # not a fit's result
 
 
 @pytest.mark.slow

@@ -135,7 +135,7 @@ def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
     _require_x64("posterior")
     from .._params import ParameterError
 
-    if result.solution is None:
+    if getattr(result, "solution", None) is None:
         raise ParameterError("this result carries no solution to sample from (a fit's own "
                              "FitResult is needed)")
     for name, v, least in (("draws", draws, 1), ("chains", chains, 1), ("warmup", warmup, 10)):
@@ -145,6 +145,12 @@ def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
         raise ParameterError(f"prior = {prior!r} must be 'natural' or 'coordinates'")
     if turns not in ("marginal", "held"):
         raise ParameterError(f"turns = {turns!r} must be 'marginal' or 'held'")
+    if isinstance(spread, bool) or not (isinstance(spread, (int, float)) and spread >= 0
+                                        and math.isfinite(spread)):
+        raise ParameterError(f"spread = {spread!r} must be a number >= 0")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise ParameterError(f"seed must be an integer (a JAX key is made from it), not a "
+                             f"{type(seed).__name__}")
     t0 = time.perf_counter()
     theta, args, spec = result.solution
     args = jax.tree_util.tree_map(jnp.asarray, args)   # the solve's data, as the programs see it
