@@ -312,13 +312,11 @@ def _warn_caps(result, closed: bool) -> list:
     return out
 
 
-def _warn_no_folds(result, points: np.ndarray, closed: bool, outliers) -> list:
+def _warn_no_folds(result, stats, closed: bool) -> list:
     height = float(getattr(result, "fold_height", math.nan))
-    keep = _inliers(len(points), outliers)
-    if not math.isfinite(height) or keep.sum() < 5:
+    if not math.isfinite(height) or stats is None:
         return []
-    noise = _residual_stats(result, points[keep], closed).noise
-    noise = noise if math.isfinite(noise) else 0.0
+    noise = stats.noise if math.isfinite(stats.noise) else 0.0
     limit = max(FOLD_SIGMAS * noise, FOLD_FLOOR * _length_scale(result, closed))
     if height >= limit:
         return []
@@ -329,7 +327,7 @@ def _warn_no_folds(result, points: np.ndarray, closed: bool, outliers) -> list:
 
 
 def _warn_units(result, closed: bool) -> list:
-    length = 2 * math.pi * float(result.radius) if closed else float(result.chord)
+    length = _length_scale(result, closed)
     if not length < MIN_LENGTH:
         return []
     what = "base circumference" if closed else "chord"
@@ -379,11 +377,16 @@ def _residual_stats(result, points: np.ndarray, closed: bool) -> _Stats:
                   lag1_autocorrelation(r), runs_z(r))
 
 
-def _warn_misfit(result, points: np.ndarray, closed: bool, outliers) -> list:
+def _inlier_stats(result, points: np.ndarray, closed: bool, outliers) -> _Stats | None:
+    """`_residual_stats` of the inlier points (`None` with fewer than 5): what `misfit` and
+    `no_folds` test, computed once."""
     keep = _inliers(len(points), outliers)
-    if keep.sum() < 5:
+    return _residual_stats(result, points[keep], closed) if keep.sum() >= 5 else None
+
+
+def _warn_misfit(result, s: _Stats | None, closed: bool) -> list:
+    if s is None:
         return []
-    s = _residual_stats(result, points[keep], closed)
     noise = s.noise if math.isfinite(s.noise) else 0.0
     limit = MISFIT_RATIO * noise + MISFIT_FLOOR * _length_scale(result, closed)
     if s.rms > limit and (s.rho > MAX_AUTOCORRELATION or s.z < MIN_RUNS_Z):
@@ -413,10 +416,11 @@ def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...
     `large_turns`, `outliers`, `misfit`, `no_folds`, `units`; `()` when all is well."""
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     closed = bool(closed)
+    stats = _inlier_stats(result, points, closed, outliers)
     return tuple(_warn_converged(result) + _warn_at_bound(result) + _warn_caps(result, closed)
                  + _warn_large(result, closed) + _warn_outliers(len(points), outliers)
-                 + _warn_misfit(result, points, closed, outliers)
-                 + _warn_no_folds(result, points, closed, outliers) + _warn_units(result, closed))
+                 + _warn_misfit(result, stats, closed) + _warn_no_folds(result, stats, closed)
+                 + _warn_units(result, closed))
 
 
 def drape_warnings(metrics, *, specimen_diameter: float = 30.0,

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from .common import _one_line, _out_path, _writable_folder
 from .outputs import _Progress, _Summary
-from .targets import _output_stems
+from .targets import _output_stem, _output_stems
 from .workers import _fit_rows
 
 
@@ -90,9 +90,8 @@ def _planned_outputs(args, summary):
     out = []
     if summary is not None:
         out += [("--summary", summary), ("--summary", summary.with_name(summary.name + ".part"))]
-    stems = getattr(args, "output_stems", {})
     for target in args.targets:
-        stem = stems.get(str(Path(target)), Path(target).stem)
+        stem = _output_stem(Path(target), args)
         for flag, folder, suffix in (("--curve-out", args.curve_out, ".csv"),
                                      ("--plot", args.plot, ".png"),
                                      ("--posterior-out", args.posterior_out, ".npz")):
