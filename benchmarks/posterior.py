@@ -81,6 +81,14 @@ def make_hem(i: int, noise_seed: int | None = None, noise_scale: float = 1.0):
     return pts, truth, closed, fabric, n
 
 
+def _gauss_newton_holds(r, p: str, truth: float) -> bool:
+    """Whether the fit's own 90 % interval holds the truth: `fit ± 1.645·stderr`, and for `f`
+    where the criterion held the turns (no standard error), `[0, f_upper]`."""
+    if p == "f" and not r.turns_fitted:
+        return bool(truth <= r.f_upper)
+    return bool(abs(getattr(r, p) - truth) <= Z90 * r.stderr[p])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hems", type=int, default=100)
@@ -112,7 +120,7 @@ def main(argv=None) -> int:
             s = post.summary[p]
             row[p] = dict(truth=truth[p], fit=getattr(r, p), lo=s["lo"], hi=s["hi"],
                           post=bool(s["lo"] <= truth[p] <= s["hi"]),
-                          se=bool(abs(getattr(r, p) - truth[p]) <= Z90 * r.stderr[p]))
+                          se=_gauss_newton_holds(r, p, truth[p]))
         rows.append(row)
         print(f"hem {i:3d} {'closed' if closed else 'open  '} n={n:2d} "
               + " ".join(f"{p}:{'+' if row[p]['post'] else '-'}{'+' if row[p]['se'] else '-'}"

@@ -104,9 +104,11 @@ def one(paths: dict, draws: int, chains: int, density: str = "natural", warmup: 
         s = post.summary.get(q)
         se = first.result.stderr.get(q, math.nan)
         centre = getattr(first.result, q)
+        gn = (centre - Z90 * se, centre + Z90 * se)
+        if q == "f" and not first.result.turns_fitted:   # no standard error: its bound
+            gn = (0.0, first.result.f_upper)
         out[q] = dict(value=value, fit=centre, lo=s["lo"] if s else math.nan,
-                      hi=s["hi"] if s else math.nan, gn_lo=centre - Z90 * se,
-                      gn_hi=centre + Z90 * se, rhat=post.rhat.get(q, math.nan),
+                      hi=s["hi"] if s else math.nan, gn_lo=gn[0], gn_hi=gn[1], rhat=post.rhat.get(q, math.nan),
                       chain_medians=[float(v) for v in
                                      _chain_medians(post.draws.get(q))])
         if post2 is not None and q in post2.summary:

@@ -211,7 +211,7 @@ for name, r in fits.items():
     truth = dict(zip(("k", "f"), realised(e)), h=e["h"], e1=e["e1"])
     for p, mark in SYMBOLS.items():
         se, err = r.stderr[p], abs(getattr(r, p) - truth[p])
-        if se == 0:
+        if not se > 0:   # f where the turns were held: no standard error (`f_upper`)
             continue
         ratios[p].append(err / se)
         ax = axes[0] if p in ("h", "e1") else axes[1]

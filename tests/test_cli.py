@@ -325,6 +325,37 @@ def test_fit_rows_carry_warnings_ok_and_outliers(fields, codes, tmp_path, capsys
     assert table[1]["warnings"] == f"{int(bool(codes))} of 1 warned"
 
 
+def test_a_row_with_the_turns_held_gives_f_an_upper_limit_and_no_standard_error(
+        tmp_path, capsys, monkeypatch):
+    """Where the criterion held the turns, `f = 0` is the model chosen, not a measurement:
+    the JSON row (strict JSON: no NaN) has `stderr.f` null and the fit's `f_upper`, the
+    text row says that the turns were held and bounds `f`, the summary has `f_upper`."""
+    import csv
+    import json
+
+    def fake_fit_hem(points, **kwargs):
+        return _stub_fit(f=0.0, turns_fitted=False, f_upper=0.42,
+                         stderr={"h": 0.01, "e1": 0.01, "f": float("nan")})
+
+    def strict(name):
+        raise ValueError(f"not strict JSON: {name}")
+
+    monkeypatch.setattr(fk, "fit_hem", fake_fit_hem)
+    target, summary = _stub_hem(tmp_path), tmp_path / "summary.csv"
+    rc, out, _ = run(["fit", target, "--json", "--jobs", "1", "--summary", summary], capsys)
+    row = json.loads(out, parse_constant=strict)
+    assert rc == 0 and row["stderr"] == {"h": 0.01, "e1": 0.01, "f": None}
+    assert row["f"] == 0.0 and row["f_upper"] == 0.42 and row["turns_fitted"] is False
+    assert list(csv.DictReader(summary.open()))[0]["f_upper"] == "0.42"
+    rc, out, _ = run(["fit", target, "--jobs", "1"], capsys)
+    assert rc == 0 and "f = 0.000 rad (turns held; f < 0.420 at 90 %)" in out
+    monkeypatch.setattr(fk, "fit_hem", lambda points, **kw: _stub_fit())
+    rc, out, _ = run(["fit", target, "--json", "--jobs", "1"], capsys)
+    assert json.loads(out)["f_upper"] is None
+    rc, out, _ = run(["fit", target, "--jobs", "1"], capsys)
+    assert "f = 0.200 rad, fabric" in out
+
+
 # ------------------------------------------------- images (silhouettes) by the CLI
 
 

@@ -54,6 +54,61 @@ def test_fixed_fold_count_recovers_h_and_e1(target):
     assert float(np.sqrt(np.mean(d**2))) == pytest.approx(r.rms, rel=1e-6)
 
 
+def test_held_turns_have_no_standard_error_and_an_upper_limit_that_holds_the_truth():
+    """Where the criterion holds the turns at zero, `f = 0` is the model chosen: its standard
+    error is NaN (it was 0: `f` read as measured to be exactly 0) and `f_upper` bounds it.
+    A jitter-free hem under 0.05 cm of noise: a tight bound (measured 0.21 rad). A jittered
+    hem (f 0.3, 0.2 cm of noise) whose turns BIC drops: the bound (measured 0.80) holds the
+    turns' realised amplitude (0.32); another draw keeps them (f 0.335 ± 0.358)."""
+    q = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.5, e1=0.2, k=0.0, f=0.0)
+    clean = np.asarray(fk.buckling_curve(q, key=jax.random.key(0)).points)
+    r = fk.fit_hem(clean + np.random.default_rng(1).normal(0, 0.05, clean.shape), fabric=150.0)
+    assert r.n == 8 and not r.turns_fitted and r.f == 0.0
+    assert np.isnan(r.stderr["f"]) and np.isfinite(r.stderr["h"])
+    assert 0 < r.f_upper < 0.3
+    p = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.5, e1=0.2, k=2.0, f=0.3)
+    draws = {}
+    for seed in (2, 0):
+        curve = fk.buckling_curve(p, key=jax.random.key(seed))
+        pts = np.asarray(curve.points)
+        draws[seed] = curve, pts + np.random.default_rng(seed).normal(0, 0.2, pts.shape)
+    curve, noisy = draws[2]
+    r = fk.fit_hem(noisy, n=8, fabric=150.0)
+    realised = float(np.sqrt(3 * np.mean((p.f * np.asarray(curve.draws.turn)) ** 2)))
+    assert not r.turns_fitted and np.isnan(r.stderr["f"])
+    assert realised < r.f_upper < coords.F_CAP
+    kept = fk.fit_hem(draws[0][1], n=8, fabric=150.0)
+    assert kept.turns_fitted and np.isnan(kept.f_upper) and kept.stderr["f"] > 0
+
+
+def test_the_order_of_a_targets_points_does_not_change_its_fit():
+    """A tracing and the same tracing reversed make the same target, and so the same fit
+    (the solver's path follows the resampled line: before, a jittered hem fitted backwards
+    dropped its turns, rms 0.237 cm against 0.204 forwards); the outliers are indices into
+    the points as given. A closed outline from any starting point, in either direction: the
+    same fit (before, a ring's `k` came out 1.02, 0.74 and 0.65 cm from three orders)."""
+    p = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.5, e1=0.2, k=2.0, f=0.3)
+    pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(0)).points)
+    noisy = pts + np.random.default_rng(0).normal(0, 0.2, pts.shape)
+    noisy[[5, 100]] += [0.0, 8.0]          # two stray points
+    last = len(noisy) - 1
+    fits = [fk.fit_hem(t, n=8, fabric=150.0) for t in (noisy, noisy[::-1])]
+    for name in ("h", "e1", "k", "f", "rms"):
+        assert getattr(fits[1], name) == pytest.approx(getattr(fits[0], name), abs=1e-9), name
+    assert fits[0].turns_fitted == fits[1].turns_fitted
+    assert set(fits[0].outliers) >= {5, 100}
+    assert sorted(last - i for i in fits[1].outliers) == sorted(fits[0].outliers)
+    q = fk.KochParams(n=12, chord=2 * np.pi * 20, fabric=2 * np.pi * 28, h=0.5, e1=0.2,
+                      k=1.0, f=0.2, closed=True)
+    ring = np.asarray(fk.buckling_curve(q, key=jax.random.key(1)).points)
+    ring = ring + np.random.default_rng(1).normal(0, 0.1, ring.shape)
+    orders = (ring, np.roll(ring, len(ring) // 3, 0), ring[::-1])
+    rings = [fk.fit_closed(t, n=12, fabric=q.fabric) for t in orders]
+    for r in rings[1:]:
+        for name in ("h", "e1", "k", "f", "radius", "rms"):
+            assert getattr(r, name) == pytest.approx(getattr(rings[0], name), abs=1e-9), name
+
+
 def test_fold_count_chosen_by_the_criterion(target):
     t = _fit.prepare_target(target)
     n, table, _ = _fit.fold_search(t, fabric=150.0, n_range=(5, 11))

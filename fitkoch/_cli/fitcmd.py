@@ -147,6 +147,15 @@ def _error(row: dict, name: str) -> str:
     return f" ± {row['stderr'][name]:.4f}"
 
 
+def _turns(row: dict) -> str:
+    """What a text row says of `f` where the turns were held: the model chose no turns,
+    and the data bound them (`f_upper`); nothing where they were fitted."""
+    if row.get("turns_fitted", True):
+        return ""
+    upper = row.get("f_upper")
+    return " (turns held" + (f"; f < {upper:.3f} at 90 %)" if upper is not None else ")")
+
+
 class _Interrupted(KeyboardInterrupt):
     """Ctrl-C during a run, with what the run had done (`main`: one line, status 130)."""
 
@@ -176,7 +185,7 @@ def _print_rows(args, progress, summary) -> int:
                      if row.get("iou") is not None else "")
             print(f"{path}: n = {row['n']}, h = {row['h']:.4f}{_error(row, 'h')}, "
                   f"e1 = {row['e1']:.4f}{_error(row, 'e1')}, k = {row['k']:.3f} {u}, "
-                  f"f = {row['f']:.3f} rad, fabric = {row['fabric']:.2f} {u}, "
+                  f"f = {row['f']:.3f} rad{_turns(row)}, fabric = {row['fabric']:.2f} {u}, "
                   f"rms = {row['rms']:.3f} {u}{extra}, "
                   + (f"fabric free: {', '.join(row['unidentified'])} trade off (fold height "
                      f"{row['fold_height']:.3f} {u}, (1-e1)·h {row['second_level']:.4f}), "

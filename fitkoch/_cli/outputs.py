@@ -24,7 +24,7 @@ class _Progress:
 
 
 SUMMARY_COLUMNS = ("file", "folder", "row", "kind", "units", "n", "nodes", "outline_nodes",
-                   "h", "e1", "k", "f", "excess_cv", "fabric", "radius", "chord", "fold_height",
+                   "h", "e1", "k", "f", "f_upper", "excess_cv", "fabric", "radius", "chord", "fold_height",
                    "second_level", "rms", "iou",
                    "drape_coefficient", "node_spacing_cv", "converged", "outliers", "seconds",
                    "warnings", "error")

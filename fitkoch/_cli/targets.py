@@ -37,7 +37,7 @@ def _fit_one(path: Path, args) -> dict:
         nodes = (result.n + 1) // 2
     row = dict(file=str(path), closed=bool(args.closed), n=result.n, nodes=nodes, **size,
                **_fit_fields(result, args, kept), points=len(given), points_fitted=len(points),
-               seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
+               seconds=round(time.perf_counter() - t0, 3), stderr=_stderr_field(result))
     stem = _output_stem(path, args)
     _add_posterior(row, result, args, stem)
     if args.curve_out:
@@ -130,11 +130,14 @@ def _search(args) -> dict:
 def _fit_fields(result, args, kept=None) -> dict:
     """The fields of a fit's JSON row that every kind of target has. `warnings`: the fit's
     (`fitkoch._diagnose`); `ok`: converged, and no warnings; `outliers`: indices into the
-    points given (`kept`: the indices of the points fitted, where `_thinned` thinned them)."""
+    points given (`kept`: the indices of the points fitted, where `_thinned` thinned them);
+    `f_upper`: where the turns were held, the 90 % upper limit of `f` (`FitResult`)."""
     outliers, warnings = [int(i) for i in result.outliers], list(result.warnings)
     if kept is not None:
         outliers = [int(kept[i]) for i in outliers]
-    return dict(h=result.h, e1=result.e1, k=result.k, f=result.f, fabric=result.fabric,
+    return dict(h=result.h, e1=result.e1, k=result.k, f=result.f,
+                f_upper=None if result.turns_fitted else _finite(result.f_upper),
+                fabric=result.fabric,
                 fabric_given=args.fabric is not None, rms=result.rms,
                 fold_height=result.fold_height, second_level=result.second_level,
                 unidentified=list(result.unidentified), at_bound=list(result.at_bound),
@@ -142,6 +145,19 @@ def _fit_fields(result, args, kept=None) -> dict:
                 converged=result.converged, steps=result.steps,
                 ok=bool(result.converged) and not warnings, warnings=list(warnings),
                 outliers=dict(count=len(outliers), indices=outliers))
+
+
+def _stderr_field(result) -> dict:
+    """A row's `stderr`: the fit's standard errors, `null` for one it does not give (`f`
+    with the turns held)."""
+    return {name: _finite(v) for name, v in result.stderr.items()}
+
+
+def _finite(value):
+    """A number for a JSON row: `None` (`null`) for NaN, which strict JSON has not."""
+    import math
+
+    return float(value) if math.isfinite(value) else None
 
 
 def _fit_image(path: Path, args, t0) -> dict:
@@ -174,7 +190,7 @@ def _fit_image(path: Path, args, t0) -> dict:
         row.update(drape_coefficient=m["drape_coefficient"], node_angles=m["node_angles"],
                    node_amplitudes=m["node_amplitudes"], node_spacing_cv=m["node_spacing_cv"],
                    area=m["area"])
-    row.update(seconds=round(time.perf_counter() - t0, 3), stderr=result.stderr)
+    row.update(seconds=round(time.perf_counter() - t0, 3), stderr=_stderr_field(result))
     stem = _output_stem(path, args)
     _add_posterior(row, result, args, stem)
     if args.curve_out:

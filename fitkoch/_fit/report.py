@@ -18,7 +18,7 @@ from .. import _traced
 from .._koch import KochParams, StandardDraws, division_points, free_control_points
 from .._spline import apply_samples
 from .batch import _Solved, _status
-from .coords import _Spec, _place, _unpack
+from .coords import F_CAP, _Spec, _place, _unpack
 from .residuals import _data_count, _residuals
 from .sampling import _sampling
 
@@ -38,7 +38,10 @@ class FitResult(eqx.Module):
     takes it; `curve`: the fitted curve in the target's coordinates; `sign`: the side of
     fold 1 (open curves, `+1` or `-1` in the model frame); `turns_fitted`: whether the
     criterion kept the apex turns (else they are zero and `f` is 0: no turn stands above
-    the noise).
+    the noise). Where it held them, `f = 0` is the model chosen, not a measurement: its
+    standard error is NaN (it was 0, which read as `f` measured to be exactly 0), and
+    `f_upper` bounds it: `f + Z_UPPER·stderr` of the fit with the turns free, a one-sided
+    90 % limit (NaN where the turns are fitted, or the free fit failed).
 
     What a fit identifies: with the fabric length given, everything above. With it free,
     the fabric length, `e1` and `h` trade off against one another (notebook 04): along a
@@ -78,6 +81,7 @@ class FitResult(eqx.Module):
     curve: jax.Array
     sign: float = eqx.field(static=True)
     turns_fitted: bool = eqx.field(static=True, default=True)
+    f_upper: float = eqx.field(static=True, default=float("nan"))
     excess_cv: float = eqx.field(static=True, default=float("nan"))
     fold_height: float = eqx.field(static=True, default=float("nan"))
     second_level: float = eqx.field(static=True, default=float("nan"))
@@ -95,15 +99,23 @@ class FitResult(eqx.Module):
 REPORTED = ("h", "e1", "fabric", "k", "f", "radius", "fold_height", "second_level",
             "excess_cv")
 CLOSED_ONLY = ("radius", "excess_cv")   # closed curves' quantities (open: NaN, no errors)
+Z_UPPER = 1.2816   # the standard normal's 90 % quantile: `f_upper`'s one-sided level
 
 
-def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict) -> FitResult:
-    """The `FitResult` of a solve."""
+def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict,
+            free: _Solved | None = None) -> FitResult:
+    """The `FitResult` of a solve; `free`: where the solve held the turns, the solve with
+    them fitted (for `f_upper`)."""
     index, weight = _sampling(n, spec._replace(samples=2 * spec.samples), s.args["fabric"].dtype)
     params, draws, curve_model, report = _final_curve(s.theta, s.args, spec, index, weight)
     params, draws = _exact(params, draws, n)
     report = dict(zip(REPORTED, np.asarray(report).tolist()))
     dist = polyline_distance(target.points, curve_model)
+    distinct = int(target.points.shape[0])
+    stderr = _stderr(s.theta, s.args, spec, s.rss, distinct=distinct)
+    held = not bool(s.args["turns_on"] > 0)
+    if held:
+        stderr["f"] = float("nan")
     return FitResult(
         n=n, h=report["h"], e1=report["e1"], k=report["k"], f=report["f"],
         chord=float(params.chord), fabric=report["fabric"],
@@ -111,16 +123,27 @@ def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict) -> FitResu
         excess_cv=report["excess_cv"] if spec.closed else float("nan"),
         rms=float(np.sqrt(np.mean(dist**2))), converged=s.code == 0, steps=s.steps,
         message=_status(s.code, s.steps),
-        stderr=_stderr(s.theta, s.args, spec, s.rss, distinct=int(target.points.shape[0])),
-        criterion=criterion, params=params, draws=draws,
+        stderr=stderr, criterion=criterion, params=params, draws=draws,
         curve=target.to_target_frame(curve_model), sign=float(s.args["sign"]),
-        turns_fitted=bool(s.args["turns_on"] > 0),
+        turns_fitted=not held,
+        f_upper=_f_upper(free, spec, distinct) if held else float("nan"),
         fold_height=report["fold_height"], second_level=report["second_level"],
         unidentified=("fabric", "e1", "h") if spec.fabric_free else (),
         at_bound=tuple(name for name in ("h", "e1")
                        if min(report[name], 1 - report[name]) < 1e-3),
-        rss=float(s.rss), points_count=int(target.points.shape[0]),
+        rss=float(s.rss), points_count=distinct,
         solution=(s.theta, s.args, spec))
+
+
+def _f_upper(free: _Solved | None, spec: _Spec, distinct: int) -> float:
+    """A one-sided 90 % upper limit of `f` where the criterion held the turns: the turns'
+    amplitude of the fit with them free, plus `Z_UPPER` of its standard error (with the
+    noise bias, `_stderr`), at most the cap `F_CAP`; NaN without a finite free fit."""
+    if free is None or not np.isfinite(free.cost):
+        return float("nan")
+    c = _covariance(free.theta, free.args, spec, free.rss, distinct)
+    f, se = c.reported["f"], _errors(c, spec)["f"]
+    return float(min(f + Z_UPPER * se, F_CAP)) if np.isfinite(f + se) else float("nan")
 
 
 def _jitter_values(params, draws, folds, spec: _Spec):
@@ -289,7 +312,11 @@ def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -
     `a` the reported amplitude. The amplitude itself is reported as fitted: the linearised
     bias accounts for only part of the actual one, and subtracting it made `k` worse
     (docs/design.md)."""
-    c = _covariance(theta, args, spec, rss, distinct)
+    return _errors(_covariance(theta, args, spec, rss, distinct), spec)
+
+
+def _errors(c: _Covariance, spec: _Spec) -> dict:
+    """`_stderr` from the covariance `c` of a solution."""
     var = np.einsum("ij,jk,ik->i", c.G, c.cov, c.G)
     out = {name: float(np.sqrt(max(v, 0.0))) for name, v in zip(REPORTED, var)}
     for name, (spread, _, active) in zip(("k", "f"), c.values):

@@ -81,7 +81,8 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
     best = solved[on]
     if fitted_prior:
         best = _refit_fitted_prior(target, best, per[on], shared, spec, max_steps, settle)
-    return _result(target, best, spec, n, criterion)
+    # where the criterion held the turns, the solve that fitted them bounds `f` (`f_upper`)
+    return _result(target, best, spec, n, criterion, free=solved[1] if on == 0 else None)
 
 
 class _Plan(NamedTuple):

@@ -191,28 +191,48 @@ def _live(gaps, m: int, dtype=float) -> np.ndarray:
 MIN_CHORD = 1e-3   # an open target's ends at least this share of its length apart
 
 
+def _backwards(d) -> bool:
+    """Whether an open target running along `d` (its end less its start) runs backwards:
+    towards −x (or, straight along y, towards −y). A tracing and the same tracing reversed
+    then make the same target, and the same fit: the solver's path depends on the points'
+    order (measured: a jittered hem, f 0.3, fitted forwards kept its turns at rms 0.204 cm,
+    backwards it dropped them at 0.237)."""
+    return bool(d[0] < 0 or (d[0] == 0 and d[1] < 0))
+
+
 def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLES,
                    drop=None) -> HemTarget:
     """Align an open hem target: chord from its end points, the first end at the origin, the
-    other on the +x axis.
+    other on the +x axis. The first end is the one towards −x: an ordered target running
+    towards −x is taken reversed (`_backwards`), so that a tracing and the same tracing
+    reversed give the same target and the same fit (`points` keep the order given).
 
     Ordered points are cleaned first: stray points (`_strays`) are left out, and gaps
     (`_gaps`) are marked so that no residual is taken across them.
 
     **Arguments:** `points` `(N, 2)`; `ordered` (default: decide from the spacing) — ordered
-    points run along the curve (either direction); unordered ones take as ends the two
+    points run along the curve, in either direction; unordered ones take as ends the two
     extremes along their principal axis; `samples`, the arc-length resampling size; `drop`,
     indices of points to leave out as well (a robust fit's outliers), or `False`: keep every
     point (no stray search).
     """
     p, ordered = _checked_points(points, 4, "a hem target", ordered)
+    # either direction of a tracing: the same target (`_backwards`), its strays found in
+    # that order; `dropped` stays indices into the points given
+    flip = ordered and _backwards(p[-1] - p[0])
+    last = len(p) - 1
+    if flip:
+        p = p[::-1]
+        drop = drop if drop is None or drop is False else last - np.asarray(drop, int)
     dropped = _dropped(p, ordered, False, drop)
     p = np.delete(p, dropped, axis=0)
+    dropped = np.sort(last - dropped) if flip else dropped
     if ordered:
         a, b = p[0], p[-1]
     else:
         centred = p - p.mean(0)
         axis = np.linalg.svd(centred, full_matrices=False)[2][0]
+        axis = -axis if _backwards(axis) else axis   # (the SVD's sign is arbitrary)
         t = centred @ axis
         a, b = p[np.argmin(t)], p[np.argmax(t)]
     chord = float(np.linalg.norm(b - a))
@@ -227,7 +247,8 @@ def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLE
     local = (p - a) @ np.array([[c, -s], [s, c]])
     line = local if ordered else local[np.argsort(local[:, 0])]
     res = resample_arclength(line, samples, xp=np)
-    return HemTarget(points=jnp.asarray(local), resampled=jnp.asarray(res),
+    # `points` in the order given (the residuals take the resampled line)
+    return HemTarget(points=jnp.asarray(local[::-1] if flip else local), resampled=jnp.asarray(res),
                      outline=jnp.asarray(resample_arclength(line, DENSE * samples, xp=np)),
                      chord=jnp.asarray(chord), origin=jnp.asarray(a), angle=jnp.asarray(angle),
                      ordered=bool(ordered), gaps=_gaps(line) if ordered else np.zeros((0, 2)),
@@ -237,7 +258,9 @@ def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLE
 def prepare_closed_target(points, *, ordered: bool | None = None,
                           samples: int = SAMPLES, drop=None) -> ClosedTarget:
     """Centre a closed hem target (the centroid of its outline) and resample it by arc length
-    round the loop; unordered points are put in order of their angle about the centre.
+    round the loop, counter-clockwise from its rightmost point (`_canonical_loop`: neither
+    the starting point nor the direction of the points changes the fit); unordered points
+    are put in order of their angle about the centre.
     Stray points of ordered ones (`_strays`) and the points `drop` are left out (`dropped`);
     `drop=False` keeps every point."""
     p, ordered = _checked_points(points, 8, "a closed hem target", ordered)
@@ -252,6 +275,10 @@ def prepare_closed_target(points, *, ordered: bool | None = None,
     area = cross.sum() / 2
     if not abs(area) > 0:
         raise ParameterError("the closed hem target encloses no area")
+    loop = _canonical_loop(loop, area)
+    x, y = loop[:, 0], loop[:, 1]
+    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
+    area = cross.sum() / 2
     centre = np.array([((x + np.roll(x, -1)) * cross).sum(),
                        ((y + np.roll(y, -1)) * cross).sum()]) / (6 * area)
     local = loop - centre
@@ -262,6 +289,18 @@ def prepare_closed_target(points, *, ordered: bool | None = None,
                         centre=jnp.asarray(centre),
                         radius0=jnp.asarray(float(np.mean(np.linalg.norm(res, axis=1)))),
                         ordered=bool(ordered), dropped=tuple(int(i) for i in dropped))
+
+
+def _canonical_loop(loop: np.ndarray, area: float) -> np.ndarray:
+    """A closed outline counter-clockwise (`area`: its signed area), starting at its
+    rightmost point (the lowest of those): the same loop from any starting point and in
+    either direction, so the same fit (the resampling, and with it the solver's path,
+    follows the points' order: measured, a ring fitted from three orders of its points
+    gave k 1.02, 0.74 and 0.65 cm, each within the others' standard errors)."""
+    if area < 0:
+        loop = loop[::-1]
+    start = int(np.lexsort((loop[:, 1], -loop[:, 0]))[0])
+    return np.roll(loop, -start, axis=0)
 
 
 def _dropped(p: np.ndarray, ordered: bool, closed: bool, drop) -> np.ndarray:
