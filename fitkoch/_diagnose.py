@@ -416,11 +416,28 @@ def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...
     `large_turns`, `outliers`, `misfit`, `no_folds`, `units`; `()` when all is well."""
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     closed = bool(closed)
+    outliers = _checked_outliers(outliers, len(points))
     stats = _inlier_stats(result, points, closed, outliers)
     return tuple(_warn_converged(result) + _warn_at_bound(result) + _warn_caps(result, closed)
                  + _warn_large(result, closed) + _warn_outliers(len(points), outliers)
                  + _warn_misfit(result, stats, closed) + _warn_no_folds(result, stats, closed)
                  + _warn_units(result, closed))
+
+
+def _checked_outliers(outliers, count: int) -> tuple:
+    """`outliers` as distinct indices into `count` points, or a `ParameterError` naming
+    one that is not (it was counted among the outliers, and its point never existed)."""
+    from ._params import ParameterError
+
+    values = np.asarray(outliers).reshape(-1)
+    if values.size and not np.issubdtype(values.dtype, np.integer):
+        raise ParameterError(f"outliers must be indices into the points (integers); got "
+                             f"{values.dtype} values")
+    bad = values[(values < 0) | (values >= count)]
+    if bad.size:
+        raise ParameterError(f"outlier index {int(bad[0])} is not one of the {count} points "
+                             f"(0 to {count - 1})")
+    return tuple(sorted({int(i) for i in values}))
 
 
 def drape_warnings(metrics, *, specimen_diameter: float = 30.0,

@@ -63,7 +63,8 @@ def validate_koch(n, chord, fabric, h, e1, k, f, closed) -> None:
     kmax = chord / (2 * n)
     _require("k", k, (k >= 0) & ((k < kmax) | (n == 1)),
              f"0 <= k < chord/(2n) = {_fmt(kmax)} cm, so that the crossing points stay in order")
-    _require("f", f, f >= 0, "f >= 0 (radians)")
+    _require("f", f, (f >= 0) & (f < math.pi / 2),
+             "0 <= f < π/2 (radians): an apex turned by a right angle lies on its base line")
 
 
 class KochParams(eqx.Module):
@@ -80,6 +81,7 @@ class KochParams(eqx.Module):
     - `k`: fold-size irregularity (cm): interior division points shift by `k·ξ`, `ξ ∈ [-1, 1]`.
       Must stay below `chord/(2n)` so that the crossings stay in order.
     - `f`: fold fluctuation (radians): each apex turns by `f·ξ` away from the perpendicular.
+      Below `π/2`: an apex turned by a right angle would lie on its base line.
     - `closed`: the curve runs round a base circle of radius `chord/(2π)`.
     """
 

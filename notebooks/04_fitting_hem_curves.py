@@ -716,7 +716,8 @@ for label, fits_nd in by_prior.items():
     cells = []
     for name, tv in truth_nd.items():
         v = np.array([getattr(r, name) for r in fits_nd])
-        se = np.median([r.stderr[name] for r in fits_nd])
+        # (nanmedian: `f` has no standard error where a fit held the turns)
+        se = np.nanmedian([r.stderr[name] for r in fits_nd])
         cells.append(f"{v.mean():7.3f} {np.sqrt(np.mean((v - tv) ** 2)):6.3f} {se:6.3f}")
     print(f"{label:11s} {'':4s} " + "  ".join(cells))
 print(f"{'truth':11s} {'':4s} " + "  ".join(f"{tv:7.3f} {'':6s} {'':6s}"

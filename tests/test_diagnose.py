@@ -4,6 +4,7 @@ warning of `fit_warnings` on stub results; one real fit of a clean and of a cut 
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -246,6 +247,16 @@ def test_outliers_are_counted_and_left_out_of_the_residuals(rng):
     assert codes(fk.fit_warnings(stub, points, closed=False)) == ["misfit"]
     (w,) = fk.fit_warnings(stub, points, closed=False, outliers=tuple(range(100, 140)))
     assert w == "outliers: 40 points (10.0 %) were treated as outliers and left out."
+    # an index given twice is one outlier; one that is not a point's is refused (it was
+    # counted: 3 "outliers" of 400 points where two existed)
+    (w,) = fk.fit_warnings(stub, points, closed=False,
+                           outliers=[*range(100, 140), 100, 139])
+    assert w.startswith("outliers: 40 points (10.0 %)")
+    for bad, says in ((400, "outlier index 400 is not one of the 400 points (0 to 399)"),
+                      (-1, "outlier index -1 is not one of the 400 points"),
+                      (2.5, "outliers must be indices into the points (integers)")):
+        with pytest.raises(fk.ParameterError, match=re.escape(says)):
+            fk.fit_warnings(stub, points, closed=False, outliers=(3, bad))
 
 
 def test_misfit_needs_both_a_large_rms_and_correlated_residuals(rng):
