@@ -70,7 +70,8 @@ def _koch_options(p, *, n, fabric, h, e1, k, f):
     p.add_argument("--h", type=_number, default=h, help=f"elasticity coefficient, 0 < h < 1 (default {h})")
     p.add_argument("--e1", type=_number, default=e1, help=f"bending stiffness, 0 <= e1 < 1 (default {e1})")
     p.add_argument("--k", type=_number, default=k, help=f"fold-size jitter, cm (default {k})")
-    p.add_argument("--f", type=_number, default=f, help=f"apex-turn jitter, radians, below π/2 (default {f})")
+    p.add_argument("--f", type=_number, default=f,
+                   help=f"apex-turn jitter, radians, below π/2 (default {f})")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
 
 

@@ -248,7 +248,8 @@ def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLE
     line = local if ordered else local[np.argsort(local[:, 0])]
     res = resample_arclength(line, samples, xp=np)
     # `points` in the order given (the residuals take the resampled line)
-    return HemTarget(points=jnp.asarray(local[::-1] if flip else local), resampled=jnp.asarray(res),
+    return HemTarget(points=jnp.asarray(local[::-1] if flip else local),
+                     resampled=jnp.asarray(res),
                      outline=jnp.asarray(resample_arclength(line, DENSE * samples, xp=np)),
                      chord=jnp.asarray(chord), origin=jnp.asarray(a), angle=jnp.asarray(angle),
                      ordered=bool(ordered), gaps=_gaps(line) if ordered else np.zeros((0, 2)),
