@@ -151,6 +151,7 @@ def residuals_along(result, points, *, closed: bool | None = None) -> Residuals:
 
     **Returns:** a `Residuals` (`position`, `residual`, `order`). The sign is the side of
     the nearest segment (positive on its left)."""
+    _require_fields(result, ("curve",), "residuals_along")
     curve = _closed_curve(np.asarray(result.curve, dtype=float).reshape(-1, 2), closed)
     position, residual, _ = _project(np.asarray(points, dtype=float).reshape(-1, 2), curve)
     return Residuals(position, residual, np.argsort(position, kind="stable"))
@@ -414,6 +415,7 @@ def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...
     **Returns:** a tuple of warnings, each `"code: sentence"` (codes: see the module's
     documentation), in the order `not_converged`, `at_bound`, `latents_at_cap`,
     `large_turns`, `outliers`, `misfit`, `no_folds`, `units`; `()` when all is well."""
+    _require_fields(result, WARNING_FIELDS, "fit_warnings")
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     closed = bool(closed)
     outliers = _checked_outliers(outliers, len(points))
@@ -422,6 +424,19 @@ def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...
                  + _warn_large(result, closed) + _warn_outliers(len(points), outliers)
                  + _warn_misfit(result, stats, closed) + _warn_no_folds(result, stats, closed)
                  + _warn_units(result, closed))
+
+
+# The fields of a `FitResult` that `fit_warnings` reads.
+WARNING_FIELDS = ("n", "k", "f", "chord", "radius", "converged", "message", "at_bound",
+                  "turns_fitted", "draws", "curve")
+
+
+def _require_fields(result, fields, where: str) -> None:
+    """A `TypeError` where `result` is not a fit's result (an array given in its place)."""
+    missing = [name for name in fields if not hasattr(result, name)]
+    if missing:
+        raise TypeError(f"{where} needs a FitResult (or an object with its fields); got "
+                        f"{type(result).__name__}, which has no {', '.join(missing)}")
 
 
 def _checked_outliers(outliers, count: int) -> tuple:

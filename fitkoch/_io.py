@@ -161,10 +161,18 @@ def read_curve(path) -> np.ndarray:
     return pts
 
 
+def _require_mesh(mesh, where: str) -> None:
+    """A `TypeError` naming what `where` was given where it needs a `ClothMesh`."""
+    if not all(hasattr(mesh, name) for name in ("vertices", "faces", "uv")):
+        raise TypeError(f"{where} needs a ClothMesh (from fitkoch.curtain or fitkoch.skirt); "
+                        f"got {type(mesh).__name__}")
+
+
 def to_pyvista(mesh):
     """A `pyvista.PolyData` of a `ClothMesh`, with its texture coordinates active."""
     import pyvista as pv
 
+    _require_mesh(mesh, "to_pyvista")
     verts = np.asarray(mesh.vertices, dtype=float)
     faces = np.asarray(mesh.faces, dtype=np.int64)
     cells = np.concatenate([np.full((len(faces), 1), 3, np.int64), faces], 1).ravel()
@@ -176,6 +184,9 @@ def to_pyvista(mesh):
 
 def write_mesh(path, mesh) -> Path:
     """Write a `ClothMesh` as `.vtp`, `.ply` or `.obj` (with texture coordinates)."""
+    if isinstance(mesh, (str, os.PathLike)) and not isinstance(path, (str, os.PathLike)):
+        raise TypeError("write_mesh(path, mesh): the path comes first")
+    _require_mesh(mesh, "write_mesh")
     path = Path(path)
     if path.suffix.lower() not in MESH_FORMATS:
         raise ValueError(f"{path}: unknown mesh format {path.suffix!r}; "

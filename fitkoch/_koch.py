@@ -423,6 +423,25 @@ def _check_gather(params: KochParams, gather) -> None:
 SAMPLES_PER_FOLD = 4   # `buckling_curve`'s fewest samples a fold (a fold is 4 segments)
 
 
+def _require_one_curve(params, draws) -> None:
+    """`buckling_curve`'s checks of what it was given: a `KochParams` of one curve (scalar
+    values, not traced) and `StandardDraws` or None; a one-line error where not."""
+    if not isinstance(params, KochParams):
+        raise TypeError(f"buckling_curve needs a KochParams; got {type(params).__name__}")
+    leaves = (params.chord, params.fabric, params.h, params.e1, params.k, params.f)
+    if any(isinstance(x, jax.core.Tracer) for x in leaves):
+        raise TypeError("buckling_curve checks its parameters and so cannot be traced (jit, "
+                        "vmap, grad): use generate_curve, its traceable form")
+    shaped = [(name, tuple(np.shape(x))) for name, x in
+              zip(("chord", "fabric", "h", "e1", "k", "f"), leaves) if np.ndim(x)]
+    if shaped:
+        raise ParameterError(f"buckling_curve draws one curve, but {shaped[0][0]} has shape "
+                             f"{shaped[0][1]}: give numbers, or jax.vmap generate_curve "
+                             "over a batch")
+    if draws is not None and not isinstance(draws, StandardDraws):
+        raise TypeError(f"draws must be StandardDraws (or None); got {type(draws).__name__}")
+
+
 def buckling_curve(params: KochParams, *, key=None, draws=None, mode: str = "free",
                    points: int = 1000, max_depth: int = 8, max_tries: int = 100,
                    arclength: bool = False, tau=None) -> BucklingCurve:
@@ -430,6 +449,7 @@ def buckling_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
     `InterferenceError` when the folds still overlap after `max_tries` redraws.
 
     Arguments as for `generate_curve`."""
+    _require_one_curve(params, draws)
     if mode not in ("free", "constrained"):
         raise ParameterError(f"mode = {mode!r} is not valid; valid modes: free, constrained")
     if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or points < 2:

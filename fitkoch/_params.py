@@ -67,6 +67,20 @@ def validate_koch(n, chord, fabric, h, e1, k, f, closed) -> None:
              "0 <= f < π/2 (radians): an apex turned by a right angle lies on its base line")
 
 
+def _leaf(name: str, value):
+    """A parameter's value as a JAX array, or a `ParameterError` naming it where it is not a
+    number (a string, None: JAX's own error named no parameter)."""
+    if isinstance(value, (str, bytes)) or value is None:
+        raise ParameterError(f"{name} = {value!r} must be a number")
+    try:
+        out = jnp.asarray(value)
+    except TypeError:
+        raise ParameterError(f"{name} = {value!r} must be a number") from None
+    if not (jnp.issubdtype(out.dtype, jnp.number) or out.dtype == bool):
+        raise ParameterError(f"{name} = {value!r} must be a number")
+    return out
+
+
 class KochParams(eqx.Module):
     """Parameters of one buckling curve made by the modified Koch curve (MODEL.md).
 
@@ -96,7 +110,8 @@ class KochParams(eqx.Module):
 
     def __init__(self, n, chord, fabric, h, e1, k=0.0, f=0.0, closed=False):
         # One floating dtype for all leaves (the widest given; Python numbers are weak).
-        leaves = [jnp.asarray(x) for x in (chord, fabric, h, e1, k, f)]
+        leaves = [_leaf(name, x) for name, x in zip(("chord", "fabric", "h", "e1", "k", "f"),
+                                                    (chord, fabric, h, e1, k, f))]
         dtype = jnp.result_type(*leaves, float)
         if not jnp.issubdtype(dtype, jnp.floating):
             dtype = jnp.result_type(float)

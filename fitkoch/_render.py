@@ -72,6 +72,14 @@ def render_mesh(meshes, path=None, *, window_size=(1024, 768), camera=None, back
     a `texture` given as an array becomes a repeating `pyvista.Texture`, and `texture_scale`
     (a number) multiplies the mesh's texture coordinates first (one texture repeat spans
     `1/texture_scale` units of `uv`)."""
+    from ._io import _require_mesh
+
+    meshes = list(meshes)
+    for item in meshes:
+        if not (isinstance(item, (tuple, list)) and len(item) == 2):
+            raise TypeError("render_mesh takes (ClothMesh, options) pairs, e.g. "
+                            f"[(mesh, {{}})]; got a {type(item).__name__}")
+        _require_mesh(item[0], "render_mesh")
     pv = _pyvista()
     plotter = pv.Plotter(off_screen=True, window_size=list(window_size))
     plotter.set_background(background)
@@ -180,6 +188,9 @@ def _parts(fit, points):
         px = fit.outline.points if fit.kept is None else fit.outline.points[fit.kept]
         unit = 1.0 if fit.scale is None else float(fit.scale)
         return fit.result, px * unit, px, np.asarray(fit.curve_px), fit.outline.closed, fit
+    if not all(hasattr(fit, name) for name in ("curve", "radius", "outliers")):
+        raise TypeError(f"plot_fit needs a FitResult (with the points) or an ImageFit; got "
+                        f"{type(fit).__name__}")
     if points is None:
         raise ValueError("plot_fit needs the target's points with a FitResult")
     pts = np.asarray(points, dtype=float)

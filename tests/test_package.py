@@ -172,3 +172,52 @@ def test_the_readme_library_example_runs_as_written(tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.strip().endswith("ok")
     assert (tmp_path / "curtain.obj").stat().st_size > 0
+
+
+def _wrong_type_cases():
+    import jax
+    import numpy as np
+
+    import fitkoch as fk
+
+    arr = np.zeros((10, 2))
+    p = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.5, e1=0.2, k=2.0, f=0.3)
+    batch = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=np.array([0.5, 0.6]), e1=0.2)
+    key = jax.random.key(0)
+    return {
+        "plot_fit": (lambda: fk.plot_fit(arr, arr), TypeError,
+                     "plot_fit needs a FitResult (with the points) or an ImageFit; got ndarray"),
+        "fit_warnings": (lambda: fk.fit_warnings(arr, arr, closed=False), TypeError,
+                         "fit_warnings needs a FitResult (or an object with its fields); "
+                         "got ndarray"),
+        "residuals_along": (lambda: fk.residuals_along(arr, arr), TypeError,
+                            "residuals_along needs a FitResult"),
+        "buckling_curve of an array": (lambda: fk.buckling_curve(arr), TypeError,
+                                       "buckling_curve needs a KochParams; got ndarray"),
+        "draws as an array": (lambda: fk.buckling_curve(p, draws=arr), TypeError,
+                              "draws must be StandardDraws (or None); got ndarray"),
+        "a batch": (lambda: fk.buckling_curve(batch, key=key), fk.ParameterError,
+                    "buckling_curve draws one curve, but h has shape (2,)"),
+        "under jit": (lambda: jax.jit(fk.buckling_curve)(p, key=key), TypeError,
+                      "use generate_curve, its traceable form"),
+        "a string": (lambda: fk.KochParams(n=8, chord=100.0, fabric=150.0, h="a", e1=0.2),
+                     fk.ParameterError, "h = 'a' must be a number"),
+        "to_pyvista": (lambda: fk.to_pyvista(arr), TypeError,
+                       "to_pyvista needs a ClothMesh (from fitkoch.curtain or fitkoch.skirt); "
+                       "got ndarray"),
+        "write_mesh's order": (lambda: fk.write_mesh(arr, "x.vtp"), TypeError,
+                               "write_mesh(path, mesh): the path comes first"),
+        "render_mesh's pairs": (lambda: fk.render_mesh([arr]), TypeError,
+                                "render_mesh takes (ClothMesh, options) pairs"),
+    }
+
+
+@pytest.mark.parametrize("case", list(_wrong_type_cases()))
+def test_a_wrong_type_is_named_in_one_line(case):
+    """An array where a fit's result, a mesh, draws or parameters belong, a batch or a
+    tracer where one curve's checks run: one line that names what was given and what is
+    needed (each was an AttributeError or a TypeError deep inside, naming an attribute)."""
+    call, kind, says = _wrong_type_cases()[case]
+    with pytest.raises(kind) as err:
+        call()
+    assert says in str(err.value) and "\n" not in str(err.value)
