@@ -243,7 +243,7 @@ assert np.median(ratios["h"]) < 2 and np.median(ratios["e1"]) < 2
 assert np.median(ratios["k"]) < 3 and np.median(ratios["f"]) < 3
 
 # %% [markdown]
-# **For `h` and `e1` the standard errors are about right**: the median error is 0.8 of
+# **For `h` and `e1` the standard errors are about right**: the median error is 0.3–0.9 of
 # its standard error (0.67 for Gaussian errors of the right size), and 15 of these 20
 # errors are within 2σ. The misses are on the noise-free targets: with no noise to average
 # over, what is left is the misfit of a model that is not quite the generator (the fitted
@@ -255,7 +255,8 @@ assert np.median(ratios["k"]) < 3 and np.median(ratios["f"]) < 3
 # square on average (`E[v̂²] = v² + var v̂`), a second-order bias that a first-order
 # (delta-method) error leaves out. So the standard errors of `k` and `f` add the bias that
 # the values' own variances imply, in quadrature (`_stderr`). With it `f`'s median ratio is
-# 1.4 and 7 of 9 errors are within 2σ; without it they were 2.3 and 3 of 9. What remains is
+# 1.1 and 9 of 10 errors are within 2σ (when it was added: 1.4 and 7 of 9, against 2.3 and
+# 3 of 9 without it). What remains is
 # the 8-fold high-jitter hem, where `f` trades against `h` (its `h` is 0.08 off): no
 # linearised error describes that. `tests/test_fit.py` checks the result over 12 noise
 # draws of one hem: the root mean square error of `f` is 2.2 times its median standard error
@@ -383,13 +384,14 @@ for name, rel in relaxed.items():
 # %% [markdown]
 # The integer search finds the true count on both, with a sharp minimum: too few folds
 # cannot follow the hem at all, and too many pay for parameters that add nothing. The
-# relaxed count does worse on both. On the 6-fold hem it lands a fold too high (7.04), with
-# a residual sum of squares of about 3000 cm², where the integer fit at the true count
-# leaves a few cm²: the solve stops in a valley that is not the true count's. On the 8-fold
-# hem it lands at 8.37, which rounds to the true 8, but with 170 cm² it is still far from
-# the integer fit: it stops between counts. Where it stops depends on the solver's path:
+# relaxed count is not as reliable. On the 6-fold hem it lands at 5.98, with a residual sum
+# of squares of a few cm², as the integer fit at the true count does; on the 8-fold hem it
+# lands a fold too high (9.31) with about 1500 cm²: the solve stops in a valley that is not
+# the true count's. Where it stops depends on the solver's path, and small changes move it:
+# before fitkoch took every tracing in one direction (a hem traced towards −x is reversed),
+# the same searches ended at 7.04 (with 3000 cm²) and at 8.37 (170 cm², between counts);
 # before the solver's trust region was made to grow faster (`fitkoch._fit.LM_TRUST`), the
-# same search ended at 9.25 on this hem.
+# 8-fold one ended at 9.25.
 #
 # A real-valued `n` has a harder problem than `h` or `e1`: going
 # from `n` to `n + 1` folds moves every crossing, not just the last one, so the residual
@@ -557,17 +559,17 @@ for name, r in free.items():
 #   itself shows.
 # * **not identified, on the low-jitter hem**: `L`, `e1` and `h` one by one. The fit stops
 #   somewhere along the line of constant `A` and `c`, here close to the truth (2 % too
-#   much fabric, `h` and `e1` off by 0.01 and 0.02), but any point of the line fits about
+#   little fabric, `h` and `e1` off by 0.01 and 0.02), but any point of the line fits about
 #   as well, and the fit's point is set by where it started and by the prior. All that the hem
 #   says about them is the range printed above, which holds the truth: a lower bound on
 #   `L` (at `e1 = 0`) and an upper bound (at `h = 1`) far above any real cloth.
 # * **weakly identified, on the high-jitter hem**: there the unequal folds tell the fabric
-#   length to a few hundredths of a cm, and `h`, `e1` to a thousandth (this hem has no
+#   length to about half a cm, and `h`, `e1` to a few thousandths (this hem has no
 #   noise). That hangs on the jitter, which a real hem may or may not have, and on the
 #   model's rule that every fold has the same excess fabric `(L - l)/n`.
 # * **the standard errors show it only in part.** On the high-jitter hem they cover the
 #   errors (the last column). On the low-jitter hem they
-#   cover this fit's errors, but they suggest `L` to ±74 cm when the data allow anything
+#   cover this fit's errors, but they suggest `L` to ±70 cm when the data allow anything
 #   from about 225 to 390 cm: the degenerate direction is nearly flat but not exactly (the
 #   fold widths differ a little, and the prior on the latent draws has a preferred point),
 #   and a local curvature says nothing about how far a flat valley runs.
@@ -817,9 +819,9 @@ plt.show()
 #   not one where the turns trade against `h` (4.2).
 # * The cost over `(h, e1)` is one smooth basin, with a valley that trades `h` against
 #   `e1`, and the starting grid lies in it (4.3).
-# * The integer BIC search is the way to choose `n`. The relaxed count lands a fold off
-#   (7.04 for 6), or between counts with a residual far above the integer fit's (8.37 for
-#   8): a real-valued `n` has many local minima (4.4).
+# * The integer BIC search is the way to choose `n`. The relaxed count can land a fold off
+#   (9.31 for 8) with a residual far above the integer fit's, and where it lands moves with
+#   the solver's path: a real-valued `n` has many local minima (4.4).
 # * With the fabric length free, the hem determines `n`, `k`, `f`, the fold height `A` and
 #   `c = (1 - e1)·h`; `L`, `e1` and `h` form a one-parameter family, exactly so for regular
 #   folds and nearly so for low jitter. Report the range they allow, not the fitted values

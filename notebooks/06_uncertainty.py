@@ -221,8 +221,11 @@ plt.show()
 
 # %% [markdown]
 # The combinations that the data do determine: the fold height (cm) and `(1 − e1)·h`
-# (`second_level`). Their intervals are narrow, relative to their medians far narrower
-# than those of `h`, `e1` and the fabric:
+# (`second_level`). Their intervals are narrow, relative to their medians narrower than
+# those of `h`, `e1` and the fabric. The fabric's interval is only as wide as the chains
+# wandered along the ridge: they have not mixed (the warnings say so), and the hem allows
+# about 224–384 cm (notebook 4, section 4.5). What the draws do show whatever the mixing
+# is the ridge itself: `h`, `e1` and the fabric move together.
 
 # %%
 # NBVAL_IGNORE_OUTPUT
@@ -236,14 +239,21 @@ for q in ("h", "e1", "fabric", "fold_height", "second_level"):
     s = free.summary[q]
     print(f"{q:13s} median {g2(s['median']):>7s}   90 % [{g2(s['lo'])}, {g2(s['hi'])}]   "
           f"width/median {relative_width(free, q):.2f}")
+for a, b in (("h", "e1"), ("fabric", "e1"), ("fabric", "h")):
+    r_ab = np.corrcoef(free.draws[a].ravel(), free.draws[b].ravel())[0, 1]
+    print(f"correlation of {a} and {b} over the draws: {r_ab:.2f}")
 print("warnings:", *free.warnings, sep="\n  ")
 
 # %%
 assert {"fold_height", "second_level"} <= set(free.identified)
 assert not {"h", "e1", "fabric"} & set(free.identified)
 assert max(relative_width(free, q) for q in ("fold_height", "second_level")) < 0.05
-assert min(relative_width(free, q) for q in ("h", "e1", "fabric")) > 0.05
-print("fold height and (1 − e1)·h: relative widths under 5 %; h, e1, fabric: over 5 %")
+assert min(relative_width(free, q) for q in ("h", "e1")) > 0.05
+ridge = [abs(np.corrcoef(free.draws[a].ravel(), free.draws[b].ravel())[0, 1])
+         for a, b in (("h", "e1"), ("fabric", "e1"), ("fabric", "h"))]
+assert min(ridge) > 0.8
+print("fold height and (1 − e1)·h: relative widths under 5 %; h, e1: over 5 %; "
+      "h, e1 and the fabric move together (correlations over 0.8)")
 
 # %% [markdown]
 # ## 6.4 The fold count's probabilities

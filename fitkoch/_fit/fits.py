@@ -42,8 +42,8 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
 
     **Arguments:**
 
-    - `points`: `(N, 2)` target points (any position, rotation, spacing; either direction),
-      or a `HemTarget`.
+    - `points`: `(N, 2)` target points (any position, rotation, spacing; either direction,
+      with the same fit: `prepare_target`), or a `HemTarget`.
     - `n`: the fold count; `None` chooses it by `fold_search` over `n_range`.
     - `fabric`: the fabric length, if known (cm); `None` fits it.
     - `loss`: `"arclength"` (ordered points, arc-length residuals) or `"chamfer"`
@@ -141,8 +141,9 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
 
     The base circle's radius, the centre and the phase are fitted with `h`, `e1` (and the
     fabric length when not given) and the latent shifts and turns; residuals are nearest-point
-    (chamfer) both ways, so neither the starting point nor the direction of the target
-    matter. The fold count `n` (even; `n/2` outward nodes) is given, or chosen by
+    (chamfer) both ways, and the outline is taken counter-clockwise from its rightmost point
+    (`prepare_closed_target`), so neither the starting point nor the direction of the
+    target's points changes the fit. The fold count `n` (even; `n/2` outward nodes) is given, or chosen by
     `fold_search` over the even counts of `n_range`. `settle`, `prior`, `options`: as in
     `fit_hem`.
 
