@@ -79,7 +79,12 @@ class StandardDraws(eqx.Module):
 
 
 def draw_standard(*, key, n: int, depth: int = FREE_DEPTH, dtype=None) -> StandardDraws:
-    """Uniform standard draws in [-1, 1] for a curve of `n` folds subdivided `depth` levels."""
+    """Uniform standard draws in [-1, 1] for a curve of `n` folds subdivided `depth` levels.
+
+    The draws depend on the key and on `dtype` (JAX draws float32 and float64 uniforms from
+    different bits of a key): the same seed makes the same curve in one precision, and
+    another curve in the other (measured: up to 3 cm apart on a 100 cm hem). Give the
+    parameters one dtype where curves are to be compared across runs."""
     dtype = jnp.result_type(float) if dtype is None else dtype
     xi = jax.random.uniform(key, (n - 1 + n * (2**depth - 1),), dtype, -1.0, 1.0)
     return StandardDraws(div=xi[: n - 1], turn=xi[n - 1:].reshape(n, 2**depth - 1))
