@@ -54,31 +54,47 @@ def test_fixed_fold_count_recovers_h_and_e1(target):
     assert float(np.sqrt(np.mean(d**2))) == pytest.approx(r.rms, rel=1e-6)
 
 
-def test_held_turns_have_no_standard_error_and_an_upper_limit_that_holds_the_truth():
+def test_held_turns_have_no_standard_error_and_an_upper_limit():
     """Where the criterion holds the turns at zero, `f = 0` is the model chosen: its standard
     error is NaN (it was 0: `f` read as measured to be exactly 0) and `f_upper` bounds it.
-    A jitter-free hem under 0.05 cm of noise: a tight bound (measured 0.21 rad). A jittered
-    hem (f 0.3, 0.2 cm of noise) whose turns BIC drops: the bound (measured 0.80) holds the
-    turns' realised amplitude (0.32); another draw keeps them (f 0.335 ± 0.358)."""
+    A jitter-free hem under 0.05 cm of noise: a tight bound (measured 0.026 rad). A hem
+    whose turns are kept has a standard error of `f` and no bound."""
     q = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.5, e1=0.2, k=0.0, f=0.0)
     clean = np.asarray(fk.buckling_curve(q, key=jax.random.key(0)).points)
     r = fk.fit_hem(clean + np.random.default_rng(1).normal(0, 0.05, clean.shape), fabric=150.0)
     assert r.n == 8 and not r.turns_fitted and r.f == 0.0
     assert np.isnan(r.stderr["f"]) and np.isfinite(r.stderr["h"])
-    assert 0 < r.f_upper < 0.3
+    assert 0 < r.f_upper < 0.1
     p = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.5, e1=0.2, k=2.0, f=0.3)
-    draws = {}
-    for seed in (2, 0):
-        curve = fk.buckling_curve(p, key=jax.random.key(seed))
-        pts = np.asarray(curve.points)
-        draws[seed] = curve, pts + np.random.default_rng(seed).normal(0, 0.2, pts.shape)
-    curve, noisy = draws[2]
-    r = fk.fit_hem(noisy, n=8, fabric=150.0)
-    realised = float(np.sqrt(3 * np.mean((p.f * np.asarray(curve.draws.turn)) ** 2)))
-    assert not r.turns_fitted and np.isnan(r.stderr["f"])
-    assert realised < r.f_upper < coords.F_CAP
-    kept = fk.fit_hem(draws[0][1], n=8, fabric=150.0)
+    pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(0)).points)
+    kept = fk.fit_hem(pts + np.random.default_rng(0).normal(0, 0.2, pts.shape), n=8,
+                      fabric=150.0)
     assert kept.turns_fitted and np.isnan(kept.f_upper) and kept.stderr["f"] > 0
+
+
+@pytest.mark.slow
+def test_the_held_turns_bound_holds_the_realised_turns():
+    """16 hems (f 0, 0.15, 0.3, 0.45; noise 0.1-0.3 cm; 300 points), fitted at their count:
+    where the criterion held the turns, `f_upper` holds the turns' realised amplitude (a
+    90 % limit; measured: on all 8 held here, median bound 0.19 rad; on the 70 held fits of
+    `benchmarks/posterior.py`'s 100 hems, 89 % of the jittered ones, median 0.24), and stays
+    below the cap. (The turns-free fit's `f + 1.28·stderr`, tried first, reached the cap on
+    41 of those 70.)"""
+    held = []
+    for seed in range(16):
+        rng = np.random.default_rng(100 + seed)
+        f, noise = (0.0, 0.15, 0.3, 0.45)[seed % 4], (0.1, 0.2, 0.3)[seed % 3]
+        p = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.5, e1=0.2, k=1.5, f=f)
+        curve = fk.buckling_curve(p, key=jax.random.key(100 + seed), points=300)
+        r = fk.fit_hem(np.asarray(curve.points) + rng.normal(0, noise, (300, 2)), n=8,
+                       fabric=150.0)
+        realised = float(np.sqrt(3 * np.mean((p.f * np.asarray(curve.draws.turn)) ** 2)))
+        if not r.turns_fitted:
+            held.append((realised, r.f_upper))
+    assert len(held) >= 5
+    assert all(0 < upper < coords.F_CAP for _, upper in held)
+    assert np.mean([real <= upper for real, upper in held]) >= 0.75
+    assert np.median([upper for _, upper in held]) < 0.5
 
 
 def test_the_order_of_a_targets_points_does_not_change_its_fit():

@@ -18,7 +18,7 @@ from .. import _traced
 from .._koch import KochParams, StandardDraws, division_points, free_control_points
 from .._spline import apply_samples
 from .batch import _Solved, _status
-from .coords import F_CAP, _Spec, _place, _unpack
+from .coords import _Spec, _place, _unpack
 from .residuals import _data_count, _residuals
 from .sampling import _sampling
 
@@ -40,8 +40,9 @@ class FitResult(eqx.Module):
     criterion kept the apex turns (else they are zero and `f` is 0: no turn stands above
     the noise). Where it held them, `f = 0` is the model chosen, not a measurement: its
     standard error is NaN (it was 0, which read as `f` measured to be exactly 0), and
-    `f_upper` bounds it: `f + Z_UPPER·stderr` of the fit with the turns free, a one-sided
-    90 % limit (NaN where the turns are fitted, or the free fit failed).
+    `f_upper` bounds it at 90 % (`staged._turns_bound`: the turns' scale that the data
+    allow, as `posterior` bounds it, linearised at the fit with the turns free; NaN where
+    the turns are fitted, or that fit failed).
 
     What a fit identifies: with the fabric length given, everything above. With it free,
     the fabric length, `e1` and `h` trade off against one another (notebook 04): along a
@@ -99,13 +100,11 @@ class FitResult(eqx.Module):
 REPORTED = ("h", "e1", "fabric", "k", "f", "radius", "fold_height", "second_level",
             "excess_cv")
 CLOSED_ONLY = ("radius", "excess_cv")   # closed curves' quantities (open: NaN, no errors)
-Z_UPPER = 1.2816   # the standard normal's 90 % quantile: `f_upper`'s one-sided level
 
 
 def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict,
-            free: _Solved | None = None) -> FitResult:
-    """The `FitResult` of a solve; `free`: where the solve held the turns, the solve with
-    them fitted (for `f_upper`)."""
+            f_upper: float = float("nan")) -> FitResult:
+    """The `FitResult` of a solve (`f_upper`: where it held the turns, their bound)."""
     index, weight = _sampling(n, spec._replace(samples=2 * spec.samples), s.args["fabric"].dtype)
     params, draws, curve_model, report = _final_curve(s.theta, s.args, spec, index, weight)
     params, draws = _exact(params, draws, n)
@@ -126,24 +125,13 @@ def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict,
         stderr=stderr, criterion=criterion, params=params, draws=draws,
         curve=target.to_target_frame(curve_model), sign=float(s.args["sign"]),
         turns_fitted=not held,
-        f_upper=_f_upper(free, spec, distinct) if held else float("nan"),
+        f_upper=float(f_upper) if held else float("nan"),
         fold_height=report["fold_height"], second_level=report["second_level"],
         unidentified=("fabric", "e1", "h") if spec.fabric_free else (),
         at_bound=tuple(name for name in ("h", "e1")
                        if min(report[name], 1 - report[name]) < 1e-3),
         rss=float(s.rss), points_count=distinct,
         solution=(s.theta, s.args, spec))
-
-
-def _f_upper(free: _Solved | None, spec: _Spec, distinct: int) -> float:
-    """A one-sided 90 % upper limit of `f` where the criterion held the turns: the turns'
-    amplitude of the fit with them free, plus `Z_UPPER` of its standard error (with the
-    noise bias, `_stderr`), at most the cap `F_CAP`; NaN without a finite free fit."""
-    if free is None or not np.isfinite(free.cost):
-        return float("nan")
-    c = _covariance(free.theta, free.args, spec, free.rss, distinct)
-    f, se = c.reported["f"], _errors(c, spec)["f"]
-    return float(min(f + Z_UPPER * se, F_CAP)) if np.isfinite(f + se) else float("nan")
 
 
 def _jitter_values(params, draws, folds, spec: _Spec):

@@ -5,8 +5,11 @@ the final residuals, BIC between the two; and the fitted prior (empirical Bayes 
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 from typing import NamedTuple
 
+import jax
+import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 
@@ -14,6 +17,7 @@ from .. import _traced
 from .._koch import FREE_DEPTH
 from .batch import CHUNK, STATIONARY, FitError, _Solved, _solve, _solve_call, _solve_until
 from .coords import F_CAP, _Spec, _chord, _folds, _free_params, _resize, _shift_scale
+from .density import _marginal_args, _setup, _turn_scale
 from .options import FitOptions
 from .problems import _one, _per, _shared, _take
 from .report import FitResult, _covariance, _jacobians, _result
@@ -82,7 +86,8 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
     if fitted_prior:
         best = _refit_fitted_prior(target, best, per[on], shared, spec, max_steps, settle)
     # where the criterion held the turns, the solve that fitted them bounds `f` (`f_upper`)
-    return _result(target, best, spec, n, criterion, free=solved[1] if on == 0 else None)
+    f_upper = _turns_bound(solved[1], spec, int(target.points.shape[0])) if on == 0 else math.nan
+    return _result(target, best, spec, n, criterion, f_upper=f_upper)
 
 
 class _Plan(NamedTuple):
@@ -125,6 +130,24 @@ def _plan(target, n: int, fabric, theta, sign: float, *, loss, prior, samples, p
         shared_middle = _shared(target, spec, fabric, prior)
         calls.insert(0, _solve_call(_one(held), per[1], shared_middle, spec, MIDDLE_STEPS))
     return _Plan(spec, final, held, per, shared, shared_middle, calls)
+
+
+def _turns_bound(free: _Solved, spec: _Spec, distinct: int) -> float:
+    """A 90 % upper limit of `f` where the criterion held the turns: `√3·τ`, `τ` the
+    `TAU_QUANTILE` quantile of the turns' scale's marginal posterior (`density._turn_scale`,
+    as `posterior` bounds held turns), linearised at `free`, the solve with the turns
+    fitted, at most the cap `F_CAP`; NaN where that solve failed. (The turns-free fit's own
+    `f` plus 1.28 of its standard error, tried first, ran to the cap on 41 of the 70 held
+    fits of `benchmarks/posterior.py`'s 100 hems: its turns take up noise.)"""
+    if not np.isfinite(free.cost):
+        return math.nan
+    args = _marginal_args(free.args)
+    seen = SimpleNamespace(points_count=distinct, rss=free.rss)
+    setup = _setup(free.theta, args, spec, seen, free_turns=True)
+    r, J = (np.asarray(v) for v in _jacobians(free.theta, args, spec=spec)[:2])
+    point = np.asarray(jax.flatten_util.ravel_pytree(free.theta)[0])
+    tau = _turn_scale(J, r, setup, point)
+    return float(min(math.sqrt(3) * tau, F_CAP))
 
 
 def _refit_fitted_prior(target, s: _Solved, per, shared, spec: _Spec, max_steps: int,
