@@ -80,11 +80,8 @@ class StandardDraws(eqx.Module):
 
 def draw_standard(*, key, n: int, depth: int = FREE_DEPTH, dtype=None) -> StandardDraws:
     """Uniform standard draws in [-1, 1] for a curve of `n` folds subdivided `depth` levels.
-
-    The draws depend on the key and on `dtype` (JAX draws float32 and float64 uniforms from
-    different bits of a key): the same seed makes the same curve in one precision, and
-    another curve in the other (measured: up to 3 cm apart on a 100 cm hem). Give the
-    parameters one dtype where curves are to be compared across runs."""
+    They depend on the key and on `dtype`: one seed draws other jitter in float32 than in
+    float64 (measured: curves up to 3 cm apart on a 100 cm hem)."""
     dtype = jnp.result_type(float) if dtype is None else dtype
     xi = jax.random.uniform(key, (n - 1 + n * (2**depth - 1),), dtype, -1.0, 1.0)
     return StandardDraws(div=xi[: n - 1], turn=xi[n - 1:].reshape(n, 2**depth - 1))
@@ -437,12 +434,11 @@ def _require_one_curve(params, draws) -> None:
     if any(isinstance(x, jax.core.Tracer) for x in leaves):
         raise TypeError("buckling_curve checks its parameters and so cannot be traced (jit, "
                         "vmap, grad): use generate_curve, its traceable form")
-    shaped = [(name, tuple(np.shape(x))) for name, x in
-              zip(("chord", "fabric", "h", "e1", "k", "f"), leaves) if np.ndim(x)]
-    if shaped:
-        raise ParameterError(f"buckling_curve draws one curve, but {shaped[0][0]} has shape "
-                             f"{shaped[0][1]}: give numbers, or jax.vmap generate_curve "
-                             "over a batch")
+    for name, x in zip(("chord", "fabric", "h", "e1", "k", "f"), leaves):
+        if np.ndim(x):
+            raise ParameterError(f"buckling_curve draws one curve, but {name} has shape "
+                                 f"{tuple(np.shape(x))}: give numbers, or jax.vmap "
+                                 "generate_curve over a batch")
     if draws is not None and not isinstance(draws, StandardDraws):
         raise TypeError(f"draws must be StandardDraws (or None); got {type(draws).__name__}")
 
