@@ -76,7 +76,8 @@ def _leaf(name: str, value):
         out = jnp.asarray(value)
     except TypeError:
         raise ParameterError(f"{name} = {value!r} must be a number") from None
-    if not (jnp.issubdtype(out.dtype, jnp.number) or out.dtype == bool):
+    if not (jnp.issubdtype(out.dtype, jnp.number) or out.dtype == bool) or jnp.issubdtype(
+            out.dtype, jnp.complexfloating):
         raise ParameterError(f"{name} = {value!r} must be a number")
     return out
 

@@ -74,6 +74,8 @@ def render_mesh(meshes, path=None, *, window_size=(1024, 768), camera=None, back
     `1/texture_scale` units of `uv`)."""
     from ._io import _require_mesh
 
+    if hasattr(meshes, "vertices"):
+        raise TypeError("render_mesh takes (ClothMesh, options) pairs: render_mesh([(mesh, {})])")
     meshes = list(meshes)
     for item in meshes:
         if not (isinstance(item, (tuple, list)) and len(item) == 2):

@@ -194,8 +194,8 @@ print(f"{len(fits) - len(missed)} of {len(fits)} targets meet every check")
 # is known, so this can be checked. Each point below is one parameter of one fit that met
 # the checks of 4.1 (a failed fit's standard errors say nothing); on the solid line the
 # error equals its standard error, on the dashed one it is 10 times it. Fits whose turns
-# were not kept report `f = 0` with a standard error of 0, and are left out of the right
-# panel.
+# were not kept report `f = 0` with no standard error (NaN; `f_upper` bounds it), and are
+# left out of the right panel.
 
 # %%
 # NBVAL_IGNORE_OUTPUT

@@ -112,6 +112,15 @@ def test_the_order_of_a_targets_points_does_not_change_its_fit():
     for name in ("h", "e1", "k", "f", "rms"):
         assert getattr(fits[1], name) == pytest.approx(getattr(fits[0], name), abs=1e-9), name
     assert fits[0].turns_fitted == fits[1].turns_fitted
+    # the fitted curve runs as the points given run
+    assert np.allclose(np.asarray(fits[1].curve)[::-1], np.asarray(fits[0].curve), atol=1e-9)
+    assert np.linalg.norm(np.asarray(fits[1].curve)[0] - noisy[-1]) < 1.0
+    # unordered points: any order, the same fit
+    shuffled = [fk.fit_hem(noisy[np.random.default_rng(s).permutation(len(noisy))], n=8,
+                           fabric=150.0, ordered=False) for s in (1, 2)]
+    for name in ("h", "e1", "k", "f", "rms"):
+        assert getattr(shuffled[1], name) == pytest.approx(getattr(shuffled[0], name),
+                                                           abs=1e-9), name
     assert set(fits[0].outliers) >= {5, 100}
     assert sorted(last - i for i in fits[1].outliers) == sorted(fits[0].outliers)
     q = fk.KochParams(n=12, chord=2 * np.pi * 20, fabric=2 * np.pi * 28, h=0.5, e1=0.2,

@@ -180,7 +180,12 @@ def _wrong_type_cases():
 
     import fitkoch as fk
 
+    from types import SimpleNamespace
+
     arr = np.zeros((10, 2))
+    t = np.linspace(0, 1, 40, endpoint=False)
+    points = np.c_[100 * t, 5 * np.sin(16 * np.pi * t)]
+    ring = np.c_[np.cos(2 * np.pi * t), np.sin(2 * np.pi * t)] * (20 + np.sin(12 * np.pi * t))[:, None]
     p = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.5, e1=0.2, k=2.0, f=0.3)
     batch = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=np.array([0.5, 0.6]), e1=0.2)
     key = jax.random.key(0)
@@ -209,6 +214,14 @@ def _wrong_type_cases():
                                "write_mesh(path, mesh): the path comes first"),
         "render_mesh's pairs": (lambda: fk.render_mesh([arr]), TypeError,
                                 "render_mesh takes (ClothMesh, options) pairs"),
+        "render_mesh of one mesh": (
+            lambda: fk.render_mesh(SimpleNamespace(vertices=arr, faces=arr, uv=arr)), TypeError,
+            "render_mesh takes (ClothMesh, options) pairs: render_mesh([(mesh, {})])"),
+        "drop beyond the points": (lambda: fk.prepare_target(points[::-1], drop=[40]),
+                                   fk.ParameterError,
+                                   "drop index 40 is not one of the 40 points (0 to 39)"),
+        "a negative drop": (lambda: fk.prepare_closed_target(ring, drop=[-1]),
+                            fk.ParameterError, "drop index -1 is not one of the 40 points"),
     }
 
 

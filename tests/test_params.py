@@ -59,6 +59,7 @@ def test_round_circle():
     (dict(f=-0.1), "f"),
     (dict(f=1.5708), "f"),                    # an apex turned by a right angle, or more
     (dict(f=3.0), "f"),
+    (dict(h=0.5 + 0.7j), "h"),                # complex: its imaginary part was dropped
 ] + [(dict([(field, bad)]), field)
      for field in ("chord", "fabric", "h", "e1", "k", "f") for bad in (NAN, INF, -INF)])
 def test_bad_koch_params(kw, name):

@@ -89,6 +89,8 @@ class _Summary:
                                 f"{len(group)} warned",
                     "error": f"{sum('error' in r for r in group)} of {len(group)} failed"}
             for col in SUMMARY_COLUMNS[5:-1]:
+                if col == "f_upper":   # a bound of some rows: no mean
+                    continue
                 vals = [r[col] for r in group if isinstance(r.get(col), (int, float))
                         and r.get(col) is not None]
                 if vals:

@@ -268,7 +268,7 @@ def _robust(raw: np.ndarray, prepare, fit, *, robust: bool, closed: bool) -> Fit
     if robust:
         far = _residual_outliers(result, raw, target.dropped, closed=closed)
         if far.size:
-            target = prepare(drop=np.union1d(far, target.dropped))
+            target = prepare(drop=np.union1d(far, np.asarray(target.dropped, int)))
             result = fit(target)
     return _finished(result, raw, target.dropped, closed=closed)
 

@@ -37,7 +37,7 @@ def _shared(target, spec: _Spec, fabric, prior, penalty=0.0):
         return a
     a.update(chord=target.chord.astype(dt), resampled=resampled)
     if spec.loss == "chamfer":  # ordered points: evenly resampled (uneven sampling evened out)
-        a["points"] = resampled if target.ordered else _size_class(np.asarray(target.points, dt))
+        a["points"] = resampled if target.ordered else _size_class(_sorted(target.points, dt))
         gaps = target.gaps if target.ordered else np.zeros((0, 2))
         a["live"] = jnp.asarray(_live(gaps, a["points"].shape[0], dt))
         if spec.polyline:
@@ -51,6 +51,13 @@ def _resampled(line, m: int, closed: bool):
         return line
     # numpy: a program's argument as it is (`jnp.asarray` compiled a transfer program)
     return resample_arclength(np.asarray(line), m, closed=closed, xp=np)
+
+
+def _sorted(points, dtype) -> np.ndarray:
+    """Unordered points in one order (by x, then y), so that the same points in any order
+    are the same data to the bit (the sums of the residuals run in the points' order)."""
+    p = np.asarray(points, dtype)
+    return p[np.lexsort((p[:, 1], p[:, 0]))]
 
 
 def _size_class(points, base: int = 256):

@@ -35,7 +35,8 @@ class FitResult(eqx.Module):
     bias of an amplitude added, see `_stderr`); `criterion`: the BIC of each candidate
     fold count the search fitted, when it was searched (an open hem's search stops once a
     count is decisive, see `fold_search`); `params`, `draws`: the fitted model as the generator
-    takes it; `curve`: the fitted curve in the target's coordinates; `sign`: the side of
+    takes it; `curve`: the fitted curve in the target's coordinates (an open one running as
+    the target's points run; `params`, `draws` from its end towards −x); `sign`: the side of
     fold 1 (open curves, `+1` or `-1` in the model frame); `turns_fitted`: whether the
     criterion kept the apex turns (else they are zero and `f` is 0: no turn stands above
     the noise). Where it held them, `f = 0` is the model chosen, not a measurement: its
@@ -123,7 +124,8 @@ def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict,
         rms=float(np.sqrt(np.mean(dist**2))), converged=s.code == 0, steps=s.steps,
         message=_status(s.code, s.steps),
         stderr=stderr, criterion=criterion, params=params, draws=draws,
-        curve=target.to_target_frame(curve_model), sign=float(s.args["sign"]),
+        curve=_as_given(target, target.to_target_frame(curve_model)),
+        sign=float(s.args["sign"]),
         turns_fitted=not held,
         f_upper=float(f_upper) if held else float("nan"),
         fold_height=report["fold_height"], second_level=report["second_level"],
@@ -132,6 +134,12 @@ def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict,
                        if min(report[name], 1 - report[name]) < 1e-3),
         rss=float(s.rss), points_count=distinct,
         solution=(s.theta, s.args, spec))
+
+
+def _as_given(target, curve):
+    """The fitted curve running as the target's points were given (an open tracing taken
+    reversed, `HemTarget.reversed`, gets its curve reversed back)."""
+    return curve[::-1] if getattr(target, "reversed", False) else curve
 
 
 def _jitter_values(params, draws, folds, spec: _Spec):

@@ -50,6 +50,8 @@ class HemTarget(_Target):
       (`_gaps`), as `(G, 2)` fractions of its arc length: no residual is taken there.
     - `dropped`: the indices (into the points given) of the stray points left out
       (`_strays`); `points` holds the others.
+    - `reversed`: whether the points given run towards −x and were taken reversed
+      (`_backwards`): the model runs the other way.
     """
 
     chord: jax.Array
@@ -57,6 +59,7 @@ class HemTarget(_Target):
     angle: jax.Array
     gaps: np.ndarray = eqx.field(static=False, default_factory=lambda: np.zeros((0, 2)))
     dropped: tuple = eqx.field(static=True, default=())
+    reversed: bool = eqx.field(static=True, default=False)
 
     def to_target_frame(self, q):
         c, s = jnp.cos(self.angle), jnp.sin(self.angle)
@@ -217,6 +220,7 @@ def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLE
     point (no stray search).
     """
     p, ordered = _checked_points(points, 4, "a hem target", ordered)
+    drop = _checked_drop(drop, len(p))
     # either direction of a tracing: the same target (`_backwards`), its strays found in
     # that order; `dropped` stays indices into the points given
     flip = ordered and _backwards(p[-1] - p[0])
@@ -253,7 +257,7 @@ def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLE
                      outline=jnp.asarray(resample_arclength(line, DENSE * samples, xp=np)),
                      chord=jnp.asarray(chord), origin=jnp.asarray(a), angle=jnp.asarray(angle),
                      ordered=bool(ordered), gaps=_gaps(line) if ordered else np.zeros((0, 2)),
-                     dropped=tuple(int(i) for i in dropped))
+                     dropped=tuple(int(i) for i in dropped), reversed=bool(flip))
 
 
 def prepare_closed_target(points, *, ordered: bool | None = None,
@@ -265,7 +269,7 @@ def prepare_closed_target(points, *, ordered: bool | None = None,
     Stray points of ordered ones (`_strays`) and the points `drop` are left out (`dropped`);
     `drop=False` keeps every point."""
     p, ordered = _checked_points(points, 8, "a closed hem target", ordered)
-    dropped = _dropped(p, ordered, True, drop)
+    dropped = _dropped(p, ordered, True, _checked_drop(drop, len(p)))
     p = np.delete(p, dropped, axis=0)
     loop = p
     if not ordered:
@@ -302,6 +306,22 @@ def _canonical_loop(loop: np.ndarray, area: float) -> np.ndarray:
         loop = loop[::-1]
     start = int(np.lexsort((loop[:, 1], -loop[:, 0]))[0])
     return np.roll(loop, -start, axis=0)
+
+
+def _checked_drop(drop, count: int):
+    """`drop` (None, False, or indices of points to leave out) checked against the `count`
+    points: an index that is no point's (a negative one included) is a `ParameterError`."""
+    if drop is None or drop is False:
+        return drop
+    values = np.asarray(drop).reshape(-1)
+    if values.size and not np.issubdtype(values.dtype, np.integer):
+        raise ParameterError(f"drop must be indices of the points (integers); got "
+                             f"{values.dtype} values")
+    bad = values[(values < 0) | (values >= count)]
+    if bad.size:
+        raise ParameterError(f"drop index {int(bad[0])} is not one of the {count} points "
+                             f"(0 to {count - 1})")
+    return values.astype(int)
 
 
 def _dropped(p: np.ndarray, ordered: bool, closed: bool, drop) -> np.ndarray:
