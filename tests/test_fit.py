@@ -134,6 +134,24 @@ def test_the_order_of_a_targets_points_does_not_change_its_fit():
             assert getattr(r, name) == pytest.approx(getattr(rings[0], name), abs=1e-9), name
 
 
+def test_a_dense_target_is_thinned_and_its_outliers_are_indices_of_the_points_given():
+    """`fit_hem` thins a target of more than `MAX_POINTS` points before the fit, as the
+    command line does (100 000 points took 119 s and a peak of 21 GB; thinned, 14 s and
+    0.7 GB): the fit sees 2000 points, and a stray point among those kept is an outlier
+    by its index in the points given."""
+    from fitkoch._fit.targets import MAX_POINTS
+
+    p = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.5, e1=0.2, k=2.0, f=0.3)
+    m = 20_000
+    dense = np.array(fk.buckling_curve(p, key=jax.random.key(0), points=m).points)
+    dense += np.random.default_rng(0).normal(0, 0.1, dense.shape)
+    kept = np.unique(np.linspace(0, m - 1, MAX_POINTS).round().astype(int))
+    dense[kept[777]] += [0.0, 8.0]
+    r = fk.fit_hem(dense, fabric=150.0)
+    assert r.points_count <= MAX_POINTS and r.n == 8
+    assert r.outliers == (int(kept[777]),)
+
+
 def test_fold_count_chosen_by_the_criterion(target):
     t = _fit.prepare_target(target)
     n, table, _ = _fit.fold_search(t, fabric=150.0, n_range=(5, 11))

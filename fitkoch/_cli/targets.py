@@ -15,11 +15,13 @@ def _fit_one(path: Path, args) -> dict:
 
     import fitkoch as fk
 
+    from fitkoch._fit.targets import dense_thinned
+
     t0 = time.perf_counter()
     if path.suffix.lower() in fk.IMAGE_SUFFIXES:
         return _fit_image(path, args, t0)
     given = fk.read_curve(path)
-    points, kept = _thinned(given)
+    points, kept = dense_thinned(given)
     n_min = args.n_min or 2
     n_max = args.n_max or max(24, n_min)
     if args.closed:
@@ -74,24 +76,6 @@ def _add_posterior(row: dict, result, args, stem: str) -> None:
             np.savez(fh, **post.draws)
 
 
-def _thinned(points):
-    """A dense target thinned before the fit (`fitkoch._fit.image.thinned`), to its corners
-    first where it is a polyline densified by linear interpolation (a drawing program's
-    export): those are all it holds, and an even thinning of the dense points kept few of
-    them (the fit looked like a misfit against a noise estimate of nearly zero)."""
-    import numpy as np
-
-    from fitkoch._diagnose import polyline_corners
-    from fitkoch._fit.image import MAX_POINTS, thinned
-
-    if len(points) > MAX_POINTS:
-        corners = polyline_corners(points)
-        if 2 * len(corners) < len(points) and len(corners) >= 8:
-            out, kept = thinned(points[corners])
-            return out, np.asarray(corners if kept is None else corners[kept])
-    return thinned(points)
-
-
 def _output_stem(path: Path, args) -> str:
     """The file name (without suffix) of a target's `--curve-out` and `--plot` files: its
     own stem, or `stem-2`, `stem-3`, ... where an earlier target has that stem
@@ -130,7 +114,7 @@ def _search(args) -> dict:
 def _fit_fields(result, args, kept=None) -> dict:
     """The fields of a fit's JSON row that every kind of target has. `warnings`: the fit's
     (`fitkoch._diagnose`); `ok`: converged, and no warnings; `outliers`: indices into the
-    points given (`kept`: the indices of the points fitted, where `_thinned` thinned them);
+    points given (`kept`: the indices of the points fitted, where `dense_thinned` thinned them);
     `f_upper`: where the turns were held, the 90 % upper limit of `f` (`FitResult`)."""
     outliers, warnings = [int(i) for i in result.outliers], list(result.warnings)
     if kept is not None:

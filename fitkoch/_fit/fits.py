@@ -20,8 +20,8 @@ from .report import FitResult, polyline_distance
 from .residuals import FIXED_PRIOR
 from .search import DECISIVE, _check_decisive, _check_n, _fold_search
 from .staged import FIT_CAPACITY, _fit_fixed, _plan
-from .targets import (SAMPLES, ClosedTarget, HemTarget, _checked_points, prepare_closed_target,
-                      prepare_target)
+from .targets import (SAMPLES, ClosedTarget, HemTarget, _checked_points, dense_thinned,
+                      prepare_closed_target, prepare_target)
 
 __all__ = ["fit_hem", "fit_closed"]
 
@@ -77,7 +77,10 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
       Levenberg–Marquardt step and trust region, the tolerances); `None`: the defaults.
 
     Gaps in an ordered target (a stretch hidden) are found by `prepare_target` and carry
-    no residual. **Returns:** a `FitResult`, with its `warnings` (`fitkoch._diagnose`)."""
+    no residual. A target of more than `MAX_POINTS` (2000) points is thinned to them first
+    (`dense_thinned`: the fit resamples it to `samples` anyway; 100 000 points took 119 s
+    and 21 GB); `outliers` are indices into the points given. **Returns:** a `FitResult`,
+    with its `warnings` (`fitkoch._diagnose`)."""
     _require_x64("fit_hem")
     _check_decisive(decisive)
     max_steps, samples, settle = _check_steps(max_steps, samples, settle)
@@ -91,9 +94,11 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
                 options=_checked(options))
     if isinstance(points, HemTarget):
         return _fit_hem_target(points, **opts)
-    raw = _checked_points(points, 4, "a hem target", ordered)[0]
-    return _robust(raw, functools.partial(prepare_target, raw, ordered=ordered, samples=samples),
-                   functools.partial(_fit_hem_target, **opts), robust=robust, closed=False)
+    raw, kept = dense_thinned(_checked_points(points, 4, "a hem target", ordered)[0])
+    return _as_given(_robust(raw, functools.partial(prepare_target, raw, ordered=ordered,
+                                                    samples=samples),
+                             functools.partial(_fit_hem_target, **opts), robust=robust,
+                             closed=False), kept)
 
 
 def _fit_hem_target(target: HemTarget, *, n, fabric, n_range, loss, prior, fitted,
@@ -156,7 +161,8 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
     BIC alone, on real drapes, often buys a narrow extra fold on a node's shoulder, which fits
     the outline better but is no node (`node_check` records each tried count's nodes). This
     rule is fitkoch's, not the paper's. `robust`, `max_steps`, `samples`: as in `fit_hem`
-    (stray points and points far off the fit left out)."""
+    (stray points and points far off the fit left out); a dense target is thinned as
+    there."""
     _require_x64("fit_closed")
     max_steps, samples, settle = _check_steps(max_steps, samples, settle)
     _check_solver(solver)
@@ -168,10 +174,11 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
                 count=count, options=_checked(options))
     if isinstance(points, ClosedTarget):
         return _fit_closed_target(points, **opts)
-    raw = _checked_points(points, 8, "a closed hem target", ordered)[0]
-    return _robust(raw, functools.partial(prepare_closed_target, raw, ordered=ordered,
-                                          samples=samples),
-                   functools.partial(_fit_closed_target, **opts), robust=robust, closed=True)
+    raw, kept = dense_thinned(_checked_points(points, 8, "a closed hem target", ordered)[0])
+    return _as_given(_robust(raw, functools.partial(prepare_closed_target, raw,
+                                                    ordered=ordered, samples=samples),
+                             functools.partial(_fit_closed_target, **opts), robust=robust,
+                             closed=True), kept)
 
 
 def _fit_closed_target(target: ClosedTarget, *, n, fabric, n_range, prior, fitted, max_steps,
@@ -271,6 +278,14 @@ def _robust(raw: np.ndarray, prepare, fit, *, robust: bool, closed: bool) -> Fit
             target = prepare(drop=np.union1d(far, np.asarray(target.dropped, int)))
             result = fit(target)
     return _finished(result, raw, target.dropped, closed=closed)
+
+
+def _as_given(result: FitResult, kept) -> FitResult:
+    """A fit of thinned points (`dense_thinned`; `kept`: the indices kept, `None`: all) with
+    its outliers as indices into the points given."""
+    if kept is None:
+        return result
+    return dataclasses.replace(result, outliers=tuple(int(kept[i]) for i in result.outliers))
 
 
 def _residual_outliers(result: FitResult, raw: np.ndarray, dropped, closed: bool):

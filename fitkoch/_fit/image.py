@@ -15,17 +15,13 @@ from .._image import read_image
 from .batch import _require_x64
 from .fits import fit_closed, fit_hem
 from .report import FitResult
+from .targets import MAX_POINTS, thinned  # noqa: F401  (re-exported: the CLI's)
 
 # Outlines of images are dense and smooth: a nearest-point fit is called settled when 25 steps
 # lower its cost by less than 1 % (on 20 real drape tests: the same median IoU as the default
 # 50 steps and 0.1 %, in 30 % less time), within the library's 200 steps.
 IMAGE_FIT = dict(settle=(25, 1e-2), max_steps=200)
 IMAGE_COUNT = "nodes"   # the fold-count rule of silhouettes (`fit_closed`'s `count`)
-
-# A dense target is thinned to this many points (evenly by index, both ends kept) before the
-# fit, which resamples it to `SAMPLES` (128) points anyway; far denser targets cost memory
-# and time for nothing (docs/design.md).
-MAX_POINTS = 2000
 
 
 class ImageFit(NamedTuple):
@@ -54,16 +50,6 @@ def image_fold_range(nodes: int) -> tuple:
     """The fold counts searched for a silhouette whose outline has `nodes` nodes: two nodes
     either side (even counts, at least 4 and up to at least 8)."""
     return max(4, 2 * nodes - 4), max(8, 2 * nodes + 4)
-
-
-def thinned(points, most: int = MAX_POINTS):
-    """`points` thinned to `most` evenly by index (order, ends and gaps kept), and the indices
-    kept (`None`: none dropped)."""
-    points = np.asarray(points)
-    if len(points) <= most:
-        return points, None
-    kept = np.unique(np.linspace(0, len(points) - 1, most).round().astype(int))
-    return points[kept], kept
 
 
 def _range(given, default, least: int) -> tuple:

@@ -191,6 +191,39 @@ def _live(gaps, m: int, dtype=float) -> np.ndarray:
     return (~inside).astype(dtype)
 
 
+# A dense target is thinned to this many points (evenly by index, both ends kept) before the
+# fit, which resamples it to `SAMPLES` (128) points anyway; far denser targets cost memory
+# and time for nothing (docs/design.md): `fit_hem` with 100 000 points took 119 s and 21 GB.
+MAX_POINTS = 2000
+
+
+def thinned(points, most: int = MAX_POINTS):
+    """`points` thinned to `most` evenly by index (order, ends and gaps kept), and the indices
+    kept (`None`: none dropped)."""
+    points = np.asarray(points)
+    if len(points) <= most:
+        return points, None
+    kept = np.unique(np.linspace(0, len(points) - 1, most).round().astype(int))
+    return points[kept], kept
+
+
+def dense_thinned(points):
+    """A dense target thinned before the fit (`thinned`), to its corners first where it is a
+    polyline densified by linear interpolation (a drawing program's export): those are all
+    it holds, and an even thinning of the dense points kept few of them (the fit looked like
+    a misfit against a noise estimate of nearly zero). **Returns:** `(points, kept)`, `kept`
+    the indices of the points kept (`None`: all)."""
+    from .._diagnose import polyline_corners
+
+    points = np.asarray(points)
+    if len(points) > MAX_POINTS:
+        corners = polyline_corners(points)
+        if 2 * len(corners) < len(points) and len(corners) >= 8:
+            out, kept = thinned(points[corners])
+            return out, np.asarray(corners if kept is None else corners[kept])
+    return thinned(points)
+
+
 MIN_CHORD = 1e-3   # an open target's ends at least this share of its length apart
 
 
