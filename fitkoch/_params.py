@@ -67,6 +67,15 @@ def validate_koch(n, chord, fabric, h, e1, k, f, closed) -> None:
              "0 <= f < π/2 (radians): an apex turned by a right angle lies on its base line")
 
 
+def _integral(n) -> bool:
+    """Whether `n` is a concrete integer that is not a Python int: a numpy integer, or a
+    0-d integer array (numpy's or JAX's; a traced one stays as it is, and is refused)."""
+    if isinstance(n, np.integer):
+        return True
+    return (isinstance(n, (np.ndarray, jax.Array)) and not isinstance(n, jax.core.Tracer)
+            and n.ndim == 0 and jnp.issubdtype(n.dtype, jnp.integer))
+
+
 def _leaf(name: str, value):
     """A parameter's value as a JAX array, or a `ParameterError` naming it where it is not a
     number (a string, None: JAX's own error named no parameter)."""
@@ -118,7 +127,7 @@ class KochParams(eqx.Module):
             dtype = jnp.result_type(float)
         (self.chord, self.fabric, self.h, self.e1, self.k, self.f) = (
             x.astype(dtype) for x in leaves)
-        self.n = n if isinstance(n, bool) else (int(n) if isinstance(n, (np.integer,)) else n)
+        self.n = n if isinstance(n, bool) else (int(n) if _integral(n) else n)
         self.closed = bool(closed)
 
     def __check_init__(self):

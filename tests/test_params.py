@@ -67,6 +67,14 @@ def test_bad_koch_params(kw, name):
         koch(**kw)
 
 
+@pytest.mark.parametrize("n", [np.int64(8), np.array(8), jnp.int32(8), jnp.array(8)])
+def test_a_fold_count_as_a_0d_integer_array_is_an_integer(n):
+    """`n` given as a numpy integer or a 0-d integer array (numpy's or JAX's) is taken as
+    the Python int it holds (a 0-d array was refused as no integer)."""
+    p = fk.KochParams(n=n, chord=100.0, fabric=150.0, h=0.5, e1=0.2)
+    assert p.n == 8 and type(p.n) is int
+
+
 def test_parameter_error_is_value_error():
     assert issubclass(fk.ParameterError, ValueError)
 
