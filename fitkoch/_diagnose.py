@@ -442,17 +442,10 @@ def _require_fields(result, fields, where: str) -> None:
 def _checked_outliers(outliers, count: int) -> tuple:
     """`outliers` as distinct indices into `count` points, or a `ParameterError` naming
     one that is not (it was counted among the outliers, and its point never existed)."""
-    from ._params import ParameterError
+    from ._params import checked_indices
 
-    values = np.asarray(outliers).reshape(-1)
-    if values.size and not np.issubdtype(values.dtype, np.integer):
-        raise ParameterError(f"outliers must be indices into the points (integers); got "
-                             f"{values.dtype} values")
-    bad = values[(values < 0) | (values >= count)]
-    if bad.size:
-        raise ParameterError(f"outlier index {int(bad[0])} is not one of the {count} points "
-                             f"(0 to {count - 1})")
-    return tuple(sorted({int(i) for i in values}))
+    return tuple(sorted({int(i) for i in checked_indices(outliers, count, "outliers",
+                                                          "outlier index")}))
 
 
 def drape_warnings(metrics, *, specimen_diameter: float = 30.0,

@@ -67,6 +67,20 @@ def validate_koch(n, chord, fabric, h, e1, k, f, closed) -> None:
              "0 <= f < π/2 (radians): an apex turned by a right angle lies on its base line")
 
 
+def checked_indices(values, count: int, what: str, index: str) -> np.ndarray:
+    """`values` as integer indices into `count` points, or a `ParameterError` naming one
+    that is no point's (`what`: the argument's name, `index`: what one of them is called)."""
+    v = np.asarray(values).reshape(-1)
+    if v.size and not np.issubdtype(v.dtype, np.integer):
+        raise ParameterError(f"{what} must be indices of the points (integers); got "
+                             f"{v.dtype} values")
+    bad = v[(v < 0) | (v >= count)]
+    if bad.size:
+        raise ParameterError(f"{index} {int(bad[0])} is not one of the {count} points "
+                             f"(0 to {count - 1})")
+    return v.astype(int)
+
+
 def _integral(n) -> bool:
     """Whether `n` is a concrete integer that is not a Python int: a numpy integer, or a
     0-d integer array (numpy's or JAX's; a traced one stays as it is, and is refused)."""

@@ -254,7 +254,7 @@ def test_outliers_are_counted_and_left_out_of_the_residuals(rng):
     assert w.startswith("outliers: 40 points (10.0 %)")
     for bad, says in ((400, "outlier index 400 is not one of the 400 points (0 to 399)"),
                       (-1, "outlier index -1 is not one of the 400 points"),
-                      (2.5, "outliers must be indices into the points (integers)")):
+                      (2.5, "outliers must be indices of the points (integers)")):
         with pytest.raises(fk.ParameterError, match=re.escape(says)):
             fk.fit_warnings(stub, points, closed=False, outliers=(3, bad))
 

@@ -15,7 +15,7 @@ from .._image import read_image
 from .batch import _require_x64
 from .fits import fit_closed, fit_hem
 from .report import FitResult
-from .targets import MAX_POINTS, thinned  # noqa: F401  (re-exported: the CLI's)
+from .targets import thinned
 
 # Outlines of images are dense and smooth: a nearest-point fit is called settled when 25 steps
 # lower its cost by less than 1 % (on 20 real drape tests: the same median IoU as the default

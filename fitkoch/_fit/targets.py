@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._params import ParameterError
+from .._params import ParameterError, checked_indices
 from .._spline import resample_arclength
 
 __all__ = ["HemTarget", "ClosedTarget", "prepare_target", "prepare_closed_target"]
@@ -346,15 +346,7 @@ def _checked_drop(drop, count: int):
     points: an index that is no point's (a negative one included) is a `ParameterError`."""
     if drop is None or drop is False:
         return drop
-    values = np.asarray(drop).reshape(-1)
-    if values.size and not np.issubdtype(values.dtype, np.integer):
-        raise ParameterError(f"drop must be indices of the points (integers); got "
-                             f"{values.dtype} values")
-    bad = values[(values < 0) | (values >= count)]
-    if bad.size:
-        raise ParameterError(f"drop index {int(bad[0])} is not one of the {count} points "
-                             f"(0 to {count - 1})")
-    return values.astype(int)
+    return checked_indices(drop, count, "drop", "drop index")
 
 
 def _dropped(p: np.ndarray, ordered: bool, closed: bool, drop) -> np.ndarray:
