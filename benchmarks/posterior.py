@@ -89,6 +89,39 @@ def _gauss_newton_holds(r, p: str, truth: float) -> bool:
     return bool(abs(getattr(r, p) - truth) <= Z90 * r.stderr[p])
 
 
+def _fits_only(args) -> int:
+    """`--fits-only`: each hem fitted at its count, and whether the fit's own 90 % interval
+    holds the truth (`_gauss_newton_holds`), with the held turns' bounds."""
+    rows, t_all = [], time.perf_counter()
+    for i in range(args.start, args.start + args.hems):
+        pts, truth, closed, fabric, n = make_hem(i)
+        fit = fk.fit_closed if closed else fk.fit_hem
+        r = fit(pts, n=n, fabric=fabric,
+                prior=args.prior if args.prior == "fitted" else float(args.prior))
+        row = dict(hem=i, closed=closed, n=n, turns_fitted=bool(r.turns_fitted),
+                   f_upper=None if r.turns_fitted else r.f_upper)
+        for p in PARAMS:
+            row[p] = dict(truth=truth[p], fit=getattr(r, p), se=_gauss_newton_holds(r, p, truth[p]))
+        rows.append(row)
+        print(f"hem {i:3d} {'closed' if closed else 'open  '} n={n:2d} "
+              + " ".join(f"{p}:{'+' if row[p]['se'] else '-'}" for p in PARAMS)
+              + ("" if r.turns_fitted else f"  turns held, f_upper {r.f_upper:.3f} "
+                 f"(truth {truth['f']:.3f})"), flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    held = [r for r in rows if not r["turns_fitted"]]
+    print(f"\n{len(rows)} hems in {time.perf_counter() - t_all:.0f} s; coverage of the fits' "
+          "own 90 % intervals:")
+    for p in PARAMS:
+        print(f"  {p:3s} {np.mean([r[p]['se'] for r in rows]):6.1%}")
+    jittered = [r for r in held if r["f"]["truth"] > 0]
+    if held:
+        print(f"turns held on {len(held)}: median f_upper "
+              f"{np.median([r['f_upper'] for r in held]):.3f}; it holds the truth on "
+              f"{sum(r['f']['se'] for r in jittered)} of the {len(jittered)} jittered")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hems", type=int, default=100)
@@ -104,7 +137,12 @@ def main(argv=None) -> int:
                          "default) or held at zero")
     ap.add_argument("--json", help="write the per-hem results here")
     ap.add_argument("--prior", default="0.05", help="the fits' prior: a weight or 'fitted'")
+    ap.add_argument("--fits-only", action="store_true",
+                    help="no chains: the fits' own 90 %% intervals alone (`fit ± 1.645·stderr`, "
+                         "`[0, f_upper]` where the turns are held), in seconds a hem")
     args = ap.parse_args(argv)
+    if args.fits_only:
+        return _fits_only(args)
     rows, t_all = [], time.perf_counter()
     for i in range(args.start, args.start + args.hems):
         pts, truth, closed, fabric, n = make_hem(i)
