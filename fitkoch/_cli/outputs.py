@@ -24,8 +24,8 @@ class _Progress:
 
 
 SUMMARY_COLUMNS = ("file", "folder", "row", "kind", "units", "n", "nodes", "outline_nodes",
-                   "h", "e1", "k", "f", "f_upper", "excess_cv", "fabric", "radius", "chord", "fold_height",
-                   "second_level", "rms", "iou",
+                   "h", "e1", "k", "f", "f_upper", "excess_cv", "fabric", "radius", "chord",
+                   "fold_height", "second_level", "rms", "iou",
                    "drape_coefficient", "node_spacing_cv", "converged", "outliers", "seconds",
                    "warnings", "error")
 

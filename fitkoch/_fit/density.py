@@ -97,14 +97,16 @@ class _Setup(NamedTuple):
 
 
 def _setup(theta, args, spec, result, natural: bool = True, hierarchical=True,
-           free_turns: bool = False) -> _Setup:
+           free_turns: bool = False, covariance=None) -> _Setup:
     """The sampled coordinates, the likelihood's rows and weights, and the Laplace metric;
     `hierarchical` (one or two bools, shifts and turns): which of a fitted prior's scales
     may be sampled; `free_turns`: turns that the criterion held are sampled, standard
     normal at a scale `τ` (`args` from `_marginal_args`; module docstring), here the broad
-    `TURN_SCALE / 2` that `_scaled` starts from and replaces."""
+    `TURN_SCALE / 2` that `_scaled` starts from and replaces. `covariance`: the solution's
+    `_covariance`, where the caller has it already."""
     distinct = int(result.points_count)
-    c = _covariance(theta, args, spec, result.rss, distinct)
+    c = covariance if covariance is not None else _covariance(theta, args, spec, result.rss,
+                                                              distinct)
     J = c.J
     active = np.any(J != 0, axis=0)
     rows = _data_count(args, spec)

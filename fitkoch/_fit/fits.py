@@ -95,10 +95,10 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     if isinstance(points, HemTarget):
         return _fit_hem_target(points, **opts)
     raw, kept = dense_thinned(_checked_points(points, 4, "a hem target", ordered)[0])
-    return _as_given(_robust(raw, functools.partial(prepare_target, raw, ordered=ordered,
-                                                    samples=samples),
-                             functools.partial(_fit_hem_target, **opts), robust=robust,
-                             closed=False), kept)
+    result = _robust(raw, functools.partial(prepare_target, raw, ordered=ordered,
+                                            samples=samples),
+                     functools.partial(_fit_hem_target, **opts), robust=robust, closed=False)
+    return _indices_as_given(result, kept)
 
 
 def _fit_hem_target(target: HemTarget, *, n, fabric, n_range, loss, prior, fitted,
@@ -148,8 +148,8 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
     fabric length when not given) and the latent shifts and turns; residuals are nearest-point
     (chamfer) both ways, and the outline is taken counter-clockwise from its rightmost point
     (`prepare_closed_target`), so neither the starting point nor the direction of the
-    target's points changes the fit. The fold count `n` (even; `n/2` outward nodes) is given, or chosen by
-    `fold_search` over the even counts of `n_range`. `settle`, `prior`, `options`: as in
+    target's points changes the fit. The fold count `n` (even; `n/2` outward nodes) is
+    given, or chosen by `fold_search` over the even counts of `n_range`. `settle`, `prior`, `options`: as in
     `fit_hem`.
 
     `count` (when `n` is searched): `"bic"`, the search's BIC choice; or `"nodes"`, for drape
@@ -175,10 +175,10 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
     if isinstance(points, ClosedTarget):
         return _fit_closed_target(points, **opts)
     raw, kept = dense_thinned(_checked_points(points, 8, "a closed hem target", ordered)[0])
-    return _as_given(_robust(raw, functools.partial(prepare_closed_target, raw,
-                                                    ordered=ordered, samples=samples),
-                             functools.partial(_fit_closed_target, **opts), robust=robust,
-                             closed=True), kept)
+    result = _robust(raw, functools.partial(prepare_closed_target, raw, ordered=ordered,
+                                            samples=samples),
+                     functools.partial(_fit_closed_target, **opts), robust=robust, closed=True)
+    return _indices_as_given(result, kept)
 
 
 def _fit_closed_target(target: ClosedTarget, *, n, fabric, n_range, prior, fitted, max_steps,
@@ -280,7 +280,7 @@ def _robust(raw: np.ndarray, prepare, fit, *, robust: bool, closed: bool) -> Fit
     return _finished(result, raw, target.dropped, closed=closed)
 
 
-def _as_given(result: FitResult, kept) -> FitResult:
+def _indices_as_given(result: FitResult, kept) -> FitResult:
     """A fit of thinned points (`dense_thinned`; `kept`: the indices kept, `None`: all) with
     its outliers as indices into the points given."""
     if kept is None:

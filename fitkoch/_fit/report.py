@@ -124,10 +124,10 @@ def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict,
         rms=float(np.sqrt(np.mean(dist**2))), converged=s.code == 0, steps=s.steps,
         message=_status(s.code, s.steps),
         stderr=stderr, criterion=criterion, params=params, draws=draws,
-        curve=_as_given(target, target.to_target_frame(curve_model)),
+        curve=_curve_as_given(target, target.to_target_frame(curve_model)),
         sign=float(s.args["sign"]),
         turns_fitted=not held,
-        f_upper=float(f_upper) if held else float("nan"),
+        f_upper=float(f_upper),
         fold_height=report["fold_height"], second_level=report["second_level"],
         unidentified=("fabric", "e1", "h") if spec.fabric_free else (),
         at_bound=tuple(name for name in ("h", "e1")
@@ -136,7 +136,7 @@ def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict,
         solution=(s.theta, s.args, spec))
 
 
-def _as_given(target, curve):
+def _curve_as_given(target, curve):
     """The fitted curve running as the target's points were given (an open tracing taken
     reversed, `HemTarget.reversed`, gets its curve reversed back)."""
     return curve[::-1] if getattr(target, "reversed", False) else curve
@@ -308,11 +308,7 @@ def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -
     `a` the reported amplitude. The amplitude itself is reported as fitted: the linearised
     bias accounts for only part of the actual one, and subtracting it made `k` worse
     (docs/design.md)."""
-    return _errors(_covariance(theta, args, spec, rss, distinct), spec)
-
-
-def _errors(c: _Covariance, spec: _Spec) -> dict:
-    """`_stderr` from the covariance `c` of a solution."""
+    c = _covariance(theta, args, spec, rss, distinct)
     var = np.einsum("ij,jk,ik->i", c.G, c.cov, c.G)
     out = {name: float(np.sqrt(max(v, 0.0))) for name, v in zip(REPORTED, var)}
     for name, (spread, _, active) in zip(("k", "f"), c.values):

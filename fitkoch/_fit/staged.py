@@ -142,11 +142,11 @@ def _turns_bound(free: _Solved, spec: _Spec, distinct: int) -> float:
     if not np.isfinite(free.cost):
         return math.nan
     args = _marginal_args(free.args)
-    seen = SimpleNamespace(points_count=distinct, rss=free.rss)
-    setup = _setup(free.theta, args, spec, seen, free_turns=True)
-    r, J = (np.asarray(v) for v in _jacobians(free.theta, args, spec=spec)[:2])
+    c = _covariance(free.theta, args, spec, free.rss, distinct)   # one Jacobian serves both
+    setup = _setup(free.theta, args, spec, SimpleNamespace(points_count=distinct, rss=free.rss),
+                   free_turns=True, covariance=c)
     point = np.asarray(jax.flatten_util.ravel_pytree(free.theta)[0])
-    tau = _turn_scale(J, r, setup, point)
+    tau = _turn_scale(c.J, c.r, setup, point)
     return float(min(math.sqrt(3) * tau, F_CAP))
 
 

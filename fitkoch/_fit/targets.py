@@ -308,15 +308,12 @@ def prepare_closed_target(points, *, ordered: bool | None = None,
     if not ordered:
         m = p.mean(0)
         loop = p[np.argsort(np.arctan2(p[:, 1] - m[1], p[:, 0] - m[0]))]
+    loop = _canonical_loop(loop)
     x, y = loop[:, 0], loop[:, 1]
     cross = x * np.roll(y, -1) - np.roll(x, -1) * y
     area = cross.sum() / 2
     if not abs(area) > 0:
         raise ParameterError("the closed hem target encloses no area")
-    loop = _canonical_loop(loop, area)
-    x, y = loop[:, 0], loop[:, 1]
-    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
-    area = cross.sum() / 2
     centre = np.array([((x + np.roll(x, -1)) * cross).sum(),
                        ((y + np.roll(y, -1)) * cross).sum()]) / (6 * area)
     local = loop - centre
@@ -329,13 +326,14 @@ def prepare_closed_target(points, *, ordered: bool | None = None,
                         ordered=bool(ordered), dropped=tuple(int(i) for i in dropped))
 
 
-def _canonical_loop(loop: np.ndarray, area: float) -> np.ndarray:
-    """A closed outline counter-clockwise (`area`: its signed area), starting at its
+def _canonical_loop(loop: np.ndarray) -> np.ndarray:
+    """A closed outline counter-clockwise (by the sign of its shoelace area), starting at its
     rightmost point (the lowest of those): the same loop from any starting point and in
     either direction, so the same fit (the resampling, and with it the solver's path,
     follows the points' order: measured, a ring fitted from three orders of its points
     gave k 1.02, 0.74 and 0.65 cm, each within the others' standard errors)."""
-    if area < 0:
+    x, y = loop[:, 0], loop[:, 1]
+    if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:
         loop = loop[::-1]
     start = int(np.lexsort((loop[:, 1], -loop[:, 0]))[0])
     return np.roll(loop, -start, axis=0)
