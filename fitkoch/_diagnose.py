@@ -44,6 +44,14 @@ The codes and their thresholds (module constants, never reassigned):
   that stand above its noise, and the fold count and the shape parameters measure nothing
   (a straight line was fitted with 19 folds, `e1` at 1, and no warning). The real drape
   tests' folds stand at 6e-3 of their circumference and more.
+- `scatter`: the inlier points' residual rms exceeds `MAX_SCATTER` = 1/8 of a fold's width
+  (`chord / n`; a closed hem's `2π·radius / n`): a fold's two sides, half a fold apart,
+  stand within 4 rms of each other, so the points cannot show which side of a fold they
+  lie on, and the fold count and shape follow the scatter of the points, not the cloth. A
+  cloud of points (N(0, 5 cm) about a 100 cm line) got 21 folds 4.8 cm wide at an rms of
+  1.5 cm (0.31 of a fold), and no other warning: the nearest-point residuals of a zigzag
+  through a cloud stay small. Correct fits stay far below: at most 0.065 on the synthetic
+  hems and defects sets (noise up to 0.3 cm), at most 0.074 on the 240 real drape tests.
 - `units`: the hem spans less than `MIN_LENGTH` = 5 (its chord; a closed hem its base
   circumference), in the units it came in: no cloth hem is that small in cm, the units
   the fits take (the prior's weight, 0.05, and the floors above are lengths). A hem in
@@ -74,6 +82,7 @@ MAX_AUTOCORRELATION = 0.5  # ... and a lag-1 autocorrelation above this ...
 MIN_RUNS_Z = -3.0         # ... or a runs-test z below this
 FOLD_SIGMAS = 3.0         # no_folds: a fold height below this many times the noise ...
 FOLD_FLOOR = 1e-3         # ... or this fraction of the length scale
+MAX_SCATTER = 0.125       # scatter: residual rms above this share of a fold's width
 MIN_LENGTH = 5.0          # units: a hem whose chord (closed: circumference) is below this
 
 
@@ -327,6 +336,19 @@ def _warn_no_folds(result, stats, closed: bool) -> list:
             f"the shape parameters measure nothing."]
 
 
+def _warn_scatter(result, stats, closed: bool) -> list:
+    n = int(result.n)
+    if stats is None or n < 1 or not math.isfinite(stats.rms):
+        return []
+    width = _length_scale(result, closed) / n
+    if not stats.rms > MAX_SCATTER * width:
+        return []
+    return [f"scatter: the points lie {stats.rms:.3g} (rms) off the curve, {stats.rms / width:.2f} "
+            f"of a fold's width {width:.3g} (more than {MAX_SCATTER:g}): a fold's two sides "
+            f"stand within 4 rms of each other, so the points do not show the folds, and the "
+            f"fold count and shape follow their scatter, not the cloth."]
+
+
 def _warn_units(result, closed: bool) -> list:
     length = _length_scale(result, closed)
     if not length < MIN_LENGTH:
@@ -380,7 +402,7 @@ def _residual_stats(result, points: np.ndarray, closed: bool) -> _Stats:
 
 def _inlier_stats(result, points: np.ndarray, closed: bool, outliers) -> _Stats | None:
     """`_residual_stats` of the inlier points (`None` with fewer than 5): what `misfit` and
-    `no_folds` test, computed once."""
+    `no_folds` and `scatter` tests, computed once."""
     keep = _inliers(len(points), outliers)
     return _residual_stats(result, points[keep], closed) if keep.sum() >= 5 else None
 
@@ -414,7 +436,8 @@ def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...
 
     **Returns:** a tuple of warnings, each `"code: sentence"` (codes: see the module's
     documentation), in the order `not_converged`, `at_bound`, `latents_at_cap`,
-    `large_turns`, `outliers`, `misfit`, `no_folds`, `units`; `()` when all is well."""
+    `large_turns`, `outliers`, `misfit`, `no_folds`, `scatter`, `units`; `()` when all is
+    well."""
     _require_fields(result, WARNING_FIELDS, "fit_warnings")
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     closed = bool(closed)
@@ -423,7 +446,7 @@ def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...
     return tuple(_warn_converged(result) + _warn_at_bound(result) + _warn_caps(result, closed)
                  + _warn_large(result, closed) + _warn_outliers(len(points), outliers)
                  + _warn_misfit(result, stats, closed) + _warn_no_folds(result, stats, closed)
-                 + _warn_units(result, closed))
+                 + _warn_scatter(result, stats, closed) + _warn_units(result, closed))
 
 
 # The fields of a `FitResult` that `fit_warnings` reads.

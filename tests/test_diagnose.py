@@ -228,6 +228,44 @@ def test_folds_below_the_noise_are_no_folds(rng):
     assert w == "no_folds"
 
 
+def test_points_scattered_across_a_fold_warn_scatter(rng):
+    """`scatter`: the inliers' rms above 1/8 of a fold's width (chord / n = 12.5 here: 1.56;
+    a closed hem's 2π·radius / n) says the points cannot show the folds. Noise 2 about the
+    curve (rms about 2) warns, noise 1 does not; the outliers are left out of the rms; a
+    closed hem's width is its base circumference's share."""
+    stub, _ = clean(rng)
+    noisy = wave(400) + rng.normal(0, 2.0, (400, 2))
+    (w,) = fk.fit_warnings(stub, noisy, closed=False)
+    assert w.startswith("scatter: ") and "of a fold's width 12.5 (more than 0.125)" in w, w
+    calm = wave(400) + rng.normal(0, 1.0, (400, 2))
+    assert fk.fit_warnings(stub, calm, closed=False) == ()
+    spoiled = calm.copy()
+    spoiled[::20] += 40.0                                  # 20 points far off the curve
+    assert "scatter" in codes(fk.fit_warnings(stub, spoiled, closed=False))
+    assert "scatter" not in codes(fk.fit_warnings(stub, spoiled, closed=False,
+                                                  outliers=range(0, 400, 20)))
+    ring = dataclasses.replace(stub, radius=100 / (2 * np.pi))   # the same width, closed
+    assert "scatter" in codes(fk.fit_warnings(ring, noisy, closed=True))
+    assert "scatter" not in codes(fk.fit_warnings(dataclasses.replace(ring, n=4), noisy,
+                                                  closed=True))
+
+
+@pytest.mark.slow
+def test_a_cloud_of_points_gets_folds_and_a_warning():
+    """A cloud, not a hem (N(0, 5) about a 100 cm line): the nearest-point fit threads a
+    zigzag of some 20 folds through it at an rms of about 1.5 cm, and no warning but
+    `scatter` says that these folds are the scatter's. A ring of scattered points warns
+    too (`scatter` where it got many folds, `no_folds` where it got few)."""
+    rng = np.random.default_rng(0)
+    cloud = np.c_[np.linspace(0, 100, 400), rng.normal(0, 5.0, 400)]
+    result = fk.fit_hem(cloud)
+    assert result.n >= 10 and "scatter" in codes(result.warnings), (result.n, result.warnings)
+    angle = rng.uniform(0, 2 * np.pi, 600)
+    radius = 20 + rng.normal(0, 4.0, 600)
+    ring = fk.fit_closed(np.c_[radius * np.cos(angle), radius * np.sin(angle)])
+    assert {"scatter", "no_folds"} & set(codes(ring.warnings)), (ring.n, ring.warnings)
+
+
 def test_a_hem_too_small_for_cm_gets_a_units_warning(rng):
     """The clean fit's hem shrunk a hundredfold (a hem in metres, given where cm are
     taken): `units`, and only that; a closed hem by its base circumference."""
