@@ -254,16 +254,12 @@ def test_points_scattered_across_a_fold_warn_scatter(rng):
 def test_a_cloud_of_points_gets_folds_and_a_warning():
     """A cloud, not a hem (N(0, 5) about a 100 cm line): the nearest-point fit threads a
     zigzag of some 20 folds through it at an rms of about 1.5 cm, and no warning but
-    `scatter` says that these folds are the scatter's. A ring of scattered points warns
-    too (`scatter` where it got many folds, `no_folds` where it got few)."""
+    `scatter` says that these folds are the scatter's (a closed hem's width: the stub test
+    above)."""
     rng = np.random.default_rng(0)
     cloud = np.c_[np.linspace(0, 100, 400), rng.normal(0, 5.0, 400)]
     result = fk.fit_hem(cloud)
     assert result.n >= 10 and "scatter" in codes(result.warnings), (result.n, result.warnings)
-    angle = rng.uniform(0, 2 * np.pi, 600)
-    radius = 20 + rng.normal(0, 4.0, 600)
-    ring = fk.fit_closed(np.c_[radius * np.cos(angle), radius * np.sin(angle)])
-    assert {"scatter", "no_folds"} & set(codes(ring.warnings)), (ring.n, ring.warnings)
 
 
 def test_a_hem_too_small_for_cm_gets_a_units_warning(rng):
