@@ -156,7 +156,13 @@ plt.show()
 # |---|---:|---:|---:|---:|
 # | posterior (de60e65: held turns sampled, the fit's own likelihood) | **91 %** | **95 %** | **91 %** | **89 %** |
 # | posterior before (3bfe3a5: held turns at 0, `f` bounded by a second run) | 87 % | 87 % | 79 % | 87 % |
-# | Gauss–Newton `± 1.645·stderr` | 95 % | 93 % | 92 % | 63 % |
+# | Gauss–Newton `± 1.645·stderr`, held turns `0 ± 0` (2026-12-23) | 95 % | 93 % | 92 % | 63 % |
+# | Gauss–Newton, held turns `[0, f_upper]` (2026-12-24, `--fits-only`) | 95 % | 96 % | 94 % | 95 % |
+#
+# The last row is the same 100 hems fitted again a day later (`benchmarks/posterior.py
+# --fits-only`: the fits alone, no chains; section "2026-12-24 (third session)"), after the
+# fits stopped reporting held turns as `f = 0 ± 0` and gave them a 90 % bound `f_upper`
+# instead (the turns' scale that the data allow, linearised at the fit with the turns free).
 #
 # With 100 hems a coverage is known to about ±3 points (binomial), so all four posterior
 # figures are within the 85–95 % a calibrated 90 % interval should give. The same numbers
@@ -167,12 +173,13 @@ QUANTITIES = ["h", "e1", "k", "f"]
 COVERAGE = {   # docs/benchmarks.md, 2026-12-23 (percent of hems whose interval holds the truth)
     "posterior (de60e65)": [91, 95, 91, 89],
     "posterior before (3bfe3a5)": [87, 87, 79, 87],
-    "Gauss–Newton": [95, 93, 92, 63],
+    "Gauss–Newton, held f = 0 ± 0": [95, 93, 92, 63],
+    "Gauss–Newton, held f in [0, f_upper]": [95, 96, 94, 95],
 }
 fig, ax = plt.subplots(figsize=(7, 3.2), layout="constrained")
 width = 0.8 / len(COVERAGE)
 for i, (label, values) in enumerate(COVERAGE.items()):
-    ax.bar(np.arange(4) + (i - 1) * width, values, width, label=label)
+    ax.bar(np.arange(4) + (i - (len(COVERAGE) - 1) / 2) * width, values, width, label=label)
 ax.axhspan(85, 95, color="0.85", zorder=0, label="85–95 % (calibrated, 100 hems)")
 ax.set_xticks(range(4), QUANTITIES)
 ax.set_ylabel("coverage of the 90 % interval (%)")
@@ -189,7 +196,9 @@ plt.show()
 # 93 %, `k` 85 -> 93 % (on the 15 jittered hems whose turns were held, `e1` 73 -> 100 %, `k`
 # 67 -> 87 %), and `f` gets a real bound `[0, U]` from the same chains (median `U` 0.18 rad
 # where the turns are held, against 0.90 rad before). Gauss–Newton's intervals cover `h`,
-# `e1` and `k` as well here, but not the turns' amplitude `f` (63 %).
+# `e1` and `k` as well here. Its `f` covered 63 % while a held fit said `f = 0 ± 0`; with
+# the bound `[0, f_upper]` it covers 95 %, at no chain's cost (median bound 0.24 rad where
+# the turns are held). What the posterior adds is its joint draws: the ridge below.
 
 # %% [markdown]
 # ## 6.3 The ridge of h, e1 and the fabric length
