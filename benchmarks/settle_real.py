@@ -1,7 +1,7 @@
 """Does an image fit's stopping rule move what it reports? Real drape tests fitted twice.
 
     .venv/bin/python benchmarks/settle_real.py ../shared/drape_real [--samples 1,4,7]
-        [--tight 50,1e-5,1000] [--json OUT.json]
+        [--tight 50,1e-5,1000] [--rule 25,1e-2,200] [--tight-rows T.json] [--json OUT.json]
 
 `fit_image` stops its nearest-point fits loosely (`IMAGE_FIT`: a round of 25 steps that
 lowers the cost by less than 1 %), where a hem's fit stops at 0.1 % a round of 50. Each
@@ -14,6 +14,11 @@ fits): a stopping rule whose changes are a small part of the re-drape difference
 change what the fit says about the cloth. It also prints the cost left (the shipped fit's
 data sum of squares less the tight one's, over the tight fit's noise variance: a
 chi-square difference) and whether the fold counts agree.
+
+`--rule steps,fraction,max_steps` measures another rule in the shipped one's place (a
+candidate, held against the same tight fits); `--tight-rows FILE` keeps the tight fits'
+rows there (read when the file exists, else written), so that several candidates are held
+against one set of tight fits without fitting them again.
 
 Nothing here is tuned: the rule measured is the shipped one. The photos have no licence:
 they are read from the folder given, never copied; without the folder the script says so
@@ -99,6 +104,12 @@ def _print(name: str, t: dict) -> None:
               f"{v['ratio']:6.3f}{note}")
 
 
+def _rule(text: str):
+    """`steps,fraction,max_steps` as `((steps, fraction), max_steps)`."""
+    steps, fraction, most = text.split(",")
+    return (int(steps), float(fraction)), int(most)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folder", nargs="?", help="the drape_real folder (fabric_NN/*.jpg)")
@@ -106,6 +117,10 @@ def main(argv=None) -> int:
                     help="samples of every fabric, besides the hold-out 10-12 (default 1,4,7)")
     ap.add_argument("--tight", default="50,1e-5,1000",
                     help="the tight rule: steps a round, fraction, most steps (50,1e-5,1000)")
+    ap.add_argument("--rule", help="the rule measured in the shipped one's place: steps a round, "
+                    "fraction, most steps (default: IMAGE_FIT's)")
+    ap.add_argument("--tight-rows", help="a JSON file of the tight fits' rows: read if it "
+                    "exists, else written")
     ap.add_argument("--json", help="also write the tables here")
     args = ap.parse_args(argv)
     if not args.folder or not Path(args.folder).is_dir():
@@ -116,9 +131,14 @@ def main(argv=None) -> int:
     _setup_jax()
     from fitkoch._fit.image import IMAGE_FIT
 
-    steps, fraction, most = args.tight.split(",")
-    tight = ((int(steps), float(fraction)), int(most))
-    shipped = (IMAGE_FIT["settle"], IMAGE_FIT["max_steps"])
+    tight = _rule(args.tight)
+    shipped = _rule(args.rule) if args.rule else (IMAGE_FIT["settle"], IMAGE_FIT["max_steps"])
+    cache = Path(args.tight_rows) if args.tight_rows else None
+    cached = json.loads(cache.read_text()) if cache and cache.exists() else {}
+    if cached and cached["rule"] != json.loads(json.dumps(tight)):
+        print(f"{cache} holds the tight rows of another rule ({cached['rule']}); give --tight "
+              f"as it was or another file", file=sys.stderr)
+        return 2
     groups = {"samples " + args.samples: [int(s) for s in args.samples.split(",")],
               "hold-out samples 10-12": list(HOLDOUT)}
     report = {"shipped": shipped, "tight": tight}
@@ -127,10 +147,14 @@ def main(argv=None) -> int:
                        for p in Path(args.folder).glob(f"fabric_*/*_Sample_{s}_Capture_{c}.jpg"))
         if not files:
             continue
-        rows = {label: [_fit(f, *rule) for f in files]
-                for label, rule in (("shipped", shipped), ("tight", tight))}
+        rows = {"shipped": [_fit(f, *shipped) for f in files]}
+        rows["tight"] = (cached["groups"][name] if name in cached.get("groups", {})
+                         else [_fit(f, *tight) for f in files])
+        cached.setdefault("groups", {})[name] = rows["tight"]
         report[name] = compare(rows["shipped"], rows["tight"])
         _print(name, report[name])
+    if cache:
+        cache.write_text(json.dumps({"rule": tight, "groups": cached["groups"]}))
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1))
     return 0
