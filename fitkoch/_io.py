@@ -1,6 +1,7 @@
 """Reading and writing curves and meshes.
 
-Curves are CSV files with a header `x,y` (cm), one point per row in order along the curve;
+Curves are CSV files with a header `x,y` (cm; or no header and two columns; commas,
+semicolons, tabs or white space between), one point per row in order along the curve;
 `.npy` (an `(N, 2)` array) and `.npz` (arrays `x` and `y`, or one `(N, 2)` array) are read
 too. Meshes go through pyvista (imported here only when a mesh is written or read) as `.vtp`,
 `.ply` or `.obj`, with their texture coordinates.
@@ -9,9 +10,9 @@ too. Meshes go through pyvista (imported here only when a mesh is written or rea
 from __future__ import annotations
 
 import contextlib
-import csv
 import errno
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -93,30 +94,88 @@ def write_curve(path, points) -> Path:
     return path
 
 
+# A header's column names: `x`, `y`, optionally with the unit, cm (`x (cm)`, `x [cm]`,
+# `x_cm`, `x/cm`); a column in another unit is refused with a message, as the fits take cm.
+_COLUMN = re.compile(r"([xy])\s*(?:[(\[]\s*([a-zµ]+)\s*[)\]]|[_/ ]\s*([a-zµ]+))?")
+
+
+def _delimiter(line: str):
+    """The delimiter of a CSV's rows, from its first: a tab, a semicolon (a spreadsheet's
+    where the decimal mark is a comma), a comma, else runs of white space (`None`)."""
+    for d in ("\t", ";", ","):
+        if d in line:
+            return d
+    return None
+
+
+def _cells(line: str, delimiter) -> list:
+    # quotes around a cell ("x","y") are a spreadsheet's, not part of the name or number
+    return [c.strip().strip('"\'').strip()
+            for c in (line.split(delimiter) if delimiter else line.split())]
+
+
+def _number(cell: str, decimal_comma: bool) -> float:
+    return float(cell.replace(",", ".") if decimal_comma else cell)
+
+
+def _header_columns(path: Path, cells: list) -> tuple[int, int]:
+    """The indices of the columns x and y named by a header row `cells`."""
+    found = {}
+    for i, cell in enumerate(cells):
+        m = _COLUMN.fullmatch(cell.lower())
+        if m and m.group(1) not in found:
+            unit = m.group(2) or m.group(3)
+            if unit not in (None, "cm"):
+                raise CurveFileError(f"{path}: column {cell!r} is in {unit}; fitkoch takes cm: "
+                                     f"convert the values (and name the column {m.group(1)} or "
+                                     f"{m.group(1)} (cm))")
+            found[m.group(1)] = i
+    if "x" not in found or "y" not in found:
+        raise CurveFileError(f"{path}: expected a header with columns x,y, found "
+                             f"{','.join(cells)}")
+    return found["x"], found["y"]
+
+
 def _from_csv(path: Path) -> np.ndarray:
+    """A CSV's points: a header naming the columns `x` and `y` (any order, other columns
+    left alone), or no header and two numeric columns; delimited by commas, semicolons
+    (then a decimal comma is read as a point), tabs or white space."""
     # utf-8-sig: a spreadsheet's CSV often starts with a byte-order mark, which would
     # otherwise stick to the header's first name ("x,y" expected, "\ufeffx,y" found).
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
-            rows = [r for r in csv.reader(fh) if r and any(c.strip() for c in r)]
+            lines = [ln for ln in fh.read().splitlines() if ln.strip()]
     except UnicodeDecodeError:
         from ._image import IMAGE_SUFFIXES
 
         raise CurveFileError(
             f"{path}: not a text file; a hem is CSV (x,y), .npy or .npz, an image "
             f"{', '.join(s.lstrip('.').upper() for s in IMAGE_SUFFIXES)}") from None
-    if not rows:
+    if not lines:
         raise CurveFileError(f"{path}: the file is empty")
-    header = [c.strip().lower() for c in rows[0]]
-    if "x" not in header or "y" not in header:
-        raise CurveFileError(f"{path}: expected a header with columns x,y, found {','.join(rows[0])}")
-    ix, iy = header.index("x"), header.index("y")
+    delimiter = _delimiter(lines[0])
+    comma = delimiter in (";", "\t")
+    first = _cells(lines[0], delimiter)
+    try:
+        [_number(c, comma) for c in first]
+        headed = False
+    except ValueError:
+        headed = True
+    if headed:
+        ix, iy = _header_columns(path, first)
+    elif len(first) == 2:
+        ix, iy = 0, 1
+    else:
+        raise CurveFileError(f"{path}: {len(first)} column(s) and no header: name the columns "
+                             f"x and y in a first row, or give two columns")
     data = []
-    for line, r in enumerate(rows[1:], start=2):
+    for line, text in enumerate(lines[1:] if headed else lines, start=2 if headed else 1):
+        r = _cells(text, delimiter)
         try:
-            data.append((float(r[ix]), float(r[iy])))
+            data.append((_number(r[ix], comma), _number(r[iy], comma)))
         except (ValueError, IndexError):
-            raise CurveFileError(f"{path}: line {line} is not two numbers x,y: {','.join(r)}") from None
+            raise CurveFileError(f"{path}: line {line} is not two numbers x,y: {text.strip()}"
+                                 ) from None
     return np.asarray(data, dtype=float).reshape(-1, 2)
 
 

@@ -50,6 +50,29 @@ def test_curve_csv_header_columns_in_any_order(tmp_path):
     np.testing.assert_array_equal(fk.read_curve(path), [[2, 1], [4, 3], [6, 5]])
 
 
+CSV_AS_USERS_WRITE_THEM = [
+    ("no header, two columns", "1,2\n3,4\n5,6\n"),
+    ("semicolons and decimal commas", "x;y\n1;2\n3,0;4\n5;6,0\n"),
+    ("tabs", "x\ty\n1\t2\n3\t4\n5\t6\n"),
+    ("tabs, no header", "1\t2\n3\t4\n5\t6\n"),
+    ("white space", "x y\n1 2\n  3    4\n5 6\n"),
+    ("quoted cells", '"x","y"\n"1","2"\n"3","4"\n5,6\n'),
+    ("units in cm", "x (cm),y (cm)\n1,2\n3,4\n5,6\n"),
+    ("units in cm, underscored", "X_cm;Y_cm\n1;2\n3;4\n5;6\n"),
+]
+
+
+@pytest.mark.parametrize("name, text", CSV_AS_USERS_WRITE_THEM,
+                         ids=[c[0] for c in CSV_AS_USERS_WRITE_THEM])
+def test_curve_csv_as_users_write_them(tmp_path, name, text):
+    """A tracing tool's or a spreadsheet's CSV: without a header (two columns), delimited by
+    semicolons (with decimal commas), tabs or white space, quoted, its columns named with
+    their unit (cm). Each was refused with "expected a header with columns x,y"."""
+    path = tmp_path / "hem.csv"
+    path.write_text(text)
+    np.testing.assert_array_equal(fk.read_curve(path), [[1, 2], [3, 4], [5, 6]])
+
+
 @pytest.mark.parametrize("kind", ["npy", "npz_xy", "npz_single"])
 def test_read_curve_numpy_files(tmp_path, rng, kind):
     pts = rng.normal(size=(20, 2))
@@ -86,7 +109,9 @@ BAD_FILES = [
     ("empty.csv", "", "empty"),
     ("blank.csv", "\n\n  \n", "empty"),
     ("header.csv", "x,y\n", "0 points"),
-    ("noheader.csv", "1,2\n3,4\n5,6\n", "header"),
+    ("wide_noheader.csv", "1,2,3\n4,5,6\n7,8,9\n", "3 column(s) and no header"),
+    ("in_mm.csv", "x_mm,y_mm\n1,2\n3,4\n5,6\n", "column 'x_mm' is in mm; fitkoch takes cm"),
+    ("in_m.csv", "x [m];y [m]\n1;2\n3;4\n5;6\n", "is in m;"),
     ("malformed.csv", "x,y\n1,2\n3,abc\n5,6\n", "line 3"),
     ("short_row.csv", "x,y\n1,2\n3\n5,6\n", "line 3"),
     ("nan.csv", "x,y\n1,2\nnan,4\n5,6\n", "not finite"),
