@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._pixels import dilate, fill_holes, hull_area, label, otsu, smooth_periodic
+from ._pixels import dilate, erode, fill_holes, hull_area, label, otsu, smooth_periodic
 
 __all__ = ["ImageError", "Outline", "IMAGE_SUFFIXES", "read_image", "outline_from_image",
            "image_outline", "outline_iou", "DrapeMetrics", "drape_metrics"]
@@ -37,6 +37,8 @@ MIN_AREA = 20          # components smaller than this many pixels are specks
 COMPARABLE = 0.25      # a second component this large (relative) makes the object ambiguous
 SOLID = 0.5            # a silhouette's solidity is above this; a line's below
 SPUR_WIDTHS = 3.0      # side branches of a line's skeleton up to this many widths are spurs
+THREAD = 2             # a silhouette's protrusions that an opening of this many pixels removes ...
+THREAD_AREA = 8        # ... are trimmed where they hold this many pixels (threads, pins)
 
 
 class ImageError(ValueError):
@@ -53,6 +55,8 @@ class Outline(NamedTuple):
     - `mask`: the object's pixels (filled, for a silhouette), boolean, the image's shape.
     - `threshold`: the grey level that separated the object (0..1).
     - `dark`: whether the object is darker than its background.
+    - `trimmed`: a silhouette's pixels left out as thin protrusions (`trim_threads`: a loose
+      thread, a pin; 0 when there were none); they are not in `mask`.
     """
 
     points: np.ndarray
@@ -60,6 +64,7 @@ class Outline(NamedTuple):
     mask: np.ndarray
     threshold: float
     dark: bool
+    trimmed: int = 0
 
     @property
     def closed(self) -> bool:
@@ -159,8 +164,10 @@ def outline_from_image(image, *, kind: str = "auto", threshold: float | None = N
         solid = filled.sum() / max(hull_area(filled), 1.0)
         kind = "silhouette" if solid >= SOLID and main.sum() >= SOLID * filled.sum() else "line"
     if kind == "silhouette":
-        points = _boundary(grey, filled, t, dark, name)
-        return Outline(points=points, kind=kind, mask=filled, threshold=t, dark=dark)
+        body, cut = trim_threads(filled)
+        points = _boundary(grey, body, t, dark, name, cut)
+        return Outline(points=points, kind=kind, mask=body, threshold=t, dark=dark,
+                       trimmed=int(cut.sum()))
     return Outline(points=_trace_line(main, name), kind=kind, mask=main, threshold=t, dark=dark)
 
 
@@ -169,13 +176,37 @@ def image_outline(path, *, kind: str = "auto", threshold: float | None = None) -
     return outline_from_image(read_image(path), kind=kind, threshold=threshold, name=str(path))
 
 
-def _boundary(grey, filled, t: float, dark: bool, name: str) -> np.ndarray:
+def trim_threads(filled):
+    """A silhouette without its thin protrusions: what an opening (`THREAD` erosions, then as
+    many dilations) takes from the filled silhouette, beyond its largest part, in pieces of
+    at least `THREAD_AREA` pixels: a loose thread or a pin lying across the edge (features
+    up to some 4 pixels wide), or a speck joined to the silhouette by one. Single pixels of
+    the edge's jaggedness stay. A thread of 25 by 1-2 pixels on a real drape test moved its
+    fitted fold count from 16 to 12 or 18 (with a `misfit` warning); fold lobes, some 30
+    pixels wide on those photos, are left as they are. **Returns:** `(body, cut)`, boolean
+    masks: the silhouette kept (holes filled) and the pixels left out."""
+    opened = dilate(erode(filled, THREAD), THREAD) & filled
+    labels, areas, order = _components(opened)
+    if order.size == 0:            # all of it thin: nothing to tell apart
+        return filled, np.zeros_like(filled)
+    thin = filled & (labels != order[0] + 1)
+    pieces, sizes, _ = _components(thin)
+    cut = np.isin(pieces, 1 + np.flatnonzero(sizes >= THREAD_AREA))
+    if not cut.any():
+        return filled, cut
+    return fill_holes(filled & ~cut), cut
+
+
+def _boundary(grey, filled, t: float, dark: bool, name: str, cut=None) -> np.ndarray:
     """The silhouette's boundary with sub-pixel precision: the iso-line of the grey levels at
-    the threshold, with everything away from the object set to background and its holes to
-    object, so that the one closed contour left is the object's outer boundary."""
+    the threshold, with everything away from the object (and its trimmed pixels, `cut`) set
+    to background and its holes to object, so that the one closed contour left is the
+    object's outer boundary."""
     import skimage.measure
 
     near = dilate(filled, 2)
+    if cut is not None:
+        near &= ~cut
     inside, outside = (0.0, 1.0) if dark else (1.0, 0.0)
     g = np.where(near, grey, outside)
     g = np.where(filled & ((grey >= t) if dark else (grey < t)), inside, g)  # holes: object

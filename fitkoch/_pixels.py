@@ -1,5 +1,5 @@
 """The pixel operations of an image's outline, in numpy (and scipy's sparse graphs): a
-region's labels, holes filled, a dilation, the convex hull's area, Otsu's threshold and a
+region's labels, holes filled, a dilation and an erosion, the convex hull's area, Otsu's threshold and a
 periodic Gaussian smoothing.
 
 They stand in for `scipy.ndimage`, `skimage.morphology`, `skimage.filters` and
@@ -64,6 +64,13 @@ def dilate(mask, iterations: int):
         e[:, :-1] |= d[:, 1:]
         d = e
     return d
+
+
+def erode(mask, iterations: int):
+    """`scipy.ndimage.binary_erosion(mask, iterations=...)`: shrunk by the 4-neighbourhood
+    `iterations` times (pixels beyond the border count as background, scipy's default)."""
+    d = np.pad(np.asarray(mask, bool), 1)
+    return ~dilate(~d, iterations)[1:-1, 1:-1]
 
 
 def hull_area(mask) -> float:

@@ -378,7 +378,7 @@ def test_cli_fits_a_silhouette_and_summarises(drape_png, tmp_path, capsys):
     r = rows[0]
     assert "error" not in r, r
     assert r["kind"] == "silhouette" and r["units"] == "cm"
-    assert r["nodes"] == 6 and r["outline_nodes"] == 6 and r["n"] == 12
+    assert r["nodes"] == 6 and r["outline_nodes"] == 6 and r["n"] == 12 and r["trimmed"] == 0
     assert r["node_check"]["6"] == 6                        # the node rule held at 6 nodes
     assert r["iou"] >= 0.98
     assert abs(r["drape_coefficient"] - fk.drape_metrics(truth, scale=SCALE).drape_coefficient) < 0.01

@@ -289,7 +289,7 @@ def test_binary_operations_of_an_outline_are_scipy_s(seed):
     import skimage.measure
     import skimage.morphology
 
-    from fitkoch._pixels import dilate, fill_holes, hull_area, label, otsu, smooth_periodic
+    from fitkoch._pixels import dilate, erode, fill_holes, hull_area, label, otsu, smooth_periodic
 
     rng = np.random.default_rng(seed)
     shape = (60 + 17 * seed, 90 - 9 * seed)
@@ -307,6 +307,7 @@ def test_binary_operations_of_an_outline_are_scipy_s(seed):
     np.testing.assert_array_equal(fill_holes(mask), ndi.binary_fill_holes(mask))
     for it in (1, 2, 3):
         np.testing.assert_array_equal(dilate(mask, it), ndi.binary_dilation(mask, iterations=it))
+        np.testing.assert_array_equal(erode(mask, it), ndi.binary_erosion(mask, iterations=it))
     x = rng.normal(size=shape[1])
     np.testing.assert_allclose(smooth_periodic(x, 1.5),
                                ndi.gaussian_filter1d(x, 1.5, mode="wrap"), rtol=0, atol=1e-14)
@@ -337,3 +338,58 @@ def test_an_outline_imports_neither_scipy_ndimage_nor_skimage_morphology(drape_p
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
+
+
+def _with_thread(path, tmp_path, rows, cols, name):
+    """The drape image with dark pixels painted at `rows, cols` (a thread, a pin)."""
+    img = skimage.io.imread(path) / 255.0
+    img[rows, cols] = img.min()
+    return _save(tmp_path / name, img)
+
+
+def test_threads_and_pins_across_a_silhouette_edge_are_trimmed(drape_png, tmp_path):
+    """A loose thread (25 by 1 or 2 pixels) or a pin (4 by 12) lying across the edge of the
+    silhouette is left out of its outline (`Outline.trimmed` counts its pixels), which is
+    then the outline of the image without it; a bar 8 pixels wide is part of the object
+    (it is not thin), and the clean image trims nothing."""
+    path, truth = drape_png
+    clean = fk.image_outline(path)
+    assert clean.trimmed == 0
+    rows, cols = np.nonzero(clean.mask)
+    r, c = int(np.median(rows[cols == cols.max()])), int(cols.max())
+    cases = {"thread1": (slice(r, r + 1), slice(c - 4, c + 25)),
+             "thread2": (slice(r, r + 2), slice(c - 4, c + 25)),
+             "pin": (slice(r - 2, r + 2), slice(c - 4, c + 12))}
+    for name, (rr, cc) in cases.items():
+        o = fk.image_outline(_with_thread(path, tmp_path, rr, cc, f"{name}.png"))
+        assert o.trimmed >= 20, (name, o.trimmed)
+        d = _seg_distance(o.points, truth)
+        # the outline of the image without it, but for a stub of a pixel or two at its foot
+        assert np.median(d) < 0.15 and d.max() < 2.0, (name, np.median(d), d.max())
+        assert not o.mask[rr, c + 3:].any()           # the protrusion is not object
+        assert abs(int(o.mask.sum()) - int(clean.mask.sum())) <= 12
+    bar = fk.image_outline(_with_thread(path, tmp_path, slice(r - 4, r + 4),
+                                        slice(c - 4, c + 20), "bar.png"))
+    assert bar.trimmed == 0 and bar.mask[r, c + 15]
+
+
+def test_trim_threads_keeps_the_edge_s_single_pixels():
+    """`trim_threads` on masks: a disc keeps every pixel, single pixels stuck on its edge
+    (the threshold's jaggedness) too; a thread of 2 by 20 pixels and a speck hung on it are
+    cut but for a stub of a pixel or two at the thread's foot, the disc's own pixels not."""
+    from fitkoch._image import trim_threads
+
+    rr, cc = np.mgrid[:120, :120]
+    disc = (rr - 60) ** 2 + (cc - 60) ** 2 < 40**2
+    body, cut = trim_threads(disc)
+    assert not cut.any() and (body == disc).all()
+    jagged = disc.copy()
+    jagged[[20, 60, 100], [60, 100, 60]] = True        # one pixel proud of the edge, three times
+    body, cut = trim_threads(jagged)
+    assert not cut.any() and (body == jagged).all()
+    threaded = disc.copy()
+    threaded[59:61, 99:118] = True                      # a thread from the edge ...
+    threaded[55:65, 108:114] = True                     # ... with a speck on it
+    body, cut = trim_threads(threaded)
+    assert (body >= disc).all() and not (cut & disc).any()
+    assert (body & ~disc).sum() <= 4 and not body[:, 102:].any()

@@ -162,6 +162,7 @@ def _fit_image(path: Path, args, t0) -> dict:
                scale=args.scale)
     if outline.closed:
         row.update(n=result.n, nodes=result.n // 2, outline_nodes=fit.metrics.nodes,
+                   trimmed=outline.trimmed,
                    radius=result.radius, excess_cv=result.excess_cv, chord=result.chord,
                    node_check={str(m // 2): c for m, c in result.node_check.items()})
     else:
