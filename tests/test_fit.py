@@ -72,6 +72,42 @@ def test_held_turns_have_no_standard_error_and_an_upper_limit():
     assert kept.turns_fitted and np.isnan(kept.f_upper) and kept.stderr["f"] > 0
 
 
+def test_the_held_solve_is_skipped_only_where_the_criterion_could_not_choose_it(monkeypatch):
+    """`staged._held_cannot_win`: a hem with large turns (f 0.6, noise 0.05) is fitted with
+    one final solve, the held one skipped, and gives the same result as when both are made
+    (`HELD_MARGIN` infinite: never skipped); a jitter-free hem, whose turns the criterion
+    holds, still gets its held solve."""
+    from fitkoch._fit import staged
+
+    calls = []
+    real = staged._solve_until
+
+    def counted(thetas, per, *args, **kwargs):
+        calls.append(float(np.asarray(per["turns_on"]).ravel()[0]))
+        return real(thetas, per, *args, **kwargs)
+
+    monkeypatch.setattr(staged, "_solve_until", counted)
+    p = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.5, e1=0.2, k=2.0, f=0.6)
+    pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(3)).points)
+    pts = pts + np.random.default_rng(3).normal(0, 0.05, pts.shape)
+    fast = fk.fit_hem(pts, n=8, fabric=150.0)
+    assert fast.turns_fitted and calls.count(0.0) == 0, calls
+    monkeypatch.setattr(staged, "HELD_MARGIN", float("inf"))
+    calls.clear()
+    both = fk.fit_hem(pts, n=8, fabric=150.0)
+    assert calls.count(0.0) >= 1 and both.turns_fitted
+    for name in ("h", "e1", "k", "f", "rms", "fold_height"):
+        assert getattr(fast, name) == getattr(both, name), name
+    assert fast.stderr == both.stderr
+    monkeypatch.setattr(staged, "HELD_MARGIN", 4.0)
+    calls.clear()
+    q = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.5, e1=0.2, k=0.0, f=0.0)
+    clean = np.asarray(fk.buckling_curve(q, key=jax.random.key(0)).points)
+    held = fk.fit_hem(clean + np.random.default_rng(1).normal(0, 0.05, clean.shape), n=8,
+                      fabric=150.0)
+    assert not held.turns_fitted and calls.count(0.0) >= 1
+
+
 @pytest.mark.slow
 def test_the_held_turns_bound_holds_the_realised_turns():
     """16 hems (f 0, 0.15, 0.3, 0.45; noise 0.1-0.3 cm; 300 points), fitted at their count:

@@ -106,15 +106,16 @@ CLOSED_ONLY = ("radius", "excess_cv")   # closed curves' quantities (open: NaN, 
 
 
 def _result(target, s: _Solved, spec: _Spec, n: int, criterion: dict,
-            f_upper: float = float("nan")) -> FitResult:
-    """The `FitResult` of a solve (`f_upper`: where it held the turns, their bound)."""
+            f_upper: float = float("nan"), covariance=None) -> FitResult:
+    """The `FitResult` of a solve (`f_upper`: where it held the turns, their bound;
+    `covariance`: the solve's `_covariance`, where the caller has it already)."""
     index, weight = _sampling(n, spec._replace(samples=2 * spec.samples), s.args["fabric"].dtype)
     params, draws, curve_model, report = _final_curve(s.theta, s.args, spec, index, weight)
     params, draws = _exact(params, draws, n)
     report = dict(zip(REPORTED, np.asarray(report).tolist()))
     dist = polyline_distance(target.points, curve_model)
     distinct = int(target.points.shape[0])
-    stderr = _stderr(s.theta, s.args, spec, s.rss, distinct=distinct)
+    stderr = _stderr(s.theta, s.args, spec, s.rss, distinct=distinct, covariance=covariance)
     held = not bool(s.args["turns_on"] > 0)
     if held:
         stderr["f"] = float("nan")
@@ -288,7 +289,8 @@ def _covariance(theta, args, spec: _Spec, rss: float, distinct: int | None) -> _
                        values, r, J)
 
 
-def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -> dict:
+def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None,
+            covariance=None) -> dict:
     """Gauss–Newton standard errors of h, e1, fabric (if fitted), k, f and radius (closed)
     at the solution (the padded folds' latents have zero columns; the pseudo-inverse leaves
     them out): `σ²·(JᵀJ)⁻¹`, the prior's rows in `J`, carried to the reported quantities.
@@ -309,8 +311,9 @@ def _stderr(theta, args, spec: _Spec, rss: float, distinct: int | None = None) -
     variances (from the same covariance) imply: `a − sqrt(max(a² − 3·mean(var v̂), 0))`,
     `a` the reported amplitude. The amplitude itself is reported as fitted: the linearised
     bias accounts for only part of the actual one, and subtracting it made `k` worse
-    (docs/design.md)."""
-    c = _covariance(theta, args, spec, rss, distinct)
+    (docs/design.md). `covariance`: the `_covariance` of the same solution, where the caller
+    has it."""
+    c = covariance if covariance is not None else _covariance(theta, args, spec, rss, distinct)
     var = np.einsum("ij,jk,ik->i", c.G, c.cov, c.G)
     out = {name: float(np.sqrt(max(v, 0.0))) for name, v in zip(REPORTED, var)}
     for name, (spread, _, active) in zip(("k", "f"), c.values):

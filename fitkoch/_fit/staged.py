@@ -32,6 +32,8 @@ MIDDLE_STEPS = 60       # steps of the arc-length solve with the turns freed (st
 FIT_CAPACITY = 16
 PRIOR_ROUNDS = 4        # EM rounds of a fitted prior, at most ...
 PRIOR_SETTLED = 0.01    # ... until no weight changes by more than this fraction
+HELD_MARGIN = 4.0       # the held solve is skipped where holding the turns would cost this many
+                        # times what the criterion allows (`_held_cannot_win`)
 
 
 def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: int,
@@ -45,9 +47,10 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
        search already did it: `seed`);
     2. open curves fitted by arc length: the turns freed, a few steps by arc length;
     3. two fits, one after the other, with the final residuals (nearest-point when `polish`, and
-       always for closed curves): the turns held at zero from stage 1, and the turns fitted
-       from stage 2. BIC chooses between them, so turns are fitted where they stand above
-       the noise; where they do not, they would only absorb noise and pull `h` away.
+       always for closed curves): the turns fitted from stage 2, and the turns held at zero
+       from stage 1 (unless the first shows that the criterion could not choose it:
+       `_held_cannot_win`). BIC chooses between them, so turns are fitted where they stand
+       above the noise; where they do not, they would only absorb noise and pull `h` away.
     4. with `fitted_prior`, the chosen solve again with the prior's scales set to the
        amplitudes it implies (`_refit_fitted_prior`).
 
@@ -71,12 +74,23 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
         if np.isfinite(turned.cost):
             free = turned.theta
     spec = final
-    # One after the other, not side by side under vmap, so that each stops when it has
-    # converged; both are the same compiled problem (`turns_on` is data).
-    solved = {on: _solve_until(_one(theta), per[on], shared, spec, max_steps, labels=[0],
-                               chunk=settle[0], stationary=settle[1])[0]
-              for on, theta in ((0, held), (1, free))}
+    distinct = int(target.points.shape[0])
     n_pts = _data_count(shared, spec) // 2
+
+    def solve(on, theta):
+        # One after the other, not side by side under vmap, so that each stops when it has
+        # converged; both are the same compiled problem (`turns_on` is data).
+        return _solve_until(_one(theta), per[on], shared, spec, max_steps, labels=[0],
+                            chunk=settle[0], stationary=settle[1])[0]
+
+    solved = {1: solve(1, free)}
+    covariance = None
+    if np.isfinite(solved[1].cost):
+        covariance = _covariance(solved[1].theta, solved[1].args, spec, solved[1].rss, distinct)
+    # The held solve is skipped where the criterion could not choose it (`_held_cannot_win`);
+    # the two solves are independent (each from its own start), so nothing else changes.
+    if covariance is None or not _held_cannot_win(covariance, solved[1], n, spec, n_pts):
+        solved[0] = solve(0, held)
     bic = {on: _criterion(s.rss, n_pts, _free_params(n, spec._replace(turns=3 * on)))
            for on, s in solved.items() if np.isfinite(s.cost)}
     if not bic:
@@ -86,8 +100,42 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
     if fitted_prior:
         best = _refit_fitted_prior(target, best, per[on], shared, spec, max_steps, settle)
     # where the criterion held the turns, the solve that fitted them bounds `f` (`f_upper`)
-    f_upper = _turns_bound(solved[1], spec, int(target.points.shape[0])) if on == 0 else math.nan
-    return _result(target, best, spec, n, criterion, f_upper=f_upper)
+    f_upper = _turns_bound(solved[1], spec, distinct) if on == 0 else math.nan
+    return _result(target, best, spec, n, criterion, f_upper=f_upper,
+                   covariance=covariance if best is solved[1] else None)
+
+
+def _held_cannot_win(c, free: _Solved, n: int, spec: _Spec, n_pts: int) -> bool:
+    """Whether the criterion could not hold the turns at zero, so that the held solve need
+    not be made. BIC holds them only where the held fit's data RSS stays below
+    `T·RSS_free`, `T = exp(Δp·log N / N)` (`Δp` the turns' parameters, `N` the data
+    points). Holding them costs about `W = t̂ᵀ S t̂` at least (the Wald statistic: `t̂` the
+    fitted turns' coordinates, `S` the Schur complement of their block of `JᵀJ` at the
+    turns-fitted solution, `c.J`, the other coordinates re-optimised; the turns' own prior
+    rows, which holding them removes, left out). The held solve is skipped where
+    `W / RSS_free > HELD_MARGIN·(T − 1)`. On the 252 final fits of the 240 real drape tests
+    `W` was 0.14–2.5 times the actual rise of the RSS, and the held fits that the criterion
+    chose stood at most 1.8 times `T − 1` by it: the margin skipped 97 of the held solves,
+    none that the criterion would have chosen."""
+    J = np.asarray(c.J)
+    # the coordinates in `ravel_pytree`'s order (the Jacobian's columns), in numpy: eager
+    # JAX operations here would each dispatch (and compile) a program
+    keys, leaves = zip(*sorted(free.theta.items()))
+    flat = np.concatenate([np.ravel(np.asarray(v)) for v in leaves])
+    turn = np.concatenate([np.full(np.size(v), key == "turn") for key, v in zip(keys, leaves)])
+    live = np.any(J != 0, axis=0)
+    t, o = turn & live, ~turn & live
+    if not t.any() or not free.rss > 0:
+        return False
+    jt, jo = J[:, t], J[:, o]
+    # the turns' block of the inverse of JᵀJ, inverted: jtᵀjt − jtᵀjo (joᵀjo)⁺ joᵀjt
+    cross = jt.T @ jo
+    schur = jt.T @ jt - cross @ np.linalg.pinv(jo.T @ jo, rcond=1e-12) @ cross.T
+    x = flat[t]
+    wald = float(x @ schur @ x)
+    dp = _free_params(n, spec._replace(turns=3)) - _free_params(n, spec._replace(turns=0))
+    threshold = math.exp(dp * math.log(n_pts) / n_pts)
+    return wald / free.rss > HELD_MARGIN * (threshold - 1)
 
 
 class _Plan(NamedTuple):
