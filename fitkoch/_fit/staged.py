@@ -123,6 +123,8 @@ def _held_cannot_win(c, free: _Solved, n: int, spec: _Spec, n_pts: int) -> bool:
     keys, leaves = zip(*sorted(free.theta.items()))
     flat = np.concatenate([np.ravel(np.asarray(v)) for v in leaves])
     turn = np.concatenate([np.full(np.size(v), key == "turn") for key, v in zip(keys, leaves)])
+    if flat.size != J.shape[1]:     # not the layout the Jacobian has: make the held solve
+        return False
     live = np.any(J != 0, axis=0)
     t, o = turn & live, ~turn & live
     if not t.any() or not free.rss > 0:
