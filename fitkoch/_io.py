@@ -95,8 +95,10 @@ def write_curve(path, points) -> Path:
 
 
 # A header's column names: `x`, `y`, optionally with the unit, cm (`x (cm)`, `x [cm]`,
-# `x_cm`, `x/cm`); a column in another unit is refused with a message, as the fits take cm.
-_COLUMN = re.compile(r"([xy])\s*(?:[(\[]\s*([a-zµ]+)\s*[)\]]|[_/ ]\s*([a-zµ]+))?")
+# `x_cm`, `x/cm`); a column in another unit of length is refused with a message, as the fits
+# take cm. Other names (`x_err`, `note`) are other columns.
+_UNIT = r"(mm|cm|dm|m|km|µm|um|in|inch|inches|ft|px|pixels?)"
+_COLUMN = re.compile(rf"([xy])\s*(?:[(\[]\s*{_UNIT}\s*[)\]]|[_/ ]\s*{_UNIT})?")
 
 
 def _delimiter(line: str):

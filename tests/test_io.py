@@ -59,6 +59,7 @@ CSV_AS_USERS_WRITE_THEM = [
     ("quoted cells", '"x","y"\n"1","2"\n"3","4"\n5,6\n'),
     ("units in cm", "x (cm),y (cm)\n1,2\n3,4\n5,6\n"),
     ("units in cm, underscored", "X_cm;Y_cm\n1;2\n3;4\n5;6\n"),
+    ("other columns named like x", "x_err,x,y,y_err\n0,1,2,0\n0,3,4,0\n0,5,6,0\n"),
 ]
 
 
