@@ -1,6 +1,6 @@
 """The pixel operations of an image's outline, in numpy (and scipy's sparse graphs): a
-region's labels, holes filled, a dilation and an erosion, the convex hull's area, Otsu's threshold and a
-periodic Gaussian smoothing.
+region's labels, holes filled, a dilation and an erosion, the convex hull's area, Otsu's
+threshold and a periodic Gaussian smoothing.
 
 They stand in for `scipy.ndimage`, `skimage.morphology`, `skimage.filters` and
 `skimage.measure.label`, which took some 0.3 s of every photo's start to import (scipy builds

@@ -212,12 +212,18 @@ def _kinds(theta, spec) -> np.ndarray:
     return _flat_codes(theta, code)
 
 
+def _flat(theta) -> np.ndarray:
+    """The coordinates of `theta` flat, in `ravel_pytree`'s order (the Jacobians' columns),
+    in numpy: `ravel_pytree` of a numpy pytree dispatches a JAX program (about 2 ms a call,
+    and 0.15 s to compile it for each new layout in each process)."""
+    return np.concatenate([np.ravel(np.asarray(v)) for v in jax.tree_util.tree_leaves(theta)])
+
+
 def _flat_codes(theta, code: dict) -> np.ndarray:
     """Per flat coordinate of `theta` (in `ravel_pytree`'s order), the code of its entry's
     name (`code[name]`, 0 for names not given)."""
-    labels = {name: np.full(np.shape(v), code.get(name, 0), np.float64)
-              for name, v in theta.items()}
-    return np.asarray(jax.flatten_util.ravel_pytree(labels)[0]).astype(np.int32)
+    return _flat({name: np.full(np.shape(v), code.get(name, 0), np.int32)
+                  for name, v in theta.items()})
 
 
 def _log_jacobian(x, kinds):

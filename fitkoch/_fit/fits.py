@@ -149,8 +149,8 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
     (chamfer) both ways, and the outline is taken counter-clockwise from its rightmost point
     (`prepare_closed_target`), so neither the starting point nor the direction of the
     target's points changes the fit. The fold count `n` (even; `n/2` outward nodes) is
-    given, or chosen by `fold_search` over the even counts of `n_range`. `settle`, `prior`, `options`: as in
-    `fit_hem`.
+    given, or chosen by `fold_search` over the even counts of `n_range`. `settle`, `prior`,
+    `options`: as in `fit_hem`.
 
     `count` (when `n` is searched): `"bic"`, the search's BIC choice; or `"nodes"`, for drape
     tests, where a fold of the model is meant to be a node: the candidates are fitted in full

@@ -37,8 +37,9 @@ class FitResult(eqx.Module):
     count is decisive, see `fold_search`); `params`, `draws`: the fitted model as the generator
     takes it (`k` and `f` above are the amplitudes `sqrt(3)·rms` of the fitted folds' actual
     shifts and turns, which may exceed `params`' scales and, where a fit warns
-    `large_turns`, the generator's range `f < π/2`: build a model from `params`); `curve`: the fitted curve in the target's coordinates (an open one running as
-    the target's points run; `params`, `draws` from its end towards −x); `sign`: the side of
+    `large_turns`, the generator's range `f < π/2`: build a model from `params`); `curve`:
+    the fitted curve in the target's coordinates (an open one running as the target's
+    points run; `params`, `draws` from its end towards −x); `sign`: the side of
     fold 1 (open curves, `+1` or `-1` in the model frame); `turns_fitted`: whether the
     criterion kept the apex turns (else they are zero and `f` is 0: no turn stands above
     the noise). Where it held them, `f = 0` is the model chosen, not a measurement: its

@@ -8,8 +8,6 @@ import math
 from types import SimpleNamespace
 from typing import NamedTuple
 
-import jax
-import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 
@@ -17,7 +15,7 @@ from .. import _traced
 from .._koch import FREE_DEPTH
 from .batch import CHUNK, STATIONARY, FitError, _Solved, _solve, _solve_call, _solve_until
 from .coords import F_CAP, _Spec, _chord, _folds, _free_params, _resize, _shift_scale
-from .density import _marginal_args, _setup, _turn_scale
+from .density import _flat, _flat_codes, _marginal_args, _setup, _turn_scale
 from .options import FitOptions
 from .problems import _one, _per, _shared, _take
 from .report import FitResult, _covariance, _jacobians, _result
@@ -118,13 +116,7 @@ def _held_cannot_win(c, free: _Solved, n: int, spec: _Spec, n_pts: int) -> bool:
     chose stood at most 1.8 times `T − 1` by it: the margin skipped 97 of the held solves,
     none that the criterion would have chosen."""
     J = np.asarray(c.J)
-    # the coordinates in `ravel_pytree`'s order (the Jacobian's columns), in numpy: eager
-    # JAX operations here would each dispatch (and compile) a program
-    keys, leaves = zip(*sorted(free.theta.items()))
-    flat = np.concatenate([np.ravel(np.asarray(v)) for v in leaves])
-    turn = np.concatenate([np.full(np.size(v), key == "turn") for key, v in zip(keys, leaves)])
-    if flat.size != J.shape[1]:     # not the layout the Jacobian has: make the held solve
-        return False
+    flat, turn = _flat(free.theta), _flat_codes(free.theta, {"turn": 1}) == 1
     live = np.any(J != 0, axis=0)
     t, o = turn & live, ~turn & live
     if not t.any() or not free.rss > 0:
@@ -195,8 +187,7 @@ def _turns_bound(free: _Solved, spec: _Spec, distinct: int) -> float:
     c = _covariance(free.theta, args, spec, free.rss, distinct)   # one Jacobian serves both
     setup = _setup(free.theta, args, spec, SimpleNamespace(points_count=distinct, rss=free.rss),
                    free_turns=True, covariance=c)
-    point = np.asarray(jax.flatten_util.ravel_pytree(free.theta)[0])
-    tau = _turn_scale(c.J, c.r, setup, point)
+    tau = _turn_scale(c.J, c.r, setup, _flat(free.theta))
     return float(min(math.sqrt(3) * tau, F_CAP))
 
 
