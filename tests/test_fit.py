@@ -520,6 +520,103 @@ def test_normal_equation_step_skips_the_jacobian_where_the_solver_stops(target):
     assert code_cut != 0 and np.any(jtj_cut)
 
 
+@pytest.mark.parametrize("closed", [True, False])
+def test_coarse_to_fine_match_finds_the_nearest_segment(closed):
+    """`residuals._match` with `stride` (as both nearest-point matches use it, the curve
+    `DENSE` times as dense as the points) finds the same segment and place as the plain
+    search over every vertex, for points about a folded hem (another draw of the model)."""
+    from fitkoch._fit.targets import DENSE
+
+    if closed:
+        p = fk.KochParams.round_circle(n=12, radius=15.0, fabric=1.5 * 2 * np.pi * 15.0,
+                                       h=0.5, e1=0.2, k=1.5, f=0.3)
+    else:
+        p = fk.KochParams(**TRUTH)
+    line = np.asarray(fk.buckling_curve(p, key=jax.random.key(1), points=256 * DENSE).points)
+    pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(2), points=256).points)
+    pts = pts + np.random.default_rng(0).normal(scale=0.05, size=pts.shape)
+    fine = [np.asarray(x) for x in residuals._match(jnp.asarray(pts), jnp.asarray(line), closed)]
+    rough = [np.asarray(x) for x in residuals._match(jnp.asarray(pts), jnp.asarray(line), closed,
+                                                      stride=DENSE)]
+    np.testing.assert_array_equal(rough[0], fine[0])
+    np.testing.assert_array_equal(rough[1], fine[1])
+    np.testing.assert_allclose(rough[2], fine[2], rtol=0, atol=1e-15)
+
+
+def _normal_matrix(spec, theta, args, diagonal_from):
+    """`_NormalDampedNewton`'s `JᵀJ` and `Jᵀr` at `theta` (its `query`, tolerances zero)."""
+    def run(th):
+        r, lin = jax.linearize(lambda y: _residuals(y, args, spec), th)
+        info = optx.FunctionInfo.ResidualJac(r, lx.FunctionLinearOperator(
+            lin, jax.eval_shape(lambda: th)))
+        descent = lm._NormalDampedNewton(diagonal_from=diagonal_from)
+        state = descent.init(th, info)
+        state = eqx.tree_at(lambda s: s.residual, state, r + 1.0)   # not stopped
+        out = descent.query(th, info, state)
+        return out.jtj, out.jtr
+
+    return [np.asarray(x) for x in jax.jit(run)(theta)]
+
+
+@pytest.mark.parametrize("kind", ["arclength", "ends_free", "closed"])
+def test_prior_rows_give_a_diagonal_normal_matrix(target, kind):
+    """Every prior residual of a fixed-count problem depends on one coordinate, so
+    `_NormalDampedNewton` adds their part of `JᵀJ` as a diagonal (`diagonal_from`, the
+    data's row count, as `batch._solve_one` passes): the same `JᵀJ` and `Jᵀr` as the dense
+    product of every row, at a point off the regular start."""
+    rng = np.random.default_rng(4)
+    if kind == "closed":
+        p = fk.KochParams.round_circle(n=8, radius=20.0, fabric=1.4 * 2 * np.pi * 20.0,
+                                       h=0.5, e1=0.2, k=2.0, f=0.2)
+        t = _fit.prepare_closed_target(np.asarray(
+            fk.buckling_curve(p, key=jax.random.key(5), points=300).points))
+        spec = _Spec(capacity=8, samples=64, loss="chamfer", fabric_free=False, turns=3,
+                     closed=True)
+        fabric = float(p.fabric)
+    else:
+        t, fabric = _fit.prepare_target(target), TRUTH["fabric"]
+        spec = _Spec(capacity=TRUTH["n"], samples=64, fabric_free=True, turns=3,
+                     loss="arclength" if kind == "arclength" else "chamfer",
+                     ends_free=kind == "ends_free")
+    thetas, per, shared, _ = _best_starts(t, spec, [TRUTH["n"] if kind != "closed" else 8],
+                                          fabric, 0.05, 1)
+    theta = jax.tree_util.tree_map(
+        lambda v: jnp.asarray(np.asarray(v)[0] + rng.normal(scale=0.1, size=v.shape[1:])),
+        thetas)
+    args = jax.tree_util.tree_map(jnp.asarray, {**shared, **_take(per, 0)})
+    flat, unravel = jax.flatten_util.ravel_pytree(theta)
+    jac = np.asarray(jax.jit(jax.jacfwd(lambda x: _residuals(unravel(x), args, spec)))(flat))
+    data = residuals._data_count(args, spec)
+    assert data < jac.shape[0]
+    assert np.all(np.count_nonzero(jac[data:], axis=1) <= 1)
+    dense_jtj, dense_jtr = _normal_matrix(spec, theta, args, None)
+    diag_jtj, diag_jtr = _normal_matrix(spec, theta, args, data)
+    np.testing.assert_allclose(dense_jtj, jac.T @ jac, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(diag_jtj, dense_jtj, rtol=1e-12, atol=1e-13)
+    np.testing.assert_array_equal(diag_jtr, dense_jtr)
+    wrong = _normal_matrix(spec, theta, args, data // 2)[0]   # data rows as a diagonal
+    assert not np.allclose(wrong, dense_jtj)
+
+
+def test_relaxed_count_prior_rows_depend_on_the_count_too(target):
+    """With the fold count fitted, the prior's weights move with it: a prior row depends on
+    its latent and the count, so `batch._solve_one` forms the whole dense product there."""
+    t = _fit.prepare_target(target)
+    spec = _Spec(capacity=TRUTH["n"] + 1, samples=64, loss="arclength", fabric_free=False,
+                 turns=0, relaxed=True)
+    theta = {k: jnp.asarray(v[0]) for k, v in coords._thetas(
+        spec, np.array([0.5]), np.array([0.2]), 1.2, np.zeros(1), np.float64).items()}
+    theta["div"] = jnp.full_like(theta["div"], 0.2)
+    theta["folds"] = jnp.asarray(0.3)
+    args = jax.tree_util.tree_map(jnp.asarray, {
+        **problems._shared(t, spec, TRUTH["fabric"], 0.05),
+        **_take(problems._per(spec, [(2.0, TRUTH["n"] + 0.5)], [1.0], np.float64), 0)})
+    flat, unravel = jax.flatten_util.ravel_pytree(theta)
+    jac = np.asarray(jax.jit(jax.jacfwd(lambda x: _residuals(unravel(x), args, spec)))(flat))
+    data = residuals._data_count(args, spec)
+    assert np.any(np.count_nonzero(jac[data:], axis=1) > 1)
+
+
 def test_faster_growing_trust_region_takes_fewer_steps_to_the_same_cost():
     """The library's Levenberg–Marquardt grows its trust region by `LM_TRUST` (tenfold after
     a step whose reduction ratio is at least 0.75). On a noise-free hem, from the best grid

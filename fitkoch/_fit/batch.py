@@ -44,7 +44,10 @@ def _solve_one(theta0, args, spec: _Spec, max_steps: int):
 
     from .lm import _solver
 
-    solver = _solver(spec.solver, spec.options)
+    # The prior's rows (after the data's) each depend on one coordinate, unless the fold
+    # count is fitted (their weights move with it): their part of `JᵀJ` is a diagonal.
+    solver = _solver(spec.solver, spec.options,
+                     None if spec.relaxed else _data_count(args, spec))
     sol = optx.least_squares(lambda th, a: _residuals(th, a, spec), solver, theta0, args,
                              max_steps=max_steps, throw=False)
     if isinstance(solver, optx.AbstractGaussNewton):

@@ -57,6 +57,10 @@ class _NormalDampedNewton(optx.AbstractDescent):
     rtol: float = 0.0
     atol: float = 0.0
     norm: object = optx.max_norm
+    # Where the residuals that each depend on one coordinate begin (the prior's, after the
+    # data's), or None: their part of `JᵀJ` is its diagonal, `Σ J²` by column, and the
+    # dense product covers the data's rows alone (a capacity-32 photo's 828 rows: 512).
+    diagonal_from: int | None = eqx.field(default=None, static=True)
 
     def init(self, y, f_info_struct):
         flat = jax.flatten_util.ravel_pytree(y)[0]
@@ -73,7 +77,10 @@ class _NormalDampedNewton(optx.AbstractDescent):
         def normal(_):
             eye = jnp.eye(flat.size, dtype=flat.dtype)
             J = jax.vmap(lambda e: f_info.jac.mv(unravel(e)), out_axes=1)(eye)
-            return J.T @ J, J.T @ r
+            if self.diagonal_from is None:
+                return J.T @ J, J.T @ r
+            data = J[: self.diagonal_from]
+            return data.T @ data + jnp.diag(jnp.sum(J[self.diagonal_from:] ** 2, 0)), J.T @ r
 
         def none(_):
             return jnp.zeros((flat.size, flat.size), flat.dtype), jnp.zeros_like(flat)
@@ -97,11 +104,11 @@ class _NormalDampedNewton(optx.AbstractDescent):
             ok, optx.RESULTS.successful, optx.RESULTS.singular)
 
 
-def _solver(name: str, options: FitOptions):
+def _solver(name: str, options: FitOptions, diagonal_from: int | None = None):
     """The optimistix solver `name` (`SOLVERS`) with the tolerances `options.tol`.
     Levenberg–Marquardt is `optx.LevenbergMarquardt` with its damped step taken by
-    `_NormalDampedNewton` (unless `options.normal_lm` is off) and its trust region grown as
-    `options.lm_trust` says. Dogleg solves its Newton steps by the normal equations and
+    `_NormalDampedNewton` (unless `options.normal_lm` is off; `diagonal_from` as there) and
+    its trust region grown as `options.lm_trust` says. Dogleg solves its Newton steps by the normal equations and
     Cholesky (`JᵀJ`, a few dozen parameters): on CPU far faster per step than the default
     QR of the materialised Jacobian."""
     rtol, atol = options.tol
@@ -110,7 +117,8 @@ def _solver(name: str, options: FitOptions):
     solver = SOLVERS[name](rtol=rtol, atol=atol, linear_solver=lx.Normal(lx.Cholesky()))
     if name == "lm" and options.normal_lm:
         solver = eqx.tree_at(lambda s: s.descent, solver,
-                             _NormalDampedNewton(solver.rtol, solver.atol, solver.norm))
+                             _NormalDampedNewton(solver.rtol, solver.atol, solver.norm,
+                                                 diagonal_from))
     if name == "lm" and options.lm_trust is not None:
         cutoff, grow = options.lm_trust
         solver = eqx.tree_at(lambda s: s.search, solver,

@@ -89,7 +89,9 @@ def _matches(dense, args, spec: _Spec):
     out = {"near_j0": j0, "near_j1": j1, "near_t": t, "near_a": fixed[j0], "near_b": fixed[j1]}
     if spec.polyline:
         line = _target_points(args, spec, "outline")
-        b0, b1, tb = _match(coarse, line, spec.closed)
+        # The outline is DENSE times as dense as the model's samples: coarse to fine, as
+        # the forward match (a quarter of the distance table; docs/design.md).
+        b0, b1, tb = _match(coarse, line, spec.closed, stride=DENSE)
         out.update(back=_at(line, b0, b1, tb), back_a=line[b0], back_b=line[b1], back_t=tb,
                    back_j0=b0, back_j1=b1)
     else:
