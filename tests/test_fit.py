@@ -617,6 +617,68 @@ def test_relaxed_count_prior_rows_depend_on_the_count_too(target):
     assert np.any(np.count_nonzero(jac[data:], axis=1) > 1)
 
 
+def _chamfer_problem(target, kind, rng):
+    """A fixed-count nearest-point problem off its regular start: `(spec, theta, args)`.
+    `kind`: "closed", "ends_free", "held" (open, ends held), "unordered", "plain" (closed,
+    point-to-point residuals)."""
+    if kind in ("closed", "plain"):
+        p = fk.KochParams.round_circle(n=8, radius=20.0, fabric=1.4 * 2 * np.pi * 20.0,
+                                       h=0.5, e1=0.2, k=2.0, f=0.2)
+        pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(5), points=300).points)
+        t = _fit.prepare_closed_target(pts + rng.normal(scale=0.1, size=pts.shape))
+        spec = _Spec(capacity=8, samples=64, loss="chamfer", fabric_free=False, turns=3,
+                     closed=True, options=fk.FitOptions(across=kind == "closed"))
+        n, fabric = 8, float(p.fabric)
+    else:
+        pts = np.asarray(target)
+        if kind == "unordered":
+            pts = pts[rng.permutation(len(pts))]
+        t = _fit.prepare_target(pts, ordered=kind != "unordered")
+        spec = _Spec(capacity=TRUTH["n"], samples=64, loss="chamfer", fabric_free=True,
+                     turns=3, polyline=kind != "unordered", ends_free=kind == "ends_free")
+        n, fabric = TRUTH["n"], TRUTH["fabric"]
+    thetas, per, shared, _ = _best_starts(t, spec, [n], fabric, 0.05, 1)
+    theta = jax.tree_util.tree_map(
+        lambda v: jnp.asarray(np.asarray(v)[0] + rng.normal(scale=0.1, size=v.shape[1:])),
+        thetas)
+    return spec, theta, jax.tree_util.tree_map(jnp.asarray, {**shared, **_take(per, 0)})
+
+
+@pytest.mark.parametrize("kind", ["closed", "ends_free", "held", "unordered", "plain"])
+def test_structured_jacobian_equals_forward_mode(target, kind):
+    """`residuals._jacobian` (the control points' Jacobian through the matched rows, then
+    placing and the across projection as 2×2 maps) is `jax.jacfwd` of the residuals, on
+    every kind of fixed-count nearest-point problem."""
+    spec, theta, args = _chamfer_problem(target, kind, np.random.default_rng(6))
+    flat, unravel = jax.flatten_util.ravel_pytree(theta)
+    ref = np.asarray(jax.jit(jax.jacfwd(lambda x: _residuals(unravel(x), args, spec)))(flat))
+    ours = np.asarray(jax.jit(lambda a, t: residuals._jacobian(a, t, spec))(args, theta))
+    assert ours.shape == ref.shape
+    np.testing.assert_allclose(ours, ref, rtol=1e-9, atol=1e-10 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("kind", ["closed", "ends_free"])
+def test_structured_jacobian_solves_as_forward_mode(target, kind):
+    """A fixed-count solve with the structured Jacobian (the default) takes the same steps to
+    the same solution as with one forward pass per coordinate
+    (`FitOptions(structured_jacobian=False)`), to rounding."""
+    spec, theta, args = _chamfer_problem(target, kind, np.random.default_rng(7))
+    one = jax.tree_util.tree_map(lambda v: np.asarray(v)[None], theta)
+    per = {k: np.asarray(v)[None] for k, v in args.items()
+           if k in ("folds", "sign", "turns_on", "basis", "band_first", "band_lo")}
+    shared = {k: v for k, v in args.items() if k not in per}
+    out = {}
+    for structured in (True, False):
+        s = spec._replace(options=fk.FitOptions(structured_jacobian=structured))
+        value, code, steps, rss, cost = batch._solve_single(one, per, shared, spec=s,
+                                                            max_steps=200)
+        out[structured] = (jax.flatten_util.ravel_pytree(value)[0], int(steps[0]),
+                           float(cost[0]))
+    assert out[True][1] == out[False][1] > 3
+    assert out[True][2] == pytest.approx(out[False][2], rel=1e-9)
+    np.testing.assert_allclose(out[True][0], out[False][0], rtol=1e-6, atol=1e-8)
+
+
 def test_faster_growing_trust_region_takes_fewer_steps_to_the_same_cost():
     """The library's Levenberg–Marquardt grows its trust region by `LM_TRUST` (tenfold after
     a step whose reduction ratio is at least 0.75). On a noise-free hem, from the best grid

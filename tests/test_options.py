@@ -14,7 +14,8 @@ from fitkoch._fit.coords import _Spec
 
 def test_defaults_equality_and_checks():
     o = fk.FitOptions()
-    assert (o.across, o.normal_lm, o.lm_trust, o.tol) == (True, True, (0.75, 10.0), (1e-6, 1e-6))
+    assert (o.across, o.normal_lm, o.lm_trust, o.tol, o.structured_jacobian) == (
+        True, True, (0.75, 10.0), (1e-6, 1e-6), True)
     assert fk.FitOptions is _fit.FitOptions
     # Equal options are one program: compared and hashed by value, numbers made floats.
     same = fk.FitOptions(lm_trust=[0.75, 10], tol=(1e-6, 1e-6))
@@ -22,7 +23,8 @@ def test_defaults_equality_and_checks():
     assert fk.FitOptions(across=False) != o
     with pytest.raises(AttributeError):
         o.across = False   # frozen
-    for bad in (dict(across=1), dict(normal_lm="yes"), dict(lm_trust=(1.5, 10.0)),
+    for bad in (dict(across=1), dict(normal_lm="yes"), dict(structured_jacobian=0),
+                dict(lm_trust=(1.5, 10.0)),
                 dict(lm_trust=(0.5,)), dict(tol=(-1.0, 1e-6)), dict(tol="tight")):
         with pytest.raises(fk.ParameterError, match="FitOptions"):
             fk.FitOptions(**bad)

@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -14,7 +15,7 @@ import numpy as np
 from .. import _traced
 from .coords import _Spec
 from .problems import _one, _stack, _take
-from .residuals import _data_count, _residuals
+from .residuals import _data_count, _jacobian, _residuals
 
 CHUNK = 50       # steps per round of a nearest-point fit ...
 STATIONARY = 1e-3  # ... which has converged when a round lowers its cost by less than this
@@ -46,8 +47,12 @@ def _solve_one(theta0, args, spec: _Spec, max_steps: int):
 
     # The prior's rows (after the data's) each depend on one coordinate, unless the fold
     # count is fitted (their weights move with it): their part of `JᵀJ` is a diagonal.
-    solver = _solver(spec.solver, spec.options,
-                     None if spec.relaxed else _data_count(args, spec))
+    fixed = not spec.relaxed
+    jacobian = None
+    if fixed and spec.loss == "chamfer" and spec.options.structured_jacobian:
+        jacobian = jax.tree_util.Partial(functools.partial(_jacobian, spec=spec), args)
+    solver = _solver(spec.solver, spec.options, _data_count(args, spec) if fixed else None,
+                     jacobian)
     sol = optx.least_squares(lambda th, a: _residuals(th, a, spec), solver, theta0, args,
                              max_steps=max_steps, throw=False)
     if isinstance(solver, optx.AbstractGaussNewton):

@@ -61,6 +61,10 @@ class _NormalDampedNewton(optx.AbstractDescent):
     # data's), or None: their part of `JᵀJ` is its diagonal, `Σ J²` by column, and the
     # dense product covers the data's rows alone (a capacity-32 photo's 828 rows: 512).
     diagonal_from: int | None = eqx.field(default=None, static=True)
+    # The Jacobian at a point, built from the residuals' structure (`y -> J`, a
+    # `jax.tree_util.Partial` holding the problem's data: `residuals._jacobian`), or None:
+    # `J` one forward pass of the linearised residuals per coordinate.
+    jacobian: object = None
 
     def init(self, y, f_info_struct):
         flat = jax.flatten_util.ravel_pytree(y)[0]
@@ -75,8 +79,11 @@ class _NormalDampedNewton(optx.AbstractDescent):
         stop = _cauchy_stop(self.rtol, self.atol, self.norm, y, y_diff, r, r - state.residual)
 
         def normal(_):
-            eye = jnp.eye(flat.size, dtype=flat.dtype)
-            J = jax.vmap(lambda e: f_info.jac.mv(unravel(e)), out_axes=1)(eye)
+            if self.jacobian is not None:
+                J = self.jacobian(y)
+            else:
+                eye = jnp.eye(flat.size, dtype=flat.dtype)
+                J = jax.vmap(lambda e: f_info.jac.mv(unravel(e)), out_axes=1)(eye)
             if self.diagonal_from is None:
                 return J.T @ J, J.T @ r
             data = J[: self.diagonal_from]
@@ -104,11 +111,12 @@ class _NormalDampedNewton(optx.AbstractDescent):
             ok, optx.RESULTS.successful, optx.RESULTS.singular)
 
 
-def _solver(name: str, options: FitOptions, diagonal_from: int | None = None):
+def _solver(name: str, options: FitOptions, diagonal_from: int | None = None,
+            jacobian=None):
     """The optimistix solver `name` (`SOLVERS`) with the tolerances `options.tol`.
     Levenberg–Marquardt is `optx.LevenbergMarquardt` with its damped step taken by
-    `_NormalDampedNewton` (unless `options.normal_lm` is off; `diagonal_from` as there) and
-    its trust region grown as `options.lm_trust` says. Dogleg solves its Newton steps by the normal equations and
+    `_NormalDampedNewton` (unless `options.normal_lm` is off; `diagonal_from` and
+    `jacobian` as there) and its trust region grown as `options.lm_trust` says. Dogleg solves its Newton steps by the normal equations and
     Cholesky (`JᵀJ`, a few dozen parameters): on CPU far faster per step than the default
     QR of the materialised Jacobian."""
     rtol, atol = options.tol
@@ -118,7 +126,7 @@ def _solver(name: str, options: FitOptions, diagonal_from: int | None = None):
     if name == "lm" and options.normal_lm:
         solver = eqx.tree_at(lambda s: s.descent, solver,
                              _NormalDampedNewton(solver.rtol, solver.atol, solver.norm,
-                                                 diagonal_from))
+                                                 diagonal_from, jacobian))
     if name == "lm" and options.lm_trust is not None:
         cutoff, grow = options.lm_trust
         solver = eqx.tree_at(lambda s: s.search, solver,

@@ -36,6 +36,12 @@ class FitOptions:
       above which a step counts as good, factor by which the region then grows)`
       (`optx.ClassicalTrustRegion`'s `high_cutoff`, `high_constant`). `None`:
       optimistix's defaults, `(0.99, 3.5)`.
+    - `structured_jacobian` (default `True`): Levenberg–Marquardt's `J` of a fixed-count
+      nearest-point problem is built from the residuals' structure
+      (`residuals._jacobian`: the control points' Jacobian times the matched rows of the
+      sampling matrix, then the placing and the across projection as 2×2 maps). `False`:
+      one forward pass of the whole model per coordinate (the same `J` to rounding; for
+      comparison).
     - `tol` (default `(1e-6, 1e-6)`): `(rtol, atol)` of the solvers' Cauchy termination
       test, on the fit coordinates and the cost.
     """
@@ -44,10 +50,11 @@ class FitOptions:
     normal_lm: bool = True
     lm_trust: tuple[float, float] | None = (0.75, 10.0)
     tol: tuple[float, float] = (1e-6, 1e-6)
+    structured_jacobian: bool = True
 
     def __post_init__(self):
         # Canonical values (bools, tuples of floats), so that equal options are one program.
-        for name in ("across", "normal_lm"):
+        for name in ("across", "normal_lm", "structured_jacobian"):
             value = getattr(self, name)
             if not isinstance(value, bool):
                 raise ParameterError(f"FitOptions.{name} = {value!r}; give True or False")

@@ -5,6 +5,7 @@ matched at every evaluation) and the prior's residuals on the latent shifts and 
 from __future__ import annotations
 
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 
 from .._spline import SplineBand, resample_spline, spline_band
@@ -127,16 +128,13 @@ def _data_residuals(theta, args, spec: _Spec):
                 else SplineBand(args["band_first"], args["band_lo"]))
         model = resample_spline(ctrl, basis, spec.samples, band)
         return (model - args["resampled"] * flip).reshape(-1)
-    dense = _place(basis @ ctrl, theta, spec)
     # Nearest-point residuals both ways: from the target's points to the model curve, and
     # from `samples` points of the model to the target, matched at every evaluation. The
     # matched model points are rows of the sampling matrix times the control points (the
     # rows sum to one, so placing commutes), which keeps the Jacobian a matrix product.
     across = _across if spec.options.across else (lambda r, a, b, t: r)
     pts = _target_points(args, spec)
-    m = _matches(dense, args, spec)
-    t = m["near_t"][:, None]
-    rows = (1 - t) * basis[m["near_j0"]] + t * basis[m["near_j1"]]
+    m, rows = _matched_rows(ctrl, basis, theta, args, spec)
     near = _place(rows @ ctrl, theta, spec)
     coarse = _place(basis[::DENSE] @ ctrl, theta, spec)
     fwd = across(pts - near, m["near_a"], m["near_b"], m["near_t"]) * args["live"][:, None]
@@ -145,6 +143,62 @@ def _data_residuals(theta, args, spec: _Spec):
         back = across(back, m["back_a"], m["back_b"], m["back_t"])
     return jnp.concatenate([fwd.reshape(-1), (back * _back_weights(m, args, spec)[:, None]
                                               ).reshape(-1)])
+
+
+def _matched_rows(ctrl, basis, theta, args, spec: _Spec):
+    """The nearest-point matches at the model (`_matches`) and the rows of the sampling
+    matrix that give the model points matched to the target's points (fixed weights)."""
+    m = _matches(_place(basis @ ctrl, theta, spec), args, spec)
+    t = m["near_t"][:, None]
+    return m, (1 - t) * basis[m["near_j0"]] + t * basis[m["near_j1"]]
+
+
+def _data_jacobian(theta, args, spec: _Spec):
+    """The Jacobian of the nearest-point data residuals (`_data_residuals`, fixed fold
+    count) as `(rows, coordinates)`, built from its structure instead of one forward pass
+    of the whole model per coordinate: the control points' Jacobian (one forward pass of
+    the Koch construction per coordinate) times the matched rows of the sampling matrix
+    in one matrix product, then each point's placing and its across projection, which are
+    linear in the point and are applied as the 2×2 maps they are. Equal to `jax.jacfwd` of
+    the residuals to rounding (tested); `_NormalDampedNewton` forms the normal equations
+    from it (`batch._solve_one`)."""
+    flat, unravel = jax.flatten_util.ravel_pytree(theta)
+    ctrl, basis = _control(theta, args, spec)
+    jc = jax.jacfwd(lambda x: _control(unravel(x), args, spec)[0])(flat)   # (C, 2, p)
+    m, rows = _matched_rows(ctrl, basis, theta, args, spec)
+    both = jnp.concatenate([rows, basis[::DENSE]])
+    y = both @ ctrl
+    # Placing is a turn and a shift: `dy` turned, plus the placing's own coordinates.
+    turn = jax.jacfwd(lambda v: _place(v[None], theta, spec)[0])(jnp.zeros(2, y.dtype))
+    jy = (jnp.einsum("ij,njp->nip", turn, jnp.einsum("nc,cjp->njp", both, jc))
+          + jax.jacfwd(lambda x: _place(y, unravel(x), spec))(flat))
+    k = rows.shape[0]
+
+    def project(a, b, t):  # `_across` is linear in its vectors: its 2×2 map at each
+        if not spec.options.across:
+            return jnp.broadcast_to(jnp.eye(2, dtype=y.dtype), (a.shape[0], 2, 2))
+        return jax.vmap(jax.jacfwd(lambda r, a, b, t: _across(r[None], a[None], b[None],
+                                                              t[None])[0]))(
+            jnp.zeros_like(a), a, b, t)
+
+    fwd = -jnp.einsum("nij,njp->nip", project(m["near_a"], m["near_b"], m["near_t"]),
+                      jy[:k]) * args["live"][:, None, None]
+    back = jy[k:]
+    if spec.polyline:
+        back = jnp.einsum("nij,njp->nip", project(m["back_a"], m["back_b"], m["back_t"]),
+                          back)
+    back = back * _back_weights(m, args, spec)[:, None, None]
+    return jnp.concatenate([fwd.reshape(-1, flat.size), back.reshape(-1, flat.size)])
+
+
+def _jacobian(args, theta, spec: _Spec):
+    """The Jacobian of every residual (`_residuals`) of a fixed-count nearest-point
+    problem: the data's by `_data_jacobian`, the prior's by forward mode (each row an
+    elementwise function of one coordinate)."""
+    flat, unravel = jax.flatten_util.ravel_pytree(theta)
+    prior = jax.jacfwd(lambda x: _prior_residuals(
+        unravel(x), _folds(unravel(x), args, spec), args, spec))(flat)
+    return jnp.concatenate([_data_jacobian(theta, args, spec), prior])
 
 
 def _back_weights(m, args, spec: _Spec):
