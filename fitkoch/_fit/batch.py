@@ -45,8 +45,9 @@ def _solve_one(theta0, args, spec: _Spec, max_steps: int):
 
     from .lm import _solver
 
-    # The prior's rows (after the data's) each depend on one coordinate, unless the fold
-    # count is fitted (their weights move with it): their part of `JᵀJ` is a diagonal.
+    # At a fixed fold count the prior's rows (after the data's) each depend on one
+    # coordinate, so their part of `JᵀJ` is a diagonal (a fitted count moves their
+    # weights), and a nearest-point problem's `J` is built from its structure.
     fixed = not spec.relaxed
     jacobian = None
     if fixed and spec.loss == "chamfer" and spec.options.structured_jacobian:

@@ -116,9 +116,10 @@ def _solver(name: str, options: FitOptions, diagonal_from: int | None = None,
     """The optimistix solver `name` (`SOLVERS`) with the tolerances `options.tol`.
     Levenberg–Marquardt is `optx.LevenbergMarquardt` with its damped step taken by
     `_NormalDampedNewton` (unless `options.normal_lm` is off; `diagonal_from` and
-    `jacobian` as there) and its trust region grown as `options.lm_trust` says. Dogleg solves its Newton steps by the normal equations and
-    Cholesky (`JᵀJ`, a few dozen parameters): on CPU far faster per step than the default
-    QR of the materialised Jacobian."""
+    `jacobian` as there) and its trust region grown as `options.lm_trust` says. Dogleg
+    solves its Newton steps by the normal equations and Cholesky (`JᵀJ`, a few dozen
+    parameters): on CPU far faster per step than the default QR of the materialised
+    Jacobian."""
     rtol, atol = options.tol
     if name == "bfgs":
         return optx.BFGS(rtol=rtol, atol=atol)

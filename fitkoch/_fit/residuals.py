@@ -1,5 +1,7 @@
 """Residuals: the data residuals of a problem (by arc length, or nearest-point both ways,
-matched at every evaluation) and the prior's residuals on the latent shifts and turns.
+matched at every evaluation) and the prior's residuals on the latent shifts and turns; the
+Jacobian of a fixed-count nearest-point problem's residuals from their structure
+(`_jacobian`, for the solver's normal equations).
 """
 
 from __future__ import annotations
