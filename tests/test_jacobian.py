@@ -50,6 +50,40 @@ def test_coarse_to_fine_match_finds_the_nearest_segment(closed):
     np.testing.assert_allclose(rough[2], fine[2], rtol=0, atol=1e-15)
 
 
+def _problem(target, kind, rng):
+    """A fixed-count problem off its regular start: `(spec, theta, args)`. `kind`: nearest
+    point, "closed", "ends_free", "held" (open, ends held), "unordered", "plain" (closed,
+    point-to-point residuals); or "arclength" (open, by arc length)."""
+    if kind in ("closed", "plain"):
+        p = fk.KochParams.round_circle(n=8, radius=20.0, fabric=1.4 * 2 * np.pi * 20.0,
+                                       h=0.5, e1=0.2, k=2.0, f=0.2)
+        pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(5), points=300).points)
+        t = _fit.prepare_closed_target(pts + rng.normal(scale=0.1, size=pts.shape))
+        spec = _Spec(capacity=8, samples=64, loss="chamfer", fabric_free=False, turns=3,
+                     closed=True, options=fk.FitOptions(across=kind == "closed"))
+        n, fabric = 8, float(p.fabric)
+    else:
+        pts = np.asarray(target)
+        if kind == "unordered":
+            pts = pts[rng.permutation(len(pts))]
+        t = _fit.prepare_target(pts, ordered=kind != "unordered")
+        spec = _Spec(capacity=TRUTH["n"], samples=64, fabric_free=True, turns=3,
+                     loss="arclength" if kind == "arclength" else "chamfer",
+                     polyline=kind != "unordered", ends_free=kind == "ends_free")
+        n, fabric = TRUTH["n"], TRUTH["fabric"]
+    thetas, per, shared, _ = _best_starts(t, spec, [n], fabric, 0.05, 1)
+    theta = jax.tree_util.tree_map(
+        lambda v: jnp.asarray(np.asarray(v)[0] + rng.normal(scale=0.1, size=v.shape[1:])),
+        thetas)
+    return spec, theta, jax.tree_util.tree_map(jnp.asarray, {**shared, **_take(per, 0)})
+
+
+def _forward_jacobian(spec, theta, args):
+    """`jax.jacfwd` of every residual at `theta` (the reference)."""
+    flat, unravel = jax.flatten_util.ravel_pytree(theta)
+    return np.asarray(jax.jit(jax.jacfwd(lambda x: _residuals(unravel(x), args, spec)))(flat))
+
+
 def _normal_matrices(spec, theta, args, splits):
     """`_NormalDampedNewton`'s `JᵀJ` and `Jᵀr` at `theta` (its `query`, tolerances zero),
     for each `diagonal_from` of `splits`, in one program."""
@@ -75,28 +109,8 @@ def test_prior_rows_give_a_diagonal_normal_matrix(target, kind):
     `_NormalDampedNewton` adds their part of `JᵀJ` as a diagonal (`diagonal_from`, the
     data's row count, as `batch._solve_one` passes): the same `JᵀJ` and `Jᵀr` as the dense
     product of every row, at a point off the regular start."""
-    rng = np.random.default_rng(4)
-    if kind == "closed":
-        p = fk.KochParams.round_circle(n=8, radius=20.0, fabric=1.4 * 2 * np.pi * 20.0,
-                                       h=0.5, e1=0.2, k=2.0, f=0.2)
-        t = _fit.prepare_closed_target(np.asarray(
-            fk.buckling_curve(p, key=jax.random.key(5), points=300).points))
-        spec = _Spec(capacity=8, samples=64, loss="chamfer", fabric_free=False, turns=3,
-                     closed=True)
-        fabric = float(p.fabric)
-    else:
-        t, fabric = _fit.prepare_target(target), TRUTH["fabric"]
-        spec = _Spec(capacity=TRUTH["n"], samples=64, fabric_free=True, turns=3,
-                     loss="arclength" if kind == "arclength" else "chamfer",
-                     ends_free=kind == "ends_free")
-    thetas, per, shared, _ = _best_starts(t, spec, [TRUTH["n"] if kind != "closed" else 8],
-                                          fabric, 0.05, 1)
-    theta = jax.tree_util.tree_map(
-        lambda v: jnp.asarray(np.asarray(v)[0] + rng.normal(scale=0.1, size=v.shape[1:])),
-        thetas)
-    args = jax.tree_util.tree_map(jnp.asarray, {**shared, **_take(per, 0)})
-    flat, unravel = jax.flatten_util.ravel_pytree(theta)
-    jac = np.asarray(jax.jit(jax.jacfwd(lambda x: _residuals(unravel(x), args, spec)))(flat))
+    spec, theta, args = _problem(target, kind, np.random.default_rng(4))
+    jac = _forward_jacobian(spec, theta, args)
     data = residuals._data_count(args, spec)
     assert data < jac.shape[0]
     assert np.all(np.count_nonzero(jac[data:], axis=1) <= 1)
@@ -121,37 +135,9 @@ def test_relaxed_count_prior_rows_depend_on_the_count_too(target):
     args = jax.tree_util.tree_map(jnp.asarray, {
         **problems._shared(t, spec, TRUTH["fabric"], 0.05),
         **_take(problems._per(spec, [(2.0, TRUTH["n"] + 0.5)], [1.0], np.float64), 0)})
-    flat, unravel = jax.flatten_util.ravel_pytree(theta)
-    jac = np.asarray(jax.jit(jax.jacfwd(lambda x: _residuals(unravel(x), args, spec)))(flat))
+    jac = _forward_jacobian(spec, theta, args)
     data = residuals._data_count(args, spec)
     assert np.any(np.count_nonzero(jac[data:], axis=1) > 1)
-
-
-def _chamfer_problem(target, kind, rng):
-    """A fixed-count nearest-point problem off its regular start: `(spec, theta, args)`.
-    `kind`: "closed", "ends_free", "held" (open, ends held), "unordered", "plain" (closed,
-    point-to-point residuals)."""
-    if kind in ("closed", "plain"):
-        p = fk.KochParams.round_circle(n=8, radius=20.0, fabric=1.4 * 2 * np.pi * 20.0,
-                                       h=0.5, e1=0.2, k=2.0, f=0.2)
-        pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(5), points=300).points)
-        t = _fit.prepare_closed_target(pts + rng.normal(scale=0.1, size=pts.shape))
-        spec = _Spec(capacity=8, samples=64, loss="chamfer", fabric_free=False, turns=3,
-                     closed=True, options=fk.FitOptions(across=kind == "closed"))
-        n, fabric = 8, float(p.fabric)
-    else:
-        pts = np.asarray(target)
-        if kind == "unordered":
-            pts = pts[rng.permutation(len(pts))]
-        t = _fit.prepare_target(pts, ordered=kind != "unordered")
-        spec = _Spec(capacity=TRUTH["n"], samples=64, loss="chamfer", fabric_free=True,
-                     turns=3, polyline=kind != "unordered", ends_free=kind == "ends_free")
-        n, fabric = TRUTH["n"], TRUTH["fabric"]
-    thetas, per, shared, _ = _best_starts(t, spec, [n], fabric, 0.05, 1)
-    theta = jax.tree_util.tree_map(
-        lambda v: jnp.asarray(np.asarray(v)[0] + rng.normal(scale=0.1, size=v.shape[1:])),
-        thetas)
-    return spec, theta, jax.tree_util.tree_map(jnp.asarray, {**shared, **_take(per, 0)})
 
 
 @pytest.mark.parametrize("kind", ["closed", "ends_free", "held", "unordered", "plain"])
@@ -159,9 +145,8 @@ def test_structured_jacobian_equals_forward_mode(target, kind):
     """`residuals._jacobian` (the control points' Jacobian through the matched rows, then
     placing and the across projection as 2×2 maps) is `jax.jacfwd` of the residuals, on
     every kind of fixed-count nearest-point problem."""
-    spec, theta, args = _chamfer_problem(target, kind, np.random.default_rng(6))
-    flat, unravel = jax.flatten_util.ravel_pytree(theta)
-    ref = np.asarray(jax.jit(jax.jacfwd(lambda x: _residuals(unravel(x), args, spec)))(flat))
+    spec, theta, args = _problem(target, kind, np.random.default_rng(6))
+    ref = _forward_jacobian(spec, theta, args)
     ours = np.asarray(jax.jit(lambda a, t: residuals._jacobian(a, t, spec))(args, theta))
     assert ours.shape == ref.shape
     np.testing.assert_allclose(ours, ref, rtol=1e-9, atol=1e-10 * np.abs(ref).max())
@@ -171,7 +156,7 @@ def test_structured_jacobian_solves_as_forward_mode(target):
     """A fixed-count solve of a closed target with the structured Jacobian (the default)
     takes the same steps to the same solution as with one forward pass per coordinate
     (`FitOptions(structured_jacobian=False)`), to rounding."""
-    spec, theta, args = _chamfer_problem(target, "closed", np.random.default_rng(7))
+    spec, theta, args = _problem(target, "closed", np.random.default_rng(7))
     one = jax.tree_util.tree_map(lambda v: np.asarray(v)[None], theta)
     per = {k: np.asarray(v)[None] for k, v in args.items()
            if k in ("folds", "sign", "turns_on", "basis", "band_first", "band_lo")}

@@ -119,6 +119,12 @@ def _across(r, a, b, t):
     return jnp.where(inside[:, None], across, r)
 
 
+def _across_for(spec: _Spec):
+    """The map of a nearest-point residual's vectors: `_across` where `FitOptions.across`
+    says so, else the vectors as they are."""
+    return _across if spec.options.across else (lambda r, a, b, t: r)
+
+
 def _data_residuals(theta, args, spec: _Spec):
     """The data residuals: by arc length (the model resampled evenly against the target's
     resampled points), or nearest-point both ways (`_matches`)."""
@@ -134,7 +140,7 @@ def _data_residuals(theta, args, spec: _Spec):
     # from `samples` points of the model to the target, matched at every evaluation. The
     # matched model points are rows of the sampling matrix times the control points (the
     # rows sum to one, so placing commutes), which keeps the Jacobian a matrix product.
-    across = _across if spec.options.across else (lambda r, a, b, t: r)
+    across = _across_for(spec)
     pts = _target_points(args, spec)
     m, rows = _matched_rows(ctrl, basis, theta, args, spec)
     near = _place(rows @ ctrl, theta, spec)
@@ -165,8 +171,12 @@ def _data_jacobian(theta, args, spec: _Spec):
     the residuals to rounding (tested); `_NormalDampedNewton` forms the normal equations
     from it (`batch._solve_one`)."""
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
-    ctrl, basis = _control(theta, args, spec)
-    jc = jax.jacfwd(lambda x: _control(unravel(x), args, spec)[0])(flat)   # (C, 2, p)
+
+    def control(x):  # the control points, with themselves and the sampling matrix as aux
+        ctrl, basis = _control(unravel(x), args, spec)
+        return ctrl, (ctrl, basis)
+
+    jc, (ctrl, basis) = jax.jacfwd(control, has_aux=True)(flat)   # jc: (C, 2, p)
     m, rows = _matched_rows(ctrl, basis, theta, args, spec)
     both = jnp.concatenate([rows, basis[::DENSE]])
     y = both @ ctrl
@@ -176,11 +186,11 @@ def _data_jacobian(theta, args, spec: _Spec):
           + jax.jacfwd(lambda x: _place(y, unravel(x), spec))(flat))
     k = rows.shape[0]
 
-    def project(a, b, t):  # `_across` is linear in its vectors: its 2×2 map at each
-        if not spec.options.across:
-            return jnp.broadcast_to(jnp.eye(2, dtype=y.dtype), (a.shape[0], 2, 2))
-        return jax.vmap(jax.jacfwd(lambda r, a, b, t: _across(r[None], a[None], b[None],
-                                                              t[None])[0]))(
+    across = _across_for(spec)
+
+    def project(a, b, t):  # the residuals' map is linear in its vectors: its 2×2 at each
+        return jax.vmap(jax.jacfwd(lambda r, a, b, t: across(r[None], a[None], b[None],
+                                                             t[None])[0]))(
             jnp.zeros_like(a), a, b, t)
 
     fwd = -jnp.einsum("nij,njp->nip", project(m["near_a"], m["near_b"], m["near_t"]),
