@@ -2,18 +2,16 @@
 
 import re
 
-import equinox as eqx
 import jax
 import jax.flatten_util
 import jax.numpy as jnp
-import lineax as lx
 import optimistix as optx
 import numpy as np
 import pytest
 
 import fitkoch as fk
 from fitkoch import _fit
-from fitkoch._fit import (batch, coords, lm, problems, report, residuals, sampling, search,
+from fitkoch._fit import (batch, coords, problems, report, residuals, sampling, search,
                           starts)
 from fitkoch._fit.coords import _Spec
 from fitkoch._fit import fits
@@ -453,108 +451,6 @@ def test_nearest_point_residuals_same_cost_and_gradient_across_or_not():
     assert c_across == pytest.approx(c_plain, rel=1e-12)
     np.testing.assert_allclose(g_across, g_plain, rtol=1e-8, atol=1e-10 * np.abs(g_plain).max())
     assert not np.allclose(j_across, j_plain)   # the Gauss–Newton model differs
-
-
-def test_normal_equation_step_follows_optimistix_levenberg_marquardt(target):
-    """`_NormalDampedNewton` forms the normal equations once per accepted point; the iterates
-    are those of optimistix's own damped step (`FitOptions(normal_lm=False)`) to rounding,
-    with a rejected step or two on the way (the trust region shrinks, then grows again)."""
-    t = _fit.prepare_target(target)
-    spec = _Spec(capacity=8, samples=64, loss="arclength", fabric_free=True, turns=0)
-    thetas, per, shared, _ = _best_starts(t, spec, [7], None, 0.05, 1)
-    theta, args = _take(thetas, 0), {**shared, **_take(per, 0)}
-
-    def solve(normal, steps):
-        solver = optx.LevenbergMarquardt(1e-8, 1e-8, linear_solver=lx.Normal(lx.Cholesky()))
-        if normal:
-            solver = eqx.tree_at(lambda s: s.descent, solver, lm._NormalDampedNewton())
-        @jax.jit
-        def run(th):
-            sol = optx.least_squares(lambda y, a: _residuals(y, a, spec), solver, th, args,
-                                     max_steps=steps, throw=False)
-            return sol.value, sol.stats["num_steps"], sol.state.num_accepted_steps
-
-        value, n, accepted = run(theta)
-        return jax.flatten_util.ravel_pytree(value)[0], int(n), int(accepted)
-
-    for steps in (3, 40):
-        y_normal, n_normal, acc_normal = solve(True, steps)
-        y_optx, n_optx, acc_optx = solve(False, steps)
-        assert (n_normal, acc_normal) == (n_optx, acc_optx)
-        np.testing.assert_allclose(y_normal, y_optx, rtol=1e-7, atol=1e-9)
-    assert acc_normal < n_normal    # some steps were rejected: the damping changed on the way
-    assert not np.allclose(y_normal, jax.flatten_util.ravel_pytree(theta)[0])
-
-
-def test_normal_equation_step_skips_the_jacobian_where_the_solver_stops(target):
-    """At the accepted point where Levenberg–Marquardt stops, `_NormalDampedNewton` makes the
-    solver's own termination test and forms no normal equations (they would serve a step
-    never taken): the same steps and solution as without the test, and at the end `JᵀJ` is
-    zero, where it is not when the solve stops at its step limit instead."""
-    t = _fit.prepare_target(target)
-    spec = _Spec(capacity=TRUTH["n"], samples=64, loss="arclength", fabric_free=False,
-                 turns=3)
-    thetas, per, shared, _ = _best_starts(t, spec, [TRUTH["n"]], TRUTH["fabric"], 0.05, 1)
-    theta, args = _take(thetas, 0), {**shared, **_take(per, 0)}
-
-    def solve(skip, steps):
-        solver = lm._solver("lm", fk.FitOptions())
-        if not skip:   # no tolerances: the test never passes, a Jacobian at every point
-            solver = eqx.tree_at(lambda s: s.descent, solver, lm._NormalDampedNewton())
-
-        @jax.jit
-        def run(th):
-            sol = optx.least_squares(lambda y, a: _residuals(y, a, spec), solver, th, args,
-                                     max_steps=steps, throw=False)
-            return (jax.flatten_util.ravel_pytree(sol.value)[0], sol.stats["num_steps"],
-                    sol.result._value, sol.state.descent_state.jtj)
-
-        return [np.asarray(x) for x in run(theta)]
-
-    y_skip, n_skip, code_skip, jtj_skip = solve(True, 256)
-    y_all, n_all, code_all, jtj_all = solve(False, 256)
-    assert code_skip == code_all == 0 and n_skip == n_all > 3
-    np.testing.assert_array_equal(y_skip, y_all)
-    assert not np.any(jtj_skip) and np.any(jtj_all)
-    *_, code_cut, jtj_cut = solve(True, int(n_skip) - 2)   # stopped short: no termination
-    assert code_cut != 0 and np.any(jtj_cut)
-
-
-def test_faster_growing_trust_region_takes_fewer_steps_to_the_same_cost():
-    """The library's Levenberg–Marquardt grows its trust region by `LM_TRUST` (tenfold after
-    a step whose reduction ratio is at least 0.75). On a noise-free hem, from the best grid
-    starts of the fixed-n problem with every latent free, it takes fewer steps in all than
-    optimistix's default region (0.99, 3.5), and reaches the same cost from each start.
-    (On noisy hems this problem's step counts go either way; the README has the figures.)"""
-    assert fk.FitOptions().lm_trust == (0.75, 10.0)
-    region = lm._solver("lm", fk.FitOptions()).search
-    assert (region.high_cutoff, region.high_constant) == fk.FitOptions().lm_trust
-    pts = np.asarray(fk.buckling_curve(fk.KochParams(**TRUTH), key=jax.random.key(3),
-                                       points=300).points)
-    t = _fit.prepare_target(pts)
-    spec = _Spec(capacity=TRUTH["n"], samples=128, loss="arclength", fabric_free=False,
-                 turns=3)
-    thetas, per, shared, _ = _best_starts(t, spec, [TRUTH["n"]], TRUTH["fabric"], 0.05, 4)
-
-    def solve(solver):
-        @jax.jit
-        def run(th, a):
-            sol = optx.least_squares(lambda y, b: _residuals(y, b, spec), solver, th, a,
-                                     max_steps=256, throw=False)
-            cost = jnp.sum(sol.state.f_info.residual ** 2)
-            return sol.stats["num_steps"], sol.result._value, cost
-
-        out = [run(_take(thetas, i), {**shared, **_take(per, i)})
-               for i in range(len(per["sign"]))]
-        return [np.array([float(o[j]) for o in out]) for j in range(3)]
-
-    fast = lm._solver("lm", fk.FitOptions())
-    default = eqx.tree_at(lambda s: s.search, fast, optx.ClassicalTrustRegion())
-    steps_fast, code_fast, cost_fast = solve(fast)
-    steps_default, code_default, cost_default = solve(default)
-    assert not np.any(code_fast) and not np.any(code_default)
-    assert steps_fast.sum() < steps_default.sum()
-    np.testing.assert_allclose(cost_fast, cost_default, rtol=1e-8)
 
 
 def test_start_costs_in_blocks_equal_each_start_alone(target):

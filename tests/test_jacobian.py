@@ -2,13 +2,10 @@
 of `JᵀJ` as a diagonal, and the Jacobian of a nearest-point problem from its structure
 (`residuals._jacobian`), each against its plain form."""
 
-import equinox as eqx
 import jax
 import jax.flatten_util
 import jax.numpy as jnp
-import lineax as lx
 import numpy as np
-import optimistix as optx
 import pytest
 
 import fitkoch as fk
@@ -85,20 +82,13 @@ def _forward_jacobian(spec, theta, args):
 
 
 def _normal_matrices(spec, theta, args, splits):
-    """`_NormalDampedNewton`'s `JᵀJ` and `Jᵀr` at `theta` (its `query`, tolerances zero),
-    for each `diagonal_from` of `splits`, in one program."""
+    """The solver's `JᵀJ` and `Jᵀr` at `theta` (`_NormalLevenbergMarquardt.normal`, `J` by
+    forward mode), for each `diagonal_from` of `splits`, in one program."""
     def run(th):
-        r, lin = jax.linearize(lambda y: _residuals(y, args, spec), th)
-        info = optx.FunctionInfo.ResidualJac(r, lx.FunctionLinearOperator(
-            lin, jax.eval_shape(lambda: th)))
-        out = []
-        for split in splits:
-            descent = lm._NormalDampedNewton(diagonal_from=split)
-            state = descent.init(th, info)
-            state = eqx.tree_at(lambda s: s.residual, state, r + 1.0)   # not stopped
-            new = descent.query(th, info, state)
-            out.append((new.jtj, new.jtr))
-        return out
+        fn = lambda y, a: (_residuals(y, a, spec), None)  # noqa: E731  (as optimistix's)
+        r = fn(th, args)[0]
+        return [lm._NormalLevenbergMarquardt(0.0, 0.0, diagonal_from=split).normal(
+            fn, th, r, args) for split in splits]
 
     return [[np.asarray(x) for x in pair] for pair in jax.jit(run)(theta)]
 
@@ -106,7 +96,7 @@ def _normal_matrices(spec, theta, args, splits):
 @pytest.mark.parametrize("kind", ["arclength", "ends_free", "closed"])
 def test_prior_rows_give_a_diagonal_normal_matrix(target, kind):
     """Every prior residual of a fixed-count problem depends on one coordinate, so
-    `_NormalDampedNewton` adds their part of `JᵀJ` as a diagonal (`diagonal_from`, the
+    the solver adds their part of `JᵀJ` as a diagonal (`diagonal_from`, the
     data's row count, as `batch._solve_one` passes): the same `JᵀJ` and `Jᵀr` as the dense
     product of every row, at a point off the regular start."""
     spec, theta, args = _problem(target, kind, np.random.default_rng(4))

@@ -45,8 +45,8 @@ def test_no_switch_is_a_module_setting():
 
 def test_the_solver_follows_its_options():
     ours = lm._solver("lm", fk.FitOptions())
-    assert isinstance(ours.descent, lm._NormalDampedNewton)
-    assert (ours.search.high_cutoff, ours.search.high_constant) == (0.75, 10.0)
+    assert isinstance(ours, lm._NormalLevenbergMarquardt)
+    assert (ours.high_cutoff, ours.high_constant) == (0.75, 10.0)
     assert (ours.rtol, ours.atol) == (1e-6, 1e-6)
     plain = lm._solver("lm", fk.FitOptions(normal_lm=False, lm_trust=None, tol=(1e-8, 1e-9)))
     assert isinstance(plain.descent, optx.DampedNewtonDescent)

@@ -26,7 +26,7 @@ The modules, in the order of the pipeline (each imports only modules before it, 
 - `sampling`: the spline's sampling matrices, the moving-knot basis of a real fold count;
 - `problems`: a batch of problems as arrays (`_shared`, `_per`);
 - `residuals`: nearest-point matching, the data and prior residuals;
-- `lm`: the Levenberg–Marquardt descent on normal equations, the solvers;
+- `lm`: Levenberg–Marquardt on normal equations (an optimistix solver), the solvers;
 - `batch`: compiled batched solves and start costs, the best solve per label;
 - `starts`: the grid of starts, a closed curve's node starts;
 - `search`: the fold-count criterion, `fold_search` (by capacity class, the decisive

@@ -43,7 +43,7 @@ def _solve_one(theta0, args, spec: _Spec, max_steps: int):
     # them without optimistix (and lineax) being imported at all.
     import optimistix as optx
 
-    from .lm import _solver
+    from .lm import _NormalLevenbergMarquardt, _solver
 
     # At a fixed fold count the prior's rows (after the data's) each depend on one
     # coordinate, so their part of `JᵀJ` is a diagonal (a fitted count moves their
@@ -56,9 +56,11 @@ def _solve_one(theta0, args, spec: _Spec, max_steps: int):
                      jacobian)
     sol = optx.least_squares(lambda th, a: _residuals(th, a, spec), solver, theta0, args,
                              max_steps=max_steps, throw=False)
-    if isinstance(solver, optx.AbstractGaussNewton):
-        # The residuals at the accepted point, kept by the solver: evaluating them again
-        # would put another copy of the model into the program.
+    # The residuals at the accepted point, kept by the solver: evaluating them again would
+    # put another copy of the model into the program.
+    if isinstance(solver, _NormalLevenbergMarquardt):
+        res = sol.state.residual
+    elif isinstance(solver, optx.AbstractGaussNewton):
         res = sol.state.f_info.residual
     else:
         res = _residuals(sol.value, args, spec)

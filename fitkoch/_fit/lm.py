@@ -1,6 +1,7 @@
-"""The solvers: optimistix Levenberg–Marquardt with its damped step taken from normal
-equations formed once per accepted point (`_NormalDampedNewton`), its trust region as
-`FitOptions.lm_trust` says; Dogleg and BFGS for comparison (`_solver`).
+"""The solvers: Levenberg–Marquardt as an optimistix solver of fitkoch's own
+(`_NormalLevenbergMarquardt`: the residuals alone at each point tried, the normal
+equations once per accepted point), optimistix's own for comparison, and Dogleg and BFGS
+(`_solver`).
 """
 
 from __future__ import annotations
@@ -16,15 +17,11 @@ from .options import SOLVER_NAMES, FitOptions
 
 # The solvers by name (`fit_hem(solver=...)`, `SOLVER_NAMES`), made by `_solver`.
 SOLVERS = dict(zip(SOLVER_NAMES, (optx.LevenbergMarquardt, optx.Dogleg, optx.BFGS)))
-
-
-class _NormalState(eqx.Module):
-    """`_NormalDampedNewton`'s state: the normal equations at the last accepted point."""
-
-    y: dict          # the accepted point (its structure unravels the steps)
-    residual: jax.Array  # the residuals there (zero before the first point, as optimistix's)
-    jtj: jax.Array   # JᵀJ there
-    jtr: jax.Array   # Jᵀr there
+# optimistix's trust region (`optx.ClassicalTrustRegion`, from Gould et al.): a step is
+# accepted where its reduction ratio is at least `LOW_CUTOFF`, and a rejected step shrinks
+# the region by `LOW_CONSTANT`. (The growth, `FitOptions.lm_trust`, is the fits' own.)
+LOW_CUTOFF, LOW_CONSTANT = 0.01, 0.25
+HIGH_DEFAULT = (0.99, 3.5)   # optimistix's growth: `FitOptions(lm_trust=None)`
 
 
 def _cauchy_stop(rtol, atol, norm, y, y_diff, f, f_diff):
@@ -35,101 +32,156 @@ def _cauchy_stop(rtol, atol, norm, y, y_diff, f, f_diff):
     return (norm(scaled(y_diff, y)) < 1) & (norm(scaled(f_diff, f)) < 1)
 
 
-class _NormalDampedNewton(optx.AbstractDescent):
-    """optimistix's damped Newton (Levenberg–Marquardt) descent, `−(JᵀJ + λI)⁻¹Jᵀr` with
-    `λ = 1/step_size`, solved from the normal equations formed *once per accepted point*.
+def _normal_equations(J, r, diagonal_from: int | None):
+    """`(JᵀJ, Jᵀr)`; with `diagonal_from`, the rows from there on (each depending on one
+    coordinate) enter `JᵀJ` as its diagonal `Σ J²` by column, the dense product taken over
+    the rows before them alone."""
+    if diagonal_from is None:
+        return J.T @ J, J.T @ r
+    data = J[:diagonal_from]
+    return data.T @ data + jnp.diag(jnp.sum(J[diagonal_from:] ** 2, 0)), J.T @ r
 
-    optimistix's own `DampedNewtonDescent` hands lineax a matrix-free damped operator, which
-    (with `lx.Normal`) is materialised afresh at every step, accepted or not: a forward pass
-    and a transposed pass per fit coordinate. Here `query` (called by the solver only when
-    its trust-region search accepts a point) materialises `J` by forward mode (one pass per
-    coordinate) and keeps `JᵀJ` and `Jᵀr`; `step` (called at every step size the search
-    tries) only factors the small `(p, p)` system. The same step, to rounding: the search,
-    the termination test and the iterates are optimistix's.
 
-    The accepted point at which the solver stops needs no Jacobian: the step from it is never
-    taken. `query` makes the solver's own termination test (`optx`'s Cauchy test on the
-    change of the point and of the residuals since the last accepted point, with the
-    solver's `rtol`, `atol` and `norm`), from the same numbers, and where it says stop it
-    leaves `JᵀJ` and `Jᵀr` at zero: one Jacobian fewer a solve, the same iterates and the
-    same solution."""
+def _damped_step(step_size, jtj, jtr):
+    """The damped Gauss–Newton step `−(JᵀJ + λI)⁻¹Jᵀr`, `λ = 1/step_size`, by Cholesky,
+    and whether it is finite."""
+    eps = jnp.finfo(jtj.dtype).eps
+    lam = jnp.where(step_size > eps, 1 / jnp.where(step_size > eps, step_size, 1),
+                    jnp.finfo(jtj.dtype).max)
+    scale = jnp.maximum(jnp.max(jnp.abs(jnp.diag(jtj))), 1.0)
+    # The damping of a rejected step can be huge (up to the float maximum): solve the
+    # system scaled so that its factor stays finite.
+    a = jtj / scale + (lam / scale) * jnp.eye(jtr.size, dtype=jtr.dtype)
+    diff = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(a), jtr / scale)
+    ok = jnp.all(jnp.isfinite(diff))
+    return -jnp.where(ok, diff, 0.0), ok
 
-    rtol: float = 0.0
-    atol: float = 0.0
+
+class _LMState(eqx.Module):
+    """`_NormalLevenbergMarquardt`'s state: the point to try next, and the accepted point's
+    residuals and normal equations."""
+
+    first_step: jax.Array
+    y_eval: dict            # the point to try at the next step
+    residual: jax.Array     # the residuals at the accepted point (zero before the first)
+    jtj: jax.Array          # JᵀJ there (zero where the solver stops: no step is taken)
+    jtr: jax.Array          # Jᵀr there
+    step_size: jax.Array    # the trust region's size, `1/λ`
+    terminate: jax.Array
+    result: optx.RESULTS
+    num_accepted_steps: jax.Array
+
+
+class _NormalLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
+    """Levenberg–Marquardt with optimistix's trust region (`optx.ClassicalTrustRegion`'s
+    rule, growth `high_cutoff`, `high_constant`) and Cauchy termination test, the same
+    iterates as `optx.LevenbergMarquardt` to rounding (tested), computed otherwise:
+
+    - at each point tried, the residuals alone. optimistix linearises the residuals at
+      every point tried (`jax.linearize`) and pushes each step through the accepted
+      point's linearisation to predict its reduction; here the prediction comes from the
+      accepted point's normal equations, `Jᵀr·δ + ½ δᵀJᵀJδ`, the same number.
+    - at each accepted point, `J` (by forward mode, or `jacobian`, built from the
+      residuals' structure) and the normal equations `JᵀJ`, `Jᵀr`, once; each step size
+      tried from there factors the small `(p, p)` system only (`_damped_step`).
+    - where the termination test stops the solver at an accepted point, no `J`: its step
+      would never be taken.
+
+    A solver of its own rather than a descent (optimistix's `AbstractDescent`) inside
+    optimistix's loop, because that loop linearises at every point tried whatever the
+    descent needs: the traced program is smaller and is traced and compiled sooner (a
+    command's first run, docs/design.md), and a step costs the same."""
+
+    rtol: float
+    atol: float
     norm: object = optx.max_norm
+    high_cutoff: float = HIGH_DEFAULT[0]
+    high_constant: float = HIGH_DEFAULT[1]
     # Where the residuals that each depend on one coordinate begin (the prior's, after the
-    # data's), or None: their part of `JᵀJ` is its diagonal, `Σ J²` by column, and the
-    # dense product covers the data's rows alone (a capacity-32 photo's 828 rows: 512).
+    # data's), or None (`_normal_equations`).
     diagonal_from: int | None = eqx.field(default=None, static=True)
-    # The Jacobian at a point, built from the residuals' structure (`y -> J`, a
-    # `jax.tree_util.Partial` holding the problem's data: `residuals._jacobian`), or None:
-    # `J` one forward pass of the linearised residuals per coordinate.
+    # The Jacobian at a point, `y -> J` (a `jax.tree_util.Partial` holding the problem's
+    # data: `residuals._jacobian`), or None: `jax.jacfwd` of the residuals.
     jacobian: object = None
 
-    def init(self, y, f_info_struct):
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
         flat = jax.flatten_util.ravel_pytree(y)[0]
-        residual = jnp.zeros(f_info_struct.residual.shape, f_info_struct.residual.dtype)
-        return _NormalState(y, residual, jnp.zeros((flat.size, flat.size), flat.dtype),
-                            jnp.zeros_like(flat))
+        zeros = lambda s: jnp.zeros(s.shape, s.dtype)  # noqa: E731
+        return _LMState(jnp.array(True), y, zeros(f_struct),
+                        jnp.zeros((flat.size, flat.size), flat.dtype), jnp.zeros_like(flat),
+                        jnp.array(1.0, flat.dtype), jnp.array(False),
+                        optx.RESULTS.successful, jnp.array(0))
 
-    def query(self, y, f_info, state):
+    def normal(self, fn, y, r, args):
+        """The normal equations `(JᵀJ, Jᵀr)` at `y`, whose residuals are `r`."""
+        if self.jacobian is not None:
+            J = self.jacobian(y)
+        else:
+            flat, unravel = jax.flatten_util.ravel_pytree(y)
+            J = jax.jacfwd(lambda x: fn(unravel(x), args)[0])(flat)
+        return _normal_equations(J, r, self.diagonal_from)
+
+    def step(self, fn, y, args, options, state, tags):
+        r_eval, _ = fn(state.y_eval, args)
         flat, unravel = jax.flatten_util.ravel_pytree(y)
-        r = f_info.residual
-        y_diff = jax.tree_util.tree_map(lambda a, b: a - b, y, state.y)
-        stop = _cauchy_stop(self.rtol, self.atol, self.norm, y, y_diff, r, r - state.residual)
+        d = jax.flatten_util.ravel_pytree(state.y_eval)[0] - flat
+        # optimistix's trust-region rule, with the Gauss–Newton model's predicted change
+        # of ½‖r‖² from the accepted point's normal equations.
+        predicted = state.jtr @ d + 0.5 * d @ (state.jtj @ d)
+        change = 0.5 * jnp.sum(r_eval ** 2) - 0.5 * jnp.sum(state.residual ** 2)
+        first = state.first_step
+        accept = (change <= LOW_CUTOFF * predicted) | first
+        good = (change < self.high_cutoff * predicted) & (predicted < 0) & ~first
+        step_size = state.step_size * jnp.where(
+            accept, jnp.where(good, self.high_constant, 1.0), LOW_CONSTANT)
 
-        def normal(_):
-            if self.jacobian is not None:
-                J = self.jacobian(y)
-            else:
-                eye = jnp.eye(flat.size, dtype=flat.dtype)
-                J = jax.vmap(lambda e: f_info.jac.mv(unravel(e)), out_axes=1)(eye)
-            if self.diagonal_from is None:
-                return J.T @ J, J.T @ r
-            data = J[: self.diagonal_from]
-            return data.T @ data + jnp.diag(jnp.sum(J[self.diagonal_from:] ** 2, 0)), J.T @ r
+        def accepted(_):
+            y_diff = jax.tree_util.tree_map(lambda a, b: a - b, state.y_eval, y)
+            stop = _cauchy_stop(self.rtol, self.atol, self.norm, state.y_eval, y_diff,
+                                r_eval, r_eval - state.residual)
+            size = flat.size
+            jtj, jtr = jax.lax.cond(
+                stop, lambda: (jnp.zeros((size, size), flat.dtype), jnp.zeros_like(flat)),
+                lambda: self.normal(fn, state.y_eval, r_eval, args))
+            return state.y_eval, r_eval, jtj, jtr, stop
 
-        def none(_):
-            return jnp.zeros((flat.size, flat.size), flat.dtype), jnp.zeros_like(flat)
+        def rejected(_):
+            return y, state.residual, state.jtj, state.jtr, jnp.array(False)
 
-        jtj, jtr = jax.lax.cond(stop, none, normal, None)
-        return _NormalState(y, r, jtj, jtr)
+        y, r, jtj, jtr, stop = jax.lax.cond(accept, accepted, rejected, None)
+        diff, ok = _damped_step(step_size, jtj, jtr)
+        y_eval = unravel(jax.flatten_util.ravel_pytree(y)[0] + diff)
+        result = optx.RESULTS.where(ok, optx.RESULTS.successful, optx.RESULTS.singular)
+        state = _LMState(jnp.array(False), y_eval, r, jtj, jtr, step_size, stop, result,
+                         state.num_accepted_steps + accept.astype(int))
+        return y, state, None
 
-    def step(self, step_size, state):
-        eps = jnp.finfo(state.jtj.dtype).eps
-        lam = jnp.where(step_size > eps, 1 / jnp.where(step_size > eps, step_size, 1),
-                        jnp.finfo(state.jtj.dtype).max)
-        scale = jnp.maximum(jnp.max(jnp.abs(jnp.diag(state.jtj))), 1.0)
-        # The damping of a rejected step can be huge (up to the float maximum): solve the
-        # system scaled so that its factor stays finite.
-        a = state.jtj / scale + (lam / scale) * jnp.eye(state.jtr.size, dtype=state.jtr.dtype)
-        factor = jax.scipy.linalg.cho_factor(a)
-        diff = jax.scipy.linalg.cho_solve(factor, state.jtr / scale)
-        ok = jnp.all(jnp.isfinite(diff))
-        unravel = jax.flatten_util.ravel_pytree(state.y)[1]
-        return unravel(-jnp.where(ok, diff, 0.0)), optx.RESULTS.where(
-            ok, optx.RESULTS.successful, optx.RESULTS.singular)
+    def terminate(self, fn, y, args, options, state, tags):
+        return state.terminate, state.result
+
+    def postprocess(self, fn, y, aux, args, options, state, tags, result):
+        return y, aux, {}
 
 
 def _solver(name: str, options: FitOptions, diagonal_from: int | None = None,
             jacobian=None):
-    """The optimistix solver `name` (`SOLVERS`) with the tolerances `options.tol`.
-    Levenberg–Marquardt is `optx.LevenbergMarquardt` with its damped step taken by
-    `_NormalDampedNewton` (unless `options.normal_lm` is off; `diagonal_from` and
-    `jacobian` as there) and its trust region grown as `options.lm_trust` says. Dogleg
-    solves its Newton steps by the normal equations and Cholesky (`JᵀJ`, a few dozen
-    parameters): on CPU far faster per step than the default QR of the materialised
-    Jacobian."""
+    """The solver `name` (`SOLVERS`) with the tolerances `options.tol`.
+    Levenberg–Marquardt is `_NormalLevenbergMarquardt` (`diagonal_from` and `jacobian` as
+    there; unless `options.normal_lm` is off: then `optx.LevenbergMarquardt`), its trust
+    region grown as `options.lm_trust` says. Dogleg solves its Newton steps by the normal
+    equations and Cholesky (`JᵀJ`, a few dozen parameters): on CPU far faster per step
+    than the default QR of the materialised Jacobian."""
     rtol, atol = options.tol
     if name == "bfgs":
         return optx.BFGS(rtol=rtol, atol=atol)
-    solver = SOLVERS[name](rtol=rtol, atol=atol, linear_solver=lx.Normal(lx.Cholesky()))
+    high = options.lm_trust if options.lm_trust is not None else HIGH_DEFAULT
     if name == "lm" and options.normal_lm:
-        solver = eqx.tree_at(lambda s: s.descent, solver,
-                             _NormalDampedNewton(solver.rtol, solver.atol, solver.norm,
-                                                 diagonal_from, jacobian))
+        return _NormalLevenbergMarquardt(rtol, atol, high_cutoff=high[0],
+                                         high_constant=high[1], diagonal_from=diagonal_from,
+                                         jacobian=jacobian)
+    solver = SOLVERS[name](rtol=rtol, atol=atol, linear_solver=lx.Normal(lx.Cholesky()))
     if name == "lm" and options.lm_trust is not None:
-        cutoff, grow = options.lm_trust
         solver = eqx.tree_at(lambda s: s.search, solver,
-                             optx.ClassicalTrustRegion(high_cutoff=cutoff, high_constant=grow))
+                             optx.ClassicalTrustRegion(high_cutoff=high[0],
+                                                       high_constant=high[1]))
     return solver

@@ -29,9 +29,10 @@ class FitOptions:
       along the curve keeps its distance, and the Gauss–Newton model does not charge the
       solver for the slide. `False`: plain point-to-point vectors (the same cost and
       gradient, another Gauss–Newton model; for comparison).
-    - `normal_lm` (default `True`): Levenberg–Marquardt takes its damped step from normal
-      equations formed once per accepted point (`lm._NormalDampedNewton`). `False`:
-      optimistix's own damped step (the same iterates to rounding; for comparison).
+    - `normal_lm` (default `True`): Levenberg–Marquardt is fitkoch's own optimistix solver
+      (`lm._NormalLevenbergMarquardt`: the residuals alone at each point tried, normal
+      equations formed once per accepted point). `False`: `optx.LevenbergMarquardt` (the
+      same iterates to rounding; for comparison).
     - `lm_trust` (default `(0.75, 10.0)`): Levenberg–Marquardt's trust region, `(ratio
       above which a step counts as good, factor by which the region then grows)`
       (`optx.ClassicalTrustRegion`'s `high_cutoff`, `high_constant`). `None`:

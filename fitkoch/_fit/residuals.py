@@ -168,8 +168,8 @@ def _data_jacobian(theta, args, spec: _Spec):
     the Koch construction per coordinate) times the matched rows of the sampling matrix
     in one matrix product, then each point's placing and its across projection, which are
     linear in the point and are applied as the 2×2 maps they are. Equal to `jax.jacfwd` of
-    the residuals to rounding (tested); `_NormalDampedNewton` forms the normal equations
-    from it (`batch._solve_one`)."""
+    the residuals to rounding (tested); `lm._NormalLevenbergMarquardt` forms the normal
+    equations from it (`batch._solve_one`)."""
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
 
     def control(x):  # the control points, with themselves and the sampling matrix as aux
