@@ -48,6 +48,12 @@ def test_the_solver_follows_its_options():
     assert isinstance(ours, lm._NormalLevenbergMarquardt)
     assert (ours.high_cutoff, ours.high_constant) == (0.75, 10.0)
     assert (ours.rtol, ours.atol) == (1e-6, 1e-6)
+    # Without `lm_trust`, and where it does not reach, optimistix's own trust region.
+    region = optx.ClassicalTrustRegion()
+    default = lm._solver("lm", fk.FitOptions(lm_trust=None))
+    assert ((default.high_cutoff, default.high_constant)
+            == (region.high_cutoff, region.high_constant))
+    assert (lm.LOW_CUTOFF, lm.LOW_CONSTANT) == (region.low_cutoff, region.low_constant)
     plain = lm._solver("lm", fk.FitOptions(normal_lm=False, lm_trust=None, tol=(1e-8, 1e-9)))
     assert isinstance(plain.descent, optx.DampedNewtonDescent)
     default = optx.ClassicalTrustRegion()
