@@ -214,7 +214,7 @@ def plot_fit(fit, points=None, *, image=None, title: str | None = None):
     **Returns:** the matplotlib figure (close it, or `save_figure` it)."""
     import matplotlib.pyplot as plt
 
-    from ._diagnose import residuals_along
+    from ._along import residuals_along
 
     result, pts, drawn, curve, closed, image_fit = _parts(fit, points)
     res = residuals_along(result, pts, closed=closed)

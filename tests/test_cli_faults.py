@@ -396,7 +396,7 @@ def test_a_densified_polyline_is_fitted_at_its_corners(tmp_path, capsys, stub_fi
     np.testing.assert_array_equal(fitted, given[::500])
     assert rc == 0 and row["points"] == len(dense) and row["points_fitted"] == 350
     assert row["outliers"]["indices"] == [500]
-    from fitkoch._diagnose import noise_estimate
+    from fitkoch._along import noise_estimate
     assert noise_estimate(given) == noise_estimate(given[::500])
     assert 0.07 < noise_estimate(given) < 0.13
 

@@ -1,6 +1,7 @@
-"""Diagnostics of a finished fit (`fitkoch._diagnose`): residuals along the fitted curve
-(against shapely), the runs test and autocorrelation, the target's own noise, and each
-warning of `fit_warnings` on stub results; one real fit of a clean and of a cut hem."""
+"""Diagnostics of a finished fit (`fitkoch._diagnose`, `fitkoch._along`): residuals along
+the fitted curve (against shapely), the runs test and autocorrelation, the target's own
+noise, and each warning of `fit_warnings` on stub results; one real fit of a clean and of
+a cut hem."""
 
 import dataclasses
 import json
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 
 import fitkoch as fk
-from fitkoch import _diagnose
+from fitkoch import _along
 
 shapely = pytest.importorskip("shapely")
 
@@ -124,7 +125,7 @@ def test_the_nearest_segment_search_is_every_pair_s(rng, case):
         points = np.vstack([points[:200] * [0.1, 0.6], curve[::3]])
     elif case == "far":      # points far from a small curve
         points = points * 1e3
-    got, want = _diagnose._nearest_segments(points, curve), _every_pair(points, curve)
+    got, want = _along._nearest_segments(points, curve), _every_pair(points, curve)
     np.testing.assert_array_equal(got[0], want[0])
     np.testing.assert_allclose(got[1], want[1], rtol=0, atol=1e-12)
     np.testing.assert_allclose(got[2], want[2], rtol=1e-12, atol=1e-12)
@@ -136,13 +137,13 @@ def test_the_nearest_segment_search_is_every_pair_s(rng, case):
 def test_runs_and_autocorrelation_tell_white_from_smooth(rng):
     white = rng.normal(size=600)
     smooth = np.sin(np.linspace(0, 12 * np.pi, 600)) + 0.1 * white
-    assert abs(_diagnose.lag1_autocorrelation(white)) < 0.15
-    assert abs(_diagnose.runs_z(white)) < 3
-    assert _diagnose.lag1_autocorrelation(smooth) > 0.9
-    assert _diagnose.runs_z(smooth) < -10
+    assert abs(_along.lag1_autocorrelation(white)) < 0.15
+    assert abs(_along.runs_z(white)) < 3
+    assert _along.lag1_autocorrelation(smooth) > 0.9
+    assert _along.runs_z(smooth) < -10
     alternating = np.tile([1.0, -1.0], 50)   # too many runs: positive z
-    assert _diagnose.runs_z(alternating) > 5
-    assert np.isnan(_diagnose.runs_z(np.ones(10)))
+    assert _along.runs_z(alternating) > 5
+    assert np.isnan(_along.runs_z(np.ones(10)))
 
 
 @pytest.mark.parametrize("sigma", [0.05, 0.2])
@@ -151,9 +152,9 @@ def test_noise_estimate_of_a_smooth_curve_with_white_noise(sigma, uneven, rng):
     s = np.sort(rng.uniform(0, 100, 1500)) if uneven else np.linspace(0, 100, 1500)
     truth = np.c_[s, 5 * np.sin(s / 8)]
     points = truth + rng.normal(0, sigma, truth.shape)
-    assert _diagnose.noise_estimate(points) == pytest.approx(sigma, rel=0.25)
+    assert _along.noise_estimate(points) == pytest.approx(sigma, rel=0.25)
     tangents = np.c_[np.ones_like(s), 5 / 8 * np.cos(s / 8)]
-    assert _diagnose.noise_estimate(points, tangents) == pytest.approx(sigma, rel=0.25)
+    assert _along.noise_estimate(points, tangents) == pytest.approx(sigma, rel=0.25)
 
 
 # ------------------------------------------------------------------------- warnings
@@ -273,6 +274,24 @@ def test_a_hem_too_small_for_cm_gets_a_units_warning(rng):
     assert "units" in codes(fk.fit_warnings(ring, points, closed=True))
     assert "units" not in codes(fk.fit_warnings(dataclasses.replace(ring, radius=1.0),
                                                  points, closed=True))
+
+
+def test_a_closed_outline_fitted_as_an_open_hem_warns_looks_closed(rng):
+    """Points that run round a closed outline and end where they began, fitted as an open
+    hem: `looks_closed`, naming `--closed`. Not for the same points fitted as closed, nor
+    shuffled (unordered points' first and last are any two), nor for an open hem, nor for
+    an outline with a fifth of it missing (its ends far apart)."""
+    stub, _ = clean(rng)
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    ring = np.c_[np.cos(t), np.sin(t)] * (20 + np.cos(12 * t))[:, None]
+    ring = ring + rng.normal(0, 0.05, ring.shape)
+    warned = [w for w in fk.fit_warnings(stub, ring, closed=False) if "looks_closed" in w]
+    assert len(warned) == 1 and "--closed" in warned[0]
+    assert "looks_closed" not in codes(fk.fit_warnings(stub, ring, closed=True))
+    assert "looks_closed" not in codes(fk.fit_warnings(stub, rng.permutation(ring),
+                                                       closed=False))
+    assert "looks_closed" not in codes(fk.fit_warnings(stub, ring[:320], closed=False))
+    assert "looks_closed" not in codes(fk.fit_warnings(*clean(rng), closed=False))
 
 
 def test_outliers_are_counted_and_left_out_of_the_residuals(rng):

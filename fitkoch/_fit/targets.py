@@ -213,7 +213,7 @@ def dense_thinned(points):
     it holds, and an even thinning of the dense points kept few of them (the fit looked like
     a misfit against a noise estimate of nearly zero). **Returns:** `(points, kept)`, `kept`
     the indices of the points kept (`None`: all)."""
-    from .._diagnose import polyline_corners
+    from .._along import polyline_corners
 
     points = np.asarray(points)
     if len(points) > MAX_POINTS:
