@@ -64,6 +64,13 @@ The codes and their thresholds (module constants, never reassigned):
   of 1.5 rad, warned only `misfit` and `scatter`, which do not say why. An open hem's ends
   are its chord apart, about its extent; unordered points are not looked at (their first
   and last points are any two).
+- `looks_open` (closed fits): the other way round, ordered points that end more than
+  `OPEN_GAP` = 0.92 of their extent from where they began run from one end to the other
+  like an open hem's. An open test hem fitted as closed got a fold amplitude `k` of 105 cm
+  and only `misfit`. The ends alone cannot tell an open hem from what is left of a closed
+  outline with half of it or more missing (a half circle's ends lie 0.89 of its extent
+  apart, a 144° arc's 0.94); open hems' ends lie 0.95 of it and more (every open hem of
+  `data_synthetic/`), a closed outline's with up to a quarter missing at most 0.5.
 - `drape_scale` (silhouettes with a scale; `drape_warnings`): the drape coefficient lies
   outside [0, 1], the outline's area below the support disc's or above the flat
   specimen's, which no drape test gives: the scale (cm per pixel) or the diameters are
@@ -96,6 +103,7 @@ FOLD_FLOOR = 1e-3         # ... or this fraction of the length scale
 MAX_SCATTER = 0.125       # scatter: residual rms above this share of a fold's width
 MIN_LENGTH = 5.0          # units: a hem whose chord (closed: circumference) is below this
 CLOSED_GAP = 0.2          # looks_closed: ordered points ending this share of their extent away
+OPEN_GAP = 0.92           # looks_open: ... or more than this share (closed fits)
 
 
 
@@ -188,20 +196,27 @@ def _warn_units(result, closed: bool) -> list:
             f"are lengths): give the hem in cm (an image its --scale, cm per pixel)."]
 
 
-def _warn_looks_closed(points: np.ndarray, closed: bool) -> list:
-    if closed or len(points) < 4:
+def _warn_shape(points: np.ndarray, closed: bool) -> list:
+    """`looks_closed` (an open fit) or `looks_open` (a closed one), from where the ordered
+    points end."""
+    if len(points) < 4:
         return []
     extent = float(np.linalg.norm(np.ptp(points, axis=0)))
     gap = float(np.linalg.norm(points[-1] - points[0]))
-    if not gap < CLOSED_GAP * extent:
+    wrong = gap > OPEN_GAP * extent if closed else gap < CLOSED_GAP * extent
+    if not wrong:
         return []
     from ._fit.targets import _looks_ordered   # the fits' own rule (scipy's KD-tree)
 
     if not _looks_ordered(points):
         return []
-    return [f"looks_closed: the points end {gap:.3g} from where they begin, {gap / extent:.2g} "
-            f"of their extent {extent:.3g}: they close on themselves, an outline round a "
-            f"closed hem, which this open fit cannot follow; fit it as closed (--closed, "
+    where = f"the points end {gap:.3g} from where they begin, {gap / extent:.3g} of their extent"
+    if closed:
+        return [f"looks_open: {where} {extent:.3g}: they run from one end to the other like "
+                f"an open hem's, which this closed fit (round a base circle) cannot follow; "
+                f"an open hem is fitted as open (without --closed, fitkoch.fit_hem)."]
+    return [f"looks_closed: {where} {extent:.3g}: they close on themselves, an outline round "
+            f"a closed hem, which this open fit cannot follow; fit it as closed (--closed, "
             f"fitkoch.fit_closed)."]
 
 
@@ -282,8 +297,8 @@ def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...
 
     **Returns:** a tuple of warnings, each `"code: sentence"` (codes: see the module's
     documentation), in the order `not_converged`, `at_bound`, `latents_at_cap`,
-    `large_turns`, `outliers`, `misfit`, `no_folds`, `scatter`, `units`, `looks_closed`;
-    `()` when all is well."""
+    `large_turns`, `outliers`, `misfit`, `no_folds`, `scatter`, `units`, `looks_closed` or
+    `looks_open`; `()` when all is well."""
     _require_fields(result, WARNING_FIELDS, "fit_warnings")
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     closed = bool(closed)
@@ -293,7 +308,7 @@ def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...
                  + _warn_large(result, closed) + _warn_outliers(len(points), outliers)
                  + _warn_misfit(result, stats, closed) + _warn_no_folds(result, stats, closed)
                  + _warn_scatter(result, stats, closed) + _warn_units(result, closed)
-                 + _warn_looks_closed(points, closed))
+                 + _warn_shape(points, closed))
 
 
 # The fields of a `FitResult` that `fit_warnings` reads.

@@ -294,6 +294,22 @@ def test_a_closed_outline_fitted_as_an_open_hem_warns_looks_closed(rng):
     assert "looks_closed" not in codes(fk.fit_warnings(*clean(rng), closed=False))
 
 
+def test_an_open_hem_fitted_as_closed_warns_looks_open(rng):
+    """The other way round: an open hem's points fitted as a closed hem warn `looks_open`,
+    naming `fit_hem`; shuffled they do not, nor does a closed outline with half of it
+    missing (its ends 0.89 of its extent apart) or a third, nor a whole one."""
+    stub, points = clean(rng)
+    ring_fit = dataclasses.replace(stub, radius=20.0)
+    warned = [w for w in fk.fit_warnings(ring_fit, points, closed=True) if "looks_open" in w]
+    assert len(warned) == 1 and "fitkoch.fit_hem" in warned[0]
+    assert "looks_open" not in codes(fk.fit_warnings(ring_fit, rng.permutation(points),
+                                                     closed=True))
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    ring = np.c_[np.cos(t), np.sin(t)] * (20 + np.cos(12 * t))[:, None]
+    for part in (ring, ring[:200], ring[:260]):
+        assert "looks_open" not in codes(fk.fit_warnings(ring_fit, part, closed=True))
+
+
 def test_outliers_are_counted_and_left_out_of_the_residuals(rng):
     stub, points = clean(rng)
     points[100:140, 1] += 3.0                       # a stretch of 40 points off the curve
