@@ -30,6 +30,14 @@ class Residuals(NamedTuple):
     order: np.ndarray
 
 
+def _require_fields(result, fields, where: str) -> None:
+    """A `TypeError` where `result` is not a fit's result (an array given in its place)."""
+    missing = [name for name in fields if not hasattr(result, name)]
+    if missing:
+        raise TypeError(f"{where} needs a FitResult (or an object with its fields); got "
+                        f"{type(result).__name__}, which has no {', '.join(missing)}")
+
+
 def _nearest_segments(points: np.ndarray, curve: np.ndarray):
     """The nearest segment of the polyline `curve` `(M, 2)` to each of `points` `(N, 2)`.
     **Returns:** `(index, t, distance)`: the segment, the fraction along it of the nearest
@@ -197,13 +205,3 @@ def noise_estimate(points, tangents=None) -> float:
     across = (tan[ok, 0] * d2[ok, 1] - tan[ok, 1] * d2[ok, 0]) / norm[ok]
     return _mad_scale(across) / math.sqrt(6)
 
-
-# ----------------------------------------------------------------------- warnings
-
-
-def _require_fields(result, fields, where: str) -> None:
-    """A `TypeError` where `result` is not a fit's result (an array given in its place)."""
-    missing = [name for name in fields if not hasattr(result, name)]
-    if missing:
-        raise TypeError(f"{where} needs a FitResult (or an object with its fields); got "
-                        f"{type(result).__name__}, which has no {', '.join(missing)}")

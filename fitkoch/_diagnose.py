@@ -106,6 +106,7 @@ CLOSED_GAP = 0.2          # looks_closed: ordered points ending this share of th
 OPEN_GAP = 0.92           # looks_open: ... or more than this share (closed fits)
 
 
+# ----------------------------------------------------------------------- warnings
 
 
 def _inliers(count: int, outliers) -> np.ndarray:
@@ -196,9 +197,9 @@ def _warn_units(result, closed: bool) -> list:
             f"are lengths): give the hem in cm (an image its --scale, cm per pixel)."]
 
 
-def _warn_shape(points: np.ndarray, closed: bool) -> list:
+def _warn_shape(points: np.ndarray, closed: bool, ordered: bool | None) -> list:
     """`looks_closed` (an open fit) or `looks_open` (a closed one), from where the ordered
-    points end."""
+    points end (`ordered` None: decided by the fits' spacing rule)."""
     if len(points) < 4:
         return []
     extent = float(np.linalg.norm(np.ptp(points, axis=0)))
@@ -206,9 +207,11 @@ def _warn_shape(points: np.ndarray, closed: bool) -> list:
     wrong = gap > OPEN_GAP * extent if closed else gap < CLOSED_GAP * extent
     if not wrong:
         return []
-    from ._fit.targets import _looks_ordered   # the fits' own rule (scipy's KD-tree)
+    if ordered is None:
+        from ._fit.targets import _looks_ordered   # the fits' own rule (scipy's KD-tree)
 
-    if not _looks_ordered(points):
+        ordered = _looks_ordered(points)
+    if not ordered:
         return []
     where = f"the points end {gap:.3g} from where they begin, {gap / extent:.3g} of their extent"
     if closed:
@@ -281,7 +284,8 @@ def _warn_misfit(result, s: _Stats | None, closed: bool) -> list:
     return []
 
 
-def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...]:
+def fit_warnings(result, points, *, closed: bool, outliers=(),
+                 ordered: bool | None = None) -> tuple[str, ...]:
     """Why a fit is not to be taken as a measurement of the cloth.
 
     **Arguments:**
@@ -294,6 +298,9 @@ def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...
     - `closed`: whether the fit is of a closed curve.
     - `outliers`: indices into `points` of the points the fit left out; they are left out
       of the residual statistics too.
+    - `ordered`: whether `points` run in order along the curve, as the fit took them
+      (`looks_closed`, `looks_open` look only at ordered points); `None`: decided from
+      their spacing, as the fits decide it.
 
     **Returns:** a tuple of warnings, each `"code: sentence"` (codes: see the module's
     documentation), in the order `not_converged`, `at_bound`, `latents_at_cap`,
@@ -308,7 +315,7 @@ def fit_warnings(result, points, *, closed: bool, outliers=()) -> tuple[str, ...
                  + _warn_large(result, closed) + _warn_outliers(len(points), outliers)
                  + _warn_misfit(result, stats, closed) + _warn_no_folds(result, stats, closed)
                  + _warn_scatter(result, stats, closed) + _warn_units(result, closed)
-                 + _warn_shape(points, closed))
+                 + _warn_shape(points, closed, ordered))
 
 
 # The fields of a `FitResult` that `fit_warnings` reads.

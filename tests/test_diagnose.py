@@ -288,6 +288,9 @@ def test_a_closed_outline_fitted_as_an_open_hem_warns_looks_closed(rng):
     warned = [w for w in fk.fit_warnings(stub, ring, closed=False) if "looks_closed" in w]
     assert len(warned) == 1 and "--closed" in warned[0]
     assert "looks_closed" not in codes(fk.fit_warnings(stub, ring, closed=True))
+    # as the fit took them: points it took as unordered are not looked at
+    assert "looks_closed" not in codes(fk.fit_warnings(stub, ring, closed=False,
+                                                       ordered=False))
     assert "looks_closed" not in codes(fk.fit_warnings(stub, rng.permutation(ring),
                                                        closed=False))
     assert "looks_closed" not in codes(fk.fit_warnings(stub, ring[:320], closed=False))

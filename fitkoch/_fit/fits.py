@@ -277,7 +277,7 @@ def _robust(raw: np.ndarray, prepare, fit, *, robust: bool, closed: bool) -> Fit
         if far.size:
             target = prepare(drop=np.union1d(far, np.asarray(target.dropped, int)))
             result = fit(target)
-    return _finished(result, raw, target.dropped, closed=closed)
+    return _finished(result, raw, target.dropped, closed=closed, ordered=target.ordered)
 
 
 def _indices_as_given(result: FitResult, kept) -> FitResult:
@@ -302,13 +302,14 @@ def _residual_outliers(result: FitResult, raw: np.ndarray, dropped, closed: bool
     return keep[far]
 
 
-def _finished(result: FitResult, raw: np.ndarray, dropped, closed: bool) -> FitResult:
-    """A fit's result with its outliers and warnings."""
+def _finished(result: FitResult, raw: np.ndarray, dropped, closed: bool,
+              ordered: bool) -> FitResult:
+    """A fit's result with its outliers and warnings (`ordered`: as the fit took `raw`)."""
     from .._diagnose import fit_warnings
 
     result = dataclasses.replace(result, outliers=tuple(int(i) for i in dropped))
     return dataclasses.replace(result, warnings=tuple(
-        fit_warnings(result, raw, closed=closed, outliers=result.outliers)))
+        fit_warnings(result, raw, closed=closed, outliers=result.outliers, ordered=ordered)))
 
 
 def _curve_nodes(result: FitResult) -> int:
