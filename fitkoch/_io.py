@@ -1,10 +1,10 @@
 """Reading and writing curves and meshes.
 
 Curves are CSV files with a header `x,y` (cm; or no header and two columns; commas,
-semicolons, tabs or white space between), one point per row in order along the curve;
-`.npy` (an `(N, 2)` array) and `.npz` (arrays `x` and `y`, or one `(N, 2)` array) are read
-too. Meshes go through pyvista (imported here only when a mesh is written or read) as `.vtp`,
-`.ply` or `.obj`, with their texture coordinates.
+semicolons, tabs or white space between; `#` begins a comment line), one point per row in
+order along the curve; `.npy` (an `(N, 2)` array) and `.npz` (arrays `x` and `y`, or one
+`(N, 2)` array) are read too. Meshes go through pyvista (imported here only when a mesh is
+written or read) as `.vtp`, `.ply` or `.obj`, with their texture coordinates.
 """
 
 from __future__ import annotations
@@ -141,23 +141,29 @@ def _header_columns(path: Path, cells: list) -> tuple[int, int]:
 def _from_csv(path: Path) -> np.ndarray:
     """A CSV's points: a header naming the columns `x` and `y` (any order, other columns
     left alone), or no header and two numeric columns; delimited by commas, semicolons
-    (then a decimal comma is read as a point), tabs or white space."""
+    (then a decimal comma is read as a point), tabs or white space. Lines that begin with
+    `#` are comments (`numpy.savetxt` writes its header and footer so); a commented header
+    before the first row of numbers (`# x,y`) names the columns where no plain one does.
+    Errors give the line's number in the file, blank and comment lines counted."""
     # utf-8-sig: a spreadsheet's CSV often starts with a byte-order mark, which would
     # otherwise stick to the header's first name ("x,y" expected, "\ufeffx,y" found).
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
-            lines = [ln for ln in fh.read().splitlines() if ln.strip()]
+            numbered = list(enumerate(fh.read().splitlines(), start=1))
     except UnicodeDecodeError:
         from ._image import IMAGE_SUFFIXES
 
         raise CurveFileError(
             f"{path}: not a text file; a hem is CSV (x,y), .npy or .npz, an image "
             f"{', '.join(s.lstrip('.').upper() for s in IMAGE_SUFFIXES)}") from None
+    lines = [(i, ln) for i, ln in numbered if ln.strip() and not ln.lstrip().startswith("#")]
     if not lines:
-        raise CurveFileError(f"{path}: the file is empty")
-    delimiter = _delimiter(lines[0])
+        raise CurveFileError(f"{path}: the file is empty" if not any(ln.strip() for _, ln in
+                                                                    numbered)
+                             else f"{path}: no rows of numbers, only comments")
+    delimiter = _delimiter(lines[0][1])
     comma = delimiter in (";", "\t")
-    first = _cells(lines[0], delimiter)
+    first = _cells(lines[0][1], delimiter)
     try:
         [_number(c, comma) for c in first]
         headed = False
@@ -165,13 +171,18 @@ def _from_csv(path: Path) -> np.ndarray:
         headed = True
     if headed:
         ix, iy = _header_columns(path, first)
-    elif len(first) == 2:
-        ix, iy = 0, 1
+        lines = lines[1:]
     else:
-        raise CurveFileError(f"{path}: {len(first)} column(s) and no header: name the columns "
-                             f"x and y in a first row, or give two columns")
+        named = _commented_header(path, numbered, lines[0][0], delimiter)
+        if named is not None:
+            ix, iy = named
+        elif len(first) == 2:
+            ix, iy = 0, 1
+        else:
+            raise CurveFileError(f"{path}: {len(first)} column(s) and no header: name the "
+                                 f"columns x and y in a first row, or give two columns")
     data = []
-    for line, text in enumerate(lines[1:] if headed else lines, start=2 if headed else 1):
+    for line, text in lines:
         r = _cells(text, delimiter)
         try:
             data.append((_number(r[ix], comma), _number(r[iy], comma)))
@@ -179,6 +190,21 @@ def _from_csv(path: Path) -> np.ndarray:
             raise CurveFileError(f"{path}: line {line} is not two numbers x,y: {text.strip()}"
                                  ) from None
     return np.asarray(data, dtype=float).reshape(-1, 2)
+
+
+def _commented_header(path: Path, numbered, before: int, delimiter):
+    """The columns `(ix, iy)` named by the last comment line before line `before` that
+    names both `x` and `y` (`# x,y`, as `numpy.savetxt(header="x,y")` writes it), else
+    `None`. A comment that names them in another unit is refused, as a plain header is."""
+    for i, text in reversed(numbered[: before - 1]):
+        body = text.lstrip()
+        if not body.startswith("#"):
+            continue
+        cells = _cells(body.lstrip("#").strip(), delimiter)
+        names = {m.group(1) for m in map(_COLUMN.fullmatch, map(str.lower, cells)) if m}
+        if names == {"x", "y"}:
+            return _header_columns(path, cells)
+    return None
 
 
 def read_curve(path) -> np.ndarray:

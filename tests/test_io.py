@@ -60,6 +60,9 @@ CSV_AS_USERS_WRITE_THEM = [
     ("units in cm", "x (cm),y (cm)\n1,2\n3,4\n5,6\n"),
     ("units in cm, underscored", "X_cm;Y_cm\n1;2\n3;4\n5;6\n"),
     ("other columns named like x", "x_err,x,y,y_err\n0,1,2,0\n0,3,4,0\n0,5,6,0\n"),
+    ("comment lines", "# traced 2026-12-24\nx,y\n1,2\n# a gap here\n3,4\n5,6\n# end\n"),
+    ("a commented header, numpy.savetxt's", "# x,y\n1,2\n3,4\n5,6\n# the footer\n"),
+    ("a commented header naming the columns", "# a note\n# y x\n2 1\n4 3\n6 5\n"),
 ]
 
 
@@ -72,6 +75,26 @@ def test_curve_csv_as_users_write_them(tmp_path, name, text):
     path = tmp_path / "hem.csv"
     path.write_text(text)
     np.testing.assert_array_equal(fk.read_curve(path), [[1, 2], [3, 4], [5, 6]])
+
+
+def test_curve_csv_from_numpy_savetxt(tmp_path, rng):
+    """`numpy.savetxt` with a header and a footer, the way a Python user writes a hem: it
+    was refused with "expected a header with columns x,y, found # x,y"."""
+    pts = rng.normal(size=(12, 2))
+    path = tmp_path / "hem.csv"
+    np.savetxt(path, pts, delimiter=",", header="x,y", footer="traced by hand")
+    np.testing.assert_allclose(fk.read_curve(path), pts, rtol=1e-15)
+    np.savetxt(path, pts[:, ::-1], header="y x")   # white space, the columns the other way
+    np.testing.assert_allclose(fk.read_curve(path), pts, rtol=1e-15)
+
+
+def test_curve_csv_errors_name_the_line_of_the_file(tmp_path):
+    """A bad row's line number is the file's own, blank and comment lines counted (the
+    blank lines were skipped in the count)."""
+    path = tmp_path / "hem.csv"
+    path.write_text("# hem\nx,y\n\n1,2\n\n3,4\n# note\n5,x\n")
+    with pytest.raises(fk.CurveFileError, match="line 8 is not two numbers x,y: 5,x"):
+        fk.read_curve(path)
 
 
 @pytest.mark.parametrize("kind", ["npy", "npz_xy", "npz_single"])
@@ -109,6 +132,8 @@ def _write(path, content):
 BAD_FILES = [
     ("empty.csv", "", "empty"),
     ("blank.csv", "\n\n  \n", "empty"),
+    ("comments.csv", "# x,y\n# nothing traced\n", "no rows of numbers, only comments"),
+    ("comment_in_mm.csv", "# x_mm,y_mm\n1,2\n3,4\n5,6\n", "column 'x_mm' is in mm"),
     ("header.csv", "x,y\n", "0 points"),
     ("wide_noheader.csv", "1,2,3\n4,5,6\n7,8,9\n", "3 column(s) and no header"),
     ("in_mm.csv", "x_mm,y_mm\n1,2\n3,4\n5,6\n", "column 'x_mm' is in mm; fitkoch takes cm"),
