@@ -157,18 +157,29 @@ def outline_from_image(image, *, kind: str = "auto", threshold: float | None = N
         raise ImageError(f"{name}: two or more comparable objects ({int(areas[order[0]])} and "
                          f"{int(areas[order[1]])} pixels): crop the image to one")
     main = labels == order[0] + 1
-    if main[0].any() or main[-1].any() or main[:, 0].any() or main[:, -1].any():
-        raise ImageError(f"{name}: the object is cut by the image border")
     filled = fill_holes(main)
     if kind == "auto":
         solid = filled.sum() / max(hull_area(filled), 1.0)
         kind = "silhouette" if solid >= SOLID and main.sum() >= SOLID * filled.sum() else "line"
     if kind == "silhouette":
-        body, cut = trim_threads(filled)
+        # The threads are trimmed before the holes are filled (a thread laid across a
+        # valley between two folds closes it off, and the valley would be filled as a
+        # hole), and the border is judged after: a thread or a string that runs on to the
+        # image's edge does not make the drape "cut by the border".
+        body, cut = trim_threads(main)
+        body = fill_holes(body)
+        if _touches_border(body):
+            raise ImageError(f"{name}: the object is cut by the image border")
         points = _boundary(grey, body, t, dark, name, cut)
         return Outline(points=points, kind=kind, mask=body, threshold=t, dark=dark,
                        trimmed=int(cut.sum()))
+    if _touches_border(main):
+        raise ImageError(f"{name}: the object is cut by the image border")
     return Outline(points=_trace_line(main, name), kind=kind, mask=main, threshold=t, dark=dark)
+
+
+def _touches_border(mask) -> bool:
+    return bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
 
 
 def image_outline(path, *, kind: str = "auto", threshold: float | None = None) -> Outline:
@@ -184,7 +195,8 @@ def trim_threads(filled):
     the edge's jaggedness stay. A thread of 25 by 1-2 pixels on a real drape test moved its
     fitted fold count from 16 to 12 or 18 (with a `misfit` warning); fold lobes, some 30
     pixels wide on those photos, are left as they are. **Returns:** `(body, cut)`, boolean
-    masks: the silhouette kept (holes filled) and the pixels left out."""
+    masks: the silhouette kept (holes filled where a piece was cut) and the pixels left
+    out."""
     opened = dilate(erode(filled, THREAD), THREAD) & filled
     labels, areas, order = _components(opened)
     if order.size == 0:            # all of it thin: nothing to tell apart

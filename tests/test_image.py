@@ -373,6 +373,32 @@ def test_threads_and_pins_across_a_silhouette_edge_are_trimmed(drape_png, tmp_pa
     assert bar.trimmed == 0 and bar.mask[r, c + 15]
 
 
+def test_a_thread_across_the_whole_image_is_trimmed_not_cut_by_the_border(drape_png, tmp_path):
+    """A thread (2 pixels) laid across the whole photo, from one edge to the other over the
+    drape and across the valleys between its folds, was refused: "the object is cut by the
+    image border". Now it is trimmed: the outline is the clean image's, the valleys it
+    closed off are not filled in, and a drape that is itself cut by the border is still
+    refused."""
+    path, truth = drape_png
+    clean = fk.image_outline(path)
+    # through the drape where it crosses most edges: across the valleys between folds
+    crossings = np.abs(np.diff(clean.mask.astype(int), axis=1)).sum(1)
+    r = int(np.argmax(crossings[:-1] + crossings[1:]))
+    o = fk.image_outline(_with_thread(path, tmp_path, slice(r, r + 2), slice(None),
+                                      "across.png"))
+    assert o.kind == "silhouette" and o.trimmed >= 40
+    d = _seg_distance(o.points, truth)
+    assert np.median(d) < 0.15 and d.max() < 2.0, (np.median(d), d.max())
+    # a stub of a pixel or two at each place where the thread crosses the edge
+    edges = int(np.abs(np.diff(clean.mask[r].astype(int))).sum())
+    assert edges >= 4                                 # it crosses a valley, at least
+    assert abs(int(o.mask.sum()) - int(clean.mask.sum())) <= 12 * edges
+    img = skimage.io.imread(path) / 255.0
+    cut = _save(tmp_path / "cut.png", img[:, int(np.median(np.nonzero(clean.mask)[1])):])
+    with pytest.raises(fk.ImageError, match="cut by the image border"):
+        fk.image_outline(cut)
+
+
 def test_trim_threads_keeps_the_edge_s_single_pixels():
     """`trim_threads` on masks: a disc keeps every pixel, single pixels stuck on its edge
     (the threshold's jaggedness) too; a thread of 2 by 20 pixels and a speck hung on it are
