@@ -220,3 +220,48 @@ def test_separation_report():
     assert sep["holdout_gain_both_over_metrics"] == pytest.approx(
         sep["accuracy"]["both"]["holdout"]["accuracy"]
         - sep["accuracy"]["metrics"]["holdout"]["accuracy"])
+
+
+def test_orientation_tables_on_hand_made_rows(tmp_path):
+    """benchmarks/orientation_real.py: the copies (a mirror image exact to the pixel, a
+    turned one the same size) and the table of original against copy: the differences'
+    median and 90th percentile, over the original's standard error, the share beyond two
+    of them, beside the originals' re-drape difference; a copy that changes the fold count
+    is left out of the differences and counted apart; hold-out samples apart."""
+    import skimage.io
+    from orientation_real import _copies, compare
+
+    img = np.full((40, 50), 255, np.uint8)
+    img[10:30, 5:20] = 0
+    png = tmp_path / "Fabric_1_Sample_3_Capture_1.png"
+    skimage.io.imsave(png, img, check_contrast=False)
+    copies = _copies([png], tmp_path / "copies", 37.0)
+    assert [p.name for p in copies["mirror"]] == [png.name]
+    np.testing.assert_array_equal(skimage.io.imread(copies["mirror"][0]), img[:, ::-1])
+    assert skimage.io.imread(copies["turned"][0]).shape == img.shape
+
+    def rows(shift):
+        out = []
+        for s in (1, 2, 3, 10):
+            for c in (1, 2):
+                k = 1.0 + 0.1 * c + (shift * s if s < 10 else 0.5)
+                out.append(_row(1, s, c, n=8 if (s, c) != (3, 2) or not shift else 10,
+                                rms=0.02 - 0.001 * shift, k=k, stderr={"k": 0.05},
+                                **{q: 1.0 for q in ("fold_height", "second_level", "f",
+                                                    "excess_cv", "radius",
+                                                    "drape_coefficient")}))
+        return out
+
+    original, copy = rows(0.0), rows(0.01)
+    t = compare(original, copy, holdout=False)
+    assert (t["photos"], t["same_n"], t["lower_rms"]) == (6, 5, 5)
+    k = t["quantities"]["k"]
+    moved = sorted([0.01, 0.01, 0.02, 0.02, 0.03])            # shift · sample, (3, 2) left out
+    assert k["median"] == pytest.approx(statistics.median(moved))
+    assert k["p90"] == pytest.approx(moved[-1])
+    assert k["median_over_stderr"] == pytest.approx(0.02 / 0.05)
+    assert k["beyond_2_stderr"] == 0
+    assert k["redrape"] == pytest.approx(0.1) and k["over_redrape"] == pytest.approx(0.2)
+    assert t["quantities"]["radius"]["median"] == 0
+    held = compare(original, copy, holdout=True)
+    assert held["photos"] == 2 and held["quantities"]["k"]["median"] == pytest.approx(0.0)
