@@ -106,3 +106,72 @@ def test_a_speck_on_a_closed_outline_is_left_out():
 def test_too_few_points_left_is_a_clear_error():
     with pytest.raises(fk.ParameterError, match="too few points"):
         fk.prepare_target(np.c_[np.arange(6.0), np.zeros(6)], drop=[0, 1, 2])
+
+
+def _strokes(hem, kind):
+    """The hem traced in two or three strokes joined out of order (indices of `hem`)."""
+    i = np.arange(len(hem))
+    a, b, c = i[:150], i[150:260], i[260:]
+    return {"second_reversed": np.concatenate([i[:200], i[200:][::-1]]),
+            "halves_swapped": np.concatenate([i[200:], i[:200]]),
+            "three": np.concatenate([c, a[::-1], b])}[kind]
+
+
+@pytest.mark.parametrize("kind", ["second_reversed", "halves_swapped", "three"])
+def test_strokes_joined_out_of_order_are_put_in_order(hem, kind):
+    """A hem traced in strokes that a drawing program joined out of order (from the left
+    end to the middle, then from the right end back; the second half first): the strokes
+    are put in order (`targets._stroke_order`), the target is the one of the tracing in
+    order, and `order` says where each point given went. Fitted as given, such points got
+    9 folds, h at 0 and k of 13 cm (warned `misfit`, `scatter`, ...)."""
+    idx = _strokes(hem, kind)
+    t, ref = fk.prepare_target(hem[idx]), fk.prepare_target(hem)
+    np.testing.assert_allclose(t.resampled, ref.resampled, atol=1e-9)
+    assert t.gaps.shape == (0, 2) and t.ordered
+    line = idx[t.order]                            # the given points, put in order
+    assert (np.array_equal(line, np.arange(len(hem)))
+            or np.array_equal(line, np.arange(len(hem))[::-1]))
+    assert ref.order is None
+
+
+def test_a_tracing_in_order_keeps_it_gaps_and_strays_too(hem):
+    """The order is kept where the strokes already join shortest: a gap between two
+    stretches (the same gap as before), stray points (no stroke of their own), the points
+    reversed; and unordered points are not touched."""
+    cut = np.delete(hem, np.arange(180, 230), axis=0)
+    stray = hem.copy()
+    stray[[60, 61, 200]] += [[0, 3.0], [0.3, 2.8], [0, -4.0]]
+    for q in (hem, cut, stray, hem[::-1]):
+        assert targets._stroke_order(q, closed=False).tolist() == list(range(len(q)))
+        assert fk.prepare_target(q).order is None
+    assert fk.prepare_target(cut).gaps.shape == (1, 2)
+    shuffled = hem[np.random.default_rng(0).permutation(len(hem))]
+    assert not fk.prepare_target(shuffled).ordered
+    assert fk.prepare_target(shuffled).order is None
+
+
+def test_strokes_out_of_order_measure_the_cloth_and_name_the_points_given(hem):
+    """The fit of strokes joined out of order is the fit of the tracing in order, without
+    warnings (`looks_closed` looked at the points' first and last as given: both in the
+    middle of the hem); its stray points are named by their indices in the points given."""
+    idx = _strokes(hem, "halves_swapped")
+    q = hem[idx].copy()
+    strays = [30, 250]
+    q[strays] += [[0, 3.0], [0, -4.0]]
+    r = fk.fit_hem(q, fabric=TRUTH["fabric"])
+    _measures_the_cloth(r)
+    assert set(r.outliers) == set(strays)
+    assert {w.split(":")[0] for w in r.warnings} == {"outliers"}
+
+
+def test_a_closed_outline_traced_in_strokes_out_of_order():
+    """A closed outline in three strokes, one of them reversed: the loop is put in order,
+    and the target is the one of the outline in order."""
+    ang = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    ring = np.stack([(20 + 2 * np.cos(8 * ang)) * np.cos(ang),
+                     (20 + 2 * np.cos(8 * ang)) * np.sin(ang)], 1)
+    i = np.arange(300)
+    idx = np.concatenate([i[:100], i[200:], i[100:200][::-1]])
+    t, ref = fk.prepare_closed_target(ring[idx]), fk.prepare_closed_target(ring)
+    np.testing.assert_allclose(t.resampled, ref.resampled, atol=1e-9)
+    assert t.order is not None and ref.order is None

@@ -277,7 +277,8 @@ def _robust(raw: np.ndarray, prepare, fit, *, robust: bool, closed: bool) -> Fit
         if far.size:
             target = prepare(drop=np.union1d(far, np.asarray(target.dropped, int)))
             result = fit(target)
-    return _finished(result, raw, target.dropped, closed=closed, ordered=target.ordered)
+    return _finished(result, raw, target.dropped, closed=closed, ordered=target.ordered,
+                     order=target.order)
 
 
 def _indices_as_given(result: FitResult, kept) -> FitResult:
@@ -303,13 +304,18 @@ def _residual_outliers(result: FitResult, raw: np.ndarray, dropped, closed: bool
 
 
 def _finished(result: FitResult, raw: np.ndarray, dropped, closed: bool,
-              ordered: bool) -> FitResult:
-    """A fit's result with its outliers and warnings (`ordered`: as the fit took `raw`)."""
+              ordered: bool, order=None) -> FitResult:
+    """A fit's result with its outliers and warnings (`ordered`: as the fit took `raw`;
+    `order`: the target's order of `raw` along the hem, where it put a tracing's strokes
+    in order, so that the warnings see the points as the fit did)."""
     from .._diagnose import fit_warnings
 
     result = dataclasses.replace(result, outliers=tuple(int(i) for i in dropped))
+    seen, out = raw, result.outliers
+    if order is not None:
+        seen, out = raw[order], tuple(int(i) for i in np.argsort(order)[list(out)])
     return dataclasses.replace(result, warnings=tuple(
-        fit_warnings(result, raw, closed=closed, outliers=result.outliers, ordered=ordered)))
+        fit_warnings(result, seen, closed=closed, outliers=out, ordered=ordered)))
 
 
 def _curve_nodes(result: FitResult) -> int:

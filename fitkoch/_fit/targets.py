@@ -52,6 +52,9 @@ class HemTarget(_Target):
       (`_strays`); `points` holds the others.
     - `reversed`: whether the points given run towards −x and were taken reversed
       (`_backwards`): the model runs the other way.
+    - `order`: every point given (by index) in its place along the hem, where a tracing's
+      strokes were joined out of order and have been put in order (`_stroke_order`);
+      `None` where the points run in the order given (or are unordered).
     """
 
     chord: jax.Array
@@ -60,6 +63,7 @@ class HemTarget(_Target):
     gaps: np.ndarray = eqx.field(static=False, default_factory=lambda: np.zeros((0, 2)))
     dropped: tuple = eqx.field(static=True, default=())
     reversed: bool = eqx.field(static=True, default=False)
+    order: np.ndarray | None = None
 
     def to_target_frame(self, q):
         c, s = jnp.cos(self.angle), jnp.sin(self.angle)
@@ -69,11 +73,14 @@ class HemTarget(_Target):
 
 class ClosedTarget(_Target):
     """A closed hem target, centred: `points` (N, 2) relative to `centre`, `resampled` (M, 2)
-    evenly by arc length round the loop, `radius0` the mean distance from the centre."""
+    evenly by arc length round the loop, `radius0` the mean distance from the centre;
+    `dropped` and `order` as a `HemTarget`'s (`order` indexes the points given, strays and
+    all, round the loop)."""
 
     centre: jax.Array
     radius0: jax.Array
     dropped: tuple = eqx.field(static=True, default=())
+    order: np.ndarray | None = None
 
     def to_target_frame(self, q):
         return q + self.centre
@@ -172,13 +179,102 @@ def _gaps(line: np.ndarray) -> np.ndarray:
     step = np.linalg.norm(np.diff(line, axis=0), axis=1)
     if step.size < 3:
         return np.zeros((0, 2))
-    pad = np.pad(step, GAP_WINDOW, mode="edge")
-    win = np.lib.stride_tricks.sliding_window_view(pad, 2 * GAP_WINDOW + 1)
-    local = np.median(win, axis=1)
-    gap = (step > GAP_STEPS * local) & (step > GAP_GLOBAL * np.median(step))
+    gap = _jumps(step)
     cum = np.concatenate([[0.0], np.cumsum(step)]) / max(float(step.sum()), 1e-300)
     i = np.flatnonzero(gap)
     return np.stack([cum[i], cum[i + 1]], axis=1) if i.size else np.zeros((0, 2))
+
+
+def _jumps(step: np.ndarray, closed: bool = False) -> np.ndarray:
+    """Which of the steps `step` between consecutive points are jumps: much longer than the
+    steps about them (`GAP_STEPS`, `GAP_WINDOW`; round the loop where `closed`) and than
+    the median step (`GAP_GLOBAL`)."""
+    pad = np.pad(step, GAP_WINDOW, mode="wrap" if closed else "edge")
+    win = np.lib.stride_tricks.sliding_window_view(pad, 2 * GAP_WINDOW + 1)
+    return (step > GAP_STEPS * np.median(win, axis=1)) & (step > GAP_GLOBAL * np.median(step))
+
+
+STROKE_SHARE = 0.05   # a stroke: a run of points between jumps, at least this share of them
+MAX_STROKES = 8       # strokes are put in order where there are at most this many ...
+REORDER = 0.5         # ... and their order and directions shorten the jumps by half
+
+
+def _stroke_order(p: np.ndarray, closed: bool) -> np.ndarray:
+    """The order of ordered points `p` traced in strokes that were joined out of order (a
+    hem traced from its left end to the middle, then from its right end back to the
+    middle; or the second half first): the strokes are the runs between jumps (`_jumps`),
+    and they are put in the order, and each in the direction, that makes the jumps between
+    them shortest (exactly, over every order: at most `MAX_STROKES`), where that halves
+    their total length at least. A tracing in order, gaps and all, is its own shortest
+    joining and keeps its order. A run shorter than `STROKE_SHARE` of the points between
+    two jumps (a stray point) is no stroke: it stays inside the stroke it lies in. Closed
+    points join round the loop.
+    **Returns:** the indices of `p` in their new order (`arange` where nothing changes)."""
+    keep = np.arange(len(p))
+    ring = np.concatenate([p, p[:1]]) if closed else p
+    step = np.linalg.norm(np.diff(ring, axis=0), axis=1)
+    if step.size < 3:
+        return keep
+    cut = np.flatnonzero(_jumps(step, closed))  # a jump after point i
+    if closed:
+        if cut.size < 2:
+            return keep
+        start = (cut[-1] + 1) % len(p)           # begin with a stroke, end with a jump
+        keep = np.roll(keep, -start)
+        cut = np.sort((cut - start) % len(p))[:-1]
+    # a run too short to be a stroke (a stray point, a speck) is part of the stroke it
+    # lies in: the jumps on both its sides are no stroke's ends
+    bounds = np.concatenate([[0], cut + 1, [len(p)]])
+    short = np.diff(bounds) < max(4, STROKE_SHARE * len(p))
+    inner = bounds[1:-1][~(short[:-1] | short[1:])]
+    bounds = np.concatenate([[0], inner, [len(p)]])
+    runs = [keep[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+    if not 2 <= len(runs) <= MAX_STROKES:
+        return np.arange(len(p))
+    ends = np.array([[p[r[0]], p[r[-1]]] for r in runs])     # (k, 2 ends, 2)
+
+    def gap(a, b):   # from stroke a's last point (direction oa) to b's first (ob)
+        (i, oa), (j, ob) = a, b
+        return float(np.linalg.norm(ends[i, 1 - oa] - ends[j, ob]))
+
+    given = sum(gap((i, 0), (i + 1, 0)) for i in range(len(runs) - 1)) + (
+        gap((len(runs) - 1, 0), (0, 0)) if closed else 0.0)
+    best = _shortest_joining(len(runs), gap, closed)
+    if best is None or not best[0] < REORDER * given:
+        return np.arange(len(p))
+    return np.concatenate([runs[i][::-1] if o else runs[i] for i, o in best[1]])
+
+
+def _shortest_joining(k: int, gap, closed: bool):
+    """The order and directions of `k` strokes whose joins `gap((i, oi), (j, oj))` sum
+    least (an open chain, or a loop back to stroke 0 forwards), over every order (the
+    subsets' dynamic programme): `(cost, [(stroke, reversed), ...])`."""
+    full = (1 << k) - 1
+    starts = [(0, 0)] if closed else [(i, o) for i in range(k) for o in (0, 1)]
+    table = {(1 << i, i, o): (0.0, None) for i, o in starts}
+    for mask in range(1, full + 1):
+        for i in range(k):
+            for o in (0, 1):
+                here = table.get((mask, i, o))
+                if here is None:
+                    continue
+                for j in range(k):
+                    if mask >> j & 1:
+                        continue
+                    for oj in (0, 1):
+                        key, cost = (mask | 1 << j, j, oj), here[0] + gap((i, o), (j, oj))
+                        if key not in table or cost < table[key][0]:
+                            table[key] = (cost, (mask, i, o))
+    finals = [(c + (gap((i, o), (0, 0)) if closed else 0.0), (full, i, o))
+              for (m, i, o), (c, _) in table.items() if m == full]
+    if not finals:
+        return None
+    cost, key = min(finals)
+    path = []
+    while key is not None:
+        path.append(key[1:])
+        key = table[key][1]
+    return cost, path[::-1]
 
 
 def _live(gaps, m: int, dtype=float) -> np.ndarray:
@@ -254,16 +350,20 @@ def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLE
     """
     p, ordered = _checked_points(points, 4, "a hem target", ordered)
     drop = _checked_drop(drop, len(p))
-    # either direction of a tracing: the same target (`_backwards`), its strays found in
-    # that order; `dropped` stays indices into the points given
-    flip = ordered and _backwards(p[-1] - p[0])
-    last = len(p) - 1
+    # strokes joined out of order put in order (`_stroke_order`), and either direction of
+    # a tracing: the same target (`_backwards`), its strays found in that order; `perm`
+    # holds each point's index in the points given, so `dropped` stays indices into them
+    perm = _stroke_order(p, closed=False) if ordered else np.arange(len(p))
+    joined = perm if np.any(perm != np.arange(len(p))) else None
+    flip = ordered and _backwards(p[perm[-1]] - p[perm[0]])
     if flip:
-        p = p[::-1]
-        drop = drop if drop is None or drop is False else last - np.asarray(drop, int)
-    dropped = _dropped(p, ordered, False, drop)
-    p = np.delete(p, dropped, axis=0)
-    dropped = np.sort(last - dropped) if flip else dropped
+        perm = perm[::-1]
+    p = p[perm]
+    if drop is not None and drop is not False:
+        drop = np.argsort(perm)[np.asarray(drop, int)]
+    gone = _dropped(p, ordered, False, drop)
+    p = np.delete(p, gone, axis=0)
+    dropped, perm = np.sort(perm[gone]), np.delete(perm, gone)
     if ordered:
         a, b = p[0], p[-1]
     else:
@@ -285,12 +385,12 @@ def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLE
     line = local if ordered else local[np.argsort(local[:, 0])]
     res = resample_arclength(line, samples, xp=np)
     # `points` in the order given (the residuals take the resampled line)
-    return HemTarget(points=jnp.asarray(local[::-1] if flip else local),
+    return HemTarget(points=jnp.asarray(local[np.argsort(perm)]),
                      resampled=jnp.asarray(res),
                      outline=jnp.asarray(resample_arclength(line, DENSE * samples, xp=np)),
                      chord=jnp.asarray(chord), origin=jnp.asarray(a), angle=jnp.asarray(angle),
                      ordered=bool(ordered), gaps=_gaps(line) if ordered else np.zeros((0, 2)),
-                     dropped=tuple(int(i) for i in dropped), reversed=bool(flip))
+                     dropped=tuple(int(i) for i in dropped), reversed=bool(flip), order=joined)
 
 
 def prepare_closed_target(points, *, ordered: bool | None = None,
@@ -303,8 +403,13 @@ def prepare_closed_target(points, *, ordered: bool | None = None,
     `drop=False` keeps every point."""
     p, ordered = _checked_points(points, 8, "a closed hem target", ordered)
     dropped = _dropped(p, ordered, True, _checked_drop(drop, len(p)))
+    # strokes joined out of order put in order round the loop (`_stroke_order`, on all the
+    # points given, so that `order` indexes them); the strays then left out of it
+    joined = _stroke_order(p, closed=True) if ordered else np.arange(len(p))
+    joined = joined if np.any(joined != np.arange(len(p))) else None
+    kept = np.setdiff1d(np.arange(len(p)), dropped)
+    loop = p[kept] if joined is None else p[joined[np.isin(joined, kept)]]
     p = np.delete(p, dropped, axis=0)
-    loop = p
     if not ordered:
         m = p.mean(0)
         loop = p[np.argsort(np.arctan2(p[:, 1] - m[1], p[:, 0] - m[0]))]
@@ -323,7 +428,8 @@ def prepare_closed_target(points, *, ordered: bool | None = None,
                                                                closed=True, xp=np)),
                         centre=jnp.asarray(centre),
                         radius0=jnp.asarray(float(np.mean(np.linalg.norm(res, axis=1)))),
-                        ordered=bool(ordered), dropped=tuple(int(i) for i in dropped))
+                        ordered=bool(ordered), dropped=tuple(int(i) for i in dropped),
+                        order=joined)
 
 
 def _canonical_loop(loop: np.ndarray) -> np.ndarray:
