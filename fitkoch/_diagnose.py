@@ -71,6 +71,12 @@ The codes and their thresholds (module constants, never reassigned):
   outline with half of it or more missing (a half circle's ends lie 0.89 of its extent
   apart, a 144° arc's 0.94); open hems' ends lie 0.95 of it and more (every open hem of
   `data_synthetic/`), a closed outline's with up to a quarter missing at most 0.5.
+- `nodes` (closed fits): the fit's `n/2` outward folds are not the outline's own
+  drape-test nodes (`drape_metrics` of the points): the fold count is not the one the
+  outline shows. An outline of 80 points clicked round a real drape test of 7 nodes got 18
+  folds by the criterion, and no warning. On the 240 real drape tests it flags the 4
+  photos whose fit has other nodes than their outline (the node rule found no count that
+  kept them); no closed hem of `data_synthetic/`, whose own nodes are all `n/2`.
 - `drape_scale` (silhouettes with a scale; `drape_warnings`): the drape coefficient lies
   outside [0, 1], the outline's area below the support disc's or above the flat
   specimen's, which no drape test gives: the scale (cm per pixel) or the diameters are
@@ -305,7 +311,7 @@ def fit_warnings(result, points, *, closed: bool, outliers=(),
     **Returns:** a tuple of warnings, each `"code: sentence"` (codes: see the module's
     documentation), in the order `not_converged`, `at_bound`, `latents_at_cap`,
     `large_turns`, `outliers`, `misfit`, `no_folds`, `scatter`, `units`, `looks_closed` or
-    `looks_open`; `()` when all is well."""
+    `looks_open`, `nodes`; `()` when all is well."""
     _require_fields(result, WARNING_FIELDS, "fit_warnings")
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     closed = bool(closed)
@@ -315,7 +321,27 @@ def fit_warnings(result, points, *, closed: bool, outliers=(),
                  + _warn_large(result, closed) + _warn_outliers(len(points), outliers)
                  + _warn_misfit(result, stats, closed) + _warn_no_folds(result, stats, closed)
                  + _warn_scatter(result, stats, closed) + _warn_units(result, closed)
-                 + _warn_shape(points, closed, ordered))
+                 + _warn_shape(points, closed, ordered) + _warn_nodes(result, points, closed))
+
+
+def _warn_nodes(result, points: np.ndarray, closed: bool) -> list:
+    """`nodes` (a closed fit): its `n/2` outward folds against the outline's own drape-test
+    nodes (`drape_metrics` of the points)."""
+    if not closed:
+        return []
+    from ._image import drape_metrics
+
+    try:
+        own = drape_metrics(points).nodes
+    except ValueError:     # too few points to count nodes
+        return []
+    if 2 * own == int(result.n):
+        return []
+    return [f"nodes: the fit has {int(result.n) // 2} outward folds (n = {result.n}) where the "
+            f"outline shows {own} drape-test nodes: the fold count is not the one the outline "
+            f"shows (folds too faint or too crowded to count, or points too few for them); a "
+            f"silhouette's fit tries the outline's own count first (--count nodes for a point "
+            f"file)."]
 
 
 # The fields of a `FitResult` that `fit_warnings` reads.

@@ -313,6 +313,24 @@ def test_an_open_hem_fitted_as_closed_warns_looks_open(rng):
         assert "looks_open" not in codes(fk.fit_warnings(ring_fit, part, closed=True))
 
 
+def test_a_closed_fit_with_other_nodes_than_its_outline_warns_nodes(rng):
+    """A closed fit whose `n/2` outward folds are not the outline's own drape-test nodes
+    warns `nodes`, naming both counts (80 points clicked round a real drape test of 7
+    nodes got 18 folds, and no warning); the fit of the outline's own count does not, nor
+    does an open fit."""
+    t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    ring = np.c_[np.cos(t), np.sin(t)] * (20 + 1.5 * np.cos(6 * t))[:, None]
+    ring = ring + rng.normal(0, 0.05, ring.shape)
+    stub = Stub(curve=np.vstack([ring, ring[:1]]), n=12, radius=20.0, chord=2 * np.pi * 20,
+                draws=Draws(div=rng.uniform(-0.3, 0.3, 11), turn=rng.uniform(-0.2, 0.2, (12, 3))))
+    assert "nodes" not in codes(fk.fit_warnings(stub, ring, closed=True))
+    more = dataclasses.replace(stub, n=18)
+    warned = [w for w in fk.fit_warnings(more, ring, closed=True) if w.startswith("nodes")]
+    assert len(warned) == 1 and "9 outward folds (n = 18)" in warned[0]
+    assert "shows 6 drape-test nodes" in warned[0]
+    assert "nodes" not in codes(fk.fit_warnings(more, ring, closed=False))
+
+
 def test_outliers_are_counted_and_left_out_of_the_residuals(rng):
     stub, points = clean(rng)
     points[100:140, 1] += 3.0                       # a stretch of 40 points off the curve
