@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ._lines import line_pieces, trace_line
 from ._pixels import dilate, erode, fill_holes, hull_area, label, otsu, smooth_periodic
 
 __all__ = ["ImageError", "Outline", "IMAGE_SUFFIXES", "read_image", "outline_from_image",
@@ -36,7 +37,6 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 MIN_AREA = 20          # components smaller than this many pixels are specks
 COMPARABLE = 0.25      # a second component this large (relative) makes the object ambiguous
 SOLID = 0.5            # a silhouette's solidity is above this; a line's below
-SPUR_WIDTHS = 3.0      # side branches of a line's skeleton up to this many widths are spurs
 THREAD = 2             # a silhouette's protrusions that an opening of this many pixels removes ...
 THREAD_AREA = 8        # ... are trimmed where they hold this many pixels (threads, pins)
 
@@ -154,8 +154,15 @@ def outline_from_image(image, *, kind: str = "auto", threshold: float | None = N
     if order.size == 0:
         raise ImageError(f"{name}: no object at threshold {t:.3f} (only specks)")
     if order.size > 1 and areas[order[1]] >= COMPARABLE * areas[order[0]]:
-        raise ImageError(f"{name}: two or more comparable objects ({int(areas[order[0]])} and "
-                         f"{int(areas[order[1]])} pixels): crop the image to one")
+        # comparable pieces of one hem line broken by gaps are traced and joined
+        pieces = [labels == i + 1 for i in order if areas[i] >= COMPARABLE * areas[order[0]]]
+        line = None if kind == "silhouette" else line_pieces(pieces, name)
+        if line is None:
+            raise ImageError(f"{name}: two or more comparable objects ({int(areas[order[0]])} "
+                             f"and {int(areas[order[1]])} pixels): crop the image to one")
+        if _touches_border(line[1]):
+            raise ImageError(f"{name}: the object is cut by the image border")
+        return Outline(points=line[0], kind="line", mask=line[1], threshold=t, dark=dark)
     main = labels == order[0] + 1
     filled = fill_holes(main)
     if kind == "auto":
@@ -175,7 +182,7 @@ def outline_from_image(image, *, kind: str = "auto", threshold: float | None = N
                        trimmed=int(cut.sum()))
     if _touches_border(main):
         raise ImageError(f"{name}: the object is cut by the image border")
-    return Outline(points=_trace_line(main, name), kind=kind, mask=main, threshold=t, dark=dark)
+    return Outline(points=trace_line(main, name), kind=kind, mask=main, threshold=t, dark=dark)
 
 
 def _touches_border(mask) -> bool:
@@ -234,58 +241,6 @@ def _boundary(grey, filled, t: float, dark: bool, name: str, cut=None) -> np.nda
 
 def _shoelace(x, y) -> float:
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
-
-
-def _trace_line(mask, name: str) -> np.ndarray:
-    """A line's skeleton as one ordered path: the longest geodesic between two of its
-    pixels (two Dijkstra sweeps over the skeleton's pixel graph). Side branches longer than
-    `SPUR_WIDTHS` line widths mean the line branches: an error."""
-    import scipy.sparse.csgraph as csgraph
-    import skimage.graph
-    import skimage.morphology
-
-    skel = skimage.morphology.skeletonize(mask)
-    graph, nodes = skimage.graph.pixel_graph(skel, connectivity=2)
-    if nodes.size < 4:
-        raise ImageError(f"{name}: the line is too short to trace ({nodes.size} pixels)")
-    n_comp, comp = csgraph.connected_components(graph, directed=False)
-    if n_comp > 1:  # the mask is one component; its skeleton can shed specks
-        big = np.argmax(np.bincount(comp))
-        keep = np.flatnonzero(comp == big)
-        graph, nodes = graph[keep][:, keep], nodes[keep]
-    dist = csgraph.dijkstra(graph, directed=False, indices=0)
-    a = int(np.argmax(np.where(np.isfinite(dist), dist, -1)))
-    dist, pred = csgraph.dijkstra(graph, directed=False, indices=a, return_predecessors=True)
-    b = int(np.argmax(np.where(np.isfinite(dist), dist, -1)))
-    path = [b]
-    while path[-1] != a:
-        path.append(int(pred[path[-1]]))
-    on_path = np.zeros(nodes.size, bool)
-    on_path[path] = True
-    width = mask.sum() / max(dist[b], 1.0)
-    spur = max(4.0, SPUR_WIDTHS * width)
-    # Side branches: what is left of the skeleton off the path (and off its neighbours).
-    near_path = on_path | (graph[on_path].sum(axis=0).A1 > 0)
-    off = np.flatnonzero(~near_path)
-    if off.size:
-        _, lab = csgraph.connected_components(graph[off][:, off], directed=False)
-        longest = np.bincount(lab).max()
-        if longest > spur:
-            raise ImageError(f"{name}: the line branches (a side branch of {longest} pixels): "
-                             "trace one hem line without crossings")
-    if dist[b] < 4:
-        raise ImageError(f"{name}: the line is too short to trace")
-    rows, cols = np.unravel_index(nodes[path[::-1]], mask.shape)
-    if _closes(rows, cols, width):
-        raise ImageError(f"{name}: the line closes on itself: give a closed hem as a "
-                         "silhouette (--silhouette) or an open line")
-    return np.stack([cols, rows], axis=1).astype(float)
-
-
-def _closes(rows, cols, width: float) -> bool:
-    """A traced path whose two ends are about a line width apart came from a loop."""
-    gap = math.hypot(rows[0] - rows[-1], cols[0] - cols[-1])
-    return gap <= max(3.0, 2 * width) and len(rows) > 20
 
 
 def outline_iou(curve, mask) -> float:

@@ -182,6 +182,41 @@ def test_traced_line_is_one_ordered_path(tmp_path):
     assert fk.image_outline(path, kind="silhouette").kind == "silhouette"
 
 
+@pytest.mark.parametrize("gaps", [[(140, 150)], [(90, 96), (200, 230)]])
+def test_a_hem_line_broken_by_gaps_is_traced_in_one_piece(tmp_path, gaps):
+    """A traced hem line broken by one gap or two (a pin over it, a pen that skipped):
+    each piece is traced and the pieces joined in order (`_lines.line_pieces`), the jump
+    across each gap and no other; it was refused as "two or more comparable objects:
+    crop the image to one". Two lines side by side (two hems) still are; so is a line
+    and a blob."""
+    truth = _sine_line()
+    img = _raster(truth, shape=(256, 320), line_width=3.0)
+    for a, b in gaps:
+        img[:, a:b] = 1.0
+    o = fk.image_outline(_save(tmp_path / "gapped.png", img))
+    assert o.kind == "line" and not o.closed
+    d = _seg_distance(o.points, truth)
+    assert np.median(d) < 0.6 and d.max() < 1.6
+    steps = np.linalg.norm(np.diff(o.points, axis=0), axis=1)
+    jumps = np.sort(steps[steps > 1.5])
+    assert len(jumps) == len(gaps)
+    widths = np.sort([b - a for a, b in gaps])
+    assert np.all(jumps >= widths) and np.all(jumps < widths + 40)
+    assert np.all(np.diff(o.points[:, 0]) * np.sign(o.points[-1, 0] - o.points[0, 0]) > -1.5)
+    two = np.minimum(_raster(truth, (256, 320), 3.0),
+                     _raster(truth + [0, 60], (256, 320), 3.0))
+    three = np.minimum(two, _raster(truth - [0, 60], (256, 320), 3.0))
+    for name, img in (("two", two), ("three", three)):
+        with pytest.raises(fk.ImageError, match="two or more comparable objects"):
+            fk.image_outline(_save(tmp_path / f"{name}.png",
+                                   np.where(np.arange(320) < 160, img, 1.0)))
+    blob = _raster(truth[:200], (256, 320), 3.0)
+    rr, cc = skimage.draw.disk((128, 250), 25)
+    blob[rr, cc] = 0
+    with pytest.raises(fk.ImageError, match="two or more comparable objects"):
+        fk.image_outline(_save(tmp_path / "blob.png", blob))
+
+
 @pytest.mark.parametrize("case, message", [
     ("uniform", "no object"),
     ("specks", "no object"),

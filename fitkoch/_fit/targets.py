@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._params import ParameterError, checked_indices
+from .._strokes import shortest_joining
 from .._spline import resample_arclength
 
 __all__ = ["HemTarget", "ClosedTarget", "prepare_target", "prepare_closed_target"]
@@ -239,42 +240,10 @@ def _stroke_order(p: np.ndarray, closed: bool) -> np.ndarray:
 
     given = sum(gap((i, 0), (i + 1, 0)) for i in range(len(runs) - 1)) + (
         gap((len(runs) - 1, 0), (0, 0)) if closed else 0.0)
-    best = _shortest_joining(len(runs), gap, closed)
+    best = shortest_joining(len(runs), gap, closed)
     if best is None or not best[0] < REORDER * given:
         return np.arange(len(p))
     return np.concatenate([runs[i][::-1] if o else runs[i] for i, o in best[1]])
-
-
-def _shortest_joining(k: int, gap, closed: bool):
-    """The order and directions of `k` strokes whose joins `gap((i, oi), (j, oj))` sum
-    least (an open chain, or a loop back to stroke 0 forwards), over every order (the
-    subsets' dynamic programme): `(cost, [(stroke, reversed), ...])`."""
-    full = (1 << k) - 1
-    starts = [(0, 0)] if closed else [(i, o) for i in range(k) for o in (0, 1)]
-    table = {(1 << i, i, o): (0.0, None) for i, o in starts}
-    for mask in range(1, full + 1):
-        for i in range(k):
-            for o in (0, 1):
-                here = table.get((mask, i, o))
-                if here is None:
-                    continue
-                for j in range(k):
-                    if mask >> j & 1:
-                        continue
-                    for oj in (0, 1):
-                        key, cost = (mask | 1 << j, j, oj), here[0] + gap((i, o), (j, oj))
-                        if key not in table or cost < table[key][0]:
-                            table[key] = (cost, (mask, i, o))
-    finals = [(c + (gap((i, o), (0, 0)) if closed else 0.0), (full, i, o))
-              for (m, i, o), (c, _) in table.items() if m == full]
-    if not finals:
-        return None
-    cost, key = min(finals)
-    path = []
-    while key is not None:
-        path.append(key[1:])
-        key = table[key][1]
-    return cost, path[::-1]
 
 
 def _live(gaps, m: int, dtype=float) -> np.ndarray:
