@@ -77,6 +77,12 @@ The codes and their thresholds (module constants, never reassigned):
   folds by the criterion, and no warning. On the 240 real drape tests it flags the 4
   photos whose fit has other nodes than their outline (the node rule found no count that
   kept them); no closed hem of `data_synthetic/`, whose own nodes are all `n/2`.
+- `gaps` (closed fits): a gap in the outline (`ClosedTarget.gaps`, no residual taken
+  across it) wider than `GAP_FOLDS` = 1 fold (`2π / n` of the turn round its centre). A closed fit spaces
+  its folds freely round the loop, so what lies in the gap is the model's guess: synthetic
+  outlines of 14 folds with a fifth of them missing got 12 folds and no warning. (An open
+  hem's folds are held by its ends and the folds beside the gap: open gaps of 5-15 % of
+  the defects set are fitted right, and no warning is needed.)
 - `drape_scale` (silhouettes with a scale; `drape_warnings`): the drape coefficient lies
   outside [0, 1], the outline's area below the support disc's or above the flat
   specimen's, which no drape test gives: the scale (cm per pixel) or the diameters are
@@ -108,6 +114,7 @@ FOLD_SIGMAS = 3.0         # no_folds: a fold height below this many times the no
 FOLD_FLOOR = 1e-3         # ... or this fraction of the length scale
 MAX_SCATTER = 0.125       # scatter: residual rms above this share of a fold's width
 MIN_LENGTH = 5.0          # units: a hem whose chord (closed: circumference) is below this
+GAP_FOLDS = 1.0           # gaps: a closed outline's gap wider than this many folds
 CLOSED_GAP = 0.2          # looks_closed: ordered points ending this share of their extent away
 OPEN_GAP = 0.92           # looks_open: ... or more than this share (closed fits)
 
@@ -291,7 +298,7 @@ def _warn_misfit(result, s: _Stats | None, closed: bool) -> list:
 
 
 def fit_warnings(result, points, *, closed: bool, outliers=(),
-                 ordered: bool | None = None) -> tuple[str, ...]:
+                 ordered: bool | None = None, gaps=None) -> tuple[str, ...]:
     """Why a fit is not to be taken as a measurement of the cloth.
 
     **Arguments:**
@@ -307,11 +314,13 @@ def fit_warnings(result, points, *, closed: bool, outliers=(),
     - `ordered`: whether `points` run in order along the curve, as the fit took them
       (`looks_closed`, `looks_open` look only at ordered points); `None`: decided from
       their spacing, as the fits decide it.
+    - `gaps`: the shares of the turn round the centre (0..1) that a closed target's gaps
+      hide (`ClosedTarget.gap_shares`), for `gaps`; `None`: none.
 
     **Returns:** a tuple of warnings, each `"code: sentence"` (codes: see the module's
     documentation), in the order `not_converged`, `at_bound`, `latents_at_cap`,
     `large_turns`, `outliers`, `misfit`, `no_folds`, `scatter`, `units`, `looks_closed` or
-    `looks_open`, `nodes`; `()` when all is well."""
+    `looks_open`, `nodes`, `gaps`; `()` when all is well."""
     _require_fields(result, WARNING_FIELDS, "fit_warnings")
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     closed = bool(closed)
@@ -321,7 +330,8 @@ def fit_warnings(result, points, *, closed: bool, outliers=(),
                  + _warn_large(result, closed) + _warn_outliers(len(points), outliers)
                  + _warn_misfit(result, stats, closed) + _warn_no_folds(result, stats, closed)
                  + _warn_scatter(result, stats, closed) + _warn_units(result, closed)
-                 + _warn_shape(points, closed, ordered) + _warn_nodes(result, points, closed))
+                 + _warn_shape(points, closed, ordered) + _warn_nodes(result, points, closed)
+                 + _warn_gaps(result, gaps, closed))
 
 
 def _warn_nodes(result, points: np.ndarray, closed: bool) -> list:
@@ -342,6 +352,22 @@ def _warn_nodes(result, points: np.ndarray, closed: bool) -> list:
             f"shows (folds too faint or too crowded to count, or points too few for them); a "
             f"silhouette's fit tries the outline's own count first (--count nodes for a point "
             f"file)."]
+
+
+def _warn_gaps(result, gaps, closed: bool) -> list:
+    """`gaps` (a closed fit): a gap in the outline wider than a fold (`gaps`: the shares of
+    the turn round the centre that the gaps hide)."""
+    if not closed or gaps is None or len(gaps) == 0:
+        return []
+    share = np.asarray(gaps, float).reshape(-1)
+    widest = float(share.max()) * int(result.n)
+    if widest <= GAP_FOLDS:
+        return []
+    return [f"gaps: the outline misses {float(share.sum()):.0%} of the turn round its centre "
+            f"({share.size} gap{'s' if share.size > 1 else ''}, the widest {widest:.2g} fold "
+            f"widths): the folds there are not seen, and a closed fit spaces its folds "
+            f"freely, so the fold count and the jitter are partly the model's guess, not the "
+            f"cloth's."]
 
 
 # The fields of a `FitResult` that `fit_warnings` reads.

@@ -175,3 +175,54 @@ def test_a_closed_outline_traced_in_strokes_out_of_order():
     t, ref = fk.prepare_closed_target(ring[idx]), fk.prepare_closed_target(ring)
     np.testing.assert_allclose(t.resampled, ref.resampled, atol=1e-9)
     assert t.order is not None and ref.order is None
+
+
+def _round_hem(points=300):
+    p = fk.KochParams.round_circle(12, radius=12.0, fabric=110.0, h=0.5, e1=0.2)
+    pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(2), points=points,
+                                       arclength=True).points)
+    return pts + np.random.default_rng(4).normal(scale=0.05, size=pts.shape)
+
+
+def test_a_closed_outline_with_a_stretch_missing_marks_it_a_gap():
+    """An ordered closed outline with a stretch of it missing (hidden, not traced) has the
+    stretch as a gap (`ClosedTarget.gaps`, `gap_shares`: the share of the turn it hides),
+    and its residuals there are weighted 0 both ways; a whole outline has none."""
+    from fitkoch._fit.coords import _Spec
+    from fitkoch._fit.problems import _shared
+
+    pts = _round_hem()
+    assert fk.prepare_closed_target(pts).gaps == ()
+    cut = np.roll(pts, -100, axis=0)[:255]            # 15 % of the points gone
+    t = fk.prepare_closed_target(cut)
+    assert len(t.gaps) == 1
+    # the turn between the last point and the first, the way round that holds no point
+    share = ((np.arctan2(cut[-1, 1], cut[-1, 0]) - np.arctan2(cut[0, 1], cut[0, 0]))
+             % (2 * np.pi)) / (2 * np.pi)
+    assert t.gap_shares[0] == pytest.approx(min(share, 1 - share), abs=0.02)
+    assert 0.1 < t.gap_shares[0] < 0.2
+    spec = _Spec(capacity=12, samples=128, loss="chamfer", fabric_free=False, turns=3,
+                 closed=True, polyline=True)
+    args = _shared(t, spec, 110.0, 0.05)
+    a, b = t.gaps[0]
+    for live, m in ((args["live"], 128), (args["outline_live"], 4 * 128)):
+        live = np.asarray(live)
+        inside = (np.arange(m) / m > a + 0.01) & (np.arange(m) / m < b - 0.01)
+        assert inside.any() and np.all(live[inside] == 0) and live[~inside].min() >= 0
+        assert np.all(live[(np.arange(m) / m < a - 0.01) | (np.arange(m) / m > b + 0.01)] == 1)
+    assert "outline_live" not in _shared(fk.prepare_closed_target(pts), spec, 110.0, 0.05)
+
+
+def test_a_closed_outline_with_a_stretch_missing_measures_the_cloth_and_warns_gaps():
+    """A fifth of a closed outline missing: fitted across the gap as if the straight jump
+    were hem, a 12-fold outline got k of 2.9 cm (truth 0.3) and h 0.08 off, and no
+    warning; with the gap kept out of the residuals it measures the cloth, and the row
+    warns `gaps` (what lies in the gap is the model's guess: a closed fit spaces its folds
+    freely)."""
+    pts = _round_hem()
+    r = fk.fit_closed(np.roll(pts, -100, axis=0)[:240], fabric=110.0, n=12)
+    assert abs(r.h - 0.5) <= 0.05 and abs(r.e1 - 0.2) <= 0.05
+    assert r.k <= 0.05 * 2 * np.pi * 12.0 / 12 + 0.5
+    assert "gaps" in {w.split(":")[0] for w in r.warnings}
+    whole = fk.fit_closed(pts, fabric=110.0, n=12)
+    assert "gaps" not in {w.split(":")[0] for w in whole.warnings}

@@ -278,7 +278,7 @@ def _robust(raw: np.ndarray, prepare, fit, *, robust: bool, closed: bool) -> Fit
             target = prepare(drop=np.union1d(far, np.asarray(target.dropped, int)))
             result = fit(target)
     return _finished(result, raw, target.dropped, closed=closed, ordered=target.ordered,
-                     order=target.order)
+                     order=target.order, gaps=target.gap_shares if closed else None)
 
 
 def _indices_as_given(result: FitResult, kept) -> FitResult:
@@ -304,10 +304,11 @@ def _residual_outliers(result: FitResult, raw: np.ndarray, dropped, closed: bool
 
 
 def _finished(result: FitResult, raw: np.ndarray, dropped, closed: bool,
-              ordered: bool, order=None) -> FitResult:
+              ordered: bool, order=None, gaps=None) -> FitResult:
     """A fit's result with its outliers and warnings (`ordered`: as the fit took `raw`;
     `order`: the target's order of `raw` along the hem, where it put a tracing's strokes
-    in order, so that the warnings see the points as the fit did)."""
+    in order, so that the warnings see the points as the fit did; `gaps`: a closed target's
+    `gap_shares`, for the `gaps` warning)."""
     from .._diagnose import fit_warnings
 
     result = dataclasses.replace(result, outliers=tuple(int(i) for i in dropped))
@@ -315,7 +316,7 @@ def _finished(result: FitResult, raw: np.ndarray, dropped, closed: bool,
     if order is not None:
         seen, out = raw[order], tuple(int(i) for i in np.argsort(order)[list(out)])
     return dataclasses.replace(result, warnings=tuple(
-        fit_warnings(result, seen, closed=closed, outliers=out, ordered=ordered)))
+        fit_warnings(result, seen, closed=closed, outliers=out, ordered=ordered, gaps=gaps)))
 
 
 def _curve_nodes(result: FitResult) -> int:

@@ -34,6 +34,14 @@ def _shared(target, spec: _Spec, fabric, prior, penalty=0.0):
     if spec.closed:
         a.update(radius0=target.radius0.astype(dt), points=resampled,
                  live=jnp.ones(resampled.shape[0], dt))
+        gaps = np.asarray(getattr(target, "gaps", ()), float).reshape(-1, 2)
+        if len(gaps):   # an ordered outline's gaps carry no residual, either way
+            # (`_back_weights`); only then, so that an outline without gaps keeps the
+            # programs, and the results to the bit, of the fits before gaps were kept
+            a["live"] = jnp.asarray(_live(gaps, resampled.shape[0], dt, closed=True))
+            if spec.polyline:
+                a["outline_live"] = jnp.asarray(_live(gaps, a["outline"].shape[0], dt,
+                                                      closed=True))
         return a
     a.update(chord=target.chord.astype(dt), resampled=resampled)
     if spec.loss == "chamfer":  # ordered points: evenly resampled (uneven sampling evened out)

@@ -215,12 +215,12 @@ def _jacobian(args, theta, spec: _Spec):
 
 def _back_weights(m, args, spec: _Spec):
     """Which of the model's `samples` points are matched back to the target: not those
-    matched into a gap of the target's outline (its bridging segments), and, with free
-    ends, only those between the model places that the target's live points match (the
-    rest of the model hem lies beyond the target's ends). Piecewise constant: no
+    matched into a gap of the target's outline (its bridging segments, open or closed), and,
+    with free ends, only those between the model places that the target's live points match
+    (the rest of the model hem lies beyond the target's ends). Piecewise constant: no
     derivative."""
     w = jnp.ones(m["back"].shape[0], m["back"].dtype)
-    if spec.polyline and not spec.closed:
+    if spec.polyline and "outline_live" in args:   # (a closed outline's: where it has gaps)
         w = w * args["outline_live"][m["back_j0"]] * args["outline_live"][m["back_j1"]]
     if spec.ends_free:
         j = jnp.arange(w.shape[0]) * DENSE

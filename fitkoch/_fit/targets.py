@@ -76,15 +76,28 @@ class ClosedTarget(_Target):
     """A closed hem target, centred: `points` (N, 2) relative to `centre`, `resampled` (M, 2)
     evenly by arc length round the loop, `radius0` the mean distance from the centre;
     `dropped` and `order` as a `HemTarget`'s (`order` indexes the points given, strays and
-    all, round the loop)."""
+    all, round the loop); `gaps`, an ordered outline's stretches that bridge a gap in its
+    points (`_closed_gaps`), as `(start, end)` fractions of the loop's arc length from its
+    first point (`resampled`'s): no residual is taken there."""
 
     centre: jax.Array
     radius0: jax.Array
     dropped: tuple = eqx.field(static=True, default=())
     order: np.ndarray | None = None
+    gaps: tuple = eqx.field(static=True, default=())
 
     def to_target_frame(self, q):
         return q + self.centre
+
+    @property
+    def gap_shares(self) -> np.ndarray:
+        """The share of the turn round the centre (0..1) that each gap hides: the angle
+        between the points at its two ends, over 2π."""
+        res = np.asarray(self.resampled)
+        ends = np.rint(np.asarray(self.gaps, float).reshape(-1, 2) * len(res)).astype(int)
+        a, b = res[ends[:, 0] % len(res)], res[ends[:, 1] % len(res)]
+        turn = np.arctan2(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0], np.sum(a * b, axis=1))
+        return np.abs(turn) / (2 * math.pi)
 
 
 def _looks_ordered(p: np.ndarray) -> bool:
@@ -246,10 +259,25 @@ def _stroke_order(p: np.ndarray, closed: bool) -> np.ndarray:
     return np.concatenate([runs[i][::-1] if o else runs[i] for i, o in best[1]])
 
 
-def _live(gaps, m: int, dtype=float) -> np.ndarray:
+def _closed_gaps(loop: np.ndarray) -> np.ndarray:
+    """The gaps of an ordered closed outline `loop` (a stretch of it hidden, or not traced):
+    steps much longer than the steps about them round the loop (`_jumps`), the step back
+    from its last point to its first included. **Returns:** `(G, 2)` fractions of the loop's
+    arc length from its first point, as `_gaps`'."""
+    ring = np.concatenate([loop, loop[:1]])
+    step = np.linalg.norm(np.diff(ring, axis=0), axis=1)
+    if step.size < 3:
+        return np.zeros((0, 2))
+    cum = np.concatenate([[0.0], np.cumsum(step)]) / max(float(step.sum()), 1e-300)
+    i = np.flatnonzero(_jumps(step, closed=True))
+    return np.stack([cum[i], cum[i + 1]], axis=1) if i.size else np.zeros((0, 2))
+
+
+def _live(gaps, m: int, dtype=float, closed: bool = False) -> np.ndarray:
     """Weights of `m` points spread evenly by arc length along a polyline with `gaps`
-    (fractions): 0 for a point strictly inside a gap, else 1."""
-    t = np.linspace(0.0, 1.0, m)
+    (fractions): 0 for a point strictly inside a gap, else 1. Closed: the points round the
+    loop from its first, the end not repeated (`resample_arclength(closed=True)`'s)."""
+    t = np.arange(m) / m if closed else np.linspace(0.0, 1.0, m)
     gaps = np.asarray(gaps, float).reshape(-1, 2)
     inside = np.any((t[:, None] > gaps[None, :, 0] + 1e-9)
                     & (t[:, None] < gaps[None, :, 1] - 1e-9), axis=1)
@@ -392,11 +420,15 @@ def prepare_closed_target(points, *, ordered: bool | None = None,
                        ((y + np.roll(y, -1)) * cross).sum()]) / (6 * area)
     local = loop - centre
     res = resample_arclength(local, samples, closed=True, xp=np)
+    gaps = _closed_gaps(local) if ordered else np.zeros((0, 2))
+    live = _live(gaps, len(res), bool, closed=True)
     return ClosedTarget(points=jnp.asarray(p - centre), resampled=jnp.asarray(res),
                         outline=jnp.asarray(resample_arclength(local, DENSE * samples,
                                                                closed=True, xp=np)),
                         centre=jnp.asarray(centre),
-                        radius0=jnp.asarray(float(np.mean(np.linalg.norm(res, axis=1)))),
+                        radius0=jnp.asarray(float(np.mean(np.linalg.norm(res[live],
+                                                                         axis=1)))),
+                        gaps=tuple((float(a), float(b)) for a, b in gaps),
                         ordered=bool(ordered), dropped=tuple(int(i) for i in dropped),
                         order=joined)
 
