@@ -7,10 +7,10 @@ DIR` (`--closed` for closed hems), the fabric from the manifest, the fold count 
 the command line runs in this process (`fitkoch._cli.main`, stdout captured), so JAX is
 imported and set up once. The acceptance criteria of each hem:
 
-- open, jitter-free (`k = 0`, `f = 0`): fold count exact, |Δh| <= 0.05, |Δe1| <= 0.05,
-  fitted f <= 0.15 rad, fitted k <= 0.05·chord/n;
-- open, jittered: fold count exact, inlier rms <= 1.5·noise + 0.05 cm;
-- closed: fold count exact, inlier rms <= 1.5·noise + 0.05 cm.
+- jitter-free (`k = 0`, `f = 0`): fold count exact, |Δh| <= 0.05, |Δe1| <= 0.05,
+  fitted f <= 0.15 rad, fitted k <= 0.05·chord/n (closed: the base circumference for the
+  chord);
+- jittered: fold count exact, inlier rms <= 1.5·noise + 0.05 cm.
 
 The inlier rms is computed here: the rms distance of the manifest's non-stray rows to the
 fitted curve (`--curve-out`), `fitkoch.polyline_distance` (closed curves: `closed=True`).
@@ -85,6 +85,11 @@ def inlier_rms(entry: dict, curve_dir: Path):
     return float(np.sqrt(np.mean(d * d)))
 
 
+def _length(entry: dict) -> float:
+    """The hem's length scale: an open hem's chord, a closed one's base circumference."""
+    return 2 * math.pi * entry["radius"] if entry["closed"] else entry["chord"]
+
+
 def check(entry: dict, row: dict, rms) -> tuple[bool, list]:
     """Whether the hem passes, and the criteria it misses."""
     if "error" in row:
@@ -92,14 +97,14 @@ def check(entry: dict, row: dict, rms) -> tuple[bool, list]:
     miss = []
     if row["n"] != entry["n"]:
         miss.append(f"n {row['n']}/{entry['n']}")
-    if not entry["closed"] and entry["jitter"] == "free":
+    if entry["jitter"] == "free":
         if abs(row["h"] - entry["h"]) > TOL_H:
             miss.append("h")
         if abs(row["e1"] - entry["e1"]) > TOL_E1:
             miss.append("e1")
         if abs(row["f"]) > TOL_F:
             miss.append("f")
-        if abs(row["k"]) > TOL_K * entry["chord"] / entry["n"]:
+        if abs(row["k"]) > TOL_K * _length(entry) / entry["n"]:
             miss.append("k")
     else:
         limit = 1.5 * entry["noise"] + 0.05
@@ -121,7 +126,7 @@ def evaluate(entry: dict, curve_dir: Path) -> dict:
                 noise=entry["noise"], defect=entry["defect"], n_true=entry["n"], n=get("n"),
                 h_true=entry["h"], h=get("h"), e1_true=entry["e1"], e1=get("e1"),
                 k_true=entry["k"], k=get("k"), f_true=entry["f"], f=get("f"),
-                k_limit=None if entry["closed"] else TOL_K * entry["chord"] / entry["n"],
+                k_limit=TOL_K * _length(entry) / entry["n"],
                 rms_fit=get("rms"), rms_inliers=rms, rms_limit=1.5 * entry["noise"] + 0.05,
                 converged=get("converged"), warnings=warns, passed=ok, missed=miss,
                 status=status, seconds=round(seconds, 3), error=get("error"))

@@ -318,6 +318,11 @@ DEFECTS = [
     (True, 16, "free", 0.1, "stray"),
     (True, 14, "low", 0.2, "stray"),
     (True, 16, "high", 0.0, "stray"),
+    # closed outlines with a stretch missing (added after the rest: their draws follow)
+    (True, 12, "free", 0.05, "gap"),
+    (True, 14, "free", 0.1, "gap+stray"),
+    (True, 16, "low", 0.0, "gap"),
+    (True, 12, "high", 0.1, "gap"),
 ]
 
 

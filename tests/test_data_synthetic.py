@@ -113,7 +113,10 @@ def test_defects_design_covers_every_kind_with_and_without_jitter():
                   ("gap", "stray"), ("cut", "gap", "stray")]:
         assert (False, True, combo) in kinds and (False, False, combo) in kinds, combo
     closed = [e for e in DEFECT_MANIFEST if e["closed"]]
-    assert len(closed) == 4 and all(e["defect"] == "stray" and 12 <= e["n"] <= 16 for e in closed)
+    assert len(closed) == 8 and all(12 <= e["n"] <= 16 for e in closed)
+    for combo in [("stray",), ("gap",), ("gap", "stray")]:   # a closed outline: no ends to cut
+        assert (True, True, combo) in kinds, combo
+    assert (True, False, ("gap",)) in kinds and (True, False, ("stray",)) in kinds
     free = [e for e in DEFECT_MANIFEST if e["jitter"] == "free"]
     assert all(e["k"] == 0.0 and e["f"] == 0.0 for e in free)
 
