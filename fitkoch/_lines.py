@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from ._strokes import join_strokes
+from ._strokes import MAX_STROKES, join_strokes
 
 __all__ = ["trace_line", "line_pieces"]
 
@@ -75,10 +75,12 @@ def line_pieces(masks, name: str):
     """The pieces `masks` (boolean, one component each; two or more) of one broken hem
     line, traced (`trace_line`) and joined in order (`join_strokes`): `(points, mask)`, or
     `None` where they are not pieces of one line: a piece not thin (its width, area over
-    skeleton length, above `THIN` of that length: a blob, a silhouette), or pieces side by
-    side (`join_strokes`)."""
+    skeleton length, above `THIN` of that length: a blob, a silhouette), pieces side by
+    side (`join_strokes`), or more than `MAX_STROKES` pieces."""
     import skimage.morphology
 
+    if len(masks) > MAX_STROKES:    # a dashed line, or many objects: not joined
+        return None
     for m in masks:
         length = max(int(skimage.morphology.skeletonize(m).sum()), 1)
         if m.sum() / length > THIN * length:

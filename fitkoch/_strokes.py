@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["shortest_joining", "join_strokes"]
+__all__ = ["shortest_joining", "join_strokes", "MAX_STROKES"]
 
 
 def shortest_joining(k: int, gap, closed: bool):
@@ -41,7 +41,8 @@ def shortest_joining(k: int, gap, closed: bool):
     return cost, path[::-1]
 
 
-OVERLAP = 0.2   # pieces of one line overlap along it by at most this share of the shorter
+OVERLAP = 0.2     # pieces of one line overlap along it by at most this share of the shorter
+MAX_STROKES = 8   # the most strokes joined (`shortest_joining` tries every order: 2^k·k²)
 
 
 def join_strokes(strokes):
@@ -49,7 +50,9 @@ def join_strokes(strokes):
     and directions of `shortest_joining` (an open line). **Returns:** the joined points, or
     `None` where two strokes lie side by side rather than one after the other, as two hems
     do: their extents along the joined line's main axis overlap by more than `OVERLAP` of
-    the shorter one's."""
+    the shorter one's; or where there are more than `MAX_STROKES` of them."""
+    if len(strokes) > MAX_STROKES:
+        return None
     ends = np.array([[s[0], s[-1]] for s in strokes], float)
 
     def gap(a, b):

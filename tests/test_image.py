@@ -210,6 +210,11 @@ def test_a_hem_line_broken_by_gaps_is_traced_in_one_piece(tmp_path, gaps):
         with pytest.raises(fk.ImageError, match="two or more comparable objects"):
             fk.image_outline(_save(tmp_path / f"{name}.png",
                                    np.where(np.arange(320) < 160, img, 1.0)))
+    dashed = _raster(truth, (256, 320), 3.0)
+    for a in range(50, 290, 20):                    # 12 dashes: not joined, and at once
+        dashed[:, a:a + 6] = 1.0
+    with pytest.raises(fk.ImageError, match="two or more comparable objects"):
+        fk.image_outline(_save(tmp_path / "dashed.png", dashed))
     blob = _raster(truth[:200], (256, 320), 3.0)
     rr, cc = skimage.draw.disk((128, 250), 25)
     blob[rr, cc] = 0

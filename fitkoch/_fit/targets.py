@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._params import ParameterError, checked_indices
-from .._strokes import shortest_joining
+from .._strokes import MAX_STROKES, shortest_joining
 from .._spline import resample_arclength
 
 __all__ = ["HemTarget", "ClosedTarget", "prepare_target", "prepare_closed_target"]
@@ -209,8 +209,8 @@ def _jumps(step: np.ndarray, closed: bool = False) -> np.ndarray:
 
 
 STROKE_SHARE = 0.05   # a stroke: a run of points between jumps, at least this share of them
-MAX_STROKES = 8       # strokes are put in order where there are at most this many ...
-REORDER = 0.5         # ... and their order and directions shorten the jumps by half
+REORDER = 0.5         # strokes (at most `MAX_STROKES`) are put in order where that halves
+                      # the jumps between them
 
 
 def _stroke_order(p: np.ndarray, closed: bool) -> np.ndarray:
