@@ -78,9 +78,10 @@ The codes and their thresholds (module constants, never reassigned):
   photos whose fit has other nodes than their outline (the node rule found no count that
   kept them); no closed hem of `data_synthetic/`, whose own nodes are all `n/2`.
 - `gaps` (closed fits): a gap in the outline (`ClosedTarget.gaps`, no residual taken
-  across it) wider than `GAP_FOLDS` = 1 fold (`2π / n` of the turn round its centre). A closed fit spaces
-  its folds freely round the loop, so what lies in the gap is the model's guess: synthetic
-  outlines of 14 folds with a fifth of them missing got 12 folds and no warning. (An open
+  across it) wider than `GAP_FOLDS` = 1 fold (`2π / n` of the turn round its centre). A
+  closed fit spaces its folds freely round the loop, so what lies in the gap is the
+  model's guess: synthetic outlines of 14 folds with a fifth of them missing got 12 folds
+  and no warning. (An open
   hem's folds are held by its ends and the folds beside the gap: open gaps of 5-15 % of
   the defects set are fitted right, and no warning is needed.)
 - `drape_scale` (silhouettes with a scale; `drape_warnings`): the drape coefficient lies
@@ -339,13 +340,10 @@ def _warn_nodes(result, points: np.ndarray, closed: bool) -> list:
     nodes (`drape_metrics` of the points)."""
     if not closed:
         return []
-    from ._image import drape_metrics
+    from ._image import _nodes_of
 
-    try:
-        own = drape_metrics(points).nodes
-    except ValueError:     # too few points to count nodes
-        return []
-    if 2 * own == int(result.n):
+    own = _nodes_of(points)
+    if own is None or 2 * own == int(result.n):   # (None: too few points to count them)
         return []
     return [f"nodes: the fit has {int(result.n) // 2} outward folds (n = {result.n}) where the "
             f"outline shows {own} drape-test nodes: the fold count is not the one the outline "

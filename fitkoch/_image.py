@@ -160,8 +160,7 @@ def outline_from_image(image, *, kind: str = "auto", threshold: float | None = N
         if line is None:
             raise ImageError(f"{name}: two or more comparable objects ({int(areas[order[0]])} "
                              f"and {int(areas[order[1]])} pixels): crop the image to one")
-        if _touches_border(line[1]):
-            raise ImageError(f"{name}: the object is cut by the image border")
+        _require_inside(line[1], name)
         return Outline(points=line[0], kind="line", mask=line[1], threshold=t, dark=dark)
     main = labels == order[0] + 1
     filled = fill_holes(main)
@@ -175,18 +174,18 @@ def outline_from_image(image, *, kind: str = "auto", threshold: float | None = N
         # image's edge does not make the drape "cut by the border".
         body, cut = trim_threads(main)
         body = fill_holes(body)
-        if _touches_border(body):
-            raise ImageError(f"{name}: the object is cut by the image border")
+        _require_inside(body, name)
         points = _boundary(grey, body, t, dark, name, cut)
         return Outline(points=points, kind=kind, mask=body, threshold=t, dark=dark,
                        trimmed=int(cut.sum()))
-    if _touches_border(main):
-        raise ImageError(f"{name}: the object is cut by the image border")
+    _require_inside(main, name)
     return Outline(points=trace_line(main, name), kind=kind, mask=main, threshold=t, dark=dark)
 
 
-def _touches_border(mask) -> bool:
-    return bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
+def _require_inside(mask, name: str) -> None:
+    """An `ImageError` where the object `mask` touches the image border (it is cut)."""
+    if mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any():
+        raise ImageError(f"{name}: the object is cut by the image border")
 
 
 def image_outline(path, *, kind: str = "auto", threshold: float | None = None) -> Outline:
@@ -376,6 +375,15 @@ def peak_prominences(x):
         right[j] = pk + int(np.argmin(seg))
         prom[j] = x[pk] - max(x[left[j]], x[right[j]])
     return peaks, prom, left, right
+
+
+def _nodes_of(points) -> int | None:
+    """The drape-test node count of a closed outline's points (`drape_metrics`), or None
+    where there are too few points to count them."""
+    try:
+        return drape_metrics(points).nodes
+    except ValueError:
+        return None
 
 
 def drape_metrics(points, *, scale: float | None = None, specimen_diameter: float = 30.0,

@@ -196,7 +196,7 @@ def _commented_header(path: Path, numbered, before: int, delimiter):
     """The columns `(ix, iy)` named by the last comment line before line `before` that
     names both `x` and `y` (`# x,y`, as `numpy.savetxt(header="x,y")` writes it), else
     `None`. A comment that names them in another unit is refused, as a plain header is."""
-    for i, text in reversed(numbered[: before - 1]):
+    for _, text in reversed(numbered[: before - 1]):
         body = text.lstrip()
         if not body.startswith("#"):
             continue

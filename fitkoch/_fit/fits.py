@@ -334,10 +334,10 @@ def _curve_nodes_of(points: np.ndarray) -> int:
 def _own_count(target: ClosedTarget) -> int | None:
     """The fold count of a closed target's own nodes (twice its drape-test node count), or
     None where it has too few points to count them."""
-    try:
-        return 2 * _curve_nodes_of(np.asarray(target.points))
-    except ValueError:
-        return None
+    from .._image import _nodes_of
+
+    nodes = _nodes_of(np.asarray(target.points))
+    return None if nodes is None else 2 * nodes
 
 
 def _first_with_its_nodes(order, fit, nodes_of, fallback=None) -> FitResult:

@@ -77,7 +77,7 @@ class ClosedTarget(_Target):
     evenly by arc length round the loop, `radius0` the mean distance from the centre;
     `dropped` and `order` as a `HemTarget`'s (`order` indexes the points given, strays and
     all, round the loop); `gaps`, an ordered outline's stretches that bridge a gap in its
-    points (`_closed_gaps`), as `(start, end)` fractions of the loop's arc length from its
+    points (`_gaps`), as `(start, end)` fractions of the loop's arc length from its
     first point (`resampled`'s): no residual is taken there."""
 
     centre: jax.Array
@@ -184,18 +184,25 @@ GAP_WINDOW = 10   # ... (the steps within this many places either side) ...
 GAP_GLOBAL = 3.0  # ... and this many times the curve's median step
 
 
-def _gaps(line: np.ndarray) -> np.ndarray:
-    """The gaps of an ordered open polyline (part of the hem hidden, or cut from an image):
-    steps much longer than the steps about them (`GAP_STEPS`, `GAP_WINDOW`) and than the
-    curve's median step (`GAP_GLOBAL`), so that sampling whose spacing varies smoothly is
-    no gap. **Returns:** `(G, 2)`, each gap's start and end as fractions of the polyline's
-    arc length."""
-    step = np.linalg.norm(np.diff(line, axis=0), axis=1)
+def _steps(p: np.ndarray, closed: bool) -> np.ndarray:
+    """The lengths of the steps between consecutive points `p` (closed: and the step back
+    from the last point to the first)."""
+    ring = np.concatenate([p, p[:1]]) if closed else p
+    return np.linalg.norm(np.diff(ring, axis=0), axis=1)
+
+
+def _gaps(line: np.ndarray, closed: bool = False) -> np.ndarray:
+    """The gaps of an ordered polyline (part of the hem hidden, or cut from an image):
+    steps much longer than the steps about them and than the curve's median step
+    (`_jumps`), so that sampling whose spacing varies smoothly is no gap. Closed: round the
+    loop, the step back from its last point to its first included. **Returns:** `(G, 2)`,
+    each gap's start and end as fractions of the polyline's arc length (closed: the loop's,
+    from its first point)."""
+    step = _steps(line, closed)
     if step.size < 3:
         return np.zeros((0, 2))
-    gap = _jumps(step)
     cum = np.concatenate([[0.0], np.cumsum(step)]) / max(float(step.sum()), 1e-300)
-    i = np.flatnonzero(gap)
+    i = np.flatnonzero(_jumps(step, closed))
     return np.stack([cum[i], cum[i + 1]], axis=1) if i.size else np.zeros((0, 2))
 
 
@@ -225,8 +232,7 @@ def _stroke_order(p: np.ndarray, closed: bool) -> np.ndarray:
     points join round the loop.
     **Returns:** the indices of `p` in their new order (`arange` where nothing changes)."""
     keep = np.arange(len(p))
-    ring = np.concatenate([p, p[:1]]) if closed else p
-    step = np.linalg.norm(np.diff(ring, axis=0), axis=1)
+    step = _steps(p, closed)
     if step.size < 3:
         return keep
     cut = np.flatnonzero(_jumps(step, closed))  # a jump after point i
@@ -257,20 +263,6 @@ def _stroke_order(p: np.ndarray, closed: bool) -> np.ndarray:
     if best is None or not best[0] < REORDER * given:
         return np.arange(len(p))
     return np.concatenate([runs[i][::-1] if o else runs[i] for i, o in best[1]])
-
-
-def _closed_gaps(loop: np.ndarray) -> np.ndarray:
-    """The gaps of an ordered closed outline `loop` (a stretch of it hidden, or not traced):
-    steps much longer than the steps about them round the loop (`_jumps`), the step back
-    from its last point to its first included. **Returns:** `(G, 2)` fractions of the loop's
-    arc length from its first point, as `_gaps`'."""
-    ring = np.concatenate([loop, loop[:1]])
-    step = np.linalg.norm(np.diff(ring, axis=0), axis=1)
-    if step.size < 3:
-        return np.zeros((0, 2))
-    cum = np.concatenate([[0.0], np.cumsum(step)]) / max(float(step.sum()), 1e-300)
-    i = np.flatnonzero(_jumps(step, closed=True))
-    return np.stack([cum[i], cum[i + 1]], axis=1) if i.size else np.zeros((0, 2))
 
 
 def _live(gaps, m: int, dtype=float, closed: bool = False) -> np.ndarray:
@@ -420,7 +412,7 @@ def prepare_closed_target(points, *, ordered: bool | None = None,
                        ((y + np.roll(y, -1)) * cross).sum()]) / (6 * area)
     local = loop - centre
     res = resample_arclength(local, samples, closed=True, xp=np)
-    gaps = _closed_gaps(local) if ordered else np.zeros((0, 2))
+    gaps = _gaps(local, closed=True) if ordered else np.zeros((0, 2))
     live = _live(gaps, len(res), bool, closed=True)
     return ClosedTarget(points=jnp.asarray(p - centre), resampled=jnp.asarray(res),
                         outline=jnp.asarray(resample_arclength(local, DENSE * samples,
