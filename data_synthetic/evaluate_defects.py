@@ -1,6 +1,7 @@
 """Fit the defects set (`data_synthetic/defects/`) through the command line and check it.
 
     .venv/bin/python data_synthetic/evaluate_defects.py [--only PATTERN] [--json OUT] [--strict]
+                                                        [--per-fold P]
 
 Each hem is fitted as a user would: `fitkoch fit FILE --fabric F --json --jobs 1 --curve-out
 DIR` (`--closed` for closed hems), the fabric from the manifest, the fold count searched;
@@ -17,7 +18,10 @@ fitted curve (`--curve-out`), `fitkoch.polyline_distance` (closed curves: `close
 A row warns when its JSON has a non-empty `warnings` list (or a `warning`), `converged:
 false`, or an `error`. A miss without a warning is confident garbage: the summary counts
 passes, misses with a warning and misses without (the number that must reach 0).
-`--strict`: exit status 1 when any miss has no warning.
+`--strict`: exit status 1 when any miss has no warning. `--per-fold P`: each hem thinned
+first, evenly by index, to `round(P·n)` of its rows (8 at least; `n` its folds), as a hem
+traced by hand with a few clicks a fold; the criteria are the same, the inlier rms taken
+over the rows kept.
 """
 
 from __future__ import annotations
@@ -47,9 +51,20 @@ TOL_F = 0.15          # rad
 TOL_K = 0.05          # of chord / n
 
 
-def fit_row(entry: dict, curve_dir: Path) -> dict:
-    """The command line's JSON row of one hem (or `{"error": ...}` when it printed none)."""
-    argv = ["fit", str(DEFECTS / entry["file"]), "--fabric", repr(entry["fabric"]), "--json",
+def kept_rows(entry: dict, per_fold: float | None) -> np.ndarray:
+    """The rows of the hem fitted: all, or `round(per_fold·n)` of them evenly by index."""
+    rows = entry["points"]
+    if per_fold is None:
+        return np.arange(rows)
+    count = max(int(round(per_fold * entry["n"])), 8)
+    return np.unique(np.round(np.linspace(0, rows - 1, count)).astype(int))
+
+
+def fit_row(entry: dict, curve_dir: Path, source: Path | None = None) -> dict:
+    """The command line's JSON row of one hem (or `{"error": ...}` when it printed none);
+    `source`: the file to fit in place of the hem's own."""
+    source = DEFECTS / entry["file"] if source is None else source
+    argv = ["fit", str(source), "--fabric", repr(entry["fabric"]), "--json",
             "--jobs", "1", "--curve-out", str(curve_dir)]
     argv += ["--closed"] if entry["closed"] else []
     out, err = io.StringIO(), io.StringIO()
@@ -73,14 +88,16 @@ def warnings_of(row: dict) -> list:
     return w
 
 
-def inlier_rms(entry: dict, curve_dir: Path):
-    """The rms distance of the hem's inlier rows to the fitted curve (None: no curve)."""
+def inlier_rms(entry: dict, curve_dir: Path, kept=None):
+    """The rms distance of the hem's inlier rows (of the rows `kept`) to the fitted curve
+    (None: no curve)."""
     path = curve_dir / f"{Path(entry['file']).stem}.csv"
     if not path.exists():
         return None
     pts = fk.read_curve(DEFECTS / entry["file"])
-    stray = entry["defects"].get("stray", {}).get("rows", [])
-    inl = np.delete(pts, stray, axis=0)
+    kept = np.arange(len(pts)) if kept is None else np.asarray(kept)
+    stray = set(entry["defects"].get("stray", {}).get("rows", []))
+    inl = pts[[i for i in kept if i not in stray]]
     d = fk.polyline_distance(inl, fk.read_curve(path), closed=entry["closed"])
     return float(np.sqrt(np.mean(d * d)))
 
@@ -113,11 +130,16 @@ def check(entry: dict, row: dict, rms) -> tuple[bool, list]:
     return not miss, miss
 
 
-def evaluate(entry: dict, curve_dir: Path) -> dict:
+def evaluate(entry: dict, curve_dir: Path, per_fold: float | None = None) -> dict:
+    kept, source = kept_rows(entry, per_fold), None
+    if per_fold is not None:
+        source = curve_dir / "thinned" / entry["file"]
+        source.parent.mkdir(exist_ok=True)
+        fk.write_curve(source, fk.read_curve(DEFECTS / entry["file"])[kept])
     t0 = time.perf_counter()
-    row = fit_row(entry, curve_dir)
+    row = fit_row(entry, curve_dir, source)
     seconds = time.perf_counter() - t0
-    rms = inlier_rms(entry, curve_dir) if "error" not in row else None
+    rms = inlier_rms(entry, curve_dir, kept) if "error" not in row else None
     ok, miss = check(entry, row, rms)
     warns = warnings_of(row)
     status = "pass" if ok else ("miss (warned)" if warns else "GARBAGE")
@@ -129,6 +151,7 @@ def evaluate(entry: dict, curve_dir: Path) -> dict:
                 k_limit=TOL_K * _length(entry) / entry["n"],
                 rms_fit=get("rms"), rms_inliers=rms, rms_limit=1.5 * entry["noise"] + 0.05,
                 converged=get("converged"), warnings=warns, passed=ok, missed=miss,
+                rows_fitted=int(len(kept)),
                 status=status, seconds=round(seconds, 3), error=get("error"))
 
 
@@ -149,6 +172,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", metavar="OUT", help="write the per-hem results to this file")
     ap.add_argument("--strict", action="store_true",
                     help="exit status 1 when a miss carries no warning")
+    ap.add_argument("--per-fold", type=float, metavar="P",
+                    help="thin each hem to P rows a fold first (evenly by index)")
     args = ap.parse_args(argv)
     entries = json.loads((DEFECTS / "manifest.json").read_text())["files"]
     if args.only:
@@ -162,7 +187,7 @@ def main(argv=None) -> int:
           f"{'f':>5s} {'rms_in':>7s} {'limit':>6s} {'s':>5s}  result")
     with tempfile.TemporaryDirectory() as tmp:
         for e in entries:
-            r = evaluate(e, Path(tmp))
+            r = evaluate(e, Path(tmp), args.per_fold)
             results.append(r)
             dh = abs(r["h"] - r["h_true"]) if r["h"] is not None else None
             de1 = abs(r["e1"] - r["e1_true"]) if r["e1"] is not None else None
@@ -180,7 +205,7 @@ def main(argv=None) -> int:
     garbage = sum(not r["passed"] and not r["warnings"] for r in results)
     alarms = sum(r["passed"] and bool(r["warnings"]) for r in results)
     summary = dict(hems=len(results), passes=passes, passes_warned=alarms, misses_warned=warned,
-                   misses_unwarned=garbage, seconds=round(total, 1))
+                   misses_unwarned=garbage, seconds=round(total, 1), per_fold=args.per_fold)
     print(f"{len(results)} hems: {passes} pass ({alarms} of them with a warning), {warned} miss "
           f"with a warning, {garbage} miss without a warning (confident garbage; must be 0), "
           f"{total:.1f} s")

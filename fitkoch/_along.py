@@ -169,7 +169,7 @@ def polyline_corners(points) -> np.ndarray:
     return np.concatenate([[0], np.flatnonzero(bent) + 1, [len(p) - 1]])
 
 
-def noise_estimate(points, tangents=None) -> float:
+def noise_estimate(points, tangents=None, residuals=None) -> float:
     """The noise of a target estimated from its own points, ordered along the curve: the
     scale of the component across the curve of the second differences
     `p[i-1] − 2·p[i] + p[i+1]` (MAD-based), over `sqrt(6)`. White noise `σ` on each
@@ -183,6 +183,15 @@ def noise_estimate(points, tangents=None) -> float:
     - `points`: `(N, 2)` the points in their order along the curve.
     - `tangents`: `(N, 2)` optional directions of the curve at the points (the fitted
       curve's, free of the noise); default the chord `p[i+1] − p[i-1]` about each point.
+    - `residuals`: `(N,)` optional signed distances of the points from a fitted curve
+      (`residuals_along`, in the same order). The estimate is then the smaller of the
+      points' and the residuals' own (the same MAD of second differences, of the
+      residuals): the residuals carry the noise without the curve's curvature, which the
+      points' second differences carry as `κ·Δs²/2`. That term is the noise estimate of
+      sparse points: a noise-free hem traced with 4 points a fold read 4.2 cm of "noise"
+      (its residuals 0.29), and `no_folds` said it showed no folds. The smaller of the
+      two, not the residuals' alone: a fit that zigzags through a noisy straight line adds
+      its own curvature to the residuals, and the points' estimate is then the right one.
 
     **Returns:** the noise estimate (the points' units); NaN for fewer than 3 points."""
     p = np.asarray(points, dtype=float).reshape(-1, 2)
@@ -195,7 +204,9 @@ def noise_estimate(points, tangents=None) -> float:
     corners = polyline_corners(p)
     if 2 * len(corners) < len(p) and len(corners) >= 3:
         return noise_estimate(p[corners], None if tangents is None
-                              else np.asarray(tangents, float)[corners])
+                              else np.asarray(tangents, float)[corners],
+                              None if residuals is None
+                              else np.asarray(residuals, float).ravel()[corners])
     d2 = p[:-2] - 2 * p[1:-1] + p[2:]
     tan = p[2:] - p[:-2] if tangents is None else np.asarray(tangents, float)[1:-1]
     norm = np.linalg.norm(tan, axis=1)
@@ -203,5 +214,12 @@ def noise_estimate(points, tangents=None) -> float:
     if not np.any(ok):
         return float("nan")
     across = (tan[ok, 0] * d2[ok, 1] - tan[ok, 1] * d2[ok, 0]) / norm[ok]
-    return _mad_scale(across) / math.sqrt(6)
+    estimate = _mad_scale(across) / math.sqrt(6)
+    if residuals is not None:
+        r = np.asarray(residuals, dtype=float).ravel()
+        if r.shape != (len(p),):
+            raise ValueError(f"residuals has shape {r.shape}; it needs one value a point "
+                             f"({len(p)},)")
+        estimate = min(estimate, _mad_scale(r[:-2] - 2 * r[1:-1] + r[2:]) / math.sqrt(6))
+    return estimate
 

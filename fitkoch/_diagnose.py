@@ -52,6 +52,13 @@ The codes and their thresholds (module constants, never reassigned):
   1.5 cm (0.31 of a fold), and no other warning: the nearest-point residuals of a zigzag
   through a cloud stay small. Correct fits stay far below: at most 0.065 on the synthetic
   hems and defects sets (noise up to 0.3 cm), at most 0.074 on the 240 real drape tests.
+- `sparse`: fewer than `MIN_POINTS_PER_FOLD` = 6 inlier points a fitted fold (a hem
+  traced by hand with a few clicks a fold): too few to draw a fold's shape, so `h`,
+  `e1`, `k` and `f` follow where the points happen to lie on each fold as much as the
+  cloth. The defects set thinned evenly to 4 and 5 points a fold got 11 and 6 of its 40
+  hems wrong without another warning (`h` off by up to 0.2, `k` several times its
+  limit), at 6 points a fold 2 (the residuals' rms of two noise-free hems 0.06-0.12
+  cm where 0.05 is asked), at 8 one (docs/benchmarks.md).
 - `units`: the hem spans less than `MIN_LENGTH` = 5 (its chord; a closed hem its base
   circumference), in the units it came in: no cloth hem is that small in cm, the units
   the fits take (the prior's weight, 0.05, and the floors above are lengths). A hem in
@@ -115,6 +122,7 @@ FOLD_SIGMAS = 3.0         # no_folds: a fold height below this many times the no
 FOLD_FLOOR = 1e-3         # ... or this fraction of the length scale
 MAX_SCATTER = 0.125       # scatter: residual rms above this share of a fold's width
 MIN_LENGTH = 5.0          # units: a hem whose chord (closed: circumference) is below this
+MIN_POINTS_PER_FOLD = 6   # sparse: fewer inlier points than this a fitted fold
 GAP_FOLDS = 1.0           # gaps: a closed outline's gap wider than this many folds
 CLOSED_GAP = 0.2          # looks_closed: ordered points ending this share of their extent away
 OPEN_GAP = 0.92           # looks_open: ... or more than this share (closed fits)
@@ -201,6 +209,17 @@ def _warn_scatter(result, stats, closed: bool) -> list:
             f"fold count and shape follow their scatter, not the cloth."]
 
 
+def _warn_sparse(result, count: int, outliers) -> list:
+    n = int(result.n)
+    inliers = count - len(tuple(outliers))
+    if n < 1 or not inliers < MIN_POINTS_PER_FOLD * n:
+        return []
+    return [f"sparse: {inliers} points for {n} folds ({inliers / n:.1f} a fold, fewer than "
+            f"{MIN_POINTS_PER_FOLD}): too few to draw a fold's shape, so h, e1, k and f "
+            f"follow where the points lie on each fold as much as the cloth; trace "
+            f"{MIN_POINTS_PER_FOLD} points a fold or more."]
+
+
 def _warn_units(result, closed: bool) -> list:
     length = _length_scale(result, closed)
     if not length < MIN_LENGTH:
@@ -274,7 +293,7 @@ def _residual_stats(result, points: np.ndarray, closed: bool) -> _Stats:
     order = np.argsort(position, kind="stable")
     r = residual[order]
     tangents = (curve[1:] - curve[:-1])[segment[order]]
-    return _Stats(float(np.sqrt(np.mean(r**2))), noise_estimate(points[order], tangents),
+    return _Stats(float(np.sqrt(np.mean(r**2))), noise_estimate(points[order], tangents, r),
                   lag1_autocorrelation(r), runs_z(r))
 
 
@@ -320,8 +339,8 @@ def fit_warnings(result, points, *, closed: bool, outliers=(),
 
     **Returns:** a tuple of warnings, each `"code: sentence"` (codes: see the module's
     documentation), in the order `not_converged`, `at_bound`, `latents_at_cap`,
-    `large_turns`, `outliers`, `misfit`, `no_folds`, `scatter`, `units`, `looks_closed` or
-    `looks_open`, `nodes`, `gaps`; `()` when all is well."""
+    `large_turns`, `outliers`, `misfit`, `no_folds`, `scatter`, `sparse`, `units`,
+    `looks_closed` or `looks_open`, `nodes`, `gaps`; `()` when all is well."""
     _require_fields(result, WARNING_FIELDS, "fit_warnings")
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     closed = bool(closed)
@@ -330,7 +349,8 @@ def fit_warnings(result, points, *, closed: bool, outliers=(),
     return tuple(_warn_converged(result) + _warn_at_bound(result) + _warn_caps(result, closed)
                  + _warn_large(result, closed) + _warn_outliers(len(points), outliers)
                  + _warn_misfit(result, stats, closed) + _warn_no_folds(result, stats, closed)
-                 + _warn_scatter(result, stats, closed) + _warn_units(result, closed)
+                 + _warn_scatter(result, stats, closed)
+                 + _warn_sparse(result, len(points), outliers) + _warn_units(result, closed)
                  + _warn_shape(points, closed, ordered) + _warn_nodes(result, points, closed)
                  + _warn_gaps(result, gaps, closed))
 

@@ -157,6 +157,25 @@ def test_noise_estimate_of_a_smooth_curve_with_white_noise(sigma, uneven, rng):
     assert _along.noise_estimate(points, tangents) == pytest.approx(sigma, rel=0.25)
 
 
+def test_noise_estimate_of_sparse_points_takes_the_residuals_too(rng):
+    """A noise-free sine of 5 cm traced with 6 points a fold (12 a period): the points'
+    second differences carry the curve's curvature, half a cm of "noise"; the residuals
+    from the curve itself carry none. The smaller of the two is taken, so that a zigzag
+    fitted through a noisy line (its residuals carry the zigzag's curvature) keeps the
+    points' own estimate."""
+    s = np.linspace(0, 100, 49)                      # 4 periods
+    points = np.c_[s, 5 * np.sin(s / 100 * 8 * np.pi + 0.3)]
+    assert _along.noise_estimate(points) > 0.4
+    assert _along.noise_estimate(points, residuals=np.zeros(len(s))) == 0.0
+    line = np.c_[np.linspace(0, 100, 400), rng.normal(0, 0.1, 400)]
+    zigzag = 0.5 * np.sin(line[:, 0] * 2 * np.pi / 5)
+    assert _along.noise_estimate(line, residuals=line[:, 1] - zigzag) == pytest.approx(
+        _along.noise_estimate(line))
+    assert _along.noise_estimate(line) == pytest.approx(0.1, rel=0.25)
+    with pytest.raises(ValueError, match="one value a point"):
+        _along.noise_estimate(line, residuals=np.zeros(3))
+
+
 # ------------------------------------------------------------------------- warnings
 
 
@@ -227,6 +246,18 @@ def test_folds_below_the_noise_are_no_folds(rng):
     (w,) = codes(fk.fit_warnings(dataclasses.replace(stub, fold_height=2.0), noisy,
                                  closed=False))
     assert w == "no_folds"
+
+
+def test_fewer_than_six_points_a_fold_warn_sparse(rng):
+    """`sparse`: fewer than 6 inlier points a fitted fold (8 folds: 48); the outliers
+    left out do not count."""
+    stub, points = clean(rng)
+    assert fk.fit_warnings(stub, points[:48], closed=False) == ()
+    (w,) = fk.fit_warnings(stub, points[:47], closed=False)
+    assert w.startswith("sparse: 47 points for 8 folds (5.9 a fold, fewer than 6)"), w
+    assert codes(fk.fit_warnings(stub, points[:50], closed=False, outliers=(1, 2, 3))) == [
+        "outliers", "sparse"]
+    assert fk.fit_warnings(dataclasses.replace(stub, n=4), points[:30], closed=False) == ()
 
 
 def test_points_scattered_across_a_fold_warn_scatter(rng):

@@ -67,6 +67,7 @@ import numpy as np
 
 from .coords import F_CAP
 from .report import _covariance, _jacobians
+from .problems import _point_rows
 from .residuals import FIXED_PRIOR, _data_count, _residuals
 
 # How each fit coordinate maps to a bounded quantity, for the prior's Jacobian (`_kinds`).
@@ -112,9 +113,12 @@ def _setup(theta, args, spec, result, natural: bool = True, hierarchical=True,
     rows = _data_count(args, spec)
     if spec.loss == "chamfer":
         fwd = 2 * int(args["points"].shape[0])
-        n = min(distinct, fwd // 2)
-        data_rows = np.arange(rows)   # both ways, each half of the `n` numbers
-        share = np.where(data_rows < fwd, 0.5 * n / (fwd // 2), 0.5 * n / spec.samples)
+        held = _point_rows(args)   # the rows of the target's data (a sparse one's padded)
+        n = min(distinct, held)
+        data_rows = np.arange(rows)   # both ways, each half of the `n` numbers (the rows
+        # back of a sparse target come weighted by `held / (fwd // 2)` already)
+        share = np.where(data_rows < fwd, 0.5 * n / held,
+                         0.5 * n / spec.samples * (fwd // 2) / held)
         count = n
     else:
         data_rows, share, count = np.arange(rows), np.ones(rows), rows

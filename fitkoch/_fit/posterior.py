@@ -43,7 +43,8 @@ import numpy as np
 
 from .batch import _require_x64
 from .coords import _unpack
-from .residuals import FIXED_PRIOR, _data_count
+from .residuals import FIXED_PRIOR
+from .search import _counted
 from .density import (RESTART_STEPS, SCALES, _flat_codes, _laplace, _log_density,
                       _marginal_args, _scaled, _setup, _theta)
 from .report import CLOSED_ONLY, REPORTED, _covariance, _reported
@@ -207,7 +208,7 @@ def _shifts_detected(theta, args, spec, result) -> bool:
         return False
     z = np.asarray(flat)[on]
     wald = float(z @ np.linalg.pinv(c.cov[np.ix_(on, on)], rcond=1e-12) @ z)
-    return wald > m * math.log(max(_data_count(args, spec) // 2, 2))
+    return wald > m * math.log(max(_counted(args, spec, int(result.points_count)), 2))
 
 
 def _sampled(theta, args, spec, result, *, natural: bool, keys, warmup: int, draws: int,

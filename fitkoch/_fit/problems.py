@@ -42,6 +42,8 @@ def _shared(target, spec: _Spec, fabric, prior, penalty=0.0):
             if spec.polyline:
                 a["outline_live"] = jnp.asarray(_live(gaps, a["outline"].shape[0], dt,
                                                       closed=True))
+        if spec.loss == "chamfer" and target.ordered:
+            a.update(_sparse_points(target, resampled.shape[0], dt))
         return a
     a.update(chord=target.chord.astype(dt), resampled=resampled)
     if spec.loss == "chamfer":  # ordered points: evenly resampled (uneven sampling evened out)
@@ -50,7 +52,37 @@ def _shared(target, spec: _Spec, fabric, prior, penalty=0.0):
         a["live"] = jnp.asarray(_live(gaps, a["points"].shape[0], dt))
         if spec.polyline:
             a["outline_live"] = jnp.asarray(_live(gaps, a["outline"].shape[0], dt))
+        if target.ordered:
+            a.update(_sparse_points(target, a["points"].shape[0], dt))
     return a
+
+
+def _sparse_points(target, rows: int, dtype) -> dict:
+    """The forward rows of an ordered target with fewer points than `rows` (a hem traced by
+    hand with a few points a fold): its own points, padded to `rows` with rows that carry
+    no residual (`live` 0), so that the problem keeps its shapes and its compiled programs;
+    `data_rows`, how many rows are the target's, also weights the model's samples back to
+    the target's polyline by `sqrt(data_rows / rows)`, so that the two ways count alike.
+    Resampled evenly along the polyline, as a denser target is, the forward rows would put
+    the polyline's straight chords between the points as data: at 6 points a fold they cut
+    a fold's crest by more than the noise, and the fits followed them, with apex turns at
+    the points' corners and `h` too low (docs/benchmarks.md). `{}` where the target has
+    `rows` points or more (it keeps its programs and its results to the bit)."""
+    m = int(target.points.shape[0])
+    if m >= rows:
+        return {}
+    pts = np.asarray(target.points, dtype)
+    return {"points": np.concatenate([pts, np.repeat(pts[-1:], rows - m, axis=0)]),
+            "live": jnp.asarray((np.arange(rows) < m).astype(dtype)),
+            "data_rows": jnp.asarray(m, dtype)}
+
+
+def _point_rows(args) -> int:
+    """How many of a nearest-point problem's forward rows hold the target's data: all of
+    them, or a sparse target's own points (`_sparse_points`)."""
+    if "data_rows" in args:
+        return int(round(float(args["data_rows"])))
+    return int(args["points"].shape[-2])
 
 
 def _resampled(line, m: int, closed: bool):

@@ -19,6 +19,7 @@ from .._koch import KochParams, StandardDraws, division_points, free_control_poi
 from .._spline import apply_samples
 from .batch import _Solved, _status
 from .coords import _Spec, _place, _unpack
+from .problems import _point_rows
 from .residuals import _data_count, _residuals
 from .sampling import _sampling
 
@@ -275,9 +276,10 @@ def _covariance(theta, args, spec: _Spec, rss: float, distinct: int | None) -> _
     rows = _data_count(args, spec)
     if spec.loss == "chamfer":
         fwd = 2 * args["points"].shape[0]
-        n = fwd // 2 if distinct is None else min(distinct, fwd // 2)
-        share = n / (fwd // 2)
-        sigma2 = float(np.sum(r[:fwd] ** 2)) / (fwd // 2) * n / max(n - p, 1)
+        held = _point_rows(args)   # the rows of the target's data (a sparse one's padded)
+        n = held if distinct is None else min(distinct, held)
+        share = n / held
+        sigma2 = float(np.sum(r[:fwd] ** 2)) / held * n / max(n - p, 1)
         info = share * J[:fwd].T @ J[:fwd] + J[rows:].T @ J[rows:]
     else:
         sigma2 = rss / max(rows - p, 1)

@@ -217,9 +217,12 @@ def _back_weights(m, args, spec: _Spec):
     """Which of the model's `samples` points are matched back to the target: not those
     matched into a gap of the target's outline (its bridging segments, open or closed), and,
     with free ends, only those between the model places that the target's live points match
-    (the rest of the model hem lies beyond the target's ends). Piecewise constant: no
+    (the rest of the model hem lies beyond the target's ends); for a sparse target's own
+    points, all of them weighted by `sqrt(data_rows / rows)`. Piecewise constant: no
     derivative."""
     w = jnp.ones(m["back"].shape[0], m["back"].dtype)
+    if "data_rows" in args:   # a sparse target's own points (`problems._sparse_points`)
+        w = w * jnp.sqrt(args["data_rows"] / args["points"].shape[-2])
     if spec.polyline and "outline_live" in args:   # (a closed outline's: where it has gaps)
         w = w * args["outline_live"][m["back_j0"]] * args["outline_live"][m["back_j1"]]
     if spec.ends_free:

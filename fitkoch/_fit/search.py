@@ -48,6 +48,23 @@ def _criterion(rss, n_data_points: int, p: int) -> float:
     return m * math.log(max(float(rss), 1e-300) / m) + p * math.log(m)
 
 
+def _counted(shared, spec: _Spec, distinct: int) -> float:
+    """The data count of the criterion that holds or fits the turns. A nearest-point fit
+    has as many forward rows as the target's points resampled evenly along its polyline
+    (and as many model samples back to it); a target of fewer `distinct` points holds
+    `distinct / rows` of that count: a sparse target's own points padded to the rows
+    (`problems._sparse_points`, its rows back weighted to match), an unordered one padded
+    with repeats. Counted as rows, 80 points were 256 data, and the criterion fitted apex
+    turns of 0.55 ± 0.22 rad to a jitter-free hem traced with 8 points a fold. A target of
+    as many points as rows or more counts them all, as before. Arc-length fits count every
+    row."""
+    n_pts = _data_count(shared, spec) // 2
+    if spec.loss != "chamfer":
+        return n_pts
+    rows = int(shared["points"].shape[-2])
+    return n_pts * min(distinct, rows) / rows if distinct < rows else n_pts
+
+
 def _candidates(closed: bool, n_range) -> list[int]:
     """The fold counts of `n_range` (inclusive; even ones for a closed curve), checked."""
     lo, hi = int(n_range[0]), int(n_range[1])
@@ -179,9 +196,10 @@ def fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "arclength"
     return n, table, solved[n]
 
 
-def _bic_table(solved, spec: _Spec, shared) -> dict:
-    """`{n: {"bic", "rss"}}` of the solves with a finite cost."""
-    n_pts = _data_count(shared, spec) // 2
+def _bic_table(solved, spec: _Spec, shared, distinct: int) -> dict:
+    """`{n: {"bic", "rss"}}` of the solves with a finite cost (`distinct`: the target's
+    points, `_counted`)."""
+    n_pts = _counted(shared, spec, distinct)
     return {m: {"bic": _criterion(s.rss, n_pts, _free_params(m, spec)), "rss": s.rss}
             for m, s in solved.items() if np.isfinite(s.cost)}
 
@@ -215,7 +233,7 @@ def _fold_search(target, *, fabric, n_range, loss, prior, max_steps=STAGE_ONE_ST
     ns = _candidates(isinstance(target, ClosedTarget), n_range)
 
     def enough(spec, shared, solved):
-        table = _bic_table(solved, spec, shared)
+        table = _bic_table(solved, spec, shared, int(target.points.shape[0]))
         if not _is_decisive(ns, table, solved, decisive):
             return False
         # Nearest-point criteria (free ends) are steeper: a wrong count among 2..8 can beat
@@ -234,7 +252,7 @@ def _fold_search(target, *, fabric, n_range, loss, prior, max_steps=STAGE_ONE_ST
                                       # free ends: the class after the best count's is
                                       # fitted too, so never fewer than two classes
                                       together=2 if ends_free and decisive is not None else 1)
-    table = _bic_table(solved, spec, shared)
+    table = _bic_table(solved, spec, shared, int(target.points.shape[0]))
     if not table:
         raise FitError("the fold-count search failed for every candidate (non-finite residuals)")
     n = min(table, key=lambda m: table[m]["bic"])

@@ -19,8 +19,8 @@ from .density import _flat, _flat_codes, _marginal_args, _setup, _turn_scale
 from .options import FitOptions
 from .problems import _one, _per, _shared, _take
 from .report import FitResult, _covariance, _jacobians, _result
-from .residuals import _data_count
-from .search import STAGE_ONE_SAMPLES, STAGE_ONE_STEPS, _capacity, _criterion, _stage_one
+from .search import (STAGE_ONE_SAMPLES, STAGE_ONE_STEPS, _capacity, _counted, _criterion,
+                     _stage_one)
 from .targets import ClosedTarget
 
 MIDDLE_STEPS = 60       # steps of the arc-length solve with the turns freed (stage 2)
@@ -73,7 +73,7 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
             free = turned.theta
     spec = final
     distinct = int(target.points.shape[0])
-    n_pts = _data_count(shared, spec) // 2
+    n_pts = _counted(shared, spec, distinct)
 
     def solve(on, theta):
         # One after the other, not side by side under vmap, so that each stops when it has
@@ -103,7 +103,7 @@ def _fit_fixed(target, n: int, fabric, *, loss: str, prior: float, max_steps: in
                    covariance=covariance if best is solved[1] else None)
 
 
-def _held_cannot_win(c, free: _Solved, n: int, spec: _Spec, n_pts: int) -> bool:
+def _held_cannot_win(c, free: _Solved, n: int, spec: _Spec, n_pts: float) -> bool:
     """Whether the criterion could not hold the turns at zero, so that the held solve need
     not be made. BIC holds them only where the held fit's data RSS stays below
     `T·RSS_free`, `T = exp(Δp·log N / N)` (`Δp` the turns' parameters, `N` the data
