@@ -44,8 +44,8 @@ def test_a_sparse_target_s_forward_rows_are_its_own_points():
         m = int(target.points.shape[0])
         assert m < 128 and a["points"].shape == (128, 2)
         np.testing.assert_array_equal(a["points"][:m], np.asarray(target.points))
-        assert float(np.sum(a["live"])) == m and float(a["data_rows"]) == m
-        assert problems._point_rows(a) == m
+        np.testing.assert_array_equal(a["live"], np.arange(128) < m)
+        assert float(a["data_rows"]) == m and problems._point_rows(a) == m
     dense = fk.prepare_target(fk.read_curve(DEFECTS / "open_n10_free_noise010_none.csv"))
     a = problems._shared(dense, spec, 100.0, 0.05)
     assert "data_rows" not in a and problems._point_rows(a) == 128
@@ -70,3 +70,20 @@ def test_four_points_a_fold_warn_sparse():
     e, pts = thinned("open_n10_free_noise010_none.csv", 4)
     r = fk.fit_hem(pts, fabric=e["fabric"])
     assert any(w.startswith("sparse: 40 points for 10 folds") for w in r.warnings), r.warnings
+
+
+def test_a_point_clicked_twice_counts_once():
+    """Every fourth of 80 points clicked twice (100 rows; or a hundredth of a mm apart): the
+    second click carries no residual, and the fit is the fit of the 80. Counted as 100
+    points, the criterion fitted apex turns of 0.56 rad to the jitter-free hem."""
+    e, pts = thinned("open_n10_free_noise010_none.csv", 8)
+    again = np.arange(len(pts)) % 4 == 0
+    twice = np.repeat(pts, np.where(again, 2, 1), axis=0)
+    a = problems._shared(fk.prepare_target(twice), _Spec(
+        capacity=12, samples=128, loss="chamfer", fabric_free=False, turns=3), 100.0, 0.05)
+    assert float(a["data_rows"]) == len(pts) and float(np.sum(a["live"])) == len(pts)
+    once = fk.fit_hem(pts, fabric=e["fabric"])
+    for q in (twice, twice + np.where(np.arange(len(twice)) % 2, 1e-3, 0.0)[:, None]):
+        both = fk.fit_hem(q, fabric=e["fabric"])
+        measures_the_cloth(both, e)
+        assert abs(both.h - once.h) < 0.01 and both.turns_fitted == once.turns_fitted

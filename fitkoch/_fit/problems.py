@@ -57,31 +57,40 @@ def _shared(target, spec: _Spec, fabric, prior, penalty=0.0):
     return a
 
 
+DUPLICATE = 0.05   # a point this share of the median step from the one before it is a
+                   # second click of the same place (`_sparse_points`)
+
+
 def _sparse_points(target, rows: int, dtype) -> dict:
     """The forward rows of an ordered target with fewer points than `rows` (a hem traced by
     hand with a few points a fold): its own points, padded to `rows` with rows that carry
-    no residual (`live` 0), so that the problem keeps its shapes and its compiled programs;
-    `data_rows`, how many rows are the target's, also weights the model's samples back to
-    the target's polyline by `sqrt(data_rows / rows)`, so that the two ways count alike.
+    no residual (`live` 0), so that the problem keeps its shapes and its compiled programs.
     Resampled evenly along the polyline, as a denser target is, the forward rows would put
     the polyline's straight chords between the points as data: at 6 points a fold they cut
     a fold's crest by more than the noise, and the fits followed them, with apex turns at
-    the points' corners and `h` too low (docs/benchmarks.md). `{}` where the target has
-    `rows` points or more (it keeps its programs and its results to the bit)."""
+    the points' corners and `h` too low (docs/benchmarks.md). A point within `DUPLICATE`
+    of the median step of the point before it (clicked twice) carries no residual either:
+    counted twice, the criterion fitted apex turns of 0.56 rad to a jitter-free hem.
+    `data_rows`, the rows that hold points, also weights the model's samples back to the
+    target by `sqrt(data_rows / rows)`, so that the two ways count alike, and the
+    criteria count it (`search._counted`). `{}` where the target has `rows` points or more
+    (it keeps its programs and its results to the bit)."""
     m = int(target.points.shape[0])
     if m >= rows:
         return {}
     pts = np.asarray(target.points, dtype)
+    step = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    again = np.concatenate([[False], step <= DUPLICATE * np.median(step)])
+    live = np.concatenate([~again, np.zeros(rows - m, bool)]).astype(dtype)
     return {"points": np.concatenate([pts, np.repeat(pts[-1:], rows - m, axis=0)]),
-            "live": jnp.asarray((np.arange(rows) < m).astype(dtype)),
-            "data_rows": jnp.asarray(m, dtype)}
+            "live": jnp.asarray(live), "data_rows": jnp.asarray(float(live.sum()), dtype)}
 
 
-def _point_rows(args) -> int:
+def _point_rows(args) -> float:
     """How many of a nearest-point problem's forward rows hold the target's data: all of
     them, or a sparse target's own points (`_sparse_points`)."""
     if "data_rows" in args:
-        return int(round(float(args["data_rows"])))
+        return float(args["data_rows"])
     return int(args["points"].shape[-2])
 
 

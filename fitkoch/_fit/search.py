@@ -15,7 +15,7 @@ from .._params import ParameterError
 from .batch import FitError, _finite, _require_x64, _solve, _solve_call, _start_costs
 from .coords import _Spec, _folds, _free_params, _thetas
 from .options import FitOptions, _checked
-from .problems import _per, _shared, _take
+from .problems import _per, _point_rows, _shared, _take
 from .residuals import _data_count
 from .sampling import _sampling_args
 from .starts import GRID, _chosen_starts, _fabric_ratio, _grid, _node_phase
@@ -53,8 +53,8 @@ def _counted(shared, spec: _Spec, distinct: int) -> float:
     has as many forward rows as the target's points resampled evenly along its polyline
     (and as many model samples back to it); a target of fewer `distinct` points holds
     `distinct / rows` of that count: a sparse target's own points padded to the rows
-    (`problems._sparse_points`, its rows back weighted to match), an unordered one padded
-    with repeats. Counted as rows, 80 points were 256 data, and the criterion fitted apex
+    (`problems._sparse_points`, its rows back weighted to match; a point clicked twice
+    counts once), an unordered one padded with repeats. Counted as rows, 80 points were 256 data, and the criterion fitted apex
     turns of 0.55 ± 0.22 rad to a jitter-free hem traced with 8 points a fold. A target of
     as many points as rows or more counts them all, as before. Arc-length fits count every
     row."""
@@ -62,7 +62,8 @@ def _counted(shared, spec: _Spec, distinct: int) -> float:
     if spec.loss != "chamfer":
         return n_pts
     rows = int(shared["points"].shape[-2])
-    return n_pts * min(distinct, rows) / rows if distinct < rows else n_pts
+    held = min(distinct, _point_rows(shared))   # a sparse target's points, once each
+    return n_pts * held / rows if held < rows else n_pts
 
 
 def _candidates(closed: bool, n_range) -> list[int]:
