@@ -39,7 +39,8 @@
 # errors (4.2), the loss landscape over `(h, e1)` (4.3), the integer fold search against a
 # relaxed, real fold count (4.4), what stays identified when the fabric length is not
 # given (4.5), the temperature that makes the constrained mode differentiable (4.6), and the
-# prior whose scales are the fitted `k` and `f` (4.7).
+# prior whose scales are the fitted `k` and `f` (4.7); tracings with cut ends, gaps and
+# stray points (4.8), and with a few points a fold (4.9).
 #
 # Fitting is the expensive part of `fitkoch`, and this notebook runs under `nbval` on a
 # small CPU machine, so it fits a subset of the 24 targets.
@@ -807,6 +808,56 @@ plt.show()
 # closing notes and `docs/benchmarks.md`).
 
 # %% [markdown]
+# ## 4.9 A hem clicked with a few points a fold
+#
+# A hem traced by hand has some 50–150 points, not 400. A target with fewer points than the
+# fit's 128 samples is fitted at its own points: resampled along its polyline, the straight
+# chords between clicks would cut each fold's crest by more than the noise, and the fit
+# would follow them (apex turns at the clicks' corners, `h` too low). Below 6 points a fold
+# the row warns `sparse`: the clicks cannot draw a fold's shape. One jitter-free hem of the
+# defects set, thinned evenly to 8 and to 4 points a fold:
+
+# %%
+# NBVAL_IGNORE_OUTPUT
+# (fitted digits differ between CPUs in the last places; the assertions check what is
+# meaningful, with tolerances)
+name = "open_n10_free_noise010_none.csv"
+e = DEFECTS[name]
+pts = fk.read_curve(DATA / "defects" / name)
+fig, axes = plt.subplots(2, 2, figsize=(12, 5.2), layout="constrained",
+                         gridspec_kw={"height_ratios": [1.6, 1]})
+print(f"{name}  truth: n = {e['n']}, h = {e['h']:.3f}, e1 = {e['e1']:.3f}, k = f = 0")
+for col, per_fold in enumerate((8, 4)):
+    clicks = pts[np.round(np.linspace(0, len(pts) - 1, per_fold * e["n"])).astype(int)]
+    r = fk.fit_hem(clicks, fabric=e["fabric"])
+    ax = axes[0, col]
+    ax.plot(*clicks.T, "o", mfc="none", mec="0.3", ms=4, label=f"{len(clicks)} clicks")
+    ax.plot(*np.asarray(r.curve).T, color="C3", lw=1, label=f"fit: n = {r.n}")
+    ax.set_aspect("equal")
+    ax.set_title(f"{per_fold} points a fold", fontsize="small")
+    ax.legend(fontsize="x-small", loc="best")
+    res = fk.residuals_along(r, clicks)
+    axes[1, col].plot(res.position[res.order], res.residual[res.order], ".-", lw=0.8)
+    axes[1, col].set_xlabel("position along the fitted curve (cm)")
+    axes[1, col].set_ylabel("signed residual (cm)")
+    codes = sorted({w.split(':')[0] for w in r.warnings}) or ["none"]
+    print(f"  {per_fold} a fold: n = {r.n:2d}  h = {r.h:.3f} ± {r.stderr['h']:.3f}  "
+          f"e1 = {r.e1:.3f}  k = {r.k:.2f}  f = {r.f:.2f}  warnings: {', '.join(codes)}")
+    assert r.n == e["n"]
+    if per_fold == 8:   # measures the cloth, no warning
+        assert abs(r.h - e["h"]) <= 0.05 and abs(r.e1 - e["e1"]) <= 0.05
+        assert r.f <= 0.15 and not r.warnings
+    else:               # says that it cannot
+        assert any(w.startswith("sparse:") for w in r.warnings)
+plt.show()
+
+# %% [markdown]
+# At 8 points a fold the clicks give the cloth back, the turns held at zero. At 4 the fold
+# count is still right, but the shape is not drawn: the row says so. The defects set
+# thinned to 4, 5, 6 and 8 points a fold (`python data_synthetic/evaluate_defects.py
+# --per-fold 6`) misses 0, 0, 2 and 1 of its 40 hems without a warning (docs/benchmarks.md).
+
+# %% [markdown]
 # **Summary.**
 #
 # * With the fabric length given and the fold count searched, the fits recover `n`
@@ -831,3 +882,7 @@ plt.show()
 # * A prior whose scales are the fitted `k` and `f` (`prior="fitted"`) recovers `h`, `e1` and
 #   `f` better under noise, at about twice the time of a fit; `f` keeps part of its upward
 #   bias (4.7).
+# * Tracings as people make them measure the cloth with the target's ends free: cut ends,
+#   gaps and stray points (4.8). Held ends go wrong on a cut hem, and say so. A hem clicked
+#   with 8 points a fold measures the cloth too; below 6 a fold the row warns `sparse`
+#   (4.9).
