@@ -351,18 +351,24 @@ def fit_warnings(result, points, *, closed: bool, outliers=(),
                  + _warn_misfit(result, stats, closed) + _warn_no_folds(result, stats, closed)
                  + _warn_scatter(result, stats, closed)
                  + _warn_sparse(result, len(points), outliers) + _warn_units(result, closed)
-                 + _warn_shape(points, closed, ordered) + _warn_nodes(result, points, closed)
+                 + _warn_shape(points, closed, ordered)
+                 + _warn_nodes(result, points, closed, ordered)
                  + _warn_gaps(result, gaps, closed))
 
 
-def _warn_nodes(result, points: np.ndarray, closed: bool) -> list:
+def _warn_nodes(result, points: np.ndarray, closed: bool, ordered: bool | None) -> list:
     """`nodes` (a closed fit): its `n/2` outward folds against the outline's own drape-test
-    nodes (`drape_metrics` of the points)."""
+    nodes (`drape_metrics` of the points, in order round the outline; `ordered` None:
+    decided by the fits' spacing rule)."""
     if not closed:
         return []
     from ._image import _nodes_of
 
-    own = _nodes_of(points)
+    if ordered is None:
+        from ._fit.targets import _looks_ordered
+
+        ordered = _looks_ordered(points)
+    own = _nodes_of(points, ordered=ordered)
     if own is None or 2 * own == int(result.n):   # (None: too few points to count them)
         return []
     return [f"nodes: the fit has {int(result.n) // 2} outward folds (n = {result.n}) where the "

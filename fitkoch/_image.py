@@ -377,9 +377,16 @@ def peak_prominences(x):
     return peaks, prom, left, right
 
 
-def _nodes_of(points) -> int | None:
+def _nodes_of(points, ordered: bool = True) -> int | None:
     """The drape-test node count of a closed outline's points (`drape_metrics`), or None
-    where there are too few points to count them."""
+    where there are too few points to count them. Points not `ordered` round the outline
+    (a scanner's, shuffled) are put in order of their angle about their centroid first, as
+    `prepare_closed_target` orders them: taken in the order given, every unordered outline
+    of `data_synthetic/` showed other nodes than its folds, and its fits warned `nodes`."""
+    points = np.asarray(points, dtype=float)
+    if not ordered:
+        d = points - points.mean(axis=0)
+        points = points[np.argsort(np.arctan2(d[:, 1], d[:, 0]), kind="stable")]
     try:
         return drape_metrics(points).nodes
     except ValueError:

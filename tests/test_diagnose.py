@@ -360,6 +360,13 @@ def test_a_closed_fit_with_other_nodes_than_its_outline_warns_nodes(rng):
     assert len(warned) == 1 and "9 outward folds (n = 18)" in warned[0]
     assert "shows 6 drape-test nodes" in warned[0]
     assert "nodes" not in codes(fk.fit_warnings(more, ring, closed=False))
+    # the same outline's points shuffled (a scanner's): counted round the outline, as the
+    # fit orders them; taken in the order given, every unordered outline warned `nodes`
+    shuffled = ring[rng.permutation(len(ring))]
+    for ordered in (False, None):
+        assert "nodes" not in codes(fk.fit_warnings(stub, shuffled, closed=True,
+                                                    ordered=ordered))
+    assert "nodes" in codes(fk.fit_warnings(more, shuffled, closed=True, ordered=False))
 
 
 def test_outliers_are_counted_and_left_out_of_the_residuals(rng):

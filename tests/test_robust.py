@@ -226,3 +226,20 @@ def test_a_closed_outline_with_a_stretch_missing_measures_the_cloth_and_warns_ga
     assert "gaps" in {w.split(":")[0] for w in r.warnings}
     whole = fk.fit_closed(pts, fabric=110.0, n=12)
     assert "gaps" not in {w.split(":")[0] for w in whole.warnings}
+
+
+def test_a_closed_outline_s_points_shuffled_count_its_own_nodes():
+    """Unordered points round a closed outline (a scanner's, shuffled): the node rule
+    (`count="nodes"`) counts the outline's nodes round it, as the fit orders the points.
+    Counted in the order given, a 12-fold outline showed 2 nodes and was fitted with 4
+    folds (warned only `misfit`)."""
+    from pathlib import Path
+
+    from fitkoch._fit import fits
+
+    data = Path(__file__).resolve().parent.parent / "data_synthetic" / "hems"
+    pts = fk.read_curve(data / "closed_n12_low_noise000_even.csv")
+    shuffled = pts[np.random.default_rng(2).permutation(len(pts))]
+    assert fits._own_count(fk.prepare_closed_target(shuffled, ordered=False)) == 12
+    r = fk.fit_closed(shuffled, ordered=False, count="nodes")
+    assert r.n == 12 and not r.warnings, (r.n, r.warnings)

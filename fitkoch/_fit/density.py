@@ -115,8 +115,8 @@ def _setup(theta, args, spec, result, natural: bool = True, hierarchical=True,
         fwd = 2 * int(args["points"].shape[0])
         held = _point_rows(args)   # the rows of the target's data (a sparse one's padded)
         n = min(distinct, held)
-        data_rows = np.arange(rows)   # both ways, each half of the `n` numbers (the rows
-        # back of a sparse target come weighted by `held / (fwd // 2)` already)
+        data_rows = np.arange(rows)   # both ways, each half of the `n` numbers (a sparse
+        # target's rows back come weighted already: their squares by `held / (fwd // 2)`)
         share = np.where(data_rows < fwd, 0.5 * n / held,
                          0.5 * n / spec.samples * (fwd // 2) / held)
         count = n

@@ -336,7 +336,7 @@ def _own_count(target: ClosedTarget) -> int | None:
     None where it has too few points to count them."""
     from .._image import _nodes_of
 
-    nodes = _nodes_of(np.asarray(target.points))
+    nodes = _nodes_of(np.asarray(target.points), ordered=target.ordered)
     return None if nodes is None else 2 * nodes
 
 

@@ -49,21 +49,25 @@ def _criterion(rss, n_data_points: int, p: int) -> float:
 
 
 def _counted(shared, spec: _Spec, distinct: int) -> float:
-    """The data count of the criterion that holds or fits the turns. A nearest-point fit
-    has as many forward rows as the target's points resampled evenly along its polyline
-    (and as many model samples back to it); a target of fewer `distinct` points holds
-    `distinct / rows` of that count: a sparse target's own points padded to the rows
-    (`problems._sparse_points`, its rows back weighted to match; a point clicked twice
-    counts once), an unordered one padded with repeats. Counted as rows, 80 points were 256 data, and the criterion fitted apex
-    turns of 0.55 ± 0.22 rad to a jitter-free hem traced with 8 points a fold. A target of
-    as many points as rows or more counts them all, as before. Arc-length fits count every
-    row."""
+    """The data count `N` of the criteria (BIC: the fold count, the turns held or fitted;
+    `posterior`'s test of the shifts). A nearest-point fit has as many forward rows as the
+    target's points resampled evenly along its polyline, and as many model samples back
+    to it, and a target of as many `distinct` points as rows or more counts them all. A
+    target of fewer counts its points, not its rows: a sparse target's own points padded
+    to the rows (`problems._sparse_points`: a point clicked twice once; its rows back
+    weighted by `sqrt(points / rows)`, and counted so), an unordered one padded with
+    repeats (its rows back count in full). Counted as rows, 80 points were 256 data, and
+    the criterion fitted apex turns of 0.55 ± 0.22 rad to a jitter-free hem traced with 8
+    points a fold. Arc-length fits count every row."""
     n_pts = _data_count(shared, spec) // 2
     if spec.loss != "chamfer":
         return n_pts
     rows = int(shared["points"].shape[-2])
-    held = min(distinct, _point_rows(shared))   # a sparse target's points, once each
-    return n_pts * held / rows if held < rows else n_pts
+    held = _point_rows(shared)
+    points = min(distinct, held)
+    if points >= rows:
+        return n_pts
+    return points + (n_pts - rows) * held / rows
 
 
 def _candidates(closed: bool, n_range) -> list[int]:
