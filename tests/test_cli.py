@@ -460,6 +460,28 @@ def test_cli_error_line_names_the_file_once(tmp_path, capsys):
 # ------------------------------------------------------ hems fitted by the CLI
 
 
+def test_a_point_file_in_pixels_with_scale_fits_in_cm(target, tmp_path, capsys):
+    """`--scale` on a point file (a hem traced on a photo, in pixels): the points are taken
+    as `scale` cm a unit, the row is in cm and says so, and `--curve-out` writes the curve
+    in the file's own units, as an image's is in its pixels. It was ignored: the same
+    tracing with `--fabric 150` was refused ("must exceed the target's chord 730")."""
+    cm = fk.write_curve(tmp_path / "cm.csv", target)
+    px = fk.write_curve(tmp_path / "px.csv", target / 0.137)
+    out = tmp_path / "curves"
+    out.mkdir()
+    rows = {}
+    for path, extra in ((cm, []), (px, ["--scale", "0.137"])):
+        assert main(["fit", str(path), "--n", "8", "--fabric", "150", "--json", "--jobs", "1",
+                     "--curve-out", str(out), *extra]) == 0
+        rows[path.stem] = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert rows["px"]["units"] == "cm" and rows["px"]["scale"] == 0.137
+    assert rows["cm"]["scale"] is None
+    for key in ("n", "h", "e1", "k", "chord", "rms"):
+        assert rows["px"][key] == pytest.approx(rows["cm"][key], rel=1e-6, abs=1e-9), key
+    np.testing.assert_allclose(fk.read_curve(out / "px.csv") * 0.137,
+                               fk.read_curve(out / "cm.csv"), atol=1e-6)
+
+
 def test_cli_fit_json_rows_and_errors(target, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     good = fk.write_curve(tmp_path / "hem.csv", target)

@@ -187,7 +187,9 @@ def _parser() -> argparse.ArgumentParser:
     ft.add_argument("--threshold", type=_number,
                     help="images: grey level between object and background, 0..1 (default Otsu)")
     ft.add_argument("--scale", type=_number,
-                    help="images: cm per pixel (default: fit in pixels, fabric length free)")
+                    help="cm per pixel of an image, or per unit of a point file (a hem "
+                    "traced in pixels); default: images fitted in pixels (fabric length "
+                    "free), point files taken as cm")
     ft.add_argument("--specimen-diameter", type=_number, default=30.0,
                     help="drape tests: the specimen's diameter, cm (default 30)")
     ft.add_argument("--disc-diameter", type=_number, default=18.0,

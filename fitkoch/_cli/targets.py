@@ -22,6 +22,9 @@ def _fit_one(path: Path, args) -> dict:
         return _fit_image(path, args, t0)
     given = fk.read_curve(path)
     points, kept = dense_thinned(given)
+    scale = args.scale   # cm per unit of the file (a hem traced in pixels), else cm
+    if scale is not None:
+        points = points * scale
     n_min = args.n_min or 2
     n_max = args.n_max or max(24, n_min)
     if args.closed:
@@ -37,13 +40,16 @@ def _fit_one(path: Path, args) -> dict:
                             solver=args.solver, prior=args.prior, **_search(args))
         size = dict(chord=result.chord)
         nodes = (result.n + 1) // 2
-    row = dict(file=str(path), closed=bool(args.closed), n=result.n, nodes=nodes, **size,
+    row = dict(file=str(path), units="cm", scale=scale, closed=bool(args.closed), n=result.n,
+               nodes=nodes, **size,
                **_fit_fields(result, args, kept), points=len(given), points_fitted=len(points),
                seconds=round(time.perf_counter() - t0, 3), stderr=_stderr_field(result))
     stem = _output_stem(path, args)
     _add_posterior(row, result, args, stem)
-    if args.curve_out:
-        fk.write_curve(Path(args.curve_out) / f"{stem}.csv", np.asarray(result.curve))
+    if args.curve_out:   # in the file's own units, as an image's curve is in its pixels
+        curve = np.asarray(result.curve)
+        fk.write_curve(Path(args.curve_out) / f"{stem}.csv",
+                       curve if scale is None else curve / scale)
     if args.plot:
         _agg()
         fk.save_figure(fk.plot_fit(result, points, title=path.name),
