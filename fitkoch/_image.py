@@ -27,7 +27,8 @@ from typing import NamedTuple
 import numpy as np
 
 from ._lines import line_pieces, trace_line
-from ._pixels import dilate, erode, fill_holes, hull_area, label, otsu, smooth_periodic
+from ._pixels import (colour_axis, dilate, erode, fill_holes, hull_area, label, otsu,
+                      smooth_periodic)
 
 __all__ = ["ImageError", "Outline", "IMAGE_SUFFIXES", "read_image", "outline_from_image",
            "image_outline", "outline_iou", "DrapeMetrics", "drape_metrics"]
@@ -74,7 +75,9 @@ class Outline(NamedTuple):
 def read_image(path) -> np.ndarray:
     """An image file (PNG, JPEG, TIFF or BMP: grey, colour, either with alpha, 8 or 16
     bits; of an animated image its first frame) as grey levels in [0, 1], float64
-    `(rows, cols)`; an image with alpha is composited on white. A clear `ImageError` for a missing, empty or
+    `(rows, cols)`; an image with alpha is composited on white, and a colour image whose
+    object differs from its background more in colour than in brightness is read along
+    its colours' first principal axis (`_pixels.colour_axis`). A clear `ImageError` for a missing, empty or
     unreadable file, a folder or a symbolic link loop."""
     import imageio.v3 as iio
     import skimage.color
@@ -101,8 +104,8 @@ def read_image(path) -> np.ndarray:
         alpha = img[..., -1:]
         img = img[..., :-1] * alpha + (1.0 - alpha)   # composited on white
         img = img[..., 0] if img.shape[-1] == 1 else img
-    if img.ndim == 3 and img.shape[-1] == 3:
-        img = skimage.color.rgb2gray(img)
+    if img.ndim == 3 and img.shape[-1] == 3:   # brightness, or the colour axis (`_pixels`)
+        img = colour_axis(skimage.util.img_as_float64(img), skimage.color.rgb2gray(img))
     if img.ndim != 2 or min(img.shape) < 8:
         raise ImageError(f"{p}: not a 2-D image of at least 8x8 pixels (shape {img.shape})")
     if img.dtype.kind not in "uifb":

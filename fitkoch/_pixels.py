@@ -1,6 +1,7 @@
 """The pixel operations of an image's outline, in numpy (and scipy's sparse graphs): a
 region's labels, holes filled, a dilation and an erosion, the convex hull's area, Otsu's
-threshold and a periodic Gaussian smoothing.
+threshold and a periodic Gaussian smoothing; and a colour image's grey levels along its
+colour axis, where brightness barely tells its object from its background.
 
 They stand in for `scipy.ndimage`, `skimage.morphology`, `skimage.filters` and
 `skimage.measure.label`, which took some 0.3 s of every photo's start to import (scipy builds
@@ -106,6 +107,47 @@ def otsu(grey, bins: int = 256) -> float:
     mean_above = (np.cumsum((counts * centres)[::-1]) / np.maximum(above[::-1], 1))[::-1]
     between = below[:-1] * above[1:] * (mean_below[:-1] - mean_above[1:]) ** 2
     return float(centres[np.argmax(between)])
+
+
+COLOUR_GAIN = 0.02   # the colour axis is taken where it separates this much better
+
+
+def separation(grey) -> float:
+    """How well Otsu's threshold splits `grey` into two classes: the between-class variance
+    over the total (1: two flat levels; for a drape silhouette's 256 px photo, 0.99)."""
+    x = np.asarray(grey, float).ravel()
+    if not x.var() > 0:
+        return 0.0
+    low = x <= otsu(x)
+    w = low.mean()
+    if w in (0.0, 1.0):
+        return 0.0
+    return float(w * (1 - w) * (x[low].mean() - x[~low].mean()) ** 2 / x.var())
+
+
+def colour_axis(rgb, grey):
+    """The grey levels of a colour image `rgb` (floats in [0, 1], `(rows, cols, 3)`): its
+    brightness `grey` as given, or, where the colours' first principal axis separates
+    (`separation`) by `COLOUR_GAIN` more, the image along that axis, scaled to [0, 1] and
+    turned to rise with the brightness. A red drape on a green table differs little in
+    brightness (separation 0.74 against 0.99 along the colour axis): read by brightness its
+    drape coefficient came out 3.7 points low and its fit warned `misfit`. Grey and nearly
+    grey images (the 240 real drape tests: the same separation both ways) keep their
+    brightness, to the bit."""
+    x = np.asarray(rgb, float).reshape(-1, 3)
+    step = max(1, x.shape[0] // 40000)     # the axis and the choice from a sample of pixels
+    sample = x[::step]
+    mean = sample.mean(axis=0)
+    axis = np.linalg.svd(sample - mean, full_matrices=False)[2][0]
+    along = (sample - mean) @ axis
+    g = np.asarray(grey, float)
+    if not separation(along) > separation(g.ravel()[::step]) + COLOUR_GAIN:
+        return grey
+    full = ((x - mean) @ axis).reshape(g.shape)
+    if np.corrcoef(full.ravel()[::step], g.ravel()[::step])[0, 1] < 0:
+        full = -full
+    span = float(full.max() - full.min())
+    return (full - full.min()) / span if span > 0 else grey
 
 
 def smooth_periodic(x, sigma: float):

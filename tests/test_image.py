@@ -11,6 +11,7 @@ import imageio.v3
 import numpy as np
 import pytest
 import shapely
+import skimage.color
 import skimage.draw
 import skimage.io
 import skimage.transform
@@ -67,6 +68,33 @@ def test_colour_jpeg_reads_as_grey(drape_png, tmp_path):
     imageio.v3.imwrite(jpg, rgb, quality=92)
     o = fk.image_outline(jpg)
     assert np.median(_seg_distance(o.points, truth)) < 0.4
+
+
+@pytest.mark.parametrize("object_, background", [((200, 60, 60), (60, 120, 60)),
+                                                 ((20, 30, 90), (15, 15, 15))])
+def test_a_colour_photo_of_little_contrast_in_brightness_reads_along_its_colours(
+        drape_png, tmp_path, object_, background):
+    """A red drape on a green table, a navy one on black: their brightnesses differ by a
+    tenth, or less, of their colours'. Read by brightness the red one's outline came out
+    with an IoU of 0.964 (its drape coefficient 3.7 points low), the navy one's with other
+    nodes; read along the colour axis both are as good as the black-on-white drape's. A
+    grey image in colour keeps its brightness to the bit."""
+    from fitkoch import _pixels
+
+    path, truth = drape_png
+    dark = skimage.io.imread(path) < 128
+    rgb = np.where(dark[..., None], np.array(object_), np.array(background))
+    rgb = np.clip(rgb + np.random.default_rng(0).normal(0, 6, rgb.shape), 0, 255)
+    png = _save(tmp_path / "colour.png", rgb.astype(np.uint8) / 255.0)
+    o = fk.image_outline(png)
+    assert o.kind == "silhouette" and fk.outline_iou(truth, o.mask) > 0.98
+    grey = fk.read_image(png)
+    assert grey.min() == 0.0 and grey.max() == 1.0      # along the axis, scaled
+    brightness = skimage.color.rgb2gray(skimage.io.imread(png))
+    assert _pixels.separation(grey) > _pixels.separation(brightness) + 0.1
+    shades = np.repeat(skimage.io.imread(path)[..., None], 3, axis=-1)
+    np.testing.assert_array_equal(_pixels.colour_axis(shades / 255.0, shades[..., 0] / 255.0),
+                                  shades[..., 0] / 255.0)
 
 
 def test_grey_with_alpha_16_bits_and_animations_read_as_grey(drape_png, tmp_path):
