@@ -57,8 +57,8 @@ The codes and their thresholds (module constants, never reassigned):
   `e1`, `k` and `f` follow where the points happen to lie on each fold as much as the
   cloth. The defects set thinned evenly to 4 and 5 points a fold got 11 and 6 of its 40
   hems wrong without another warning (`h` off by up to 0.2, `k` several times its
-  limit), at 6 points a fold 2 (the residuals' rms of two noise-free hems 0.06-0.12
-  cm where 0.05 is asked), at 8 one (docs/benchmarks.md).
+  limit); at 6 points a fold 2, at 8 one (the residuals' rms of noise-free jittered
+  hems 0.054-0.074 cm where 0.05 is asked; docs/benchmarks.md).
 - `units`: the hem spans less than `MIN_LENGTH` = 5 (its chord; a closed hem its base
   circumference), in the units it came in: no cloth hem is that small in cm, the units
   the fits take (the prior's weight, 0.05, and the floors above are lengths). A hem in

@@ -77,8 +77,8 @@ def read_image(path) -> np.ndarray:
     bits; of an animated image its first frame) as grey levels in [0, 1], float64
     `(rows, cols)`; an image with alpha is composited on white, and a colour image whose
     object differs from its background more in colour than in brightness is read along
-    its colours' first principal axis (`_pixels.colour_axis`). A clear `ImageError` for a missing, empty or
-    unreadable file, a folder or a symbolic link loop."""
+    its colours' first principal axis (`_pixels.colour_axis`). A clear `ImageError` for a
+    missing, empty or unreadable file, a folder or a symbolic link loop."""
     import imageio.v3 as iio
     import skimage.color
     import skimage.util
