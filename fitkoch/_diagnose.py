@@ -209,9 +209,16 @@ def _warn_scatter(result, stats, closed: bool) -> list:
             f"fold count and shape follow their scatter, not the cloth."]
 
 
-def _warn_sparse(result, count: int, outliers) -> list:
+def _warn_sparse(result, points: np.ndarray, outliers) -> list:
+    """`sparse`: the inlier points a fold, a point clicked twice (within `DUPLICATE` of the
+    median step of the one before it, as the fit counts it: `problems._sparse_points`)
+    counted once."""
+    from ._fit.problems import DUPLICATE
+
     n = int(result.n)
-    inliers = count - len(tuple(outliers))
+    step = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    again = int(np.sum(step <= DUPLICATE * np.median(step))) if step.size else 0
+    inliers = len(points) - len(tuple(outliers)) - again
     if n < 1 or not inliers < MIN_POINTS_PER_FOLD * n:
         return []
     return [f"sparse: {inliers} points for {n} folds ({inliers / n:.1f} a fold, fewer than "
@@ -350,7 +357,7 @@ def fit_warnings(result, points, *, closed: bool, outliers=(),
                  + _warn_large(result, closed) + _warn_outliers(len(points), outliers)
                  + _warn_misfit(result, stats, closed) + _warn_no_folds(result, stats, closed)
                  + _warn_scatter(result, stats, closed)
-                 + _warn_sparse(result, len(points), outliers) + _warn_units(result, closed)
+                 + _warn_sparse(result, points, outliers) + _warn_units(result, closed)
                  + _warn_shape(points, closed, ordered)
                  + _warn_nodes(result, points, closed, ordered)
                  + _warn_gaps(result, gaps, closed))

@@ -258,6 +258,11 @@ def test_fewer_than_six_points_a_fold_warn_sparse(rng):
     assert codes(fk.fit_warnings(stub, points[:50], closed=False, outliers=(1, 2, 3))) == [
         "outliers", "sparse"]
     assert fk.fit_warnings(dataclasses.replace(stub, n=4), points[:30], closed=False) == ()
+    # a point clicked twice counts once, as the fit counts it: 48 points, 6 of them twice
+    twice = np.repeat(points[:48], [2 if i % 9 == 0 else 1 for i in range(48)], axis=0)
+    (w,) = fk.fit_warnings(stub, twice[:52], closed=False)
+    assert w.startswith("sparse: 46 points for 8 folds"), w   # 52 rows, 46 points
+    assert fk.fit_warnings(stub, twice, closed=False) == ()
 
 
 def test_points_scattered_across_a_fold_warn_scatter(rng):
