@@ -210,15 +210,12 @@ def _warn_scatter(result, stats, closed: bool) -> list:
 
 
 def _warn_sparse(result, points: np.ndarray, outliers) -> list:
-    """`sparse`: the inlier points a fold, a point clicked twice (within `DUPLICATE` of the
-    median step of the one before it, as the fit counts it: `problems._sparse_points`)
-    counted once."""
-    from ._fit.problems import DUPLICATE
+    """`sparse`: the inlier points a fold, a point clicked twice counted once, as the fit
+    counts it (`problems._clicked_again`)."""
+    from ._fit.problems import _clicked_again
 
     n = int(result.n)
-    step = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    again = int(np.sum(step <= DUPLICATE * np.median(step))) if step.size else 0
-    inliers = len(points) - len(tuple(outliers)) - again
+    inliers = len(points) - len(tuple(outliers)) - int(np.sum(_clicked_again(points)))
     if n < 1 or not inliers < MIN_POINTS_PER_FOLD * n:
         return []
     return [f"sparse: {inliers} points for {n} folds ({inliers / n:.1f} a fold, fewer than "

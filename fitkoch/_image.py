@@ -105,7 +105,7 @@ def read_image(path) -> np.ndarray:
         img = img[..., :-1] * alpha + (1.0 - alpha)   # composited on white
         img = img[..., 0] if img.shape[-1] == 1 else img
     if img.ndim == 3 and img.shape[-1] == 3:   # brightness, or the colour axis (`_pixels`)
-        img = colour_axis(skimage.util.img_as_float64(img), skimage.color.rgb2gray(img))
+        img = colour_axis(img, skimage.color.rgb2gray(img))
     if img.ndim != 2 or min(img.shape) < 8:
         raise ImageError(f"{p}: not a 2-D image of at least 8x8 pixels (shape {img.shape})")
     if img.dtype.kind not in "uifb":

@@ -126,24 +126,28 @@ def separation(grey) -> float:
 
 
 def colour_axis(rgb, grey):
-    """The grey levels of a colour image `rgb` (floats in [0, 1], `(rows, cols, 3)`): its
-    brightness `grey` as given, or, where the colours' first principal axis separates
-    (`separation`) by `COLOUR_GAIN` more, the image along that axis, scaled to [0, 1] and
-    turned to rise with the brightness. A red drape on a green table differs little in
+    """The grey levels of a colour image `rgb` (`(rows, cols, 3)`: 8 or 16 bits, or floats
+    in [0, 1]): its brightness `grey` as given, or, where the colours' first principal
+    axis separates (`separation`) by `COLOUR_GAIN` more, the image along that axis, scaled
+    to [0, 1] and turned to rise with the brightness. A red drape on a green table differs little in
     brightness (separation 0.74 against 0.99 along the colour axis): read by brightness its
     drape coefficient came out 3.7 points low and its fit warned `misfit`. Grey and nearly
     grey images (the 240 real drape tests: the same separation both ways) keep their
-    brightness, to the bit."""
-    x = np.asarray(rgb, float).reshape(-1, 3)
-    step = max(1, x.shape[0] // 40000)     # the axis and the choice from a sample of pixels
-    sample = x[::step]
+    brightness, to the bit. The axis and the choice come from a sample of some 40 000
+    pixels, so that a large photo is converted to floats whole only where its colour axis
+    is taken."""
+    import skimage.util   # (read_image has imported it already)
+
+    x = np.asarray(rgb).reshape(-1, 3)
+    step = max(1, x.shape[0] // 40000)
+    sample = skimage.util.img_as_float64(x[::step])
     mean = sample.mean(axis=0)
     axis = np.linalg.svd(sample - mean, full_matrices=False)[2][0]
     along = (sample - mean) @ axis
     g = np.asarray(grey, float)
     if not separation(along) > separation(g.ravel()[::step]) + COLOUR_GAIN:
         return grey
-    full = ((x - mean) @ axis).reshape(g.shape)
+    full = ((skimage.util.img_as_float64(x) - mean) @ axis).reshape(g.shape)
     if np.corrcoef(full.ravel()[::step], g.ravel()[::step])[0, 1] < 0:
         full = -full
     span = float(full.max() - full.min())

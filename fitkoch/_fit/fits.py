@@ -320,15 +320,10 @@ def _finished(result: FitResult, raw: np.ndarray, dropped, closed: bool,
 
 
 def _curve_nodes(result: FitResult) -> int:
-    """The drape-test node count of a closed fit's curve."""
-    return _curve_nodes_of(np.asarray(result.curve)[:-1])
-
-
-def _curve_nodes_of(points: np.ndarray) -> int:
-    """The drape-test node count of a closed outline's points (`drape_metrics`)."""
+    """The drape-test node count of a closed fit's curve (`drape_metrics`)."""
     from .._image import drape_metrics
 
-    return drape_metrics(points).nodes
+    return drape_metrics(np.asarray(result.curve)[:-1]).nodes
 
 
 def _own_count(target: ClosedTarget) -> int | None:

@@ -79,11 +79,19 @@ def _sparse_points(target, rows: int, dtype) -> dict:
     if m >= rows:
         return {}
     pts = np.asarray(target.points, dtype)
-    step = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    again = np.concatenate([[False], step <= DUPLICATE * np.median(step)])
-    live = np.concatenate([~again, np.zeros(rows - m, bool)]).astype(dtype)
+    live = np.concatenate([~_clicked_again(pts), np.zeros(rows - m, bool)]).astype(dtype)
     return {"points": np.concatenate([pts, np.repeat(pts[-1:], rows - m, axis=0)]),
             "live": jnp.asarray(live), "data_rows": jnp.asarray(float(live.sum()), dtype)}
+
+
+def _clicked_again(points) -> np.ndarray:
+    """Which of the ordered `points` repeat the one before them: within `DUPLICATE` of the
+    median step (a place clicked twice). The first point never does."""
+    p = np.asarray(points, dtype=float)
+    step = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    if not step.size:
+        return np.zeros(len(p), bool)
+    return np.concatenate([[False], step <= DUPLICATE * np.median(step)])
 
 
 def _point_rows(args) -> float:
