@@ -231,7 +231,7 @@ def _warn_units(result, closed: bool) -> list:
     what = "base circumference" if closed else "chord"
     return [f"units: the hem spans {length:.3g} (its {what}), smaller than any cloth's hem "
             f"in cm, the units the fits take (the prior's weight and the warnings' floors "
-            f"are lengths): give the hem in cm (an image its --scale, cm per pixel)."]
+            f"are lengths): give the hem in cm (or --scale, cm per unit)."]
 
 
 def _warn_shape(points: np.ndarray, closed: bool, ordered: bool | None) -> list:

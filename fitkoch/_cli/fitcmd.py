@@ -27,7 +27,8 @@ def _cmd_fit(args) -> int:
     if args.fabric is not None and not args.fabric > 0:
         raise ValueError(f"--fabric {args.fabric:g} must be > 0")
     if args.scale is not None and not args.scale > 0:
-        raise ValueError(f"--scale {args.scale:g} must be > 0 (cm per pixel)")
+        raise ValueError(f"--scale {args.scale:g} must be > 0 (cm per pixel, or per unit of a "
+                         "point file)")
     if args.threshold is not None and not 0 < args.threshold < 1:
         raise ValueError(f"--threshold {args.threshold:g} must be between 0 and 1")
     if not args.specimen_diameter > 0:
