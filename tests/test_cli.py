@@ -356,6 +356,29 @@ def test_a_row_with_the_turns_held_gives_f_an_upper_limit_and_no_standard_error(
     assert "f = 0.200 rad, fabric" in out
 
 
+def test_json_rows_give_no_stderr_for_unidentified_or_bounded(tmp_path, capsys, monkeypatch):
+    """With the fabric free, `h` and `e1` are one point of a line of equal fits, and at a
+    bound the Gauss-Newton error collapses towards zero: the JSON row has `null` for them
+    (a consumer reading `stderr.h` must not find 6e-6), and keeps the others."""
+    import json
+
+    errors = {"h": 6e-6, "e1": 0.01, "fabric": 11.0, "k": 0.08, "fold_height": 0.08}
+    monkeypatch.setattr(fk, "fit_hem", lambda points, **kw: _stub_fit(
+        stderr=errors, unidentified=("fabric", "e1", "h"), at_bound=()))
+    target = _stub_hem(tmp_path)
+    rc, out, _ = run(["fit", target, "--json", "--jobs", "1"], capsys)
+    row = json.loads(out)
+    assert rc == 0 and row["unidentified"] == ["fabric", "e1", "h"]
+    assert row["stderr"] == {"h": None, "e1": None, "fabric": None, "k": 0.08,
+                             "fold_height": 0.08}
+    monkeypatch.setattr(fk, "fit_hem", lambda points, **kw: _stub_fit(
+        h=1.0, stderr=errors, at_bound=("h",)))
+    rc, out, _ = run(["fit", target, "--json", "--jobs", "1", "--fabric", "150"], capsys)
+    row = json.loads(out)
+    assert row["stderr"]["h"] is None and row["stderr"]["e1"] == 0.01
+    assert row["stderr"]["fabric"] == 11.0
+
+
 # ------------------------------------------------- images (silhouettes) by the CLI
 
 

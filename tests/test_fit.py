@@ -256,6 +256,12 @@ def test_a_count_is_decisive_with_its_margin_and_both_neighbours():
 def test_bad_targets_raise():
     with pytest.raises(fk.ParameterError, match="at least 4 points"):
         _fit.prepare_target(np.zeros((3, 2)))
+    # points as columns (x in one row, y in the other): the message says what to give
+    with pytest.raises(fk.ParameterError, match=r"got shape \(2, 10\), the points as "
+                                                r"columns: give points\.T"):
+        _fit.prepare_target(np.zeros((2, 10)))
+    with pytest.raises(fk.ParameterError, match="at least 4 points"):
+        _fit.prepare_target(np.zeros((2, 3)))      # too few either way: the count is named
     with pytest.raises(fk.ParameterError, match="not finite"):
         _fit.prepare_target(np.array([[0, 0], [1, np.nan], [2, 0], [3, 0.0]]))
     with pytest.raises(fk.ParameterError, match="coincide"):

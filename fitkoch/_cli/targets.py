@@ -139,8 +139,12 @@ def _fit_fields(result, args, kept=None) -> dict:
 
 def _stderr_field(result) -> dict:
     """A row's `stderr`: the fit's standard errors, `null` for one it does not give (`f`
-    with the turns held)."""
-    return {name: _finite(v) for name, v in result.stderr.items()}
+    with the turns held) and for a parameter the row names `unidentified` (the fabric
+    free: `h` read as 0.996 ± 0.000006 where any `h` along a line fits as well) or
+    `at_bound` (where the Gauss–Newton error collapses towards zero). The text row leaves
+    those out for the same reason (`fitcmd._error`)."""
+    void = set(result.unidentified) | set(result.at_bound)
+    return {name: None if name in void else _finite(v) for name, v in result.stderr.items()}
 
 
 def _finite(value):

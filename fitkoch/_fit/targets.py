@@ -120,6 +120,11 @@ def _checked_points(points, minimum: int, what: str, ordered):
     """A target's points as float64 `(N, 2)`, checked (shape, count, finite), and whether
     they are ordered (decided from their spacing when `ordered` is None)."""
     p = np.asarray(points, dtype=float)
+    if p.ndim == 2 and p.shape[0] == 2 and p.shape[1] >= minimum:
+        # The points as columns (x in one row, y in the other), as plotting code often
+        # keeps them: say what to do instead of only that the shape is wrong.
+        raise ParameterError(f"{what} needs its points as rows, (N, 2); got shape {p.shape}, "
+                             "the points as columns: give points.T")
     if p.ndim != 2 or p.shape[1] != 2 or len(p) < minimum:
         raise ParameterError(f"{what} needs at least {minimum} points (N, 2); got shape {p.shape}")
     if not np.all(np.isfinite(p)):
