@@ -159,7 +159,16 @@ def outline_from_image(image, *, kind: str = "auto", threshold: float | None = N
     if order.size > 1 and areas[order[1]] >= COMPARABLE * areas[order[0]]:
         # comparable pieces of one hem line broken by gaps are traced and joined
         pieces = [labels == i + 1 for i in order if areas[i] >= COMPARABLE * areas[order[0]]]
-        line = None if kind == "silhouette" else line_pieces(pieces, name)
+        line = None
+        if kind != "silhouette":
+            try:
+                line = line_pieces(pieces, name)
+            except ImageError:
+                # A solid blob among them (a drape beside a ruler or a label) is not a piece
+                # of a line: its tracing's failure ("the line closes on itself") would blame
+                # the wrong thing, and --silhouette would then name the real one.
+                if kind == "line" or not any(_solid(p) for p in pieces):
+                    raise
         if line is None:
             raise ImageError(f"{name}: two or more comparable objects ({int(areas[order[0]])} "
                              f"and {int(areas[order[1]])} pixels): crop the image to one")
@@ -168,8 +177,7 @@ def outline_from_image(image, *, kind: str = "auto", threshold: float | None = N
     main = labels == order[0] + 1
     filled = fill_holes(main)
     if kind == "auto":
-        solid = filled.sum() / max(hull_area(filled), 1.0)
-        kind = "silhouette" if solid >= SOLID and main.sum() >= SOLID * filled.sum() else "line"
+        kind = "silhouette" if _solid(main, filled) else "line"
     if kind == "silhouette":
         # The threads are trimmed before the holes are filled (a thread laid across a
         # valley between two folds closes it off, and the valley would be filled as a
@@ -183,6 +191,15 @@ def outline_from_image(image, *, kind: str = "auto", threshold: float | None = N
                        trimmed=int(cut.sum()))
     _require_inside(main, name)
     return Outline(points=trace_line(main, name), kind=kind, mask=main, threshold=t, dark=dark)
+
+
+def _solid(mask, filled=None) -> bool:
+    """Whether the object `mask` is a silhouette (a filled blob) rather than a line: its
+    holes filled, it covers `SOLID` of its convex hull, and it is `SOLID` of that filled
+    area itself."""
+    filled = fill_holes(mask) if filled is None else filled
+    solid = filled.sum() / max(hull_area(filled), 1.0)
+    return bool(solid >= SOLID and mask.sum() >= SOLID * filled.sum())
 
 
 def _require_inside(mask, name: str) -> None:

@@ -286,6 +286,27 @@ def test_bad_images_say_why(case, message, tmp_path):
         fk.image_outline(path)
 
 
+def test_a_drape_beside_a_ruler(tmp_path):
+    """A dark bar (a ruler, a label) in the photo beside the drape: under a quarter of the
+    drape's area it is left out and the drape's outline is the one without it; as large as
+    that, the image is refused as holding two objects, by the default kind too (it had
+    been traced as a broken hem line and refused as "the line closes on itself", and
+    `--silhouette`, which that message advised, then named the real problem)."""
+    _, px = _drape()
+    grey = _raster(px)
+    alone = fk.outline_from_image(grey)
+    small, large = grey.copy(), grey.copy()
+    small[236:250, 10:246] = 0                        # 3300 px against the drape's 18600
+    large[228:252, 10:246] = 0                        # 5660 px
+    with_bar = fk.outline_from_image(small)
+    assert with_bar.kind == "silhouette"
+    np.testing.assert_allclose(with_bar.points, alone.points, atol=1e-9)
+    for kind in ("auto", "silhouette"):
+        with pytest.raises(fk.ImageError, match=r"two or more comparable objects \(\d+ and "
+                                                r"\d+ pixels\): crop the image to one"):
+            fk.outline_from_image(large, kind=kind)
+
+
 def test_bad_threshold_and_kind(drape_png):
     path, _ = drape_png
     with pytest.raises(fk.ImageError, match="threshold"):
