@@ -490,6 +490,14 @@ def buckling_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
                          max_depth=int(max_depth), max_tries=int(max_tries), arclength=arclength,
                          tau=tau)
     if not bool(out.ok):
+        if float(params.k) == 0 and float(params.f) == 0:
+            # Nothing random to redraw: the regular folds overlap their neighbours, and the
+            # jitter, the advice below, is not the cause.
+            raise InterferenceError(
+                f"same-side folds overlap with no jitter: the regular folds of h = "
+                f"{float(params.h):g}, e1 = {float(params.e1):g} reach their neighbours "
+                f"(fabric {float(params.fabric):g} cm); lower h or raise e1 (the second "
+                "level's reach, (1 - e1)·h), or lower the fabric")
         raise InterferenceError(
             f"same-side folds still overlap after {max_tries} fresh draws; "
             f"lower the jitter (k = {float(params.k):g} cm, f = {float(params.f):g} rad) or h")
