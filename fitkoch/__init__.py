@@ -45,7 +45,7 @@ _EXPORTS = {
     ),
     "_image": (
         "IMAGE_SUFFIXES", "DrapeMetrics", "ImageError", "Outline", "drape_metrics",
-        "image_outline", "outline_from_image", "outline_iou", "read_image",
+        "grey_levels", "image_outline", "outline_from_image", "outline_iou", "read_image",
     ),
     "_io": (
         "CurveFileError", "read_curve", "to_pyvista", "write_curve", "write_mesh",

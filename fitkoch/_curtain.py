@@ -39,10 +39,9 @@ from ._koch import (
     InterferenceError,
     KochParams,
     StandardDraws,
-    _require_key_for_jitter,
     draw_standard,
 )
-from ._params import _concrete, _require, validate_koch
+from ._params import _concrete, _require, _require_key_for_jitter, validate_koch
 from ._spline import resample_arclength
 
 __all__ = ["CurtainParams", "curtain", "curtain_surface"]

@@ -1,8 +1,9 @@
 """From an image to a hem outline (scikit-image), and drape-test metrics of an outline.
 
-The way through: an image file -> grey levels (`read_image`) -> a threshold (Otsu unless
-given) -> the object (the class that does not hold the image border), cleaned by morphology
--> its largest component, checked (no object, cut by the border, two comparable objects) ->
+The way through: an image file or array -> grey levels in [0, 1] (`read_image`,
+`grey_levels`, in `_greys`) -> a threshold (Otsu unless given) -> the object (the class
+that does not hold the image border), cleaned by morphology -> its largest component,
+checked (no object, cut by the border, two comparable objects) ->
 
 - a **silhouette** (a filled blob: a drape seen from above): its boundary, a closed curve
   traced with sub-pixel `find_contours` on the grey levels at the threshold;
@@ -20,18 +21,17 @@ about the outline's centroid, the drape coefficient from its area) without the f
 from __future__ import annotations
 
 import math
-import warnings
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
+from ._greys import ImageError, grey_levels, read_image
 from ._lines import line_pieces, trace_line
-from ._pixels import (colour_axis, dilate, erode, fill_holes, hull_area, label, otsu,
-                      smooth_periodic)
+from ._pixels import dilate, erode, fill_holes, hull_area, label, otsu, smooth_periodic
 
-__all__ = ["ImageError", "Outline", "IMAGE_SUFFIXES", "read_image", "outline_from_image",
-           "image_outline", "outline_iou", "DrapeMetrics", "drape_metrics"]
+__all__ = ["ImageError", "Outline", "IMAGE_SUFFIXES", "read_image", "grey_levels",
+           "outline_from_image", "image_outline", "outline_iou", "DrapeMetrics",
+           "drape_metrics"]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 
@@ -40,11 +40,6 @@ COMPARABLE = 0.25      # a second component this large (relative) makes the obje
 SOLID = 0.5            # a silhouette's solidity is above this; a line's below
 THREAD = 2             # a silhouette's protrusions that an opening of this many pixels removes ...
 THREAD_AREA = 8        # ... are trimmed where they hold this many pixels (threads, pins)
-
-
-class ImageError(ValueError):
-    """An image that gives no usable outline (unreadable, empty, no object, cut, ambiguous,
-    a line that branches)."""
 
 
 class Outline(NamedTuple):
@@ -72,47 +67,6 @@ class Outline(NamedTuple):
         return self.kind == "silhouette"
 
 
-def read_image(path) -> np.ndarray:
-    """An image file (PNG, JPEG, TIFF or BMP: grey, colour, either with alpha, 8 or 16
-    bits; of an animated image its first frame) as grey levels in [0, 1], float64
-    `(rows, cols)`; an image with alpha is composited on white, and a colour image whose
-    object differs from its background more in colour than in brightness is read along
-    its colours' first principal axis (`_pixels.colour_axis`). A clear `ImageError` for a
-    missing, empty or unreadable file, a folder or a symbolic link loop."""
-    import imageio.v3 as iio
-    import skimage.color
-    import skimage.util
-
-    from ._io import not_a_file
-
-    p = Path(path)
-    if not p.is_file():
-        raise ImageError(f"{p}: {not_a_file(p)}")
-    if p.stat().st_size == 0:
-        raise ImageError(f"{p}: the file is empty")
-    try:
-        with warnings.catch_warnings():  # the readers warn as they try one plugin after another
-            warnings.simplefilter("ignore")
-            img = iio.imread(p, index=0)   # the first frame of an animated PNG or GIF
-    except Exception as err:  # the imaging plugins raise many kinds  # noqa: BLE001
-        raise ImageError(f"{p}: not a readable image ({type(err).__name__})") from None
-    img = np.asarray(img)
-    if img.ndim == 3 and img.shape[-1] == 1:
-        img = img[..., 0]
-    if img.ndim == 3 and img.shape[-1] in (2, 4) and img.dtype.kind in "uif":
-        img = skimage.util.img_as_float64(img)
-        alpha = img[..., -1:]
-        img = img[..., :-1] * alpha + (1.0 - alpha)   # composited on white
-        img = img[..., 0] if img.shape[-1] == 1 else img
-    if img.ndim == 3 and img.shape[-1] == 3:   # brightness, or the colour axis (`_pixels`)
-        img = colour_axis(img, skimage.color.rgb2gray(img))
-    if img.ndim != 2 or min(img.shape) < 8:
-        raise ImageError(f"{p}: not a 2-D image of at least 8x8 pixels (shape {img.shape})")
-    if img.dtype.kind not in "uifb":
-        raise ImageError(f"{p}: not an image of grey or colour levels ({img.dtype})")
-    return skimage.util.img_as_float64(img)
-
-
 def _components(mask):
     labels = label(mask, connectivity=2)
     areas = np.bincount(labels.ravel())[1:]
@@ -122,9 +76,11 @@ def _components(mask):
 
 def outline_from_image(image, *, kind: str = "auto", threshold: float | None = None,
                        name: str = "the image") -> Outline:
-    """The outline of the object in a grey image (`read_image`).
+    """The outline of the object in an image array.
 
-    **Arguments:** `image` `(rows, cols)` grey levels in [0, 1]; `kind`, `"auto"` (a
+    **Arguments:** `image`: grey levels `(rows, cols)` in [0, 1], or any array that
+    `grey_levels` reads (8 or 16 bits, colour, alpha: an array as `skimage.io.imread`
+    gives it); `kind`, `"auto"` (a
     silhouette when the object is solid, else a line), `"silhouette"` or `"line"`;
     `threshold`, the grey level separating object and background (default Otsu's); `name`,
     how errors call the image.
@@ -133,11 +89,7 @@ def outline_from_image(image, *, kind: str = "auto", threshold: float | None = N
     two or more comparable objects are found, or a line branches beyond repair."""
     if kind not in ("auto", "silhouette", "line"):
         raise ImageError(f"kind = {kind!r}; valid kinds: auto, silhouette, line")
-    grey = np.asarray(image, dtype=float)
-    if grey.ndim != 2 or grey.size == 0:
-        raise ImageError(f"{name}: not a 2-D grey image (shape {grey.shape})")
-    if not np.all(np.isfinite(grey)):
-        raise ImageError(f"{name}: the grey levels are not all finite")
+    grey = grey_levels(image, name)
     if float(np.ptp(grey)) < 1e-3:
         raise ImageError(f"{name}: no object: the image is uniform")
     if threshold is None:

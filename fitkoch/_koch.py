@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._params import KochParams, ParameterError
+from ._params import KochParams, ParameterError, _require_key_for_jitter
 from ._spline import bspline_curve, resample_arclength
 
 __all__ = [
@@ -98,12 +98,6 @@ def _default_draws(n: int, depth: int, dtype, key, draws) -> StandardDraws:
     if key is not None:
         return draw_standard(key=key, n=n, depth=depth, dtype=dtype)
     return _zero_draws(n, depth, dtype)
-
-
-def _require_key_for_jitter(k, f, key, draws) -> None:
-    """Raise `ParameterError` when jitter amplitudes are set but nothing draws the jitter."""
-    if key is None and draws is None and (np.any(np.asarray(k) != 0) or np.any(np.asarray(f) != 0)):
-        raise ParameterError("k and f are jitter amplitudes: give a key (or draws) for them")
 
 
 def _length_rtol(dtype) -> float:
@@ -489,18 +483,13 @@ def buckling_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
     out = generate_curve(params, key=key, draws=draws, mode=mode, points=int(points),
                          max_depth=int(max_depth), max_tries=int(max_tries), arclength=arclength,
                          tau=tau)
-    if not bool(out.ok):
-        if float(params.k) == 0 and float(params.f) == 0:
-            # Nothing random to redraw: the regular folds overlap their neighbours, and the
-            # jitter, the advice below, is not the cause.
-            raise InterferenceError(
-                f"same-side folds overlap with no jitter: the regular folds of h = "
-                f"{float(params.h):g}, e1 = {float(params.e1):g} reach their neighbours "
-                f"(fabric {float(params.fabric):g} cm); lower h or raise e1 (the second "
-                "level's reach, (1 - e1)·h), or lower the fabric")
+    k, f = float(params.k), float(params.f)
+    if not bool(out.ok):   # with no jitter, nothing to redraw: the regular folds overlap
         raise InterferenceError(
-            f"same-side folds still overlap after {max_tries} fresh draws; "
-            f"lower the jitter (k = {float(params.k):g} cm, f = {float(params.f):g} rad) or h")
+            f"same-side folds still overlap after {max_tries} fresh draws; lower the jitter "
+            f"(k = {k:g} cm, f = {f:g} rad) or h" if k or f else "same-side folds overlap "
+            f"with no jitter (fabric {float(params.fabric):g} cm): lower h or raise e1 (the "
+            "second level's reach, (1 - e1)·h), or lower the fabric")
     if params.closed and float(out.min_radius) <= 0:
         raise ParameterError(
             "inward folds reach past the centre of the base circle "

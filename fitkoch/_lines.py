@@ -25,7 +25,7 @@ def trace_line(mask, name: str) -> np.ndarray:
     import skimage.graph
     import skimage.morphology
 
-    from ._image import ImageError
+    from ._greys import ImageError
 
     skel = skimage.morphology.skeletonize(mask)
     graph, nodes = skimage.graph.pixel_graph(skel, connectivity=2)

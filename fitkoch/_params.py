@@ -165,3 +165,9 @@ class KochParams(eqx.Module):
     @property
     def dtype(self):
         return jnp.result_type(self.chord, self.fabric, self.h, self.e1, self.k, self.f)
+
+
+def _require_key_for_jitter(k, f, key, draws) -> None:
+    """Raise `ParameterError` when jitter amplitudes are set but nothing draws the jitter."""
+    if key is None and draws is None and (np.any(np.asarray(k) != 0) or np.any(np.asarray(f) != 0)):
+        raise ParameterError("k and f are jitter amplitudes: give a key (or draws) for them")

@@ -53,10 +53,10 @@ from ._koch import (
     InterferenceError,
     KochParams,
     StandardDraws,
-    _require_key_for_jitter,
     free_control_points,
 )
-from ._params import ParameterError, _concrete, _require, validate_koch
+from ._params import (ParameterError, _concrete, _require, _require_key_for_jitter,
+                      validate_koch)
 from ._spline import bezier_blend, bspline_curve, resample_arclength, sample_matrix
 
 __all__ = ["SkirtParams", "skirt", "skirt_surface", "form_gap"]

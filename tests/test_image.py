@@ -60,6 +60,34 @@ def test_light_object_on_dark_background(drape_png, tmp_path):
     assert np.median(_seg_distance(o.points, truth)) < 0.15
 
 
+def test_arrays_as_users_have_them_give_the_file_s_outline(drape_png):
+    """`outline_from_image` (and `fit_image`) of an array as `skimage.io.imread` or numpy
+    give it: 8 and 16 bits, grey or RGB(A), other integer types holding 8-bit levels: the
+    outline of the file itself. A float image on 0..255 is refused with what to do; it had
+    been read on the wrong scale (its threshold's background set to 1.0 below it), a real
+    drape test's coefficient 4.7 points off without a warning."""
+    path, _ = drape_png
+    raw = skimage.io.imread(path)
+    assert raw.dtype == np.uint8 and raw.ndim == 2
+    want = fk.image_outline(path).points
+    alpha = np.full_like(raw, 255)
+    for arr in (raw, raw.astype(np.uint16) * 257, raw.astype(np.int64), np.stack([raw] * 3, -1),
+                np.stack([raw, alpha], -1), raw[..., None], raw / 255.0):
+        got = fk.outline_from_image(arr).points
+        assert got.shape == want.shape, arr.dtype
+        np.testing.assert_allclose(got, want, atol=1e-6, err_msg=str((arr.dtype, arr.shape)))
+    with pytest.raises(fk.ImageError, match=r"float levels from 0 to 255; give them in "
+                                            r"\[0, 1\] \(divide by 255\)"):
+        fk.outline_from_image(raw.astype(float))
+    with pytest.raises(fk.ImageError, match="integer levels from -1 to 255"):
+        fk.outline_from_image(np.where(raw > 0, raw.astype(np.int32), -1))
+    with pytest.raises(fk.ImageError, match="not all finite"):
+        fk.outline_from_image(np.where(raw > 0, raw / 255.0, np.nan))
+    with pytest.raises(fk.ImageError, match="at least 8x8"):
+        fk.outline_from_image(np.zeros((4, 300)))
+    np.testing.assert_array_equal(fk.grey_levels(raw > 128), raw > 128)
+
+
 def test_colour_jpeg_reads_as_grey(drape_png, tmp_path):
     path, truth = drape_png
     grey = skimage.io.imread(path)

@@ -431,7 +431,8 @@ def test_regular_folds_that_overlap_are_not_blamed_on_the_jitter():
     lower), not "lower the jitter (k = 0 cm, f = 0 rad)". Both remedies it names work."""
     p = dict(n=8, chord=100.0, fabric=1000.0, h=0.5, e1=0.2)
     with pytest.raises(fk.InterferenceError,
-                       match=r"^same-side folds overlap with no jitter: .* lower h or raise e1"):
+                       match=r"^same-side folds overlap with no jitter \(fabric 1000 cm\): "
+                             r"lower h or raise e1"):
         fk.buckling_curve(fk.KochParams(**p), key=jax.random.key(0))
     for fixed in (dict(h=0.1), dict(e1=0.9), dict(fabric=600.0)):
         curve = fk.buckling_curve(fk.KochParams(**{**p, **fixed}), key=jax.random.key(0))

@@ -71,7 +71,8 @@ def fit_image(image, *, scale: float | None = None, kind: str = "auto",
 
     **Arguments:**
 
-    - `image`: a file (PNG, JPEG, TIFF, BMP; `read_image`) or grey levels `(rows, cols)` in [0, 1].
+    - `image`: a file (PNG, JPEG, TIFF, BMP; `read_image`) or an image array (grey levels
+      `(rows, cols)` in [0, 1], or 8 or 16 bits, colour, alpha: `grey_levels`).
     - `scale`: cm per pixel; the fit is then in cm (else in pixels).
     - `kind`, `threshold`: as in `outline_from_image` (a silhouette, a traced line, or
       `"auto"`).
