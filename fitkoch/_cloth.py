@@ -98,10 +98,18 @@ def _grid_uv(rows: int, cols: int, repeat_u: float) -> np.ndarray:
     return np.stack([uu.ravel(), vv.ravel()], -1)
 
 
+# The most sections of a loft: its Bézier degree is `curves - 1`, whose binomial
+# coefficients overflow float64 beyond 1029 (`--curves 10000` ended in an OverflowError).
+MAX_CURVES = 1000
+
+
 def _check_grid(curves, rows, cols):
     for name, v, lo in (("curves", curves, 2), ("rows", rows, 2), ("cols", cols, 4)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
             raise ParameterError(f"{name} = {v!r} must be an integer >= {lo}")
+    if curves > MAX_CURVES:
+        raise ParameterError(f"curves = {curves} is more than a loft takes (at most "
+                             f"{MAX_CURVES}: its Bézier degree is curves - 1)")
 
 
 def _sample_row(points, cols: int, closed: bool):

@@ -186,6 +186,12 @@ def _bad(tmp_path):
         "png_extension": ["generate", "curtain", *GRID_ARGS, "-o", str(tmp_path / "c.vtp"),
                           "--png", str(tmp_path / "c.jpg")],
         "curtain_rows": ["generate", "curtain", "--rows", "1", "-o", str(tmp_path / "c.vtp")],
+        # beyond what a loft takes (its binomials had overflowed: a traceback) or memory holds
+        "curtain_curves": ["generate", "curtain", "--curves", "10000", "-o",
+                           str(tmp_path / "c.vtp")],
+        "skirt_curves": ["generate", "skirt", "--curves", "1001", "-o", str(tmp_path / "s.vtp")],
+        "curtain_cols": ["generate", "curtain", "--cols", "10000", "-o", str(tmp_path / "c.vtp")],
+        "points_huge": ["generate", "curve", *good, "--points", "100000000", "-o", csv],
         "curtain_k": ["generate", "curtain", "--k", "30", "-o", str(tmp_path / "c.vtp")],
         "skirt_odd_n": ["generate", "skirt", "--n", "11", "-o", str(tmp_path / "s.vtp")],
         "unknown_option": ["generate", "curve", *good, "--bogus", "-o", csv],

@@ -386,6 +386,24 @@ def test_skirt_params_refused(bad, match):
         fk.SkirtParams(**{**GRID, **bad})
 
 
+def test_a_loft_of_as_many_sections_as_allowed_is_finite_and_more_are_refused():
+    """The loft's Bézier degree is `curves - 1`: at the limit its surface is finite and
+    spans the curtain as a few sections do; one more is refused in one line (at 10000 its
+    binomial coefficients had overflowed, an `OverflowError` traceback)."""
+    from fitkoch._cloth import MAX_CURVES
+
+    key = jax.random.key(0)
+    few = grid_of(fk.curtain(fk.CurtainParams(curves=5, rows=8, cols=16), key=key))
+    many = grid_of(fk.curtain(fk.CurtainParams(curves=MAX_CURVES, rows=8, cols=16), key=key))
+    assert np.all(np.isfinite(many))
+    np.testing.assert_allclose(many[0], few[0], atol=1e-9)          # the top edge, as given
+    np.testing.assert_allclose(many.min((0, 1)), few.min((0, 1)), atol=2.0)
+    np.testing.assert_allclose(many.max((0, 1)), few.max((0, 1)), atol=2.0)
+    for params in (fk.CurtainParams, fk.SkirtParams):
+        with pytest.raises(fk.ParameterError, match=f"curves = {MAX_CURVES + 1} is more than"):
+            params(curves=MAX_CURVES + 1)
+
+
 # ------------------------------------------------------------------ dress form
 
 FORM = dict(rows=64, cols=16)

@@ -36,6 +36,22 @@ def _fold_count(text):
     return v
 
 
+# The largest samples of `generate`: a curve of 10^6 points took 12 s and 1.6 GB and one of
+# 10^8 ran out of memory without a word; a 2048 x 2048 grid took 1.5 GB (4096: some 6 GB).
+MAX_POINTS = 1_000_000
+MAX_GRID = 4096
+
+
+def _at_most(limit: int, what: str):
+    """An argparse type: a positive integer up to `limit` (`what` says why not beyond)."""
+    def parse(text):
+        v = _positive_int(text)
+        if v > limit:
+            raise argparse.ArgumentTypeError(f"{v} is more than {limit} ({what})")
+        return v
+    return parse
+
+
 def _number(text):
     try:
         v = float(text)
@@ -78,8 +94,11 @@ def _koch_options(p, *, n, fabric, h, e1, k, f):
 def _grid_options(p, rows, cols, curves):
     p.add_argument("--curves", type=_positive_int, default=curves,
                    help=f"sections, top and hem included (default {curves})")
-    p.add_argument("--rows", type=_positive_int, default=rows, help=f"surface rows (default {rows})")
-    p.add_argument("--cols", type=_positive_int, default=cols, help=f"surface columns (default {cols})")
+    grid = _at_most(MAX_GRID, "a grid's side")
+    p.add_argument("--rows", type=grid, default=rows,
+                   help=f"surface rows, at most {MAX_GRID} (default {rows})")
+    p.add_argument("--cols", type=grid, default=cols,
+                   help=f"surface columns, at most {MAX_GRID} (default {cols})")
     p.add_argument("-o", "--output", required=True, help="mesh file: .vtp, .ply or .obj")
     p.add_argument("--png", help="also render to this PNG")
 
@@ -102,7 +121,8 @@ def _parser() -> argparse.ArgumentParser:
     _koch_options(c, n=8, fabric=..., h=0.5, e1=0.2, k=0.0, f=0.0)
     c.add_argument("--mode", choices=("free", "constrained"), default="free",
                    help="free: two levels + B-spline; constrained: subdivide to the fabric length")
-    c.add_argument("--points", type=_positive_int, default=1000, help="samples (default 1000)")
+    c.add_argument("--points", type=_at_most(MAX_POINTS, "a curve's samples"), default=1000,
+                   help=f"samples, at most {MAX_POINTS} (default 1000)")
     c.add_argument("--max-depth", type=_positive_int, default=8,
                    help="constrained mode: most levels (default 8)")
     c.add_argument("--arclength", action="store_true", help="space samples by arc length")
