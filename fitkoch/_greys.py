@@ -13,6 +13,8 @@ from ._pixels import colour_axis
 
 __all__ = ["ImageError", "read_image", "grey_levels"]
 
+ROUNDING = 1e-6   # float levels this far past 0 or 1 are rounding, clipped; further, refused
+
 
 class ImageError(ValueError):
     """An image that gives no usable outline (unreadable, empty, no object, cut, ambiguous,
@@ -68,9 +70,11 @@ def grey_levels(image, name: str = "the image") -> np.ndarray:
         if not np.all(np.isfinite(img)):
             raise ImageError(f"{name}: the grey levels are not all finite")
         lo, hi = float(img.min()), float(img.max())
-        if lo < 0 or hi > 1:
+        if lo < -ROUNDING or hi > 1 + ROUNDING:
             raise ImageError(f"{name}: float levels from {lo:g} to {hi:g}; give them in "
                              f"[0, 1]{' (divide by 255)' if hi <= 255 else ''}")
+        if lo < 0 or hi > 1:    # rounding past the ends (a filter's, a sum's): clipped
+            img = np.clip(img, 0.0, 1.0)
     elif img.dtype.kind not in "uif":
         raise ImageError(f"{name}: not an image of grey or colour levels ({img.dtype})")
     if img.ndim == 3 and img.shape[-1] == 1:

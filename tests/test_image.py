@@ -79,6 +79,9 @@ def test_arrays_as_users_have_them_give_the_file_s_outline(drape_png):
     with pytest.raises(fk.ImageError, match=r"float levels from 0 to 255; give them in "
                                             r"\[0, 1\] \(divide by 255\)"):
         fk.outline_from_image(raw.astype(float))
+    # rounding past the ends (a filter's): clipped, the same outline
+    np.testing.assert_allclose(fk.outline_from_image(raw / 255.0 * (1 + 1e-9) - 1e-12).points,
+                               want, atol=1e-6)
     with pytest.raises(fk.ImageError, match="integer levels from -1 to 255"):
         fk.outline_from_image(np.where(raw > 0, raw.astype(np.int32), -1))
     with pytest.raises(fk.ImageError, match="not all finite"):
