@@ -196,6 +196,9 @@ def _bad(tmp_path):
         "skirt_odd_n": ["generate", "skirt", "--n", "11", "-o", str(tmp_path / "s.vtp")],
         "unknown_option": ["generate", "curve", *good, "--bogus", "-o", csv],
         "prior_negative": ["fit", csv, "--prior", "-1"],
+        # a hem in cm beside photos: --scale would have shrunk it by the photos' scale
+        "scale_images_and_points": ["fit", csv, str(tmp_path / "drape.png"), "--scale",
+                                    "0.137"],
         "prior_word": ["fit", csv, "--prior", "strong"],
         "unknown_command": ["bogus"],
         "no_command": [],

@@ -46,6 +46,16 @@ def _cmd_fit(args) -> int:
     if not 1 <= lo <= hi:
         raise ValueError(f"--n-min {lo} and --n-max {hi} must satisfy 1 <= n-min <= n-max")
     args.targets = _once(args.targets)
+    if args.scale is not None:
+        import fitkoch as fk
+
+        images = {Path(t).suffix.lower() in fk.IMAGE_SUFFIXES for t in args.targets}
+        if images == {True, False}:
+            # Point files in cm beside photos would be shrunk by the photos' scale without
+            # a word (a 146 cm hem fitted as 20 cm); which they are, only the user knows.
+            raise ValueError("--scale converts images (cm per pixel) and point files (cm per "
+                             "unit) alike, and these targets mix both: fit them in separate "
+                             "runs (point files in cm take no --scale)")
     if args.curve_out or args.plot or args.posterior_out:
         args.output_stems = _output_stems(args.targets)
     _check_clobbering(args, summary)

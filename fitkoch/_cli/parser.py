@@ -208,8 +208,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="images: grey level between object and background, 0..1 (default Otsu)")
     ft.add_argument("--scale", type=_number,
                     help="cm per pixel of an image, or per unit of a point file (a hem "
-                    "traced in pixels); default: images fitted in pixels (fabric length "
-                    "free), point files taken as cm")
+                    "traced in pixels), not both in one run; default: images fitted in "
+                    "pixels (fabric length free), point files taken as cm")
     ft.add_argument("--specimen-diameter", type=_number, default=30.0,
                     help="drape tests: the specimen's diameter, cm (default 30)")
     ft.add_argument("--disc-diameter", type=_number, default=18.0,
