@@ -349,16 +349,22 @@ def peak_prominences(x):
     return peaks, prom, left, right
 
 
+def _angle_order(points) -> np.ndarray:
+    """The order of unordered points (a scanner's, shuffled) round a closed outline: by
+    their angle about their centroid. `prepare_closed_target`'s loop and `_nodes_of`'s
+    count both take it, so that the fit and the node rule see one outline."""
+    d = points - points.mean(axis=0)
+    return np.argsort(np.arctan2(d[:, 1], d[:, 0]))
+
+
 def _nodes_of(points, ordered: bool = True) -> int | None:
     """The drape-test node count of a closed outline's points (`drape_metrics`), or None
     where there are too few points to count them. Points not `ordered` round the outline
-    (a scanner's, shuffled) are put in order of their angle about their centroid first, as
-    `prepare_closed_target` orders them: taken in the order given, every unordered outline
-    of `data_synthetic/` showed other nodes than its folds, and its fits warned `nodes`."""
+    are put in `_angle_order` first: taken in the order given, every unordered outline of
+    `data_synthetic/` showed other nodes than its folds, and its fits warned `nodes`."""
     points = np.asarray(points, dtype=float)
     if not ordered:
-        d = points - points.mean(axis=0)
-        points = points[np.argsort(np.arctan2(d[:, 1], d[:, 0]), kind="stable")]
+        points = points[_angle_order(points)]
     try:
         return drape_metrics(points).nodes
     except ValueError:

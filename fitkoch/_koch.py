@@ -483,13 +483,13 @@ def buckling_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
     out = generate_curve(params, key=key, draws=draws, mode=mode, points=int(points),
                          max_depth=int(max_depth), max_tries=int(max_tries), arclength=arclength,
                          tau=tau)
-    k, f = float(params.k), float(params.f)
-    if not bool(out.ok):   # with no jitter, nothing to redraw: the regular folds overlap
-        raise InterferenceError(
-            f"same-side folds still overlap after {max_tries} fresh draws; lower the jitter "
-            f"(k = {k:g} cm, f = {f:g} rad) or h" if k or f else "same-side folds overlap "
-            f"with no jitter (fabric {float(params.fabric):g} cm): lower h or raise e1 (the "
-            "second level's reach, (1 - e1)·h), or lower the fabric")
+    if not bool(out.ok):
+        k, f = float(params.k), float(params.f)
+        why = (f"still overlap after {max_tries} fresh draws; lower the jitter (k = {k:g} cm, "
+               f"f = {f:g} rad) or h" if k or f else   # no jitter: nothing to redraw
+               f"overlap with no jitter (fabric {float(params.fabric):g} cm): lower h or "
+               "raise e1 (the second level's reach, (1 - e1)·h), or lower the fabric")
+        raise InterferenceError(f"same-side folds {why}")
     if params.closed and float(out.min_radius) <= 0:
         raise ParameterError(
             "inward folds reach past the centre of the base circle "

@@ -136,7 +136,7 @@ def colour_axis(rgb, grey):
     brightness, to the bit. The axis and the choice come from a sample of some 40 000
     pixels, so that a large photo is converted to floats whole only where its colour axis
     is taken."""
-    import skimage.util   # (read_image has imported it already)
+    import skimage.util   # (grey_levels has imported it already)
 
     x = np.asarray(rgb).reshape(-1, 3)
     step = max(1, x.shape[0] // 40000)

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._image import _angle_order
 from .._params import ParameterError, checked_indices
 from .._strokes import MAX_STROKES, shortest_joining
 from .._spline import resample_arclength
@@ -405,8 +406,7 @@ def prepare_closed_target(points, *, ordered: bool | None = None,
     loop = p[kept] if joined is None else p[joined[np.isin(joined, kept)]]
     p = np.delete(p, dropped, axis=0)
     if not ordered:
-        m = p.mean(0)
-        loop = p[np.argsort(np.arctan2(p[:, 1] - m[1], p[:, 0] - m[0]))]
+        loop = p[_angle_order(p)]
     loop = _canonical_loop(loop)
     x, y = loop[:, 0], loop[:, 1]
     cross = x * np.roll(y, -1) - np.roll(x, -1) * y
