@@ -388,6 +388,62 @@ def test_json_rows_give_no_stderr_for_unidentified_or_bounded(tmp_path, capsys, 
     assert row["stderr"]["fabric"] == 11.0
 
 
+def test_posterior_shows_in_text_rows_and_the_summary_not_for_unidentified(tmp_path, capsys,
+                                                                            monkeypatch):
+    """`--posterior` reached only `--json` rows: a text row and the `--summary` table said
+    nothing of it. Now a text row has a second line (medians, 90 % intervals, upper limits,
+    the count's probability) and the table `h_lo`, `h_hi`, ..., `p_n`. With the fabric
+    free, `h`, `e1` and the fabric are left out there and `null` in JSON, as their
+    standard errors are (a chain's interval along the ridge measures nothing)."""
+    import csv
+    import json
+
+    from fitkoch._fit.posterior import Posterior
+
+    box = lambda m, lo, hi: {"median": m, "lo": lo, "hi": hi}   # noqa: E731
+    summary = {"h": box(0.52, 0.47, 0.58), "e1": box(0.21, 0.18, 0.25),
+               "fabric": box(140.0, 120.0, 160.0), "k": box(1.1, 0.9, 1.3),
+               "f": box(0.05, 0.0, 0.12), "fold_height": box(5.0, 4.8, 5.2),
+               "second_level": box(0.41, 0.40, 0.42), "sigma": box(0.1, 0.09, 0.11)}
+    post = Posterior(draws={"h": np.zeros((2, 3))}, summary=summary,
+                     rhat={q: 1.0 for q in summary}, ess={q: 400.0 for q in summary},
+                     n_probabilities={7: 0.1, 8: 0.9}, divergences=0, seconds=1.0,
+                     warnings=(), identified=("fold_height", "second_level", "k", "f"),
+                     upper_limits={"f": 0.12})
+    monkeypatch.setattr(fk, "posterior", lambda result, **kw: post)
+    monkeypatch.setattr(fk, "fit_hem", lambda points, **kw: _stub_fit(
+        unidentified=("fabric", "e1", "h")))
+    target = _stub_hem(tmp_path)
+    rc, out, _ = run(["fit", target, "--jobs", "1", "--posterior", "10",
+                      "--summary", tmp_path / "s.csv"], capsys)
+    assert rc == 0
+    line = out.splitlines()[1]
+    assert line.startswith("  posterior, 90 %: ")
+    assert "k 1.1 [0.9, 1.3] cm" in line and "f < 0.12 rad" in line
+    assert "fold_height 5 [4.8, 5.2] cm" in line and "P(n = 8) = 0.900" in line
+    assert not any(f"{q} " in line for q in ("h", "e1", "fabric", "sigma"))
+    rows = list(csv.DictReader(open(tmp_path / "s.csv")))
+    assert rows[0]["k_lo"] == "0.9" and rows[0]["f_lo"] == "0.0" and rows[0]["f_hi"] == "0.12"
+    assert rows[0]["h_lo"] == rows[0]["e1_hi"] == rows[0]["fabric_lo"] == ""
+    assert float(rows[0]["p_n"]) == 0.9
+    assert rows[1]["row"] == "folder mean" and rows[1]["k_lo"] == ""
+    rc, out, _ = run(["fit", target, "--jobs", "1", "--posterior", "10", "--json"], capsys)
+    got = json.loads(out)["posterior"]["summary"]
+    assert got["h"] is got["e1"] is got["fabric"] is None and got["k"] == summary["k"]
+    # The fabric given: every quantity in both; a warned posterior says so on its line.
+    monkeypatch.setattr(fk, "posterior", lambda result, **kw: post._replace(
+        warnings=("ess: fewer than 100 effective draws for h (down to 12); draw more",)))
+    monkeypatch.setattr(fk, "fit_hem", lambda points, **kw: _stub_fit())
+    rc, out, _ = run(["fit", target, "--jobs", "1", "--posterior", "10", "--fabric", "150",
+                      "--summary", tmp_path / "s.csv"], capsys)
+    line = out.splitlines()[1]
+    assert line.startswith("  posterior, 90 % (see its warnings): h 0.52 [0.47, 0.58], ")
+    assert next(csv.DictReader(open(tmp_path / "s.csv")))["h_hi"] == "0.58"
+    rc, out, _ = run(["fit", target, "--jobs", "1", "--summary", tmp_path / "s.csv"], capsys)
+    assert len(out.splitlines()) == 1
+    assert "h_lo" not in next(csv.DictReader(open(tmp_path / "s.csv")))
+
+
 # ------------------------------------------------- images (silhouettes) by the CLI
 
 

@@ -59,7 +59,7 @@ def _cmd_fit(args) -> int:
     if args.curve_out or args.plot or args.posterior_out:
         args.output_stems = _output_stems(args.targets)
     _check_clobbering(args, summary)
-    summary = _Summary(summary) if summary is not None else None
+    summary = _Summary(summary, bool(args.posterior)) if summary is not None else None
     progress = _Progress(len(args.targets), args.progress or (sys.stderr.isatty() and
                                                               len(args.targets) > 1))
     try:
@@ -167,6 +167,33 @@ def _turns(row: dict) -> str:
     return " (turns held" + (f"; f < {upper:.3f} at 90 %)" if upper is not None else ")")
 
 
+# The units of a text row's posterior quantities ("u": the row's own length unit).
+_UNIT = {"k": "u", "fabric": "u", "radius": "u", "fold_height": "u", "f": "rad"}
+
+
+def _posterior_line(row: dict) -> str:
+    """A text row's posterior (`--posterior`), on a line of its own: each quantity's median
+    and 90 % interval, or its upper limit where the data bound an amplitude rather than
+    measure it, and the fitted fold count's probability. Nothing for the quantities the
+    row names unidentified (their summary is null), nor for the noise scale."""
+    post, u = row["posterior"], row.get("units", "cm")
+    parts = []
+    for name, s in post["summary"].items():
+        if s is None or name == "sigma":
+            continue
+        unit = {"u": f" {u}", "rad": " rad"}.get(_UNIT.get(name), "")
+        if name in post["upper_limits"]:
+            parts.append(f"{name} < {s['hi']:.3g}{unit}")
+        else:
+            parts.append(f"{name} {s['median']:.4g} [{s['lo']:.4g}, {s['hi']:.4g}]{unit}")
+    p = post["n_probabilities"].get(str(row["n"]))
+    if p is not None:
+        parts.append(f"P(n = {row['n']}) = {p:.3f}")
+    trust = "" if not any(w.split(":", 1)[0] in ("rhat", "ess", "divergences")
+                          for w in row.get("warnings", ())) else " (see its warnings)"
+    return f"  posterior, 90 %{trust}: " + ", ".join(parts)
+
+
 class _Interrupted(KeyboardInterrupt):
     """Ctrl-C during a run, with what the run had done (`main`: one line, status 130)."""
 
@@ -203,4 +230,6 @@ def _print_rows(args, progress, summary) -> int:
                      if row.get("unidentified") else "")
                   + f"{'converged' if row['converged'] else 'NOT converged'}"
                   f" ({row['seconds']:.1f} s)")
+            if "posterior" in row:
+                print(_posterior_line(row))
     return status

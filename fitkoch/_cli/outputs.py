@@ -28,15 +28,21 @@ SUMMARY_COLUMNS = ("file", "folder", "row", "kind", "units", "n", "nodes", "outl
                    "fold_height", "second_level", "rms", "iou",
                    "drape_coefficient", "node_spacing_cv", "converged", "outliers", "seconds",
                    "warnings", "error")
+# With `--posterior`: each quantity's 90 % interval (`h_lo`, `h_hi`, ...; `0` and the upper
+# limit for an amplitude the data bound; empty where the row names it unidentified) and the
+# fitted count's probability, before `converged`.
+POSTERIOR_QUANTITIES = ("h", "e1", "k", "f", "fabric", "radius", "fold_height", "second_level",
+                        "excess_cv")
+POSTERIOR_COLUMNS = tuple(f"{q}_{end}" for q in POSTERIOR_QUANTITIES
+                          for end in ("lo", "hi")) + ("p_n",)
 
 
-def _write_summary(path: Path, rows: list) -> None:
-    """One row per target, then one per folder with the means of its numeric columns (and
-    the count of its targets that failed)."""
-    summary = _Summary(path)
-    for r in rows:
-        summary.add(r)
-    summary.finish()
+def summary_columns(posterior: bool = False) -> tuple:
+    """The `--summary` table's columns, with the posterior's where it is sampled."""
+    if not posterior:
+        return SUMMARY_COLUMNS
+    at = SUMMARY_COLUMNS.index("converged")
+    return SUMMARY_COLUMNS[:at] + POSTERIOR_COLUMNS + SUMMARY_COLUMNS[at:]
 
 
 class _Summary:
@@ -47,7 +53,7 @@ class _Summary:
     to the summary, so that a table under the summary's name is always a whole run's. An
     interrupted run leaves its rows so far in the `.part` file."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, posterior: bool = False):
         import csv
 
         self.path, self.part = Path(path), Path(path).with_name(Path(path).name + ".part")
@@ -60,7 +66,8 @@ class _Summary:
             raise PermissionError(f"{self.part}: cannot write the summary "
                                   f"({err.strerror or type(err).__name__})") from None
         self.path.unlink(missing_ok=True)
-        self.writer = csv.DictWriter(self.fh, fieldnames=SUMMARY_COLUMNS, extrasaction="ignore")
+        self.columns = summary_columns(posterior)
+        self.writer = csv.DictWriter(self.fh, fieldnames=self.columns, extrasaction="ignore")
         self.writer.writeheader()
         self.fh.flush()
         self.rows = []
@@ -88,8 +95,8 @@ class _Summary:
                     "warnings": f"{sum(bool(r.get('warnings')) for r in group)} of "
                                 f"{len(group)} warned",
                     "error": f"{sum('error' in r for r in group)} of {len(group)} failed"}
-            for col in SUMMARY_COLUMNS[5:-1]:
-                if col == "f_upper":   # a bound of some rows: no mean
+            for col in self.columns[5:-1]:
+                if col == "f_upper" or col in POSTERIOR_COLUMNS:   # bounds, no means
                     continue
                 vals = [r[col] for r in group if isinstance(r.get(col), (int, float))
                         and r.get(col) is not None]
@@ -108,4 +115,10 @@ def _summary_row(row: dict) -> dict:
         out["warnings"] = ";".join(w.split(":", 1)[0] for w in row["warnings"])
     if "outliers" in row:
         out["outliers"] = row["outliers"]["count"]
+    if "posterior" in row:
+        post = row["posterior"]
+        for name, s in post["summary"].items():
+            if s is not None and name in POSTERIOR_QUANTITIES:
+                out[f"{name}_lo"], out[f"{name}_hi"] = s["lo"], s["hi"]
+        out["p_n"] = post["n_probabilities"].get(str(row["n"]))
     return out

@@ -59,7 +59,8 @@ def _fit_one(path: Path, args) -> dict:
 
 def _add_posterior(row: dict, result, args, stem: str) -> None:
     """With `--posterior`: the posterior's summary in the row (`posterior`: medians and
-    90 % intervals, fold-count probabilities, R-hat, effective draws, divergences), its
+    90 % intervals, `null` for the quantities the row names `unidentified`, fold-count
+    probabilities, R-hat, effective draws, divergences), its
     warnings among the row's, and with `--posterior-out` its draws as `STEM.npz`."""
     if not args.posterior:
         return
@@ -69,8 +70,13 @@ def _add_posterior(row: dict, result, args, stem: str) -> None:
     from fitkoch._io import atomic_path
 
     post = fk.posterior(result, draws=args.posterior)
+    # `null` for a quantity the row names unidentified, as its `stderr` is: along the
+    # ridge of the fabric free, a chain's interval of `h` is where it wandered, not a
+    # measurement (the draws are kept in `--posterior-out`).
+    void = set(result.unidentified)
     row["posterior"] = dict(
-        summary=post.summary, n_probabilities={str(m): p for m, p in post.n_probabilities.items()},
+        summary={name: None if name in void else s for name, s in post.summary.items()},
+        n_probabilities={str(m): p for m, p in post.n_probabilities.items()},
         rhat=post.rhat, ess=post.ess, divergences=post.divergences,
         identified=list(post.identified), upper_limits=post.upper_limits,
         seconds=round(post.seconds, 3))

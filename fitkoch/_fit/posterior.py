@@ -81,7 +81,8 @@ class Posterior(NamedTuple):
     - `modes`: per chain, its start's `log_density` and Laplace `log_evidence` (the chains
       share one start unless `spread` > 0).
     - `identified`: the quantities that the data determine (the fabric length free: the fold
-      height and `(1 − e1)·h`, not `h`, `e1` and the fabric, which trade along a ridge).
+      height, `(1 − e1)·h`, the amplitudes and a closed curve's radius and `excess_cv`, not
+      `h`, `e1` and the fabric, which trade along a ridge).
     - `upper_limits`: the amplitudes that the data bound rather than measure, `{name: U}`:
       `f` where the fit's criterion held the turns at zero (they do not stand above the
       noise; `U` is the `LEVEL` quantile of its draws, the held turns sampled; with
@@ -351,7 +352,7 @@ def _summarised(stacked: dict, result, divergent: int, seconds: float, spec,
         warnings.append(f"divergences: {divergent} divergent transitions; the intervals may "
                         "miss part of the posterior")
     identified = (("fold_height", "second_level", "k", "f")
-                  + (("excess_cv",) if spec.closed else ()) if spec.fabric_free
+                  + (("radius", "excess_cv") if spec.closed else ()) if spec.fabric_free
                   else tuple(name for name in summary if name != "sigma"))
     n_prob = fold_probabilities(result.criterion) or {result.n: 1.0}
     return Posterior(draws=stacked, summary=summary, rhat=rhat, ess=ess,
