@@ -4,6 +4,7 @@ error of an image that gives no usable outline (`ImageError`): what every image 
 
 from __future__ import annotations
 
+import os
 import warnings
 from pathlib import Path
 
@@ -46,6 +47,22 @@ def read_image(path) -> np.ndarray:
     return grey_levels(img, str(p))
 
 
+def is_file_name(image) -> bool:
+    """Whether `image` names a file (a `str` or a path) rather than holding pixels."""
+    return isinstance(image, (str, bytes, os.PathLike))
+
+
+def image_levels(image, name: str | None = None) -> tuple:
+    """`(grey levels, name)` of a file (`read_image`; named by its path unless `name`) or
+    of an image array (`grey_levels`; numpy, JAX, nested lists; "the image" unless
+    `name`): what the image entry points take."""
+    if is_file_name(image):
+        label = os.fsdecode(image) if name is None else name
+        return read_image(os.fsdecode(image)), label
+    label = "the image" if name is None else name
+    return grey_levels(image, label), label
+
+
 def grey_levels(image, name: str = "the image") -> np.ndarray:
     """An image array as grey levels in [0, 1], float64 `(rows, cols)`, as `read_image`
     makes them of a file's pixels: grey or colour (`(rows, cols, 3)`), either with alpha
@@ -75,6 +92,10 @@ def grey_levels(image, name: str = "the image") -> np.ndarray:
                              f"[0, 1]{' (divide by 255)' if hi <= 255 else ''}")
         if lo < 0 or hi > 1:    # rounding past the ends (a filter's, a sum's): clipped
             img = np.clip(img, 0.0, 1.0)
+    elif img.dtype.kind in "US" and img.ndim == 0:   # a file name (`read_image` reads one)
+        raise ImageError(f"{name}: {str(img)!r} is a file name, not an image array: read the "
+                         "file with read_image, or give the name to fit_image or "
+                         "outline_from_image")
     elif img.dtype.kind not in "uif":
         raise ImageError(f"{name}: not an image of grey or colour levels ({img.dtype})")
     if img.ndim == 3 and img.shape[-1] == 1:

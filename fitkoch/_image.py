@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._greys import ImageError, grey_levels, read_image
+from ._greys import ImageError, grey_levels, image_levels, read_image
 from ._lines import line_pieces, trace_line
 from ._pixels import dilate, erode, fill_holes, hull_area, label, otsu, smooth_periodic
 
@@ -75,21 +75,21 @@ def _components(mask):
 
 
 def outline_from_image(image, *, kind: str = "auto", threshold: float | None = None,
-                       name: str = "the image") -> Outline:
-    """The outline of the object in an image array.
+                       name: str | None = None) -> Outline:
+    """The outline of the object in an image.
 
-    **Arguments:** `image`: grey levels `(rows, cols)` in [0, 1], or any array that
-    `grey_levels` reads (8 or 16 bits, colour, alpha: an array as `skimage.io.imread`
-    gives it); `kind`, `"auto"` (a
+    **Arguments:** `image`: a file (`read_image`), grey levels `(rows, cols)` in [0, 1], or
+    any array that `grey_levels` reads (8 or 16 bits, colour, alpha: an array as
+    `skimage.io.imread` gives it); `kind`, `"auto"` (a
     silhouette when the object is solid, else a line), `"silhouette"` or `"line"`;
     `threshold`, the grey level separating object and background (default Otsu's); `name`,
-    how errors call the image.
+    how errors call the image (default: the file's path, or "the image").
 
     **Raises:** `ImageError` when there is no object, the object touches the image border,
     two or more comparable objects are found, or a line branches beyond repair."""
     if kind not in ("auto", "silhouette", "line"):
         raise ImageError(f"kind = {kind!r}; valid kinds: auto, silhouette, line")
-    grey = grey_levels(image, name)
+    grey, name = image_levels(image, name)
     if float(np.ptp(grey)) < 1e-3:
         raise ImageError(f"{name}: no object: the image is uniform")
     if threshold is None:

@@ -8,6 +8,7 @@ outline has a truth to be compared with."""
 from pathlib import Path
 
 import imageio.v3
+import jax.numpy as jnp
 import numpy as np
 import pytest
 import shapely
@@ -89,6 +90,25 @@ def test_arrays_as_users_have_them_give_the_file_s_outline(drape_png):
     with pytest.raises(fk.ImageError, match="at least 8x8"):
         fk.outline_from_image(np.zeros((4, 300)))
     np.testing.assert_array_equal(fk.grey_levels(raw > 128), raw > 128)
+
+
+def test_files_by_name_and_arrays_of_every_kind_are_one_image(drape_png):
+    """A file named by a `str` or a path, and the same pixels as a JAX array or nested
+    lists: `outline_from_image` gives one outline for all (a `str` had been refused as
+    "not an image of grey or colour levels (<U65)"), and its errors name the file.
+    `grey_levels` of a file name says what to do instead."""
+    path, _ = drape_png
+    want = fk.image_outline(path).points
+    raw = skimage.io.imread(path)
+    for image in (str(path), path, jnp.asarray(raw), raw.tolist()):
+        np.testing.assert_allclose(fk.outline_from_image(image).points, want, atol=1e-6,
+                                   err_msg=type(image).__name__)
+    with pytest.raises(fk.ImageError, match=r"^/nowhere/x\.png: no such file"):
+        fk.outline_from_image("/nowhere/x.png")
+    with pytest.raises(fk.ImageError, match=r"'a\.png' is a file name, not an image array"):
+        fk.grey_levels("a.png")
+    with pytest.raises(fk.ImageError, match="^mine: "):
+        fk.outline_from_image(np.ones((20, 20)), name="mine")
 
 
 def test_colour_jpeg_reads_as_grey(drape_png, tmp_path):

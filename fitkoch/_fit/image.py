@@ -11,7 +11,6 @@ import numpy as np
 
 from .._diagnose import drape_warnings
 from .._image import DrapeMetrics, Outline, drape_metrics, outline_from_image, outline_iou
-from .._image import read_image
 from .batch import _require_x64
 from .fits import fit_closed, fit_hem
 from .report import FitResult
@@ -91,11 +90,7 @@ def fit_image(image, *, scale: float | None = None, kind: str = "auto",
     **Returns:** an `ImageFit`. Raises `ImageError` for an unreadable file or an image with
     no outline, `ParameterError` for bad options."""
     _require_x64("fit_image")
-    if not isinstance(image, np.ndarray):
-        name = str(image) if name is None else name
-        image = read_image(image)
-    outline = outline_from_image(image, kind=kind, threshold=threshold,
-                                 name=name or "the image")
+    outline = outline_from_image(image, kind=kind, threshold=threshold, name=name)
     unit = 1.0 if scale is None else float(scale)
     fitted, kept = thinned(outline.points)
     points = fitted * unit
