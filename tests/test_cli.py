@@ -388,6 +388,25 @@ def test_json_rows_give_no_stderr_for_unidentified_or_bounded(tmp_path, capsys, 
     assert row["stderr"]["fabric"] == 11.0
 
 
+def test_json_rows_are_strict_json_without_nan(tmp_path, capsys, monkeypatch):
+    """A value that is not a number (a drape test with fewer than two nodes has no
+    `node_spacing_cv`) is `null` in a JSON row and empty in the summary: Python had
+    written `NaN`, which a strict parser (a browser's, jq) refuses with the whole line."""
+    import csv
+    import json
+
+    monkeypatch.setattr(fk, "fit_hem", lambda points, **kw: _stub_fit(
+        second_level=float("nan"), fold_height=float("inf")))
+    target = _stub_hem(tmp_path)
+    rc, out, _ = run(["fit", target, "--json", "--jobs", "1", "--summary", tmp_path / "s.csv"],
+                     capsys)
+    row = json.loads(out, parse_constant=lambda word: pytest.fail(f"not strict JSON: {word}"))
+    assert rc == 0 and row["second_level"] is None and row["fold_height"] is None
+    assert row["h"] == 0.5
+    first = next(csv.DictReader(open(tmp_path / "s.csv")))
+    assert first["second_level"] == first["fold_height"] == "" and first["h"] == "0.5"
+
+
 def test_posterior_shows_in_text_rows_and_the_summary_not_for_unidentified(tmp_path, capsys,
                                                                             monkeypatch):
     """`--posterior` reached only `--json` rows: a text row and the `--summary` table said

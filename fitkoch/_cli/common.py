@@ -59,3 +59,20 @@ def _writable_folder(folder, what: str) -> Path:
 
 def _one_line(err: BaseException) -> str:
     return " ".join(str(err).split()) or type(err).__name__
+
+
+def _strict(value):
+    """A row as strict JSON has it: NaN and infinities as `None` (`null`), in nested lists
+    and dicts too. Python's `json.dumps` writes `NaN`, which JSON has not: a consumer's
+    parser (a browser's `JSON.parse`, `json.loads(..., parse_constant=...)`, jq) refused the
+    whole line (a drape test without two nodes has no `node_spacing_cv`)."""
+    import math
+
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict(v) for v in value]
+    return value
+

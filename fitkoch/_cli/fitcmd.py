@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import _one_line, _out_path, _writable_folder
+from .common import _one_line, _out_path, _strict, _writable_folder
 from .outputs import _Progress, _Summary
 from .targets import _output_stem, _output_stems
 from .workers import _fit_rows
@@ -216,7 +216,7 @@ def _print_rows(args, progress, summary) -> int:
             # (messages that already name the file do not name it twice)
             print(f"{path}: error: {row['error'].removeprefix(f'{path}: ')}", file=sys.stderr)
         if args.json:
-            print(json.dumps(row), flush=True)
+            print(json.dumps(_strict(row), allow_nan=False), flush=True)
         elif "error" not in row:
             u = row.get("units", "cm")
             extra = (f", IoU = {row['iou']:.4f}, {row['outline_nodes']} outline nodes"

@@ -7,6 +7,8 @@ import os
 import sys
 from pathlib import Path
 
+from .common import _strict
+
 
 class _Progress:
     """A one-line progress bar on stderr (`\r`-updated), shown on a terminal or when asked."""
@@ -110,7 +112,7 @@ class _Summary:
 def _summary_row(row: dict) -> dict:
     """A JSON row as the summary writes it: its warnings' codes joined by `;`, its outliers'
     count."""
-    out = {**row, "folder": str(Path(row["file"]).parent), "row": "target"}
+    out = {**_strict(row), "folder": str(Path(row["file"]).parent), "row": "target"}
     if "warnings" in row:
         out["warnings"] = ";".join(w.split(":", 1)[0] for w in row["warnings"])
     if "outliers" in row:
