@@ -61,6 +61,36 @@ def test_light_object_on_dark_background(drape_png, tmp_path):
     assert np.median(_seg_distance(o.points, truth)) < 0.15
 
 
+@pytest.mark.parametrize("board", ["sheet", "disc"])
+def test_a_drape_on_a_board_framed_by_the_dark_table(drape_png, board):
+    """A drape on a white sheet or a paper disc, photographed with the dark table round it:
+    the border is dark, so the sheet had been taken for a light object and the drape for
+    a hole in it (a real drape test in a dark frame: a 4-node square, IoU 1.000, no
+    warning). Now the drape is found on the board, its outline the unframed photo's. A
+    dark drape with a light hole in it stays one drape, its hole filled."""
+    path, truth = drape_png
+    grey = fk.read_image(path)
+    pad = 30
+    big = np.pad(grey, pad, constant_values=1.0)          # the board round the photo
+    if board == "sheet":
+        framed = np.pad(big[pad - 20:-(pad - 20), pad - 20:-(pad - 20)], 25,
+                        constant_values=0.05)             # the table's dark frame
+        offset = 25 + 20
+    else:
+        rr, cc = np.mgrid[:big.shape[0], :big.shape[1]]
+        centre = (np.array(big.shape) - 1) / 2
+        outside = np.hypot(rr - centre[0], cc - centre[1]) > big.shape[0] / 2 - 4
+        framed, offset = np.where(outside, 0.05, big), pad
+    o = fk.outline_from_image(framed)
+    assert o.kind == "silhouette" and o.dark
+    np.testing.assert_allclose(o.points, fk.outline_from_image(grey).points + offset,
+                               atol=1e-6)
+    holed = grey.copy()
+    holed[120:136, 120:136] = 1.0                          # a light hole in the drape
+    o = fk.outline_from_image(holed)
+    assert o.dark and np.median(_seg_distance(o.points, truth)) < 0.15
+
+
 def test_arrays_as_users_have_them_give_the_file_s_outline(drape_png):
     """`outline_from_image` (and `fit_image`) of an array as `skimage.io.imread` or numpy
     give it: 8 and 16 bits, grey or RGB(A), other integer types holding 8-bit levels: the
