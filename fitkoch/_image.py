@@ -87,7 +87,8 @@ def outline_from_image(image, *, kind: str = "auto", threshold: float | None = N
     `threshold`, the grey level separating object and background (default Otsu's); `name`,
     how errors call the image (default: the file's path, or "the image").
 
-    **Raises:** `ImageError` when there is no object, the object touches the image border,
+    **Raises:** `ImageError` when there is no object, a silhouette touches the image border
+    (a line may: a photo cropped through the hem is a piece of it),
     two or more comparable objects are found, or a line branches beyond repair."""
     if kind not in ("auto", "silhouette", "line"):
         raise ImageError(f"kind = {kind!r}; valid kinds: auto, silhouette, line")
@@ -132,7 +133,6 @@ def _outline(grey, kind: str, threshold, name: str, board: bool) -> Outline:
         if line is None:
             raise ImageError(f"{name}: two or more comparable objects ({int(areas[order[0]])} "
                              f"and {int(areas[order[1]])} pixels): crop the image to one")
-        _require_inside(line[1], name)
         return Outline(points=line[0], kind="line", mask=line[1], threshold=t, dark=dark)
     main = labels == order[0] + 1
     filled = fill_holes(main)
@@ -149,12 +149,17 @@ def _outline(grey, kind: str, threshold, name: str, board: bool) -> Outline:
         # hole), and the border is judged after: a thread or a string that runs on to the
         # image's edge does not make the drape "cut by the border".
         body, cut = trim_threads(main)
+        if cut.sum() > body.sum():   # mostly thin strokes: its "silhouette" was a speck
+            raise ImageError(f"{name}: the object is mostly thin strokes ({int(cut.sum())} of "
+                             f"{int(main.sum())} pixels), a line rather than a silhouette: "
+                             "give it as a line (--line, kind='line')")
         body = fill_holes(body)
         _require_inside(body, name)
         points = _boundary(grey, body, t, dark, name, cut)
         return Outline(points=points, kind=kind, mask=body, threshold=t, dark=dark,
                        trimmed=int(cut.sum()))
-    _require_inside(main, name)
+    # A line may run off the image: a photo cropped through the hem is a piece of it, whose
+    # ends the open fit places on the model hem (a silhouette cut so is refused above).
     return Outline(points=trace_line(main, name), kind=kind, mask=main, threshold=t, dark=dark)
 
 

@@ -287,8 +287,30 @@ def test_traced_line_is_one_ordered_path(tmp_path):
     assert steps.max() < 1.5                              # neighbouring pixels, in order
     ends = sorted([o.points[0, 0], o.points[-1, 0]])
     assert abs(ends[0] - 30) < 3 and abs(ends[1] - 290) < 3
-    # Forcing the kind: the same image as a silhouette is a (thin) closed outline.
-    assert fk.image_outline(path, kind="silhouette").kind == "silhouette"
+    # Forcing the kind: as a silhouette, its strokes are trimmed as threads; it had then
+    # been the outline of the 5-by-5 pixel speck left over, now it is refused.
+    with pytest.raises(fk.ImageError, match="mostly thin strokes"):
+        fk.image_outline(path, kind="silhouette")
+
+
+def test_a_photo_cropped_through_the_hem_line_is_a_piece_of_it():
+    """A hem line that runs off the image (the photo cropped through it) is traced to the
+    border: a piece of the hem, whose ends the open fit places (README). It had been
+    refused as "cut by the image border", as a cut silhouette is (and still is:
+    `test_bad_images_say_why`)."""
+    truth = _sine_line()
+    grey = _raster(truth, shape=(256, 320), line_width=3.0)
+    for cols in (slice(80, None), slice(80, 240)):
+        o = fk.outline_from_image(grey[:, cols])
+        assert o.kind == "line"
+        d = _seg_distance(o.points + [cols.start, 0], truth)
+        assert np.median(d) < 0.6 and d.max() < 1.6
+        ends = sorted([o.points[0, 0], o.points[-1, 0]])
+        assert ends[0] <= 1 and (cols.stop is None or ends[1] >= 160 - 2 - 1)
+    # Forced to be a silhouette, a line had given the outline of an 18-pixel speck.
+    with pytest.raises(fk.ImageError, match=r"mostly thin strokes \(\d+ of \d+ pixels\), a "
+                                            r"line rather than a silhouette"):
+        fk.outline_from_image(grey[:, 80:], kind="silhouette")
 
 
 @pytest.mark.parametrize("gaps", [[(140, 150)], [(90, 96), (200, 230)]])
