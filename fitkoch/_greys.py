@@ -23,8 +23,8 @@ class ImageError(ValueError):
 
 
 def read_image(path) -> np.ndarray:
-    """An image file (PNG, JPEG, TIFF or BMP: grey, colour, either with alpha, 8 or 16
-    bits; of an animated image its first frame) as grey levels in [0, 1], float64
+    """An image file (PNG, JPEG, TIFF, BMP, GIF or WebP: grey, colour, either with alpha,
+    8 or 16 bits, CMYK; of an animated image its first frame) as grey levels in [0, 1], float64
     `(rows, cols)`; an image with alpha is composited on white, and a colour image whose
     object differs from its background more in colour than in brightness is read along
     its colours' first principal axis (`_pixels.colour_axis`). A clear `ImageError` for a
@@ -42,9 +42,20 @@ def read_image(path) -> np.ndarray:
         with warnings.catch_warnings():  # the readers warn as they try one plugin after another
             warnings.simplefilter("ignore")
             img = iio.imread(p, index=0)   # the first frame of an animated PNG or GIF
+            if img.ndim == 3 and img.shape[-1] == 4 and _mode(iio, p) == "CMYK":
+                # a print shop's JPEG: its four channels are ink, not colour and alpha
+                img = iio.imread(p, index=0, mode="RGB")
     except Exception as err:  # the imaging plugins raise many kinds  # noqa: BLE001
         raise ImageError(f"{p}: not a readable image ({type(err).__name__})") from None
     return grey_levels(img, str(p))
+
+
+def _mode(iio, path) -> str | None:
+    """The colour mode a file's reader names (Pillow's: "RGBA", "CMYK", ...), if any."""
+    try:
+        return iio.immeta(path, index=0).get("mode")
+    except Exception:  # noqa: BLE001  (a plugin without metadata)
+        return None
 
 
 def is_file_name(image) -> bool:

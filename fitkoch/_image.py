@@ -33,7 +33,7 @@ __all__ = ["ImageError", "Outline", "IMAGE_SUFFIXES", "read_image", "grey_levels
            "outline_from_image", "image_outline", "outline_iou", "DrapeMetrics",
            "drape_metrics"]
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".gif", ".webp")
 
 MIN_AREA = 20          # components smaller than this many pixels are specks
 COMPARABLE = 0.25      # a second component this large (relative) makes the object ambiguous

@@ -180,8 +180,9 @@ def test_a_colour_photo_of_little_contrast_in_brightness_reads_along_its_colours
 
 def test_grey_with_alpha_16_bits_and_animations_read_as_grey(drape_png, tmp_path):
     """Valid images that were refused: grey plus alpha (`LA`, shape (rows, cols, 2): alpha
-    composited on white, as RGBA is), 16-bit grey, and an animated PNG or GIF (its first
-    frame); all give the same outline as the plain grey PNG."""
+    composited on white, as RGBA is), 16-bit grey, an animated PNG or GIF (its first
+    frame), a CMYK JPEG (its ink had been read as colour and alpha: "no object"), a WebP;
+    all give the same outline as the plain grey PNG."""
     from PIL import Image
 
     path, truth = drape_png
@@ -195,13 +196,15 @@ def test_grey_with_alpha_16_bits_and_animations_read_as_grey(drape_png, tmp_path
     frames[0].save(tmp_path / "anim.png", save_all=True, append_images=frames[1:])
     frames[0].convert("RGB").save(tmp_path / "anim.gif", save_all=True,
                                   append_images=[f.convert("RGB") for f in frames[1:]])
-    for name in ("la.png", "g16.png", "anim.png", "anim.gif"):
+    Image.fromarray(grey).convert("CMYK").save(tmp_path / "cmyk.jpg", quality=95)
+    Image.fromarray(grey).save(tmp_path / "lossless.webp", lossless=True)
+    for name in ("la.png", "g16.png", "anim.png", "anim.gif", "cmyk.jpg", "lossless.webp"):
         image = fk.read_image(tmp_path / name)
         assert image.shape == grey.shape and image.dtype == np.float64, name
         want = np.where(np.arange(len(grey))[:, None] < 8, 1.0, plain) if name == "la.png" \
             else plain
-        np.testing.assert_allclose(image, want, atol=0.02 if name == "anim.gif" else 1e-12,
-                                   err_msg=name)
+        np.testing.assert_allclose(image, want, err_msg=name,
+                                   atol={"anim.gif": 0.02, "cmyk.jpg": 0.05}.get(name, 1e-12))
         o = fk.outline_from_image(image)
         assert np.median(_seg_distance(o.points, truth)) < 0.15, name
 

@@ -151,7 +151,7 @@ def _parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_skirt)
 
     ft = sub.add_parser("fit", help="fit the model to hem curves (CSV x,y, .npy, .npz) and "
-                        "images (PNG, JPEG, TIFF, BMP: silhouettes, traced lines)")
+                        "images (PNG, JPEG, TIFF, BMP, GIF, WebP: silhouettes, traced lines)")
     ft.add_argument("targets", nargs="+", help="target files")
     ft.add_argument("--closed", action="store_true",
                     help="closed curves round a base circle (even fold counts)")

@@ -70,8 +70,9 @@ def fit_image(image, *, scale: float | None = None, kind: str = "auto",
 
     **Arguments:**
 
-    - `image`: a file (PNG, JPEG, TIFF, BMP; `read_image`) or an image array (grey levels
-      `(rows, cols)` in [0, 1], or 8 or 16 bits, colour, alpha: `grey_levels`).
+    - `image`: a file (PNG, JPEG, TIFF, BMP, GIF, WebP; `read_image`) or an image array
+      (grey levels `(rows, cols)` in [0, 1], or 8 or 16 bits, colour, alpha: `grey_levels`;
+      numpy, JAX or nested lists).
     - `scale`: cm per pixel; the fit is then in cm (else in pixels).
     - `kind`, `threshold`: as in `outline_from_image` (a silhouette, a traced line, or
       `"auto"`).
