@@ -98,9 +98,11 @@ def residuals_along(result, points, *, closed: bool | None = None) -> Residuals:
 
     **Returns:** a `Residuals` (`position`, `residual`, `order`). The sign is the side of
     the nearest segment (positive on its left)."""
+    from ._params import points_array
+
     _require_fields(result, ("curve",), "residuals_along")
     curve = _closed_curve(np.asarray(result.curve, dtype=float).reshape(-1, 2), closed)
-    position, residual, _ = _project(np.asarray(points, dtype=float).reshape(-1, 2), curve)
+    position, residual, _ = _project(points_array(points, "residuals_along"), curve)
     return Residuals(position, residual, np.argsort(position, kind="stable"))
 
 

@@ -172,14 +172,16 @@ def _warn_caps(result, closed: bool) -> list:
         groups.append(("apex turns", result.draws.turn))
     if not closed:
         groups.append(("division shifts", result.draws.div))
-    out = []
+    crowded = []
     for what, values in groups:
         share, count = _cap_share(values)
         if share > CAP_SHARE:
-            out.append(f"latents_at_cap: {share:.0%} of the {count} fitted {what} lie within "
-                       f"{1 - CAP_LEVEL:.2f} of their caps (uniform draws: 5 %); the jitter "
-                       f"is absorbing a misfit.")
-    return out
+            crowded.append(f"{share:.0%} of the {count} fitted {what}")
+    if not crowded:
+        return []
+    # One warning of both groups: a row's codes each once (the summary joins them).
+    return [f"latents_at_cap: {' and '.join(crowded)} lie within {1 - CAP_LEVEL:.2f} of "
+            f"their caps (uniform draws: 5 %); the jitter is absorbing a misfit."]
 
 
 def _warn_no_folds(result, stats, closed: bool) -> list:
@@ -261,18 +263,20 @@ def _warn_shape(points: np.ndarray, closed: bool, ordered: bool | None) -> list:
 
 
 def _warn_large(result, closed: bool) -> list:
-    out = []
+    found = []
     if float(result.f) > MAX_TURN:
-        out.append(f"large_turns: the apex turns' amplitude f = {float(result.f):.3f} rad "
-                   f"({math.degrees(float(result.f)):.0f}°) exceeds {MAX_TURN:g} rad; cloth "
-                   f"folds do not turn so much, the jitter is absorbing a misfit.")
+        found.append(f"the apex turns' amplitude f = {float(result.f):.3f} rad "
+                     f"({math.degrees(float(result.f)):.0f}°) exceeds {MAX_TURN:g} rad, more "
+                     f"than cloth folds turn")
     if not closed:
         width = float(result.chord) / int(result.n)
         if float(result.k) > MAX_SHIFT * width:
-            out.append(f"large_turns: the shifts' amplitude k = {float(result.k):.3g} exceeds "
-                       f"{MAX_SHIFT:g} of the fold width chord/n = {width:.3g} "
-                       f"({MAX_SHIFT * width:.3g}).")
-    return out
+            found.append(f"the shifts' amplitude k = {float(result.k):.3g} exceeds "
+                         f"{MAX_SHIFT:g} of the fold width chord/n = {width:.3g} "
+                         f"({MAX_SHIFT * width:.3g})")
+    if not found:
+        return []
+    return [f"large_turns: {'; '.join(found)}: the jitter is absorbing a misfit."]
 
 
 def _warn_outliers(count: int, outliers) -> list:
@@ -321,7 +325,7 @@ def _warn_misfit(result, s: _Stats | None, closed: bool) -> list:
     return []
 
 
-def fit_warnings(result, points, *, closed: bool, outliers=(),
+def fit_warnings(result, points, *, closed: bool | None = None, outliers=(),
                  ordered: bool | None = None, gaps=None) -> tuple[str, ...]:
     """Why a fit is not to be taken as a measurement of the cloth.
 
@@ -332,7 +336,8 @@ def fit_warnings(result, points, *, closed: bool, outliers=(),
       `turn`) and `curve` (in the frame of `points`); `unidentified` and the values of
       the names in `at_bound` where those are given.
     - `points`: `(N, 2)` the points fitted, in the input frame (the curve's).
-    - `closed`: whether the fit is of a closed curve.
+    - `closed`: whether the fit is of a closed curve; `None` (the default): as the result
+      says (a closed fit has a finite `radius`).
     - `outliers`: indices into `points` of the points the fit left out; they are left out
       of the residual statistics too.
     - `ordered`: whether `points` run in order along the curve, as the fit took them
@@ -346,8 +351,10 @@ def fit_warnings(result, points, *, closed: bool, outliers=(),
     `large_turns`, `outliers`, `misfit`, `no_folds`, `scatter`, `sparse`, `units`,
     `looks_closed` or `looks_open`, `nodes`, `gaps`; `()` when all is well."""
     _require_fields(result, WARNING_FIELDS, "fit_warnings")
-    points = np.asarray(points, dtype=float).reshape(-1, 2)
-    closed = bool(closed)
+    from ._params import points_array
+
+    points = points_array(points, "fit_warnings")
+    closed = bool(np.isfinite(float(result.radius))) if closed is None else bool(closed)
     outliers = _checked_outliers(outliers, len(points))
     stats = _inlier_stats(result, points, closed, outliers)
     return tuple(_warn_converged(result) + _warn_at_bound(result) + _warn_caps(result, closed)

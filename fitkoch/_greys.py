@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._io import is_file_name
 from ._pixels import colour_axis
 
 __all__ = ["ImageError", "read_image", "grey_levels"]
@@ -56,11 +57,6 @@ def _mode(iio, path) -> str | None:
         return iio.immeta(path, index=0).get("mode")
     except Exception:  # noqa: BLE001  (a plugin without metadata)
         return None
-
-
-def is_file_name(image) -> bool:
-    """Whether `image` names a file (a `str` or a path) rather than holding pixels."""
-    return isinstance(image, (str, bytes, os.PathLike))
 
 
 def image_levels(image, name: str | None = None) -> tuple:

@@ -207,6 +207,12 @@ def _commented_header(path: Path, numbered, before: int, delimiter):
     return None
 
 
+def is_file_name(value) -> bool:
+    """Whether `value` names a file (a `str`, `bytes` or a path) rather than holding data:
+    the fits take a point file's name and the image entry points an image file's."""
+    return isinstance(value, (str, bytes, os.PathLike))
+
+
 def read_curve(path) -> np.ndarray:
     """Read a curve as an `(N, 2)` float64 array (CSV `x,y`, `.npy` or `.npz`).
 

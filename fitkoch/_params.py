@@ -16,11 +16,34 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["ParameterError", "KochParams", "validate_koch"]
+__all__ = ["ParameterError", "KochParams", "validate_koch", "points_array"]
 
 
 class ParameterError(ValueError):
     """A parameter is outside its valid range, or not finite. The message names it."""
+
+
+def points_array(points, what: str, minimum: int = 1) -> np.ndarray:
+    """`points` as float64 `(N, 2)`, checked, or a `ParameterError` naming `what` and the
+    fix: points as columns (`(2, N)`: give `points.T`), a third column (give
+    `points[:, :2]`), fewer than `minimum`, values not finite. The fits and the functions
+    that read a fit against its points (`residuals_along`, `fit_warnings`, `plot_fit`,
+    `polyline_distance`) take points alike: those had reshaped any array to `(-1, 2)`, and
+    `residuals_along(fit, points.T)` gave 1000 made-up residuals, rms 37.6."""
+    p = np.asarray(points, dtype=float)
+    if p.ndim == 2 and p.shape[0] == 2 and p.shape[1] != 2 and p.shape[1] >= minimum:
+        # as plotting code keeps them (x in one row, y in the other)
+        raise ParameterError(f"{what} needs its points as rows, (N, 2); got shape {p.shape}, "
+                             "the points as columns: give points.T")
+    if p.ndim == 2 and p.shape[1] == 3 and len(p) >= minimum:
+        raise ParameterError(f"{what} needs points as rows of x and y, (N, 2); got shape "
+                             f"{p.shape}, a third column (z?): give points[:, :2]")
+    if p.ndim != 2 or p.shape[1] != 2 or len(p) < minimum:
+        raise ParameterError(f"{what} needs at least {minimum} points (N, 2); got shape "
+                             f"{p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ParameterError(f"{what}: the points contain values that are not finite")
+    return p
 
 
 def _concrete(*xs) -> bool:

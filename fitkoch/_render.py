@@ -195,7 +195,9 @@ def _parts(fit, points):
                         f"{type(fit).__name__}")
     if points is None:
         raise ValueError("plot_fit needs the target's points with a FitResult")
-    pts = np.asarray(points, dtype=float)
+    from ._params import points_array
+
+    pts = points_array(points, "plot_fit")
     closed = bool(np.isfinite(fit.radius))
     return fit, pts, pts, np.asarray(fit.curve), closed, None
 

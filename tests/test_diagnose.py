@@ -231,6 +231,38 @@ def test_large_turns_and_shifts(rng):
     assert fk.fit_warnings(stub, points, closed=False) == ()
 
 
+def test_each_code_once_a_row(rng):
+    """Turns and shifts both at their caps, both too large: one `latents_at_cap` and one
+    `large_turns` naming both (each had been a warning of its own, and the summary's
+    codes read "latents_at_cap;latents_at_cap")."""
+    stub, points = clean(rng, f=1.65, k=0.6 * 100 / 8)
+    stub.draws.turn[:3] = 0.99
+    stub.draws.div[:3] = -0.97
+    got = fk.fit_warnings(stub, points)                 # closed: the result says (open)
+    assert codes(got) == ["latents_at_cap", "large_turns"]
+    assert "38% of the 24 fitted apex turns and 43% of the 7 fitted division shifts" in got[0]
+    assert "f = 1.650 rad" in got[1] and "k = 7.5 exceeds 0.5 of the fold width" in got[1]
+    assert got == fk.fit_warnings(stub, points, closed=False)
+
+
+def test_points_as_the_fits_take_them_or_a_clear_error(rng):
+    """`fit_warnings`, `residuals_along`, `polyline_distance` and `plot_fit` check the
+    points as the fits do: they had reshaped any array to (-1, 2), and the points as
+    columns gave 1000 made-up residuals and false warnings."""
+    stub, points = clean(rng)
+    for call in (lambda p: fk.fit_warnings(stub, p), lambda p: fk.residuals_along(stub, p),
+                 lambda p: fk.polyline_distance(p, stub.curve),
+                 lambda p: fk.plot_fit(stub, p)):
+        with pytest.raises(fk.ParameterError, match=r"the points as columns: give points\.T"):
+            call(points.T)
+        with pytest.raises(fk.ParameterError, match=r"a third column \(z\?\)"):
+            call(np.c_[points, points[:, 0]])
+        with pytest.raises(fk.ParameterError, match="not finite"):
+            call(np.vstack([points, [np.nan, 0.0]]))
+    with pytest.raises(fk.ParameterError, match="curve needs at least 2 points"):
+        fk.polyline_distance(points, stub.curve[:1])
+
+
 def test_folds_below_the_noise_are_no_folds(rng):
     """`no_folds`: a fitted fold height below 3 × the target's noise (0.05 here: 0.15) or
     1e-3 of the chord (0.1) says the target shows no folds; a fold height of the curve's

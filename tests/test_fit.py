@@ -253,6 +253,19 @@ def test_a_count_is_decisive_with_its_margin_and_both_neighbours():
     assert not search._is_decisive(ns, {}, set(ns), 20.0)
 
 
+def test_a_point_file_s_name_is_its_points(tmp_path):
+    """The fits take a point file by name, as the image fits take an image's (a `str` had
+    been read as the points: "could not convert string to float")."""
+    pts = np.c_[np.linspace(0, 100, 50), 5 * np.sin(np.linspace(0, 20, 50))]
+    path = fk.write_curve(tmp_path / "hem.csv", pts)
+    want = _fit.prepare_target(pts)
+    for name in (str(path), path):
+        got = _fit.prepare_target(name)
+        np.testing.assert_allclose(got.points, want.points, atol=1e-12)
+    with pytest.raises(fk.CurveFileError, match="no such file"):
+        _fit.prepare_target(str(tmp_path / "nowhere.csv"))
+
+
 def test_bad_targets_raise():
     with pytest.raises(fk.ParameterError, match="at least 4 points"):
         _fit.prepare_target(np.zeros((3, 2)))
@@ -264,6 +277,9 @@ def test_bad_targets_raise():
         _fit.prepare_target(np.zeros((2, 3)))      # too few either way: the count is named
     with pytest.raises(fk.ParameterError, match="not finite"):
         _fit.prepare_target(np.array([[0, 0], [1, np.nan], [2, 0], [3, 0.0]]))
+    with pytest.raises(fk.ParameterError, match=r"got shape \(10, 3\), a third column \(z\?\): "
+                                                r"give points\[:, :2\]"):
+        _fit.prepare_target(np.zeros((10, 3)))     # it had said "needs at least 4 points"
     with pytest.raises(fk.ParameterError, match="coincide"):
         _fit.prepare_target(np.array([[0, 0], [1, 1], [2, 0.5], [0, 0.0]]), ordered=True)
     # a figure-eight whose ends meet up to rounding (the issue's OverflowError): refused

@@ -43,7 +43,8 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     **Arguments:**
 
     - `points`: `(N, 2)` target points (any position, rotation, spacing; either direction,
-      with the same fit: `prepare_target`), or a `HemTarget`.
+      with the same fit: `prepare_target`), a point file's name (`read_curve`: CSV, .npy,
+      .npz), or a `HemTarget`.
     - `n`: the fold count; `None` chooses it by `fold_search` over `n_range`.
     - `fabric`: the fabric length, if known (cm); `None` fits it.
     - `loss`: `"arclength"` (ordered points, arc-length residuals) or `"chamfer"`

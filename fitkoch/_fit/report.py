@@ -16,6 +16,7 @@ import numpy as np
 
 from .. import _traced
 from .._koch import KochParams, StandardDraws, division_points, free_control_points
+from .._params import points_array
 from .._spline import apply_samples
 from .batch import _Solved, _status
 from .coords import _Spec, _place, _unpack
@@ -339,7 +340,8 @@ def polyline_distance(points, curve, closed: bool = False) -> np.ndarray:
     Large problems look only at the segments that can be nearest: a segment closer to a
     point than the point's nearest vertex (distance `d`) has both its ends within `d + L`
     (`L` the longest segment), which a KD-tree of the vertices finds; the result is exact."""
-    points, curve = np.asarray(points, dtype=float), np.asarray(curve, dtype=float)
+    points = points_array(points, "polyline_distance")
+    curve = points_array(curve, "polyline_distance's curve", 2)
     if closed:
         curve = np.vstack([curve, curve[:1]])
     a, ab = curve[:-1], curve[1:] - curve[:-1]

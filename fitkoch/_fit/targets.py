@@ -9,6 +9,7 @@ points of ordered targets are cleaned first: stray points left out (`_strays`), 
 from __future__ import annotations
 
 import math
+import os
 
 import equinox as eqx
 import jax
@@ -16,7 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._image import _angle_order
-from .._params import ParameterError, checked_indices
+from .._io import is_file_name, read_curve
+from .._params import ParameterError, checked_indices, points_array
 from .._strokes import MAX_STROKES, shortest_joining
 from .._spline import resample_arclength
 
@@ -120,16 +122,9 @@ def _looks_ordered(p: np.ndarray) -> bool:
 def _checked_points(points, minimum: int, what: str, ordered):
     """A target's points as float64 `(N, 2)`, checked (shape, count, finite), and whether
     they are ordered (decided from their spacing when `ordered` is None)."""
-    p = np.asarray(points, dtype=float)
-    if p.ndim == 2 and p.shape[0] == 2 and p.shape[1] >= minimum:
-        # The points as columns (x in one row, y in the other), as plotting code often
-        # keeps them: say what to do instead of only that the shape is wrong.
-        raise ParameterError(f"{what} needs its points as rows, (N, 2); got shape {p.shape}, "
-                             "the points as columns: give points.T")
-    if p.ndim != 2 or p.shape[1] != 2 or len(p) < minimum:
-        raise ParameterError(f"{what} needs at least {minimum} points (N, 2); got shape {p.shape}")
-    if not np.all(np.isfinite(p)):
-        raise ParameterError("the hem target contains values that are not finite")
+    if is_file_name(points):   # a point file's name, as the image fits take an image's
+        points = read_curve(os.fsdecode(points))
+    p = points_array(points, what, minimum)
     return p, _looks_ordered(p) if ordered is None else ordered
 
 
