@@ -225,13 +225,32 @@ def sine_length(n: int, chord, amplitude):
     return chord * _ratio(c)
 
 
+def _check_sine(n, chord, fabric) -> None:
+    """A `ParameterError` for a sine edge that cannot be: `n` not a whole number >= 1, a
+    chord not finite and > 0, a fabric shorter than the chord (its amplitude had come out
+    negative, `sine_amplitude(8, 100, 90)` = -1.79, and its curve 104.9 long). Skipped for
+    traced values (under `jit`, `vmap`, `grad`)."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ParameterError(f"n = {n!r} must be a whole number of folds >= 1")
+    if not _concrete(chord, fabric):
+        return
+    c, f = np.asarray(chord, dtype=float), np.asarray(fabric, dtype=float)
+    if not np.all(np.isfinite(c)) or np.any(c <= 0):
+        raise ParameterError(f"chord = {c} must be finite and > 0")
+    if not np.all(np.isfinite(f)) or np.any(f < c):
+        raise ParameterError(f"fabric = {f} must be finite and at least the chord ({c}): a "
+                             "sine edge is as long as its fabric")
+
+
 def sine_amplitude(n: int, chord, fabric):
-    """The amplitude `a` of `y = a·sin(nπx/l)` whose arc length over `[0, l]` is `fabric`.
+    """The amplitude `a` of `y = a·sin(nπx/l)` whose arc length over `[0, l]` is `fabric`
+    (at least the chord `l`; a `ParameterError` otherwise).
 
     Newton's method on the slope amplitude `c = a·nπ/l`: the length is convex and increasing
     in `c` and at least `l·(2/π)·c`, so starting from `c = (π/2)·L/l` (at or above the root)
     the iterates decrease monotonically to it. Gradients come from the implicit function
     theorem, not from differentiating the iterations."""
+    _check_sine(n, chord, fabric)
     chord = jnp.asarray(chord)
     fabric = jnp.asarray(fabric, dtype=chord.dtype) if not isinstance(fabric, jax.Array) else fabric
     ratio = fabric / chord
@@ -263,9 +282,14 @@ def sine_curve(n: int, chord, fabric, points: int, *, closed: bool = False):
     """A regular top edge: `y = a·sin(nπx/l)` with its arc length equal to `fabric`.
 
     Sampled at `points` values of `x` evenly over `[0, l]` (both ends; closed curves round a
-    base circle of circumference `chord` without repeating the end)."""
+    base circle of circumference `chord` without repeating the end). A closed curve is the
+    open one (of arc length `fabric`) rolled round the circle, `y` along its radius: rolled,
+    it is a little longer than `fabric` (0.7 % for 8 folds of fabric 150 round 100)."""
+    _check_sine(n, chord, fabric)
     if closed and n % 2:
         raise ParameterError(f"n = {n} must be even for a closed curve")
+    if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or points < 2:
+        raise ParameterError(f"points = {points!r} must be a whole number >= 2")
     chord = jnp.asarray(chord)
     a = sine_amplitude(n, chord, fabric)
     frac = jnp.arange(points, dtype=chord.dtype) / (points if closed else points - 1)
@@ -307,8 +331,9 @@ def preferred_folds(fabric, EI, beta, *, integer: bool = False):
     """The fold count `n* = (L/π)·(β/EI)^(1/4)` that minimises the classical `B(n)`.
 
     With `integer=True`, the whole number `n >= 1` with the least `B(n)` (the floor or the
-    ceiling of `n*`)."""
-    _check_energy(1, fabric, EI, beta)
+    ceiling of `n*`). Traceable (`jit`, `vmap`, `grad`), as `buckling_energy` is."""
+    if _concrete(fabric, EI, beta):
+        _check_energy(1, fabric, EI, beta)
     star = fabric / jnp.pi * (beta / EI) ** 0.25
     if not integer:
         return star

@@ -95,6 +95,35 @@ def test_sine_curve():
         fk.sine_curve(7, jnp.asarray(chord), jnp.asarray(fabric), 10, closed=True)
 
 
+@pytest.mark.parametrize("args, message", [
+    ((8, 100.0, 90.0), r"fabric = 90.0 must be finite and at least the chord"),
+    ((8, 100.0, -5.0), "at least the chord"),
+    ((8, 100.0, float("inf")), "must be finite"),
+    ((8, 0.0, 150.0), r"chord = 0.0 must be finite and > 0"),
+    ((0, 100.0, 150.0), r"n = 0 must be a whole number"),
+    ((8.0, 100.0, 150.0), r"n = 8.0 must be a whole number"),
+])
+def test_sine_edges_that_cannot_be_are_refused(args, message):
+    """A fabric shorter than the chord had given a negative amplitude
+    (`sine_amplitude(8, 100, 90)` = -1.79) and a curve 104.9 long; n = 0 an infinite one."""
+    with pytest.raises(fk.ParameterError, match=message):
+        fk.sine_amplitude(*args)
+    with pytest.raises(fk.ParameterError, match=message):
+        fk.sine_curve(*args, 100)
+    with pytest.raises(fk.ParameterError, match=r"points = 1 must be a whole number >= 2"):
+        fk.sine_curve(8, 100.0, 150.0, 1)
+    assert abs(float(fk.sine_amplitude(8, 100.0, 100.0))) < 1e-6   # no excess: flat
+
+
+def test_the_preferred_fold_count_traces_as_the_energy_does():
+    got = jax.jit(fk.preferred_folds)(150.0, 1.0, 1e-4)
+    assert got == pytest.approx(float(fk.preferred_folds(150.0, 1.0, 1e-4)), rel=1e-12)
+    whole = jax.jit(lambda f: fk.preferred_folds(f, 1.0, 1e-4, integer=True))(150.0)
+    assert int(whole) == int(fk.preferred_folds(150.0, 1.0, 1e-4, integer=True)) == 5
+    with pytest.raises(fk.ParameterError, match="fabric"):
+        fk.preferred_folds(-1.0, 1.0, 1e-4)
+
+
 def test_fourier_curve():
     x = jnp.linspace(0.0, 50.0, 101)
     amps = jnp.asarray([2.0, -0.5, 0.25])
