@@ -43,7 +43,7 @@ from ._koch import (
     fold_polylines,
     free_control_points,
 )
-from ._params import ParameterError
+from ._params import ParameterError, _integral
 from ._spline import bezier_blend, bspline_curve, polyline_length, resample_arclength
 
 __all__ = ["ClothMesh", "grid_faces"]
@@ -53,8 +53,30 @@ _MATCH_STEPS = 8  # fixed-point steps of the length matching (converges to ~1e-6
 
 
 def _asfloat(x):
+    """A number field's value as a float JAX array; a string or None is left as it is, for
+    `_require_numbers` to name its field (JAX's own error named none)."""
+    if isinstance(x, (str, bytes)) or x is None:
+        return x
     x = jnp.asarray(x)
     return x if jnp.issubdtype(x.dtype, jnp.floating) else x.astype(jnp.result_type(float))
+
+
+def _static_int(x):
+    """A static count field's value: a numpy or 0-d integer array as a Python `int`
+    (`np.int64(2)` panels had been refused as "not an integer"); anything else as it is,
+    for the count's own check."""
+    return int(x) if _integral(x) else x
+
+
+def _require_numbers(params) -> None:
+    """A `ParameterError` naming the first number field of `params` (an `eqx.Module`) that
+    holds no number (`CurtainParams(width="200")`)."""
+    import dataclasses
+
+    for field in dataclasses.fields(params):
+        value = getattr(params, field.name)
+        if not field.metadata.get("static", False) and not isinstance(value, jax.Array):
+            raise ParameterError(f"{field.name} = {value!r} must be a number")
 
 
 class ClothMesh(eqx.Module):

@@ -25,6 +25,8 @@ from ._cloth import (
     _DENSE,
     ClothMesh,
     _asfloat,
+    _require_numbers,
+    _static_int,
     _check_grid,
     _grid_uv,
     _koch_rows,
@@ -68,7 +70,7 @@ class CurtainParams(eqx.Module):
     - `rows`, `cols`: the surface grid (down × across).
     """
 
-    n: int = eqx.field(static=True, default=CURTAIN["n"])
+    n: int = eqx.field(static=True, converter=_static_int, default=CURTAIN["n"])
     width: jax.Array = eqx.field(converter=_asfloat, default=CURTAIN["width"])
     drop: jax.Array = eqx.field(converter=_asfloat, default=CURTAIN["drop"])
     fabric: jax.Array = eqx.field(converter=_asfloat, default=CURTAIN["fabric"])
@@ -77,11 +79,12 @@ class CurtainParams(eqx.Module):
     k: jax.Array = eqx.field(converter=_asfloat, default=CURTAIN["k"])
     f: jax.Array = eqx.field(converter=_asfloat, default=CURTAIN["f"])
     uneven: jax.Array = eqx.field(converter=_asfloat, default=CURTAIN["uneven"])
-    curves: int = eqx.field(static=True, default=CURTAIN["curves"])
-    rows: int = eqx.field(static=True, default=CURTAIN["rows"])
-    cols: int = eqx.field(static=True, default=CURTAIN["cols"])
+    curves: int = eqx.field(static=True, converter=_static_int, default=CURTAIN["curves"])
+    rows: int = eqx.field(static=True, converter=_static_int, default=CURTAIN["rows"])
+    cols: int = eqx.field(static=True, converter=_static_int, default=CURTAIN["cols"])
 
     def __check_init__(self):
+        _require_numbers(self)
         leaves = (self.width, self.drop, self.fabric, self.h, self.e1, self.k, self.f,
                   self.uneven)
         if _concrete(*leaves):

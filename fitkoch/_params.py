@@ -191,6 +191,20 @@ class KochParams(eqx.Module):
 
 
 def _require_key_for_jitter(k, f, key, draws) -> None:
-    """Raise `ParameterError` when jitter amplitudes are set but nothing draws the jitter."""
+    """Raise `ParameterError` when jitter amplitudes are set but nothing draws the jitter,
+    or when `key` is not a PRNG key (`key=0` had ended in JAX's error 12 frames deep)."""
+    if key is not None and not _is_key(key):
+        raise ParameterError(f"key = {key!r} must be a JAX PRNG key: jax.random.key(seed)")
     if key is None and draws is None and (np.any(np.asarray(k) != 0) or np.any(np.asarray(f) != 0)):
         raise ParameterError("k and f are jitter amplitudes: give a key (or draws) for them")
+
+
+def _is_key(key) -> bool:
+    """A typed PRNG key (`jax.random.key`) or a raw one (`jax.random.PRNGKey`: uint32, (2,)),
+    traced ones included."""
+    if not isinstance(key, (jax.Array, np.ndarray)):
+        return False
+    if isinstance(key, jax.Array) and jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return True
+    return key.dtype == jnp.uint32 and key.shape[-1:] == (2,)
+

@@ -42,6 +42,8 @@ from ._cloth import (
     _DENSE,
     ClothMesh,
     _asfloat,
+    _require_numbers,
+    _static_int,
     _check_grid,
     _matched,
     _section_draws,
@@ -86,7 +88,7 @@ class SkirtParams(eqx.Module):
       `panels`, at least 4 a panel); `panels`: the pieces of cloth round the skirt.
     """
 
-    n: int = eqx.field(static=True, default=SKIRT["n"])
+    n: int = eqx.field(static=True, converter=_static_int, default=SKIRT["n"])
     waist_girth: jax.Array = eqx.field(converter=_asfloat, default=FORM["waist_girth"])
     hip_girth: jax.Array = eqx.field(converter=_asfloat, default=FORM["hip_girth"])
     waist_to_hip: jax.Array = eqx.field(converter=_asfloat, default=FORM["waist_to_hip"])
@@ -103,12 +105,13 @@ class SkirtParams(eqx.Module):
     f: jax.Array = eqx.field(converter=_asfloat, default=SKIRT["f"])
     check: jax.Array = eqx.field(converter=_asfloat, default=4.0)
     seam: jax.Array = eqx.field(converter=_asfloat, default=0.3)
-    curves: int = eqx.field(static=True, default=SKIRT["curves"])
-    rows: int = eqx.field(static=True, default=SKIRT["rows"])
-    cols: int = eqx.field(static=True, default=SKIRT["cols"])
-    panels: int = eqx.field(static=True, default=2)
+    curves: int = eqx.field(static=True, converter=_static_int, default=SKIRT["curves"])
+    rows: int = eqx.field(static=True, converter=_static_int, default=SKIRT["rows"])
+    cols: int = eqx.field(static=True, converter=_static_int, default=SKIRT["cols"])
+    panels: int = eqx.field(static=True, converter=_static_int, default=2)
 
     def __check_init__(self):
+        _require_numbers(self)
         if isinstance(self.panels, bool) or not isinstance(self.panels, int) or self.panels < 1:
             raise ParameterError(f"panels = {self.panels!r} must be an integer >= 1")
         _check_grid(self.curves, self.rows, self.cols)

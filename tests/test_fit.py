@@ -266,6 +266,28 @@ def test_a_point_file_s_name_is_its_points(tmp_path):
         _fit.prepare_target(str(tmp_path / "nowhere.csv"))
 
 
+def test_options_that_cannot_be_are_refused_before_any_fit():
+    """A fabric that is not finite (inf had been fitted: `fabric = inf`, h 1, e1 0), a fold
+    range of fractions ((2.5, 10) had been read as (2, 10)), points for `fold_search`
+    (an `AttributeError`), an image scale that is a string (a `TypeError`)."""
+    pts = np.c_[np.linspace(0, 100, 200), 5 * np.sin(np.linspace(0, 30, 200))]
+    with pytest.raises(fk.ParameterError, match=r"^fabric = inf must be finite"):
+        fk.fit_hem(pts, fabric=np.inf, n=4)
+    ring = 20 * np.c_[np.cos(np.linspace(0, 6.2, 100)), np.sin(np.linspace(0, 6.2, 100))]
+    with pytest.raises(fk.ParameterError, match=r"^fabric = nan must be finite and > 0"):
+        fk.fit_closed(ring, fabric=np.nan, n=8)
+    with pytest.raises(fk.ParameterError, match=r"n_range = \(2.5, 10\) must be two whole"):
+        fk.fit_hem(pts, n_range=(2.5, 10))
+    with pytest.raises(fk.ParameterError, match="fold_search needs a prepared target, not "
+                                                "ndarray: prepare_target"):
+        fk.fold_search(pts)
+    grey = np.ones((50, 50))
+    grey[10:40, 10:40] = 0.0
+    for scale, word in (("0.137", "must be a number"), (-1.0, "must be finite and > 0")):
+        with pytest.raises(fk.ParameterError, match=f"^scale = .* {word}"):
+            fk.fit_image(grey, scale=scale)
+
+
 def test_bad_targets_raise():
     with pytest.raises(fk.ParameterError, match="at least 4 points"):
         _fit.prepare_target(np.zeros((3, 2)))

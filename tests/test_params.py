@@ -124,6 +124,8 @@ def test_batched_params_are_validated():
     (dict(rows=1), "rows"),
     (dict(cols=3), "cols"),
     (dict(rows=2.5), "rows"),
+    (dict(width="200"), "width"),             # a string (JAX's own error named no field)
+    (dict(drop=None), "drop"),
 ])
 def test_bad_curtain_params(kw, name):
     with pytest.raises(fk.ParameterError, match=rf"^{name} = "):
@@ -150,6 +152,8 @@ def test_bad_curtain_params(kw, name):
     (dict(curves=1), "curves"),
     (dict(rows=0), "rows"),
     (dict(panels=0), "panels"),
+    (dict(panels=2.0), "panels"),
+    (dict(length="60"), "length"),
 ])
 def test_bad_skirt_params(kw, name):
     with pytest.raises(fk.ParameterError, match=rf"^{name} = "):
@@ -166,3 +170,20 @@ def test_bad_skirt_params(kw, name):
 def test_bad_dress_form(kw, name):
     with pytest.raises(fk.ParameterError, match=rf"^{name} = "):
         fk.dress_form(**kw)
+
+
+def test_numpy_counts_are_counts_and_keys_are_keys():
+    """Counts from numpy (`np.int64(2)` panels, an `int32` grid) are ints, as `KochParams`
+    takes its `n` (the skirt had refused them as "not an integer"); a key that is not a
+    PRNG key is named (`key=0` had ended in JAX's error from deep inside)."""
+    s = fk.SkirtParams(panels=np.int64(2), n=np.int64(16), cols=np.int32(128))
+    assert type(s.panels) is int and type(s.n) is int and type(s.cols) is int
+    assert fk.CurtainParams(n=np.int64(8)).n == 8
+    p = fk.KochParams(n=8, chord=100.0, fabric=150.0, h=0.5, e1=0.2, k=2.0, f=0.3)
+    with pytest.raises(fk.ParameterError, match=r"^key = 0 must be a JAX PRNG key"):
+        fk.buckling_curve(p, key=0)
+    with pytest.raises(fk.ParameterError, match=r"^key = 'a' must be a JAX PRNG key"):
+        fk.curtain(fk.CurtainParams(), key="a")
+    for key in (jax.random.key(3), jax.random.PRNGKey(3)):
+        assert np.all(np.isfinite(np.asarray(fk.buckling_curve(p, key=key).points)))
+

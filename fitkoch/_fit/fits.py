@@ -46,7 +46,12 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
       with the same fit: `prepare_target`), a point file's name (`read_curve`: CSV, .npy,
       .npz), or a `HemTarget`.
     - `n`: the fold count; `None` chooses it by `fold_search` over `n_range`.
-    - `fabric`: the fabric length, if known (cm); `None` fits it.
+    - `fabric`: the fabric length, if known (cm); `None` fits it. A fabric given is taken as
+      exact: an error in it goes into `h` and `e1`, along the ridge of equal fits that a
+      free fabric shows (given 165 cm for a hem of 150: `h` 0.59 ± 0.01, `e1` 0.32 ± 0.004
+      for 0.50 and 0.20, the rms unchanged and no warning, for the hem alone cannot tell),
+      and the standard errors do not include it. Where the fabric is not known to a few
+      per cent, leave it free and read `fold_height` and `second_level`.
     - `loss`: `"arclength"` (ordered points, arc-length residuals) or `"chamfer"`
       (nearest-point residuals both ways, for unordered points).
     - `prior`: weight of the Gaussian prior on the latent shifts and turns (a full-range shift
@@ -108,6 +113,8 @@ def _fit_hem_target(target: HemTarget, *, n, fabric, n_range, loss, prior, fitte
     """`fit_hem` on a prepared target."""
     if loss == "arclength" and not target.ordered:
         loss = "chamfer"
+    if fabric is not None and not math.isfinite(float(fabric)):
+        raise ParameterError(f"fabric = {float(fabric):g} must be finite")
     if fabric is not None and not float(fabric) > float(target.chord):
         raise ParameterError(f"fabric = {float(fabric):g} must exceed the target's chord "
                              f"{float(target.chord):g}")
@@ -185,8 +192,8 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
 def _fit_closed_target(target: ClosedTarget, *, n, fabric, n_range, prior, fitted, max_steps,
                        samples, solver, settle, count, options) -> FitResult:
     """`fit_closed` on a prepared target."""
-    if fabric is not None and not float(fabric) > 0:
-        raise ParameterError(f"fabric = {float(fabric):g} must be > 0")
+    if fabric is not None and not (math.isfinite(float(fabric)) and float(fabric) > 0):
+        raise ParameterError(f"fabric = {float(fabric):g} must be finite and > 0")
     fit_at = functools.partial(_fit_fixed, target, fabric=fabric, loss="chamfer", prior=prior,
                                max_steps=max_steps, samples=samples, polish=False,
                                solver=solver, settle=settle, fitted_prior=fitted,

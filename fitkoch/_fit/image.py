@@ -11,6 +11,7 @@ import numpy as np
 
 from .._diagnose import drape_warnings
 from .._image import DrapeMetrics, Outline, drape_metrics, outline_from_image, outline_iou
+from .._params import ParameterError
 from .batch import _require_x64
 from .fits import fit_closed, fit_hem
 from .report import FitResult
@@ -91,6 +92,12 @@ def fit_image(image, *, scale: float | None = None, kind: str = "auto",
     **Returns:** an `ImageFit`. Raises `ImageError` for an unreadable file or an image with
     no outline, `ParameterError` for bad options."""
     _require_x64("fit_image")
+    if scale is not None:
+        if isinstance(scale, (str, bytes, bool)) or not isinstance(scale, (int, float, np.number)):
+            raise ParameterError(f"scale = {scale!r} must be a number (cm per pixel)")
+        if not (np.isfinite(scale) and scale > 0):
+            raise ParameterError(f"scale = {scale!r} must be finite and > 0 (cm per pixel)")
+        scale = float(scale)
     outline = outline_from_image(image, kind=kind, threshold=threshold, name=name)
     unit = 1.0 if scale is None else float(scale)
     fitted, kept = thinned(outline.points)

@@ -121,7 +121,8 @@ def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
               hierarchical: bool = True, turns: str = "marginal") -> Posterior:
     """Sample the posterior of a fit (`fit_hem` or `fit_closed`'s result) at its fold count.
 
-    **Arguments:** `result`, a `FitResult`; `draws` in all, over `chains` chains (started from
+    **Arguments:** `result`, a `FitResult`; `draws` in all (rounded up to a multiple of
+    `chains`: each chain draws `ceil(draws / chains)`), over `chains` chains (started from
     the least-squares solution, each with its own `warmup` adaptation steps); `seed`;
     `prior`: `"natural"`, the prior a density of the model's quantities (`h`, `e1` and the
     bounded draws uniform, module docstring), or `"coordinates"`, flat in the fit's
@@ -141,7 +142,7 @@ def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
         raise ParameterError("this result carries no solution to sample from (a fit's own "
                              "FitResult is needed)")
     for name, v, least in (("draws", draws, 1), ("chains", chains, 1), ("warmup", warmup, 10)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < least:
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < least:
             raise ParameterError(f"{name} = {v!r} must be an integer >= {least}")
     if prior not in ("natural", "coordinates"):
         raise ParameterError(f"prior = {prior!r} must be 'natural' or 'coordinates'")

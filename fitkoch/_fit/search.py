@@ -19,7 +19,7 @@ from .problems import _per, _point_rows, _shared, _take
 from .residuals import _data_count
 from .sampling import _sampling_args
 from .starts import GRID, _chosen_starts, _fabric_ratio, _grid, _node_phase
-from .targets import ClosedTarget
+from .targets import ClosedTarget, HemTarget
 
 __all__ = ["fold_search", "relaxed_fold_search", "loss_landscape"]
 
@@ -72,6 +72,11 @@ def _counted(shared, spec: _Spec, distinct: int) -> float:
 
 def _candidates(closed: bool, n_range) -> list[int]:
     """The fold counts of `n_range` (inclusive; even ones for a closed curve), checked."""
+    if any(isinstance(v, bool) or not (isinstance(v, (int, np.integer)) or
+                                       (isinstance(v, float) and v.is_integer()))
+           for v in n_range):
+        # (2.5, 10) had been read as (2, 10)
+        raise ParameterError(f"n_range = {tuple(n_range)} must be two whole numbers")
     lo, hi = int(n_range[0]), int(n_range[1])
     if closed:
         if not 4 <= lo <= hi:
@@ -194,6 +199,10 @@ def fold_search(target, *, fabric=None, n_range=(2, 24), loss: str = "arclength"
     **Returns:** `(n, table, solution)`: the chosen count; for each candidate fitted its BIC
     and RSS; the chosen candidate's best solve (the start of the full fit)."""
     _require_x64("fold_search")
+    if not isinstance(target, (HemTarget, ClosedTarget)):
+        raise ParameterError(f"fold_search needs a prepared target, not {type(target).__name__}:"
+                             " prepare_target(points) for an open hem, "
+                             "prepare_closed_target(points) for a closed one")
     n, table, solved = _fold_search(target, fabric=fabric, n_range=n_range, loss=loss,
                                     prior=prior, max_steps=max_steps, samples=samples,
                                     keep=keep, solver=solver, decisive=decisive,
@@ -330,7 +339,9 @@ def loss_landscape(target, n: int, *, h, e1, fabric=None, loss: str = "arclength
     hs, es = (np.asarray(v, dtype=float).ravel() for v in (h, e1))
     if hs.size == 0 or es.size == 0 or not (np.all((hs > 0) & (hs < 1)) and
                                             np.all((es > 0) & (es < 1))):
-        raise ParameterError("h and e1 must be non-empty grids inside (0, 1)")
+        raise ParameterError("h and e1 must be non-empty grids inside (0, 1): the fit "
+                             "works in their logits, which 0 and 1 have not (take 1e-6 "
+                             "for e1 = 0)")
     spec = _Spec(capacity=_capacity(n), samples=samples,
                  loss="chamfer" if closed else loss, fabric_free=fabric is None, turns=0,
                  closed=closed, polyline=target.ordered or closed, options=_checked(options))
