@@ -446,6 +446,8 @@ def test_posterior_shows_in_text_rows_and_the_summary_not_for_unidentified(tmp_p
     assert rows[0]["h_lo"] == rows[0]["e1_hi"] == rows[0]["fabric_lo"] == ""
     assert float(rows[0]["p_n"]) == 0.9
     assert rows[1]["row"] == "folder mean" and rows[1]["k_lo"] == ""
+    # nor a folder mean of what every row names unidentified (a ridge's points)
+    assert rows[1]["h"] == rows[1]["e1"] == rows[1]["fabric"] == "" and rows[1]["k"] == "1.0"
     rc, out, _ = run(["fit", target, "--jobs", "1", "--posterior", "10", "--json"], capsys)
     got = json.loads(out)["posterior"]["summary"]
     assert got["h"] is got["e1"] is got["fabric"] is None and got["k"] == summary["k"]
@@ -457,7 +459,8 @@ def test_posterior_shows_in_text_rows_and_the_summary_not_for_unidentified(tmp_p
                       "--summary", tmp_path / "s.csv"], capsys)
     line = out.splitlines()[1]
     assert line.startswith("  posterior, 90 % (see its warnings): h 0.52 [0.47, 0.58], ")
-    assert next(csv.DictReader(open(tmp_path / "s.csv")))["h_hi"] == "0.58"
+    rows = list(csv.DictReader(open(tmp_path / "s.csv")))
+    assert rows[0]["h_hi"] == "0.58" and rows[1]["h"] == "0.5"
     rc, out, _ = run(["fit", target, "--jobs", "1", "--summary", tmp_path / "s.csv"], capsys)
     assert len(out.splitlines()) == 1
     assert "h_lo" not in next(csv.DictReader(open(tmp_path / "s.csv")))

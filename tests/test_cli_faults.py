@@ -298,6 +298,8 @@ def test_outputs_are_checked_before_the_first_fit(case, tmp_path, capsys, stub_f
     rc, out, err = run(["fit", target, "--jobs", "1", *flags], capsys)
     assert rc == 2 and out == "" and one_line(err).startswith("fitkoch: error: ")
     assert stub_fit.calls == [] and sorted(p.name for p in tmp_path.iterdir()) == before
+    if case == "plot_file":   # a file where a folder is meant: said so, not "no such folder"
+        assert "hem.csv: is a file, not a folder for --plot files" in err
 
 
 def clobbering():

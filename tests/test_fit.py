@@ -288,6 +288,19 @@ def test_options_that_cannot_be_are_refused_before_any_fit():
             fk.fit_image(grey, scale=scale)
 
 
+def test_an_image_s_fold_range_with_one_end_given():
+    """The ends not given come from the image's own range; a high end below its low end
+    takes the low end down to the least count (it had been refused as a range the user
+    never gave, "n_range = (10, 8)")."""
+    from fitkoch._fit.image import _range
+
+    assert _range(None, (10, 14), 4) == (10, 14)
+    assert _range((None, 12), (10, 14), 4) == (10, 12)
+    assert _range((None, 8), (10, 14), 4) == (4, 8)
+    assert _range((16, None), (10, 14), 4) == (16, 16)
+    assert _range((2, None), (10, 14), 4) == (4, 14)
+
+
 def test_bad_targets_raise():
     with pytest.raises(fk.ParameterError, match="at least 4 points"):
         _fit.prepare_target(np.zeros((3, 2)))

@@ -45,6 +45,8 @@ def _writable_folder(folder, what: str) -> Path:
     import tempfile
 
     folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise NotADirectoryError(f"{folder}: is a file, not a folder for {what}")
     if not folder.is_dir():
         raise FileNotFoundError(f"{folder}: no such folder for {what}")
     try:

@@ -100,8 +100,10 @@ class _Summary:
             for col in self.columns[5:-1]:
                 if col == "f_upper" or col in POSTERIOR_COLUMNS:   # bounds, no means
                     continue
+                # not of a row that names it unidentified (the fabric free: a point of a
+                # ridge of equal fits, whose mean over a folder measures nothing)
                 vals = [r[col] for r in group if isinstance(r.get(col), (int, float))
-                        and r.get(col) is not None]
+                        and col not in (r.get("unidentified") or ())]
                 if vals:
                     mean[col] = round(float(np.mean(vals)), 6)
             self.writer.writerow(mean)

@@ -209,10 +209,16 @@ def _fit_image(path: Path, args, t0) -> dict:
 
 
 def _agg() -> None:
-    """Plots of the command line are files: matplotlib's file-only backend, no window."""
+    """Plots of the command line are files: matplotlib's file-only backend, no window. A
+    title in a script its font lacks (a file named in Chinese) is drawn with boxes, and
+    matplotlib's warning of each missing glyph, with its source line, is not a user's
+    business on stderr."""
+    import warnings
+
     import matplotlib
 
     matplotlib.use("Agg")
+    warnings.filterwarnings("ignore", message=r"Glyph \d+ .* missing from", category=UserWarning)
 
 
 def _fit_or_error(target: str, args) -> dict:

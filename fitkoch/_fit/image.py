@@ -53,9 +53,13 @@ def image_fold_range(nodes: int) -> tuple:
 
 
 def _range(given, default, least: int) -> tuple:
-    """`n_range` with its `None` ends filled from `default`, `lo >= least`, `hi >= lo`."""
+    """`n_range` with its `None` ends filled from `default`, `lo >= least`, `hi >= lo`. A
+    high end given below the default's low end takes the low end down to `least` (the
+    user's bound rules: `--n-max 8` on a photo whose own range starts at 10 had been
+    refused as "n_range = (10, 8)", a range the user never gave)."""
     lo, hi = (None, None) if given is None else given
-    lo = default[0] if lo is None else lo
+    if lo is None:
+        lo = default[0] if hi is None or hi >= default[0] else least
     hi = max(lo, default[1]) if hi is None else hi
     return max(least, lo), hi
 
