@@ -357,10 +357,8 @@ def generate_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
     - `mode`: `"free"` (two levels, interference check, B-spline) or `"constrained"`
       (subdivide each fold until it is as long as its fabric, at most `max_depth` levels;
       the polyline is the curve). The free curve is shorter than its fabric, as the paper
-      accepts (MODEL.md, step 7): the B-spline cuts the control polygon's corners, and
-      two levels of triangles fall short of it already (`e1 > 0`): 137 cm for a fabric
-      of 150 over 100 (8 folds, h 0.5, e1 0.2), its polygon 144.5. The cloth surfaces
-      match their sections' lengths to the fabric (`_cloth`).
+      accepts (MODEL.md, step 7): two levels of triangles fall short (`e1 > 0`) and the
+      B-spline cuts their corners: 137 cm for 150 over 100 (8 folds, h 0.5, e1 0.2).
     - `points`: number of samples of the curve.
     - `max_tries`: free mode: redraws allowed before giving up (`ok` is then false).
     - `arclength`: space the samples evenly by arc length instead of by spline parameter.

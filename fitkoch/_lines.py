@@ -52,8 +52,18 @@ def trace_line(mask, name: str) -> np.ndarray:
     off = np.flatnonzero(~near_path)
     if off.size:
         _, lab = csgraph.connected_components(graph[off][:, off], directed=False)
-        longest = np.bincount(lab).max()
+        sizes = np.bincount(lab)
+        longest = sizes.max()
         if longest > spur:
+            # The longest "branch" of a loop is its other half, from one end of the path
+            # to the other: a closed line, said so (it had been called a branching one).
+            branch = np.stack(np.unravel_index(nodes[off[lab == np.argmax(sizes)]],
+                                               mask.shape), axis=1)
+            ends = np.stack(np.unravel_index(nodes[[a, b]], mask.shape), axis=1)
+            reach = np.abs(branch[:, None, :] - ends[None]).max(axis=2).min(axis=0)
+            if np.all(reach <= max(3.0, 2 * width)):
+                raise ImageError(f"{name}: the line closes on itself: give a closed hem as a "
+                                 "silhouette (--silhouette) or an open line")
             raise ImageError(f"{name}: the line branches (a side branch of {longest} pixels): "
                              "trace one hem line without crossings")
     if dist[b] < 4:

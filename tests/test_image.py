@@ -362,6 +362,7 @@ def test_a_hem_line_broken_by_gaps_is_traced_in_one_piece(tmp_path, gaps):
     ("two", "two or more comparable objects"),
     ("cut", "cut by the image border"),
     ("cross", "branches"),
+    ("ring", "closes on itself"),     # a hem line drawn round: had been called branching
     ("empty", "empty"),
     ("garbage", "not a readable image"),
     ("missing", "no such file"),
@@ -379,6 +380,10 @@ def test_bad_images_say_why(case, message, tmp_path):
     elif case == "cut":
         rr, cc = skimage.draw.disk((64, 10), 30, shape=grey.shape)
         grey[rr, cc] = 0
+    elif case == "ring":
+        t = np.linspace(0, 2 * np.pi, 400)
+        r = 40 + 5 * np.cos(8 * t)
+        grey = _raster(np.c_[64 + r * np.cos(t), 64 + r * np.sin(t)], (128, 128), 3.0)
     elif case == "cross":
         grey = _raster(np.array([[20.0, 64], [108, 64]]), (128, 128), 3.0)
         grey = np.minimum(grey, _raster(np.array([[64.0, 20], [64, 108]]), (128, 128), 3.0))
