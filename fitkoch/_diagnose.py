@@ -88,9 +88,11 @@ The codes and their thresholds (module constants, never reassigned):
   across it) wider than `GAP_FOLDS` = 1 fold (`2π / n` of the turn round its centre). A
   closed fit spaces its folds freely round the loop, so what lies in the gap is the
   model's guess: synthetic outlines of 14 folds with a fifth of them missing got 12 folds
-  and no warning. (An open
-  hem's folds are held by its ends and the folds beside the gap: open gaps of 5-15 % of
-  the defects set are fitted right, and no warning is needed.)
+  and no warning. An open
+  hem's folds are held by its ends and the folds beside the gap (open gaps of 5-15 % of
+  the defects set are fitted right, and need no warning), but not across a gap wider than
+  `GAP_FOLDS_OPEN` = 3 fold widths (`chord / n`): two traced hems side by side had been
+  joined into one of 20 folds (for 8 and 8), with no word of the gap.
 - `drape_scale` (silhouettes with a scale; `drape_warnings`): the drape coefficient lies
   outside [0, 1], the outline's area below the support disc's or above the flat
   specimen's, which no drape test gives: the scale (cm per pixel) or the diameters are
@@ -124,6 +126,7 @@ MAX_SCATTER = 0.125       # scatter: residual rms above this share of a fold's w
 MIN_LENGTH = 5.0          # units: a hem whose chord (closed: circumference) is below this
 MIN_POINTS_PER_FOLD = 6   # sparse: fewer inlier points than this a fitted fold
 GAP_FOLDS = 1.0           # gaps: a closed outline's gap wider than this many folds
+GAP_FOLDS_OPEN = 3.0      # gaps: an open hem's gap wider than this many fold widths
 CLOSED_GAP = 0.2          # looks_closed: ordered points ending this share of their extent away
 OPEN_GAP = 0.92           # looks_open: ... or more than this share (closed fits)
 
@@ -344,7 +347,8 @@ def fit_warnings(result, points, *, closed: bool | None = None, outliers=(),
       (`looks_closed`, `looks_open` look only at ordered points); `None`: decided from
       their spacing, as the fits decide it.
     - `gaps`: the shares of the turn round the centre (0..1) that a closed target's gaps
-      hide (`ClosedTarget.gap_shares`), for `gaps`; `None`: none.
+      hide (`ClosedTarget.gap_shares`), or the lengths of an open target's gaps over the
+      fit's chord (`HemTarget.gap_lengths / chord`), for `gaps`; `None`: none.
 
     **Returns:** a tuple of warnings, each `"code: sentence"` (codes: see the module's
     documentation), in the order `not_converged`, `at_bound`, `latents_at_cap`,
@@ -390,12 +394,20 @@ def _warn_nodes(result, points: np.ndarray, closed: bool, ordered: bool | None) 
 
 
 def _warn_gaps(result, gaps, closed: bool) -> list:
-    """`gaps` (a closed fit): a gap in the outline wider than a fold (`gaps`: the shares of
-    the turn round the centre that the gaps hide)."""
-    if not closed or gaps is None or len(gaps) == 0:
+    """`gaps`: a closed outline's gap wider than a fold, an open hem's wider than
+    `GAP_FOLDS_OPEN` fold widths (`gaps`: the shares of the turn round the centre that a
+    closed outline's gaps hide, or an open hem's gap lengths over the fit's chord)."""
+    if gaps is None or len(gaps) == 0:
         return []
     share = np.asarray(gaps, float).reshape(-1)
     widest = float(share.max()) * int(result.n)
+    if not closed:
+        if widest <= GAP_FOLDS_OPEN:
+            return []
+        return [f"gaps: the hem misses a stretch {widest:.2g} fold widths long ({share.size} "
+                f"gap{'s' if share.size > 1 else ''} over {float(share.sum()):.0%} of the "
+                f"chord): the folds there are not seen, so the fold count and the jitter are "
+                f"partly the model's guess (two hems side by side are read as one)."]
     if widest <= GAP_FOLDS:
         return []
     return [f"gaps: the outline misses {float(share.sum()):.0%} of the turn round its centre "

@@ -228,6 +228,29 @@ def test_a_closed_outline_with_a_stretch_missing_measures_the_cloth_and_warns_ga
     assert "gaps" not in {w.split(":")[0] for w in whole.warnings}
 
 
+def test_two_hems_side_by_side_warn_gaps_and_a_small_gap_does_not():
+    """Two traced 6-fold hems end to end, a gap of some three folds' width between them:
+    the points were joined into one hem (the gap taken out of the residuals) and fitted
+    with more folds than either has, with no word of the gap. The row now warns `gaps`
+    (`GAP_FOLDS_OPEN` fold widths); a gap of one fold's width (`HemTarget.gap_lengths`,
+    its straight length) does not warn."""
+    from fitkoch._diagnose import GAP_FOLDS_OPEN
+
+    p = fk.KochParams(n=6, chord=60.0, fabric=90.0, h=0.5, e1=0.2)
+    one = np.asarray(fk.buckling_curve(p, points=240).points)
+    two = np.vstack([one, one + [60.0 + 35.0, 0.0]])
+    t = fk.prepare_target(two)
+    assert t.gap_lengths == pytest.approx([35.0], abs=0.5)
+    r = fk.fit_hem(two, fabric=180.0 * 155 / 120)
+    widths = 35.0 / (float(r.chord) / r.n)
+    assert widths > GAP_FOLDS_OPEN
+    assert "gaps" in {w.split(":")[0] for w in r.warnings}, (r.n, r.warnings)
+    gapped = np.vstack([one[:100], one[120:]])        # a stretch of 2.5 cm (a fold: 10)
+    assert fk.prepare_target(gapped).gap_lengths[0] < 10.0
+    small = fk.fit_hem(gapped, fabric=90.0)
+    assert small.n == 6 and "gaps" not in {w.split(":")[0] for w in small.warnings}
+
+
 def test_a_closed_outline_s_points_shuffled_count_its_own_nodes():
     """Unordered points round a closed outline (a scanner's, shuffled): the node rule
     (`count="nodes"`) counts the outline's nodes round it, as the fit orders the points.

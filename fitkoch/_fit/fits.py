@@ -285,8 +285,10 @@ def _robust(raw: np.ndarray, prepare, fit, *, robust: bool, closed: bool) -> Fit
         if far.size:
             target = prepare(drop=np.union1d(far, np.asarray(target.dropped, int)))
             result = fit(target)
+    gaps = (target.gap_shares if closed
+            else target.gap_lengths / max(float(result.chord), 1e-300))
     return _finished(result, raw, target.dropped, closed=closed, ordered=target.ordered,
-                     order=target.order, gaps=target.gap_shares if closed else None)
+                     order=target.order, gaps=gaps)
 
 
 def _indices_as_given(result: FitResult, kept) -> FitResult:
@@ -315,8 +317,8 @@ def _finished(result: FitResult, raw: np.ndarray, dropped, closed: bool,
               ordered: bool, order=None, gaps=None) -> FitResult:
     """A fit's result with its outliers and warnings (`ordered`: as the fit took `raw`;
     `order`: the target's order of `raw` along the hem, where it put a tracing's strokes
-    in order, so that the warnings see the points as the fit did; `gaps`: a closed target's
-    `gap_shares`, for the `gaps` warning)."""
+    in order, so that the warnings see the points as the fit did; `gaps`: for the `gaps`
+    warning, a closed target's `gap_shares`, an open one's gap lengths over the chord)."""
     from .._diagnose import fit_warnings
 
     result = dataclasses.replace(result, outliers=tuple(int(i) for i in dropped))
