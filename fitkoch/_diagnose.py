@@ -93,6 +93,11 @@ The codes and their thresholds (module constants, never reassigned):
   the defects set are fitted right, and need no warning), but not across a gap wider than
   `GAP_FOLDS_OPEN` = 3 fold widths (`chord / n`): two traced hems side by side had been
   joined into one of 20 folds (for 8 and 8), with no word of the gap.
+- `blur` (silhouettes; `blur_warnings`): the edge is soft, its grey rising over more than
+  `SHARP_EDGE` = 2 px (every real drape test: 1.75-2) by `BLUR_SHARE` = 10 % of a fold's
+  width: a real drape test blurred (Gaussian, sigma 2 px) kept its fold count and drape
+  coefficient, but its `second_level` fell from 0.57 to 0.41 and its turns from 1.16 to
+  1.02 rad, with no other warning.
 - `drape_scale` (silhouettes with a scale; `drape_warnings`): the drape coefficient lies
   outside [0, 1], the outline's area below the support disc's or above the flat
   specimen's, which no drape test gives: the scale (cm per pixel) or the diameters are
@@ -110,7 +115,7 @@ import numpy as np
 from ._along import (_closed_curve, _project, _require_fields, lag1_autocorrelation,
                      noise_estimate, runs_z)
 
-__all__ = ["fit_warnings", "drape_warnings"]
+__all__ = ["fit_warnings", "drape_warnings", "blur_warnings"]
 
 CAP_LEVEL = 0.95          # a standard draw this close to its cap (absolute value) ...
 CAP_SHARE = 0.25          # ... in more than this share of a group: latents_at_cap
@@ -444,3 +449,23 @@ def drape_warnings(metrics, *, specimen_diameter: float = 30.0,
             f"{'below' if dc < 0 else 'above'} the {which}'s ({math.pi * d * d / 4:.4g} cm², "
             f"{d:g} cm across), so its drape coefficient {dc:.3g} lies outside [0, 1]: the "
             "scale (cm per pixel) or the diameters are wrong.",)
+
+
+SHARP_EDGE = 2.0   # blur: a sharp photo's edge width (px; every real drape test: 1.75-2) ...
+BLUR_SHARE = 0.1   # ... and the share of a fold's width that the blur beyond it may take
+
+
+def blur_warnings(edge: float, points, n: int) -> tuple[str, ...]:
+    """A silhouette's `blur` warning (see the module's documentation): its edge (`edge`,
+    `Outline.edge`, px) wider than a sharp photo's `SHARP_EDGE` by more than `BLUR_SHARE`
+    of a fold's width (the outline's perimeter, `points` in px, over the fit's `n`)."""
+    p = np.asarray(points, float)
+    fold = float(np.linalg.norm(np.diff(np.vstack([p, p[:1]]), axis=0), axis=1).sum()) / n
+    if not np.isfinite(edge) or (edge - SHARP_EDGE) <= BLUR_SHARE * fold:
+        return ()
+    return (f"blur: the silhouette's edge is soft (its grey rises over {edge:.1f} px, a sharp "
+            f"photo's over about {SHARP_EDGE:g}; the blur takes "
+            f"{(edge - SHARP_EDGE) / fold:.0%} of a fold's width): the outline is traced "
+            "through it, which rounds the folds off, so the fold shapes (second_level, the "
+            "fold height, the turns) come out below the cloth's; photograph it in focus.",)
+

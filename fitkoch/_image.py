@@ -27,7 +27,8 @@ import numpy as np
 
 from ._greys import ImageError, grey_levels, image_levels, read_image
 from ._lines import line_pieces, trace_line
-from ._pixels import dilate, erode, fill_holes, hull_area, label, otsu, smooth_periodic
+from ._pixels import (dilate, edge_width, erode, fill_holes, hull_area, label, otsu,
+                      smooth_periodic)
 
 __all__ = ["ImageError", "Outline", "IMAGE_SUFFIXES", "read_image", "grey_levels",
            "outline_from_image", "image_outline", "outline_iou", "DrapeMetrics",
@@ -55,6 +56,8 @@ class Outline(NamedTuple):
     - `dark`: whether the object is darker than its background.
     - `trimmed`: a silhouette's pixels left out as thin protrusions (`trim_threads`: a loose
       thread, a pin; 0 when there were none); they are not in `mask`.
+    - `edge`: a silhouette's edge width (`_pixels.edge_width`, px: about 2 in a sharp photo,
+      more where it is blurred); NaN for a line.
     """
 
     points: np.ndarray
@@ -63,6 +66,7 @@ class Outline(NamedTuple):
     threshold: float
     dark: bool
     trimmed: int = 0
+    edge: float = float("nan")
 
     @property
     def closed(self) -> bool:
@@ -156,8 +160,9 @@ def _outline(grey, kind: str, threshold, name: str, board: bool) -> Outline:
         body = fill_holes(body)
         _require_inside(body, name)
         points = _boundary(grey, body, t, dark, name, cut)
+        levels = (float(np.median(grey[body])), float(np.median(grey[~body])))
         return Outline(points=points, kind=kind, mask=body, threshold=t, dark=dark,
-                       trimmed=int(cut.sum()))
+                       trimmed=int(cut.sum()), edge=edge_width(grey, points, *levels))
     # A line may run off the image: a photo cropped through the hem is a piece of it, whose
     # ends the open fit places on the model hem (a silhouette cut so is refused above).
     return Outline(points=trace_line(main, name), kind=kind, mask=main, threshold=t, dark=dark)

@@ -163,3 +163,37 @@ def smooth_periodic(x, sigma: float):
     w /= w.sum()
     idx = (np.arange(x.size)[None, :] + offsets[:, None]) % x.size
     return np.sum(w[:, None] * np.asarray(x)[idx], axis=0)
+
+
+EDGE_REACH = 15.0   # px: how far along each normal the edge's grey profile is sampled
+
+
+def edge_width(grey, points, inside: float, outside: float) -> float:
+    """How soft a silhouette's edge is: the median over its boundary `points` (closed, in
+    order, `(x, y)` px) of the distance along the normal over which the grey level rises
+    from 10 % to 90 % of the way from the object's level `inside` to the background's
+    `outside` (bilinear samples every quarter pixel, `EDGE_REACH` px either side). A sharp
+    photo's edge takes about 2 px (every real drape test: 1.75-2); a Gaussian blur of
+    sigma adds about 2.6 sigma. NaN where no profile crosses both levels."""
+    g = np.asarray(grey, float)
+    p = np.asarray(points, float)
+    tangent = np.roll(p, -1, 0) - np.roll(p, 1, 0)
+    normal = np.c_[tangent[:, 1], -tangent[:, 0]]
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    s = np.arange(-EDGE_REACH, EDGE_REACH + 1e-9, 0.25)
+    xy = p[:, None, :] + s[None, :, None] * normal[:, None, :]
+    x = np.clip(xy[..., 0], 0, g.shape[1] - 1)
+    y = np.clip(xy[..., 1], 0, g.shape[0] - 1)
+    x0 = np.minimum(np.floor(x).astype(int), g.shape[1] - 2)
+    y0 = np.minimum(np.floor(y).astype(int), g.shape[0] - 2)
+    fx, fy = x - x0, y - y0
+    prof = ((1 - fy) * ((1 - fx) * g[y0, x0] + fx * g[y0, x0 + 1])
+            + fy * ((1 - fx) * g[y0 + 1, x0] + fx * g[y0 + 1, x0 + 1]))
+    q = (prof - inside) / (outside - inside)
+    if np.median(q[:, -1] - q[:, 0]) < 0:   # the normals point into the object
+        q = q[:, ::-1]
+    low, high = np.argmax(q > 0.1, axis=1), np.argmax(q > 0.9, axis=1)
+    rows = np.arange(len(q))
+    ok = (q[rows, low] > 0.1) & (q[rows, high] > 0.9) & (high > low)
+    return float(np.median(high[ok] - low[ok]) * 0.25) if ok.any() else float("nan")
+

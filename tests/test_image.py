@@ -91,6 +91,29 @@ def test_a_drape_on_a_board_framed_by_the_dark_table(drape_png, board):
     assert o.dark and np.median(_seg_distance(o.points, truth)) < 0.15
 
 
+def test_a_blurred_photo_warns_blur_and_a_sharp_one_at_any_size_does_not(drape_png):
+    """The edge's width (`Outline.edge`: the grey's 10-90 % rise across it) is about 2 px in
+    a sharp image at any resolution and grows with a blur (2.6 sigma); `blur_warnings`
+    warns where the blur takes more than a tenth of a fold's width. A real drape test
+    blurred by sigma 2 px had kept its fold count and drape coefficient but lost 28 % of
+    its `second_level`, with no warning."""
+    import scipy.ndimage
+
+    path, _ = drape_png
+    grey = fk.read_image(path)
+    sharp = fk.outline_from_image(grey)
+    assert 1.0 <= sharp.edge <= 2.5
+    assert fk.blur_warnings(sharp.edge, sharp.points, 12) == ()
+    for size in (0.5, 2.0):
+        o = fk.outline_from_image(skimage.transform.rescale(grey, size, anti_aliasing=True))
+        assert fk.blur_warnings(o.edge, o.points, 12) == (), (size, o.edge)
+    soft = fk.outline_from_image(scipy.ndimage.gaussian_filter(grey, 4.0))
+    assert soft.edge == pytest.approx(2.6 * 4.0, rel=0.25)
+    (w,) = fk.blur_warnings(soft.edge, soft.points, 12)
+    assert w.startswith("blur: the silhouette's edge is soft (its grey rises over ")
+    assert np.isnan(fk.outline_from_image(_raster(_sine_line(), (256, 320), 3.0)).edge)
+
+
 def test_arrays_as_users_have_them_give_the_file_s_outline(drape_png):
     """`outline_from_image` (and `fit_image`) of an array as `skimage.io.imread` or numpy
     give it: 8 and 16 bits, grey or RGB(A), other integer types holding 8-bit levels: the
