@@ -388,6 +388,24 @@ def test_json_rows_give_no_stderr_for_unidentified_or_bounded(tmp_path, capsys, 
     assert row["stderr"]["fabric"] == 11.0
 
 
+def test_flags_that_these_targets_do_not_use_are_said_so(drape_png, tmp_path, capsys,
+                                                          monkeypatch):
+    """`--closed` with images (point files' flag) and the drape test's diameters without
+    `--scale` had been passed over without a word; each now gets one line on stderr, and
+    the run goes on."""
+    path, _ = drape_png
+    seen = []
+    monkeypatch.setattr(fk, "fit_image", lambda image, **kw: seen.append(kw) or
+                        (_ for _ in ()).throw(fk.ImageError("stopped here")))
+    rc, out, err = run(["fit", path, "--closed", "--specimen-diameter", "40", "--jobs", "1"],
+                       capsys)
+    assert rc == 1 and len(seen) == 1 and seen[0]["specimen_diameter"] == 40.0
+    assert "fitkoch: --closed is for point files; the 1 image(s) are fitted by" in err
+    assert "fitkoch: --specimen-diameter unused: the drape coefficient needs --scale" in err
+    rc, out, err = run(["fit", path, "--scale", "0.1", "--jobs", "1"], capsys)
+    assert "unused" not in err and "--closed" not in err and seen[1]["disc_diameter"] == 18.0
+
+
 def test_json_rows_are_strict_json_without_nan(tmp_path, capsys, monkeypatch):
     """A value that is not a number (a drape test with fewer than two nodes has no
     `node_spacing_cv`) is `null` in a JSON row and empty in the summary: Python had

@@ -29,6 +29,10 @@ def _cmd_fit(args) -> int:
     if args.scale is not None and not args.scale > 0:
         raise ValueError(f"--scale {args.scale:g} must be > 0 (cm per pixel, or per unit of a "
                          "point file)")
+    diameters = [flag for flag, v in (("--specimen-diameter", args.specimen_diameter),
+                                      ("--disc-diameter", args.disc_diameter)) if v is not None]
+    args.specimen_diameter = 30.0 if args.specimen_diameter is None else args.specimen_diameter
+    args.disc_diameter = 18.0 if args.disc_diameter is None else args.disc_diameter
     if args.threshold is not None and not 0 < args.threshold < 1:
         raise ValueError(f"--threshold {args.threshold:g} must be between 0 and 1")
     if not args.specimen_diameter > 0:
@@ -56,6 +60,7 @@ def _cmd_fit(args) -> int:
             raise ValueError("--scale converts images (cm per pixel) and point files (cm per "
                              "unit) alike, and these targets mix both: fit them in separate "
                              "runs (point files in cm take no --scale)")
+    _say_what_is_unused(args, diameters)
     if args.curve_out or args.plot or args.posterior_out:
         args.output_stems = _output_stems(args.targets)
     _check_clobbering(args, summary)
@@ -76,6 +81,24 @@ def _cmd_fit(args) -> int:
     if summary is not None:
         summary.finish()
     return status
+
+
+def _say_what_is_unused(args, diameters) -> None:
+    """One line on stderr for each flag given that these targets do not use: `--closed`
+    (point files'; an image's outline is a silhouette or a line by its shape, or by
+    `--silhouette` and `--line`), the drape test's diameters without `--scale` (no drape
+    coefficient without it). They had been passed over without a word."""
+    import fitkoch as fk
+
+    images = sum(Path(t).suffix.lower() in fk.IMAGE_SUFFIXES for t in args.targets)
+    if not images:
+        return
+    if args.closed:
+        print(f"fitkoch: --closed is for point files; the {images} image(s) are fitted by "
+              "their outline's kind (choose it with --silhouette or --line)", file=sys.stderr)
+    if diameters and args.scale is None:
+        print(f"fitkoch: {' and '.join(diameters)} unused: the drape coefficient needs "
+              "--scale (cm per pixel)", file=sys.stderr)
 
 
 def _once(targets) -> list:

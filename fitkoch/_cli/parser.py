@@ -210,10 +210,11 @@ def _parser() -> argparse.ArgumentParser:
                     help="cm per pixel of an image, or per unit of a point file (a hem "
                     "traced in pixels), not both in one run; default: images fitted in "
                     "pixels (fabric length free), point files taken as cm")
-    ft.add_argument("--specimen-diameter", type=_number, default=30.0,
-                    help="drape tests: the specimen's diameter, cm (default 30)")
-    ft.add_argument("--disc-diameter", type=_number, default=18.0,
-                    help="drape tests: the support disc's diameter, cm (default 18)")
+    ft.add_argument("--specimen-diameter", type=_number,
+                    help="drape tests: the specimen's diameter, cm (default 30; with --scale)")
+    ft.add_argument("--disc-diameter", type=_number,
+                    help="drape tests: the support disc's diameter, cm (default 18; with "
+                    "--scale)")
     ft.add_argument("--summary", help="write a CSV table: one row per target and per folder "
                     "(the rows go to SUMMARY.part as they come, renamed to SUMMARY at the end; "
                     "an old SUMMARY is removed at the start)")
