@@ -59,6 +59,32 @@ def _mode(iio, path) -> str | None:
         return None
 
 
+# The first bytes of the image files `read_image` reads (WebP: "RIFF", size, "WEBP").
+_MAGIC = (b"\x89PNG", b"\xff\xd8\xff", b"GIF87a", b"GIF89a", b"BM", b"II*\x00", b"MM\x00*")
+POINT_SUFFIXES = (".csv", ".txt", ".tsv", ".dat", ".npy", ".npz")
+
+
+def is_image_file(path) -> bool:
+    """Whether the command line takes `path` as an image: its suffix is an image's
+    (`IMAGE_SUFFIXES`), or it has none of a point file's and its first bytes are an
+    image's (a photo saved without a suffix had been read as a point file: "not a text
+    file")."""
+    from ._image import IMAGE_SUFFIXES
+
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix in IMAGE_SUFFIXES:
+        return True
+    if suffix in POINT_SUFFIXES:
+        return False
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(12)
+    except OSError:
+        return False
+    return head.startswith(_MAGIC) or (head[:4] == b"RIFF" and head[8:12] == b"WEBP")
+
+
 def image_levels(image, name: str | None = None) -> tuple:
     """`(grey levels, name)` of a file (`read_image`; named by its path unless `name`) or
     of an image array (`grey_levels`; numpy, JAX, nested lists; "the image" unless

@@ -388,6 +388,24 @@ def test_json_rows_give_no_stderr_for_unidentified_or_bounded(tmp_path, capsys, 
     assert row["stderr"]["fabric"] == 11.0
 
 
+def test_a_photo_without_a_suffix_is_an_image_and_a_dat_file_points(drape_png, tmp_path):
+    """The command line takes a file as an image by its suffix, or, where it has none of a
+    point file's, by its first bytes (a photo saved without a suffix had been read as a
+    point file: "not a text file"); a `.dat` of numbers stays a point file."""
+    import shutil
+
+    from fitkoch._greys import is_image_file
+
+    path, _ = drape_png
+    bare = tmp_path / "photo"
+    shutil.copy(path, bare)
+    dat = tmp_path / "hem.dat"
+    dat.write_text("0 0\n1 1\n2 0\n3 1\n")
+    assert is_image_file(path) and is_image_file(bare) and not is_image_file(dat)
+    assert not is_image_file(tmp_path / "missing")
+    assert fk.outline_from_image(bare).points.shape == fk.image_outline(path).points.shape
+
+
 def test_flags_that_these_targets_do_not_use_are_said_so(drape_png, tmp_path, capsys,
                                                           monkeypatch):
     """`--closed` with images (point files' flag) and the drape test's diameters without

@@ -51,9 +51,9 @@ def _cmd_fit(args) -> int:
         raise ValueError(f"--n-min {lo} and --n-max {hi} must satisfy 1 <= n-min <= n-max")
     args.targets = _once(args.targets)
     if args.scale is not None:
-        import fitkoch as fk
+        from fitkoch._greys import is_image_file
 
-        images = {Path(t).suffix.lower() in fk.IMAGE_SUFFIXES for t in args.targets}
+        images = {is_image_file(t) for t in args.targets}
         if images == {True, False}:
             # Point files in cm beside photos would be shrunk by the photos' scale without
             # a word (a 146 cm hem fitted as 20 cm); which they are, only the user knows.
@@ -88,9 +88,9 @@ def _say_what_is_unused(args, diameters) -> None:
     (point files'; an image's outline is a silhouette or a line by its shape, or by
     `--silhouette` and `--line`), the drape test's diameters without `--scale` (no drape
     coefficient without it). They had been passed over without a word."""
-    import fitkoch as fk
+    from fitkoch._greys import is_image_file
 
-    images = sum(Path(t).suffix.lower() in fk.IMAGE_SUFFIXES for t in args.targets)
+    images = sum(is_image_file(t) for t in args.targets)
     if not images:
         return
     if args.closed:

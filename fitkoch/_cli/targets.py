@@ -16,9 +16,10 @@ def _fit_one(path: Path, args) -> dict:
     import fitkoch as fk
 
     from fitkoch._fit.targets import dense_thinned
+    from fitkoch._greys import is_image_file
 
     t0 = time.perf_counter()
-    if path.suffix.lower() in fk.IMAGE_SUFFIXES:
+    if is_image_file(path):
         return _fit_image(path, args, t0)
     given = fk.read_curve(path)
     points, kept = dense_thinned(given)
