@@ -98,6 +98,12 @@ The codes and their thresholds (module constants, never reassigned):
   width: a real drape test blurred (Gaussian, sigma 2 px) kept its fold count and drape
   coefficient, but its `second_level` fell from 0.57 to 0.41 and its turns from 1.16 to
   1.02 rad, with no other warning.
+- `shadow` (silhouettes; `shadow_warnings`): more than `SHADOW_SHARE` = 2 % of the
+  silhouette's inside is of a second, lighter tone, below the threshold but nearer it than
+  the object's own level: a shadow beside a real drape test (grey 0.43, 10 px wide) was
+  taken into the outline, 6 nodes for 7 and a drape coefficient of 0.861 for 0.744, warned
+  only `latents_at_cap` and `large_turns`; the threshold it suggests gives 7 and 0.731.
+  Every real drape test's silhouette is of one tone (a share of 0).
 - `drape_scale` (silhouettes with a scale; `drape_warnings`): the drape coefficient lies
   outside [0, 1], the outline's area below the support disc's or above the flat
   specimen's, which no drape test gives: the scale (cm per pixel) or the diameters are
@@ -115,7 +121,7 @@ import numpy as np
 from ._along import (_closed_curve, _project, _require_fields, lag1_autocorrelation,
                      noise_estimate, runs_z)
 
-__all__ = ["fit_warnings", "drape_warnings", "blur_warnings"]
+__all__ = ["fit_warnings", "drape_warnings", "blur_warnings", "shadow_warnings"]
 
 CAP_LEVEL = 0.95          # a standard draw this close to its cap (absolute value) ...
 CAP_SHARE = 0.25          # ... in more than this share of a group: latents_at_cap
@@ -468,4 +474,20 @@ def blur_warnings(edge: float, points, n: int) -> tuple[str, ...]:
             f"{(edge - SHARP_EDGE) / fold:.0%} of a fold's width): the outline is traced "
             "through it, which rounds the folds off, so the fold shapes (second_level, the "
             "fold height, the turns) come out below the cloth's; photograph it in focus.",)
+
+
+SHADOW_SHARE = 0.02   # shadow: a silhouette's second tone over this share of its inside
+
+
+def shadow_warnings(tone) -> tuple[str, ...]:
+    """A silhouette's `shadow` warning (see the module's documentation): a second, lighter
+    tone (`tone`: `Outline.tone`, its share of the inside and a threshold that leaves it
+    out) over `SHADOW_SHARE` of the silhouette."""
+    share, cut = tone
+    if not share > SHADOW_SHARE:
+        return ()
+    return (f"shadow: {share:.0%} of the silhouette is of a lighter grey than the rest, "
+            "between its level and the threshold: a shadow or a translucent rim taken into "
+            f"the outline (or a patterned cloth); if so, --threshold {cut:.2f} "
+            f"(threshold={cut:.2f}) leaves it out.",)
 

@@ -28,7 +28,7 @@ import numpy as np
 from ._greys import ImageError, grey_levels, image_levels, read_image
 from ._lines import line_pieces, trace_line
 from ._pixels import (dilate, edge_width, erode, fill_holes, hull_area, label, otsu,
-                      smooth_periodic)
+                      second_tone, smooth_periodic)
 
 __all__ = ["ImageError", "Outline", "IMAGE_SUFFIXES", "read_image", "grey_levels",
            "outline_from_image", "image_outline", "outline_iou", "DrapeMetrics",
@@ -58,6 +58,9 @@ class Outline(NamedTuple):
       thread, a pin; 0 when there were none); they are not in `mask`.
     - `edge`: a silhouette's edge width (`_pixels.edge_width`, px: about 2 in a sharp photo,
       more where it is blurred); NaN for a line.
+    - `tone`: a silhouette's second tone (`_pixels.second_tone`): `(share, threshold)`, the
+      share of its inside of a lighter grey than the rest (a shadow taken in) and a
+      threshold that leaves it out; `(0, nan)` for one tone or a line.
     """
 
     points: np.ndarray
@@ -67,6 +70,7 @@ class Outline(NamedTuple):
     dark: bool
     trimmed: int = 0
     edge: float = float("nan")
+    tone: tuple = (0.0, float("nan"))
 
     @property
     def closed(self) -> bool:
@@ -162,7 +166,8 @@ def _outline(grey, kind: str, threshold, name: str, board: bool) -> Outline:
         points = _boundary(grey, body, t, dark, name, cut)
         levels = (float(np.median(grey[body])), float(np.median(grey[~body])))
         return Outline(points=points, kind=kind, mask=body, threshold=t, dark=dark,
-                       trimmed=int(cut.sum()), edge=edge_width(grey, points, *levels))
+                       trimmed=int(cut.sum()), edge=edge_width(grey, points, *levels),
+                       tone=second_tone(grey, body, t, dark))
     # A line may run off the image: a photo cropped through the hem is a piece of it, whose
     # ends the open fit places on the model hem (a silhouette cut so is refused above).
     return Outline(points=trace_line(main, name), kind=kind, mask=main, threshold=t, dark=dark)

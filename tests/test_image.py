@@ -114,6 +114,27 @@ def test_a_blurred_photo_warns_blur_and_a_sharp_one_at_any_size_does_not(drape_p
     assert np.isnan(fk.outline_from_image(_raster(_sine_line(), (256, 320), 3.0)).edge)
 
 
+@pytest.mark.parametrize("dark", [True, False])
+def test_a_shadow_taken_into_the_silhouette_warns_and_its_threshold_leaves_it_out(drape_png,
+                                                                                  dark):
+    """A shadow beside the drape (grey 0.43, the drape's shape 8 px aside) lies below Otsu's
+    threshold and was taken into the outline, warned only by the fit's misfit; its second
+    tone (`Outline.tone`) now warns `shadow`, and the threshold it names traces the drape
+    alone. The plain drape has one tone."""
+    path, truth = drape_png
+    grey = fk.read_image(path)
+    assert fk.outline_from_image(grey).tone[0] == 0.0
+    shaded = np.minimum(grey, np.where(np.roll(grey, (8, 8), axis=(0, 1)) < 0.5, 0.43, 1.0))
+    image = shaded if dark else 1.0 - shaded
+    o = fk.outline_from_image(image)
+    assert np.quantile(_seg_distance(o.points, truth), 0.75) > 3.0   # the shadow is in it
+    (w,) = fk.shadow_warnings(o.tone)
+    assert w.startswith("shadow: ") and f"--threshold {o.tone[1]:.2f}" in w
+    again = fk.outline_from_image(image, threshold=o.tone[1])
+    assert np.quantile(_seg_distance(again.points, truth), 0.9) < 1.0
+    assert fk.shadow_warnings(again.tone) == ()
+
+
 def test_arrays_as_users_have_them_give_the_file_s_outline(drape_png):
     """`outline_from_image` (and `fit_image`) of an array as `skimage.io.imread` or numpy
     give it: 8 and 16 bits, grey or RGB(A), other integer types holding 8-bit levels: the

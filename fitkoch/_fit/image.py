@@ -9,7 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._diagnose import blur_warnings, drape_warnings
+from .._diagnose import blur_warnings, drape_warnings, shadow_warnings
 from .._image import DrapeMetrics, Outline, drape_metrics, outline_from_image, outline_iou
 from .._params import ParameterError
 from .batch import _require_x64
@@ -123,7 +123,8 @@ def fit_image(image, *, scale: float | None = None, kind: str = "auto",
     if metrics is not None:
         result = dataclasses.replace(result, warnings=result.warnings + drape_warnings(
             metrics, specimen_diameter=specimen_diameter, disc_diameter=disc_diameter)
-            + blur_warnings(outline.edge, outline.points, result.n))
+            + blur_warnings(outline.edge, outline.points, result.n)
+            + shadow_warnings(outline.tone))
     curve_px = np.asarray(result.curve) / unit
     iou = outline_iou(curve_px, outline.mask) if outline.closed else None
     return ImageFit(result=result, outline=outline, kept=kept, metrics=metrics,
