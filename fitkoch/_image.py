@@ -26,6 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._greys import ImageError, grey_levels, image_levels, read_image
+from ._boards import on_a_board, on_a_sheet
 from ._lines import line_pieces, trace_line
 from ._pixels import (dilate, edge_width, erode, fill_holes, hull_area, label, otsu,
                       second_tone, smooth_periodic)
@@ -39,8 +40,6 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".gif", ".we
 MIN_AREA = 20          # components smaller than this many pixels are specks
 COMPARABLE = 0.25      # a second component this large (relative) makes the object ambiguous
 SOLID = 0.5            # a silhouette's solidity is above this; a line's below
-BOARD_HOLE = 0.01      # a hole this large (of the object's filled area) is an object on a board ...
-BOARD_SOLID = 0.2      # ... where the board covers this much of it (a hem line's ring does not)
 THREAD = 2             # a silhouette's protrusions that an opening of this many pixels removes ...
 THREAD_AREA = 8        # ... are trimmed where they hold this many pixels (threads, pins)
 
@@ -106,7 +105,7 @@ def outline_from_image(image, *, kind: str = "auto", threshold: float | None = N
 
 def _outline(grey, kind: str, threshold, name: str, board: bool) -> Outline:
     """`outline_from_image` of grey levels; `board`: an object on a board framed by the
-    other class may be looked for inside the board (`_on_a_board`), once."""
+    other class, or a sheet of its own, may be looked for inside it (`_boards`), once."""
     if float(np.ptp(grey)) < 1e-3:
         raise ImageError(f"{name}: no object: the image is uniform")
     if threshold is None:
@@ -144,11 +143,14 @@ def _outline(grey, kind: str, threshold, name: str, board: bool) -> Outline:
         return Outline(points=line[0], kind="line", mask=line[1], threshold=t, dark=dark)
     main = labels == order[0] + 1
     filled = fill_holes(main)
-    if board and not dark and _on_a_board(main, filled):
+    if board and not dark and on_a_board(main, filled, MIN_AREA):
         # The board's outside (the frame) at the board's own level, and the board read
         # again: the threshold is then the object's against the board (unless given).
         level = float(np.median(grey[main]))
         return _outline(np.where(filled, grey, level), kind, threshold, name, board=False)
+    on_it = on_a_sheet(grey, filled, dark, MIN_AREA) if board and threshold is None else None
+    if on_it is not None:   # the same, a sheet of the object's class (read again, Otsu's)
+        return _outline(np.where(filled, grey, on_it), kind, None, name, board=False)
     if kind == "auto":
         kind = "silhouette" if _solid(main, filled) else "line"
     if kind == "silhouette":
@@ -171,24 +173,6 @@ def _outline(grey, kind: str, threshold, name: str, board: bool) -> Outline:
     # A line may run off the image: a photo cropped through the hem is a piece of it, whose
     # ends the open fit places on the model hem (a silhouette cut so is refused above).
     return Outline(points=trace_line(main, name), kind=kind, mask=main, threshold=t, dark=dark)
-
-
-def _on_a_board(main, filled) -> bool:
-    """Whether the object found, `main`, is a board with the object on it: a white sheet
-    or a paper disc under a drape, photographed with the dark table round it, so that the
-    border is dark and the sheet was taken for a light object, its drape for a hole in it
-    (a real drape test in a 25-pixel dark frame had been fitted as a 4-node square, IoU
-    1.000, no warning). Asked of a light object only (`_outline`): a dark drape with a
-    light hole (the disc showing through) is a drape, its hole filled, and a board's outer
-    shape (a disc, a sheet) is no rounder than a stiff fabric's drape, so shape cannot tell
-    them apart. Its largest hole holds `BOARD_HOLE` of it or more, and it is not a thin
-    ring (a closed hem line, whose inside is its hole): it covers `BOARD_SOLID` of its
-    filled area. No real drape test's silhouette has a hole at all."""
-    holes = filled & ~main
-    if not holes.any() or main.sum() < BOARD_SOLID * filled.sum():
-        return False
-    _, areas, order = _components(holes)
-    return bool(areas[order[0]] >= max(MIN_AREA, BOARD_HOLE * filled.sum()))
 
 
 def _solid(mask, filled=None) -> bool:

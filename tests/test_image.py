@@ -135,6 +135,30 @@ def test_a_shadow_taken_into_the_silhouette_warns_and_its_threshold_leaves_it_ou
     assert fk.shadow_warnings(again.tone) == ()
 
 
+def test_a_hem_line_on_grey_paper_turned_with_white_round_it_is_the_line():
+    """A traced hem line on grey paper (`data_synthetic`'s, paper at about 0.89 with noise),
+    the photo turned 20 degrees with white filling the new corners: Otsu's threshold fell
+    between the paper and the white, and the paper was fitted as a 4-node silhouette
+    (warned only by the misfit). The paper is now a sheet under the object
+    (`_boards.on_a_sheet`), and the line is traced on it, where the unturned photo's is."""
+    from PIL import Image
+
+    path = Path(__file__).resolve().parent.parent / "data_synthetic" / "images" / \
+        "line_n08_low_noise6_blur10.png"
+    flat = fk.image_outline(path)
+    image = Image.open(path).convert("L")
+    turned = np.asarray(image.rotate(20, expand=True, fillcolor=255), float) / 255.0
+    o = fk.outline_from_image(turned)
+    assert o.kind == "line"
+    a = np.deg2rad(20)   # PIL turns counter-clockwise on the screen (y down)
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    centre_in = (np.array(turned.shape[::-1]) - 1) / 2
+    centre_out = (np.array(image.size) - 1) / 2
+    unturned = (o.points - centre_in) @ rot.T + centre_out
+    d = _seg_distance(unturned, flat.points)
+    assert np.median(d) < 1.0 and np.quantile(d, 0.95) < 2.5, (np.median(d), d.max())
+
+
 def test_arrays_as_users_have_them_give_the_file_s_outline(drape_png):
     """`outline_from_image` (and `fit_image`) of an array as `skimage.io.imread` or numpy
     give it: 8 and 16 bits, grey or RGB(A), other integer types holding 8-bit levels: the
