@@ -138,6 +138,9 @@ MIN_LENGTH = 5.0          # units: a hem whose chord (closed: circumference) is 
 MIN_POINTS_PER_FOLD = 6   # sparse: fewer inlier points than this a fitted fold
 GAP_FOLDS = 1.0           # gaps: a closed outline's gap wider than this many folds
 GAP_FOLDS_OPEN = 3.0      # gaps: an open hem's gap wider than this many fold widths
+SHARP_EDGE = 2.0          # blur: a sharp photo's edge width (px; real drape tests: 1.75-2) ...
+BLUR_SHARE = 0.1          # ... and the share of a fold's width that the blur beyond it may take
+SHADOW_SHARE = 0.02       # shadow: a silhouette's second tone over this share of its inside
 CLOSED_GAP = 0.2          # looks_closed: ordered points ending this share of their extent away
 OPEN_GAP = 0.92           # looks_open: ... or more than this share (closed fits)
 
@@ -457,16 +460,13 @@ def drape_warnings(metrics, *, specimen_diameter: float = 30.0,
             "scale (cm per pixel) or the diameters are wrong.",)
 
 
-SHARP_EDGE = 2.0   # blur: a sharp photo's edge width (px; every real drape test: 1.75-2) ...
-BLUR_SHARE = 0.1   # ... and the share of a fold's width that the blur beyond it may take
-
-
 def blur_warnings(edge: float, points, n: int) -> tuple[str, ...]:
     """A silhouette's `blur` warning (see the module's documentation): its edge (`edge`,
     `Outline.edge`, px) wider than a sharp photo's `SHARP_EDGE` by more than `BLUR_SHARE`
     of a fold's width (the outline's perimeter, `points` in px, over the fit's `n`)."""
-    p = np.asarray(points, float)
-    fold = float(np.linalg.norm(np.diff(np.vstack([p, p[:1]]), axis=0), axis=1).sum()) / n
+    from ._spline import _seg_lengths
+
+    fold = float(_seg_lengths(np.asarray(points, float), True, np).sum()) / n
     if not np.isfinite(edge) or (edge - SHARP_EDGE) <= BLUR_SHARE * fold:
         return ()
     return (f"blur: the silhouette's edge is soft (its grey rises over {edge:.1f} px, a sharp "
@@ -474,9 +474,6 @@ def blur_warnings(edge: float, points, n: int) -> tuple[str, ...]:
             f"{(edge - SHARP_EDGE) / fold:.0%} of a fold's width): the outline is traced "
             "through it, which rounds the folds off, so the fold shapes (second_level, the "
             "fold height, the turns) come out below the cloth's; photograph it in focus.",)
-
-
-SHADOW_SHARE = 0.02   # shadow: a silhouette's second tone over this share of its inside
 
 
 def shadow_warnings(tone) -> tuple[str, ...]:

@@ -251,6 +251,11 @@ def sine_amplitude(n: int, chord, fabric):
     the iterates decrease monotonically to it. Gradients come from the implicit function
     theorem, not from differentiating the iterations."""
     _check_sine(n, chord, fabric)
+    return _sine_amplitude(n, chord, fabric)
+
+
+def _sine_amplitude(n: int, chord, fabric):
+    """`sine_amplitude`, its arguments checked already."""
     chord = jnp.asarray(chord)
     fabric = jnp.asarray(fabric, dtype=chord.dtype) if not isinstance(fabric, jax.Array) else fabric
     ratio = fabric / chord
@@ -291,7 +296,7 @@ def sine_curve(n: int, chord, fabric, points: int, *, closed: bool = False):
     if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or points < 2:
         raise ParameterError(f"points = {points!r} must be a whole number >= 2")
     chord = jnp.asarray(chord)
-    a = sine_amplitude(n, chord, fabric)
+    a = _sine_amplitude(n, chord, fabric)
     frac = jnp.arange(points, dtype=chord.dtype) / (points if closed else points - 1)
     x = frac * chord
     flat = jnp.stack([x, a * jnp.sin(n * jnp.pi * x / chord)], axis=-1)

@@ -25,8 +25,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._greys import ImageError, grey_levels, image_levels, read_image
 from ._boards import on_a_board, on_a_sheet
+from ._greys import ImageError, grey_levels, image_levels, read_image
 from ._lines import line_pieces, trace_line
 from ._pixels import (dilate, edge_width, erode, fill_holes, hull_area, label, otsu,
                       second_tone, smooth_periodic)
@@ -169,7 +169,7 @@ def _outline(grey, kind: str, threshold, name: str, board: bool) -> Outline:
         levels = (float(np.median(grey[body])), float(np.median(grey[~body])))
         return Outline(points=points, kind=kind, mask=body, threshold=t, dark=dark,
                        trimmed=int(cut.sum()), edge=edge_width(grey, points, *levels),
-                       tone=second_tone(grey, body, t, dark))
+                       tone=second_tone(grey, body, t, dark, levels[0]))
     # A line may run off the image: a photo cropped through the hem is a piece of it, whose
     # ends the open fit places on the model hem (a silhouette cut so is refused above).
     return Outline(points=trace_line(main, name), kind=kind, mask=main, threshold=t, dark=dark)

@@ -198,19 +198,21 @@ def edge_width(grey, points, inside: float, outside: float) -> float:
     return float(np.median(high[ok] - low[ok]) * 0.25) if ok.any() else float("nan")
 
 
-def second_tone(grey, body, threshold: float, dark: bool) -> tuple[float, float]:
+def second_tone(grey, body, threshold: float, dark: bool,
+                inside: float) -> tuple[float, float]:
     """A silhouette's second tone: the share of its inside (`body` eroded by 2 px, clear of
-    the anti-aliased edge) whose grey lies between the object's own level (its median) and
-    the threshold, nearer the threshold (a shadow taken into the outline is such a band),
-    and a threshold between the object's level and that band's, which would leave it out.
+    the anti-aliased edge) whose grey lies between the object's own level (`inside`, its
+    median grey) and the threshold, nearer the threshold (a shadow taken into the outline
+    is such a band), and a threshold between the object's level and that band's, which
+    would leave it out.
     `(0, nan)` where there is none: every real drape test's silhouette is one tone."""
     g = np.asarray(grey, float) if dark else 1.0 - np.asarray(grey, float)
     t = threshold if dark else 1.0 - threshold
-    inside = erode(body, 2)
-    if not inside.any():
+    core = erode(body, 2)
+    if not core.any():
         return 0.0, float("nan")
-    level = float(np.median(g[body]))
-    values = g[inside]
+    level = inside if dark else 1.0 - inside
+    values = g[core]
     band = values[(values > (level + t) / 2) & (values < t)]
     if band.size == 0:
         return 0.0, float("nan")

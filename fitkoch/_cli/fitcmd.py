@@ -50,17 +50,17 @@ def _cmd_fit(args) -> int:
     if not 1 <= lo <= hi:
         raise ValueError(f"--n-min {lo} and --n-max {hi} must satisfy 1 <= n-min <= n-max")
     args.targets = _once(args.targets)
-    if args.scale is not None:
-        from fitkoch._greys import is_image_file
+    from fitkoch._greys import is_image_file
 
-        images = {is_image_file(t) for t in args.targets}
-        if images == {True, False}:
+    images = sum(is_image_file(t) for t in args.targets)
+    if args.scale is not None:
+        if 0 < images < len(args.targets):
             # Point files in cm beside photos would be shrunk by the photos' scale without
             # a word (a 146 cm hem fitted as 20 cm); which they are, only the user knows.
             raise ValueError("--scale converts images (cm per pixel) and point files (cm per "
                              "unit) alike, and these targets mix both: fit them in separate "
                              "runs (point files in cm take no --scale)")
-    _say_what_is_unused(args, diameters)
+    _say_what_is_unused(args, images, diameters)
     if args.curve_out or args.plot or args.posterior_out:
         args.output_stems = _output_stems(args.targets)
     _check_clobbering(args, summary)
@@ -83,14 +83,12 @@ def _cmd_fit(args) -> int:
     return status
 
 
-def _say_what_is_unused(args, diameters) -> None:
-    """One line on stderr for each flag given that these targets do not use: `--closed`
-    (point files'; an image's outline is a silhouette or a line by its shape, or by
-    `--silhouette` and `--line`), the drape test's diameters without `--scale` (no drape
-    coefficient without it). They had been passed over without a word."""
-    from fitkoch._greys import is_image_file
-
-    images = sum(is_image_file(t) for t in args.targets)
+def _say_what_is_unused(args, images: int, diameters) -> None:
+    """One line on stderr for each flag given that these targets (`images` of them images)
+    do not use: `--closed` (point files'; an image's outline is a silhouette or a line by
+    its shape, or by `--silhouette` and `--line`), the drape test's diameters without
+    `--scale` (no drape coefficient without it). They had been passed over without a
+    word."""
     if not images:
         return
     if args.closed:

@@ -97,7 +97,7 @@ def fit_image(image, *, scale: float | None = None, kind: str = "auto",
     no outline, `ParameterError` for bad options."""
     _require_x64("fit_image")
     if scale is not None:
-        if isinstance(scale, (str, bytes, bool)) or not isinstance(scale, (int, float, np.number)):
+        if isinstance(scale, bool) or not isinstance(scale, (int, float, np.number)):
             raise ParameterError(f"scale = {scale!r} must be a number (cm per pixel)")
         if not (np.isfinite(scale) and scale > 0):
             raise ParameterError(f"scale = {scale!r} must be finite and > 0 (cm per pixel)")

@@ -73,8 +73,7 @@ class HemTarget(_Target):
     def gap_lengths(self) -> np.ndarray:
         """The length of each gap, from the last point before it to the first after it: its
         share of the polyline's arc length (a straight bridge) times that length."""
-        res = np.asarray(self.resampled)
-        length = float(np.linalg.norm(np.diff(res, axis=0), axis=1).sum())
+        length = float(_steps(np.asarray(self.resampled), closed=False).sum())
         return np.diff(np.asarray(self.gaps, float).reshape(-1, 2), axis=1)[:, 0] * length
 
     def to_target_frame(self, q):
