@@ -185,9 +185,14 @@ def _solid(mask, filled=None) -> bool:
 
 
 def _require_inside(mask, name: str) -> None:
-    """An `ImageError` where the object `mask` touches the image border (it is cut)."""
-    if mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any():
-        raise ImageError(f"{name}: the object is cut by the image border")
+    """An `ImageError` where the object `mask` touches the image border (it is cut), naming
+    the edges it reaches: a rod or a stand that crosses the photo reaches two."""
+    edges = [side for side, row in (("top", mask[0]), ("bottom", mask[-1]),
+                                    ("left", mask[:, 0]), ("right", mask[:, -1])) if row.any()]
+    if edges:
+        where = " and ".join([", ".join(edges[:-1]), edges[-1]] if len(edges) > 1 else edges)
+        raise ImageError(f"{name}: the object is cut by the image border (it reaches the "
+                         f"{where} edge{'s' if len(edges) > 1 else ''})")
 
 
 def image_outline(path, *, kind: str = "auto", threshold: float | None = None) -> Outline:

@@ -124,6 +124,8 @@ def note_lines(notes: dict) -> list:
         "read_only": lambda n, d: f"the cache cannot be written ({d}): programs are read "
                                   "from it, new ones are not kept",
         "no_cache": lambda n, d: f"no cache folder ({d}): every program is compiled anew",
+        "unused_whole": lambda n, d: f"--whole unused for {s(n, 'image')} whose outline is a "
+                                     f"closed silhouette, which has no ends (first: {d})",
         "lock_wait": lambda n, d: f"{s(n, 'program')} held by another process for over "
                                   f"{WAIT_LIMIT:g} s {was(n)} built here instead ({d})",
     }

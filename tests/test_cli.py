@@ -424,6 +424,30 @@ def test_flags_that_these_targets_do_not_use_are_said_so(drape_png, tmp_path, ca
     assert "unused" not in err and "--closed" not in err and seen[1]["disc_diameter"] == 18.0
 
 
+def test_whole_and_an_odd_count_on_a_silhouette_are_said_so(drape_png, capsys, monkeypatch):
+    """A silhouette has no ends and an even fold count, which is known only once the image
+    is traced: `--whole` on one had been passed over without a word (now one line for the
+    run, and the library's `UserWarning`), and `--n 7` said "for a closed curve" of a photo
+    the user had not called closed (now it names the silhouette)."""
+    import fitkoch._fit.image as image_fit
+
+    path, _ = drape_png
+    with pytest.raises(fk.ParameterError, match=r"n = 7: the image's outline is a closed "
+                                                r"silhouette, whose fold count is an even"):
+        fk.fit_image(path, n=7)
+    monkeypatch.setattr(image_fit, "fit_closed", lambda *a, **kw: (_ for _ in ()).throw(
+        fk.ImageError("stopped here")))
+    with pytest.warns(UserWarning, match="whole=True not used: the image's outline is a "
+                                         "closed silhouette"), pytest.raises(fk.ImageError):
+        fk.fit_image(path, whole=True)
+    rc, out, err = run(["fit", path, "--whole", "--jobs", "1"], capsys)
+    assert rc == 1 and "stopped here" in err
+    assert err.count("--whole unused for 1 image whose outline is a closed silhouette") == 1
+    assert "UserWarning" not in err
+    rc, out, err = run(["fit", path, "--jobs", "1"], capsys)
+    assert "--whole" not in err
+
+
 def test_json_rows_are_strict_json_without_nan(tmp_path, capsys, monkeypatch):
     """A value that is not a number (a drape test with fewer than two nodes has no
     `node_spacing_cv`) is `null` in a JSON row and empty in the summary: Python had

@@ -428,7 +428,8 @@ def test_a_hem_line_broken_by_gaps_is_traced_in_one_piece(tmp_path, gaps):
     ("uniform", "no object"),
     ("specks", "no object"),
     ("two", "two or more comparable objects"),
-    ("cut", "cut by the image border"),
+    ("cut", r"cut by the image border \(it reaches the left edge\)"),
+    ("rod", r"cut by the image border \(it reaches the left and right edges\)"),
     ("cross", "branches"),
     ("ring", "closes on itself"),     # a hem line drawn round: had been called branching
     ("empty", "empty"),
@@ -448,6 +449,10 @@ def test_bad_images_say_why(case, message, tmp_path):
     elif case == "cut":
         rr, cc = skimage.draw.disk((64, 10), 30, shape=grey.shape)
         grey[rr, cc] = 0
+    elif case == "rod":   # a drape with a 7-px rod across the photo, thicker than a thread
+        rr, cc = skimage.draw.disk((64, 64), 30)
+        grey[rr, cc] = 0
+        grey[61:68, :] = 0
     elif case == "ring":
         t = np.linspace(0, 2 * np.pi, 400)
         r = 40 + 5 * np.cos(8 * t)
@@ -663,7 +668,8 @@ def test_a_thread_across_the_whole_image_is_trimmed_not_cut_by_the_border(drape_
     assert abs(int(o.mask.sum()) - int(clean.mask.sum())) <= 12 * edges
     img = skimage.io.imread(path) / 255.0
     cut = _save(tmp_path / "cut.png", img[:, int(np.median(np.nonzero(clean.mask)[1])):])
-    with pytest.raises(fk.ImageError, match="cut by the image border"):
+    with pytest.raises(fk.ImageError, match=r"cut by the image border \(it reaches the left "
+                                            r"edge\)"):
         fk.image_outline(cut)
 
 

@@ -165,15 +165,28 @@ def _fit_image(path: Path, args, t0) -> dict:
     """Fit one image (`fitkoch.fit_image`): a silhouette by the closed model (IoU and drape
     metrics), a traced line by the open model; in cm when `--scale` is given, else pixels."""
     import time
+    import warnings
 
     import fitkoch as fk
+    from fitkoch import _traced
 
-    fit = fk.fit_image(path, scale=args.scale, kind=args.kind, threshold=args.threshold,
-                       n=args.n, fabric=args.fabric, n_range=(args.n_min, args.n_max),
-                       prior=args.prior, whole=args.whole, **({"count": args.count} if args.count else {}),
-                       robust=not args.keep_all, solver=args.solver,
-                       specimen_diameter=args.specimen_diameter,
-                       disc_diameter=args.disc_diameter, name=str(path))
+    caught = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", UserWarning)
+            fit = fk.fit_image(path, scale=args.scale, kind=args.kind, threshold=args.threshold,
+                               n=args.n, fabric=args.fabric, n_range=(args.n_min, args.n_max),
+                               prior=args.prior, whole=args.whole,
+                               **({"count": args.count} if args.count else {}),
+                               robust=not args.keep_all, solver=args.solver,
+                               specimen_diameter=args.specimen_diameter,
+                               disc_diameter=args.disc_diameter, name=str(path))
+    finally:   # the run's one line for them all (`_traced.note_lines`), the others as they are
+        for w in caught:
+            if str(w.message).startswith("whole=True not used"):
+                _traced.note("unused_whole", str(path))
+            else:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     result, outline = fit.result, fit.outline
     row = dict(file=str(path), kind=outline.kind, closed=outline.closed, units=fit.units,
                scale=args.scale)

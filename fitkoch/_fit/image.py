@@ -5,6 +5,7 @@ the drape-test node rule, a traced line by the open model), and compared with th
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from typing import NamedTuple
 
 import numpy as np
@@ -15,6 +16,7 @@ from .._params import ParameterError
 from .batch import _require_x64
 from .fits import fit_closed, fit_hem
 from .report import FitResult
+from .search import _check_n
 from .targets import thinned
 
 # Outlines of images are dense and smooth: a nearest-point fit is called settled when 25 steps
@@ -87,7 +89,8 @@ def fit_image(image, *, scale: float | None = None, kind: str = "auto",
       line's 2..24 (`hi` at least `lo`).
     - `count`: a silhouette's fold-count rule (`fit_closed`): `"nodes"` (default, a fold a
       drape-test node) or `"bic"`.
-    - `whole`: a line is the whole hem, its ends held (`fit_hem`).
+    - `whole`: a line is the whole hem, its ends held (`fit_hem`). A silhouette has no
+      ends: there `whole=True` is not used, with a `UserWarning` that says so.
     - `specimen_diameter`, `disc_diameter`: the drape test's, for the drape coefficient
       (cm).
     - `settle`, `max_steps`: as in `fit_hem`; an image's defaults are `IMAGE_FIT`'s (a
@@ -108,6 +111,16 @@ def fit_image(image, *, scale: float | None = None, kind: str = "auto",
     points = fitted * unit
     metrics = None
     if outline.closed:
+        if n is not None:
+            try:
+                _check_n(n, closed=True)
+            except ParameterError:
+                raise ParameterError(f"n = {n!r}: the image's outline is a closed "
+                                     "silhouette, whose fold count is an even integer >= 4 "
+                                     "(twice its nodes)") from None
+        if whole:
+            warnings.warn("whole=True not used: the image's outline is a closed silhouette, "
+                          "which has no ends", UserWarning, stacklevel=2)
         metrics = drape_metrics(outline.points, scale=scale,
                                 specimen_diameter=specimen_diameter,
                                 disc_diameter=disc_diameter)
