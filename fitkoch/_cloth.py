@@ -34,6 +34,7 @@ import numpy as np
 
 from ._koch import (
     FREE_DEPTH,
+    InterferenceError,
     KochParams,
     StandardDraws,
     _default_draws,
@@ -217,3 +218,16 @@ def _section_draws(make, n: int, dtype, key, draws, max_tries: int, pin=lambda d
     sections = make(draws)
     low = jax.vmap(lambda p: _min_radius(p, fold_polylines(p, draws, FREE_DEPTH)[0]))(sections)
     return draws, ok, jnp.min(low)
+
+
+def _overlap_error(what: str, p, max_tries: int, fabric: str) -> InterferenceError:
+    """The error of a surface whose folds overlap in every draw: with jitter, after
+    `max_tries` fresh draws; without (`k = f = 0`) there was nothing to redraw, and lowering
+    the jitter is no advice (a skirt of 1000 cm of hem had been told "lower k, f or h")."""
+    k, f = float(p.k), float(p.f)
+    if k or f:
+        why = (f"still overlap after {max_tries} fresh draws; lower the jitter (k = {k:g} cm, "
+               f"f = {f:g} rad) or h")
+    else:
+        why = f"overlap with no jitter, so nothing to redraw: lower h or {fabric}"
+    return InterferenceError(f"{what} folds {why}")

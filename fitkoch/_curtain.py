@@ -32,13 +32,13 @@ from ._cloth import (
     _koch_rows,
     _loft,
     _matched,
+    _overlap_error,
     _section_draws,
     grid_faces,
 )
 from ._defaults import CURTAIN
 from ._fourier import sine_curve
 from ._koch import (
-    InterferenceError,
     KochParams,
     StandardDraws,
     draw_standard,
@@ -159,8 +159,7 @@ def curtain(params: CurtainParams | None = None, *, key=None, draws=None,
     _require_key_for_jitter(p.k, p.f, key, draws)
     draws, ok = _curtain_draws(p, key, _uneven_draws(p, key, draws), max_tries)
     if not bool(ok):
-        raise InterferenceError(f"curtain folds still overlap after {max_tries} fresh draws; "
-                                "lower k, f or h")
+        raise _overlap_error("curtain", p, max_tries, "fabric")
     grid, stack = curtain_surface(p, draws)
     return ClothMesh(vertices=grid.reshape(-1, 3), faces=jnp.asarray(grid_faces(p.rows, p.cols)),
                      uv=jnp.asarray(_grid_uv(p.rows, p.cols, 1.0), dtype=grid.dtype),

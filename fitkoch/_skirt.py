@@ -46,13 +46,13 @@ from ._cloth import (
     _static_int,
     _check_grid,
     _matched,
+    _overlap_error,
     _section_draws,
     grid_faces,
 )
 from ._defaults import FORM, SKIRT
 from ._form import form_radius
 from ._koch import (
-    InterferenceError,
     KochParams,
     StandardDraws,
     free_control_points,
@@ -321,8 +321,7 @@ def skirt(params: SkirtParams | None = None, *, key=None, draws=None,
     _require_key_for_jitter(p.k, p.f, key, draws)
     draws, ok, low = _skirt_draws(p, key, draws, max_tries)
     if not bool(ok):
-        raise InterferenceError(f"skirt folds still overlap after {max_tries} fresh draws; "
-                                "lower k, f or h")
+        raise _overlap_error("skirt", p, max_tries, "hem_fabric")
     if float(low) <= 0:
         raise ParameterError("inward folds reach past the skirt's axis; lower hem_fabric")
     grid, stack = skirt_surface(p, draws)
@@ -333,8 +332,8 @@ def skirt(params: SkirtParams | None = None, *, key=None, draws=None,
                      shape=(p.rows, p.cols), draws=draws)
     gap = form_gap(mesh, p)
     if gap < 0:
-        warnings.warn(f"the skirt cuts into the dress form by {-gap:.2f} cm; raise clearance "
-                      "or lower hem_fabric", stacklevel=2)
+        warnings.warn(f"the skirt cuts into the dress form by {-gap:.2f} cm; raise clearance, "
+                      "lower hem_fabric, give more folds (n) or a longer length", stacklevel=2)
     return mesh
 
 

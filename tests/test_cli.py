@@ -194,6 +194,8 @@ def _bad(tmp_path):
         "points_huge": ["generate", "curve", *good, "--points", "100000000", "-o", csv],
         "curtain_k": ["generate", "curtain", "--k", "30", "-o", str(tmp_path / "c.vtp")],
         "skirt_odd_n": ["generate", "skirt", "--n", "11", "-o", str(tmp_path / "s.vtp")],
+        # beyond a 64-bit seed: had been an OverflowError traceback
+        "seed_huge": ["generate", "curve", *good, "--k", "1", "--seed", str(10**20), "-o", csv],
         "unknown_option": ["generate", "curve", *good, "--bogus", "-o", csv],
         "prior_negative": ["fit", csv, "--prior", "-1"],
         # a hem in cm beside photos: --scale would have shrunk it by the photos' scale

@@ -345,6 +345,10 @@ def test_no_output_overwrites_a_target_or_another_output(case, tmp_path, capsys,
      "--form", "{t}/nodir/f.vtp"],
     ["generate", "skirt", "--rows", "8", "--cols", "8", "--curves", "3", "-o", "{t}/s.vtp",
      "--png", "{t}/nodir/s.png"],
+    ["generate", "skirt", "--rows", "8", "--cols", "8", "--curves", "3", "-o", "{t}/s.vtp",
+     "--form", "{t}/./s.vtp"],   # the form had replaced the skirt
+    ["generate", "skirt", "--rows", "8", "--cols", "8", "--curves", "3", "-o", "{t}/s.vtp",
+     "--n", "4"],                # through its own form
     ["generate", "curtain", "--rows", "8", "--cols", "8", "--curves", "3", "-o", "{t}/dir.obj"],
     ["generate", "curve", "--chord", "100", "--fabric", "150", "-o", "{t}/dir.csv"],
 ])

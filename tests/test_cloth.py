@@ -376,6 +376,24 @@ def test_skirt_with_jitter(skirt_params):
         fk.skirt(p)
 
 
+def test_folds_that_overlap_without_jitter_are_not_told_to_lower_it():
+    """A regular skirt of 1000 cm of hem overlaps in every draw, with nothing to redraw: it
+    had been told "after 100 fresh draws; lower k, f or h" with `k = f = 0`."""
+    with pytest.raises(fk.InterferenceError, match="overlap with no jitter, so nothing to "
+                                                   "redraw: lower h or hem_fabric"):
+        fk.skirt(fk.SkirtParams(**GRID, hem_fabric=1000.0))
+
+
+def test_a_skirt_through_its_form_warns():
+    """Four folds reach some 4 cm inside the dress form: the library warns (with what to
+    change), the command line refuses and writes nothing (`test_cli`)."""
+    p = fk.SkirtParams(**GRID, n=4)
+    with pytest.warns(UserWarning, match=r"cuts into the dress form by \d\.\d\d cm; raise "
+                                         "clearance, lower hem_fabric, give more folds"):
+        mesh = fk.skirt(p)
+    assert fk.form_gap(mesh, p) < -1.0
+
+
 @pytest.mark.parametrize("bad, match", [
     (dict(n=10, panels=4), "multiple of panels"),
     (dict(cols=30, panels=4), "cols"),

@@ -42,6 +42,9 @@ def _cloth_outputs(args) -> tuple:
     out = _out_path(args.output, MESH_FORMATS)
     png = _out_path(args.png, (".png",)) if args.png else None
     form = _out_path(args.form, MESH_FORMATS) if getattr(args, "form", None) else None
+    if form is not None and form.resolve() == out.resolve():
+        raise ValueError(f"--form {form}: the same file as the skirt's -o (the form would "
+                         "replace the skirt); give another name")
     return out, png, form
 
 
@@ -69,13 +72,22 @@ def _cmd_curtain(args) -> int:
 
 
 def _cmd_skirt(args) -> int:
+    import warnings
+
     import fitkoch as fk
 
     outputs = _cloth_outputs(args)
     p = fk.SkirtParams(n=args.n, length=args.length, hem_fabric=args.hem_fabric, h=args.h,
                        e1=args.e1, k=args.k, f=args.f, curves=args.curves, rows=args.rows,
                        cols=args.cols)
-    mesh = fk.skirt(p, key=_key(args.seed) if (args.k > 0 or args.f > 0) else None)
+    with warnings.catch_warnings():   # the library's warning, said here as the refusal
+        warnings.filterwarnings("ignore", "the skirt cuts into the dress form")
+        mesh = fk.skirt(p, key=_key(args.seed) if (args.k > 0 or args.f > 0) else None)
+    gap = fk.form_gap(mesh, p)
+    if gap < 0:   # a skirt through its own form is no skirt on it: nothing is written
+        raise ValueError(f"the skirt cuts into the dress form by {-gap:.2f} cm (its inward "
+                         "folds reach inside it): lower --hem-fabric, give more folds "
+                         "(--n) or a longer --length")
     form = fk.dress_form(float(p.waist_girth), float(p.hip_girth), float(p.waist_to_hip),
                          float(p.below_hip))
     _write_cloth(mesh, outputs, lambda png: fk.render_skirt(mesh, form, png, style="both"))

@@ -21,6 +21,18 @@ def _positive_int(text):
     return v
 
 
+def _seed(text):
+    """`--seed`: an integer that JAX's keys take (64 bits, signed): a larger one had ended
+    in an `OverflowError` traceback."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not -2**63 <= v < 2**63:
+        raise argparse.ArgumentTypeError(f"{text} is beyond a 64-bit seed (-2**63 to 2**63 - 1)")
+    return v
+
+
 # The most folds `fitkoch fit` fits or searches: the fit resamples a target to 128 points
 # (`SAMPLES`), two to a fold at 64; and a fold count far beyond (--n 1000) had run for
 # over 10 minutes and 3.3 GB before it was stopped.
@@ -88,7 +100,7 @@ def _koch_options(p, *, n, fabric, h, e1, k, f):
     p.add_argument("--k", type=_number, default=k, help=f"fold-size jitter, cm (default {k})")
     p.add_argument("--f", type=_number, default=f,
                    help=f"apex-turn jitter, radians, below π/2 (default {f})")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
 
 
 def _grid_options(p, rows, cols, curves):
@@ -227,6 +239,6 @@ def _parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="curtain, skirt, dress form, curve plots into a folder")
     d.add_argument("-o", "--output", default="out", help="folder (default out/)")
-    d.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    d.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
     d.set_defaults(func=_cmd_demo)
     return parser
