@@ -148,9 +148,10 @@ def curtain(params: CurtainParams | None = None, *, key=None, draws=None,
     """A curtain mesh (Fig. 8): top edge a regular sine, sections below free Koch curves as
     long as the fabric, with jitter growing to the hem, lofted by the Bézier blend.
 
-    **Arguments:** `params` (defaults: `CurtainParams()`); `key`, a PRNG key for the draws;
-    `draws`, standard draws to use instead (shape `(n-1,)` and `(n, 3)`, and `gather`
-    `(n-1,)` or `None`), such as `mesh.draws`; `max_tries`.
+    **Arguments:** `params` (defaults: `CurtainParams()`, whose jitter `k = 8`, `f = 0.6`
+    needs a key: `curtain(key=jax.random.key(0))`); `key`, a PRNG key for the draws; `draws`,
+    standard draws to use instead (shape `(n-1,)` and `(n, 3)`, and `gather` `(n-1,)` or
+    `None`), such as `mesh.draws`; `max_tries`.
 
     **Returns:** a `ClothMesh` (`rows × cols` grid, x across, z up, front towards -y).
 

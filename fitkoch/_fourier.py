@@ -310,8 +310,9 @@ def _check_energy(n, fabric, EI, beta):
         v = np.asarray(v, dtype=float)
         if not np.all(np.isfinite(v)) or np.any(v <= 0):
             raise ParameterError(f"{name} = {v} must be finite and > 0")
-    if np.any(np.asarray(n) <= 0):
-        raise ParameterError("n must be > 0")
+    v = np.asarray(n, dtype=float)
+    if not np.all(np.isfinite(v)) or np.any(v <= 0):   # NaN had given NaN, 0 a refusal
+        raise ParameterError(f"n = {v} must be finite and > 0")
 
 
 def buckling_energy(n, fabric, EI, beta, reading: str = "classical"):

@@ -318,7 +318,8 @@ class BucklingCurve(eqx.Module):
     """A generated buckling curve.
 
     - `points`: the curve sampled in the plane, `(points, 2)` (cm). Open curves run from
-      `(0, 0)` to `(chord, 0)`; closed ones start at angle 0 and run counter-clockwise.
+      `(0, 0)` to `(chord, 0)`; closed ones run counter-clockwise, the constrained polyline
+      from angle 0, the free mode's periodic B-spline from near its first control point.
     - `control`: the free mode's B-spline control points, or the constrained mode's polyline.
     - `draws`: the standard draws used (after any regeneration).
     - `ok`: no same-side folds overlap (always true in constrained mode, which does not check).

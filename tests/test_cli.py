@@ -89,6 +89,19 @@ def test_generate_open_curve(tmp_path, capsys):
     np.testing.assert_array_equal(pts, np.asarray(want))           # same seed, same curve
 
 
+def test_constrained_folds_short_of_their_fabric_are_said_so(tmp_path, capsys):
+    """At `h = 0.5`, `e1 = 0.2` the constrained subdivision converges at 148.3 cm of the 150
+    given, every fold's `reached` false, and nothing had said so; at `h = 0.7` it reaches."""
+    base = ["generate", "curve", "--chord", "100", "--fabric", "150", "--mode", "constrained",
+            "-o", tmp_path / "c.csv"]
+    rc, out, err = run(base, capsys)
+    assert rc == 0 and (tmp_path / "c.csv").is_file()
+    assert len(err.splitlines()) == 1 and err.startswith("fitkoch: note: 8 of 8 folds stopped short of their "
+                                    "fabric length (the polyline is 148.3 of 150 cm)")
+    rc, out, err = run([*base, "--h", "0.7"], capsys)
+    assert rc == 0 and err == ""
+
+
 def test_the_command_line_collects_garbage_lazily(tmp_path, capsys, monkeypatch):
     """A command sets Python's collector to `GC_THRESHOLD` (tracing allocates millions of
     objects, and the default threshold collected hundreds of times a cold fit); here the
@@ -196,6 +209,7 @@ def _bad(tmp_path):
         "skirt_odd_n": ["generate", "skirt", "--n", "11", "-o", str(tmp_path / "s.vtp")],
         # beyond a 64-bit seed: had been an OverflowError traceback
         "seed_huge": ["generate", "curve", *good, "--k", "1", "--seed", str(10**20), "-o", csv],
+        "max_depth_free": ["generate", "curve", *good, "--max-depth", "3", "-o", csv],
         "unknown_option": ["generate", "curve", *good, "--bogus", "-o", csv],
         "prior_negative": ["fit", csv, "--prior", "-1"],
         # a hem in cm beside photos: --scale would have shrunk it by the photos' scale

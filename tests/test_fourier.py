@@ -196,6 +196,8 @@ def test_energy_bad_inputs(kw, name):
 def test_energy_bad_n_and_reading():
     with pytest.raises(fk.ParameterError, match=r"\bn\b"):
         fk.buckling_energy(0, 100.0, 1.0, 0.5)
+    with pytest.raises(fk.ParameterError, match=r"^n = nan must be finite"):   # had given nan
+        fk.buckling_energy(float("nan"), 100.0, 1.0, 0.5)
     with pytest.raises(fk.ParameterError, match=r"^reading = "):
         fk.buckling_energy(3, 100.0, 1.0, 0.5, reading="paper")
 

@@ -8,9 +8,15 @@ from .common import _key, _out_path
 
 
 def _cmd_curve(args) -> int:
+    import sys
+
     import fitkoch as fk
 
     out = _out_path(args.output, (".csv",))
+    if args.max_depth is not None and args.mode == "free":
+        raise ValueError(f"--max-depth {args.max_depth} is for --mode constrained (the free "
+                         "mode has two levels)")
+    args.max_depth = 8 if args.max_depth is None else args.max_depth
     if args.closed:
         if args.radius is None:
             raise ValueError("--closed needs --radius CM (the base circle's radius)")
@@ -31,6 +37,15 @@ def _cmd_curve(args) -> int:
                               arclength=args.arclength)
     fk.write_curve(out, curve.points)
     print(f"wrote {out} ({args.points} points, {args.mode} mode)")
+    short = int(args.n - curve.reached.sum()) if args.mode == "constrained" else 0
+    if short:   # the paper's rule stops there: said, not refused
+        from fitkoch._spline import polyline_length
+
+        print(f"fitkoch: note: {short} of {args.n} folds stopped short of their fabric "
+              f"length (the polyline is {float(polyline_length(curve.control)):.1f} of "
+              f"{args.fabric:g} cm): their subdivision converges below it or needs more than "
+              f"--max-depth {args.max_depth} levels; raise --h or --max-depth, or lower --e1",
+              file=sys.stderr)
     return 0
 
 

@@ -127,7 +127,8 @@ def _parser() -> argparse.ArgumentParser:
     what = gen.add_subparsers(dest="what", required=True, parser_class=_Parser)
 
     c = what.add_parser("curve", help="one buckling curve (hem) as CSV x,y in cm")
-    c.add_argument("--chord", type=_number, help="span of the open curve, cm")
+    c.add_argument("--chord", type=_number, help="span of an open curve, cm (required unless "
+                   "--closed)")
     c.add_argument("--closed", action="store_true", help="a closed curve round a base circle")
     c.add_argument("--radius", type=_number, help="base circle radius of a closed curve, cm")
     _koch_options(c, n=8, fabric=..., h=0.5, e1=0.2, k=0.0, f=0.0)
@@ -135,8 +136,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="free: two levels + B-spline; constrained: subdivide to the fabric length")
     c.add_argument("--points", type=_at_most(MAX_POINTS, "a curve's samples"), default=1000,
                    help=f"samples, at most {MAX_POINTS} (default 1000)")
-    c.add_argument("--max-depth", type=_positive_int, default=8,
-                   help="constrained mode: most levels (default 8)")
+    c.add_argument("--max-depth", type=_positive_int,
+                   help="constrained mode: most levels (default 8; the free mode has two)")
     c.add_argument("--arclength", action="store_true", help="space samples by arc length")
     c.add_argument("-o", "--output", required=True, help="CSV file to write")
     c.set_defaults(func=_cmd_curve)
