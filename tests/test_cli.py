@@ -96,8 +96,9 @@ def test_constrained_folds_short_of_their_fabric_are_said_so(tmp_path, capsys):
             "-o", tmp_path / "c.csv"]
     rc, out, err = run(base, capsys)
     assert rc == 0 and (tmp_path / "c.csv").is_file()
-    assert len(err.splitlines()) == 1 and err.startswith("fitkoch: note: 8 of 8 folds stopped short of their "
-                                    "fabric length (the polyline is 148.3 of 150 cm)")
+    assert len(err.splitlines()) == 1
+    assert err.startswith("fitkoch: note: 8 of 8 folds stopped short of their fabric length "
+                          "(the polyline is 148.3 of 150 cm)")
     rc, out, err = run([*base, "--h", "0.7"], capsys)
     assert rc == 0 and err == ""
 
