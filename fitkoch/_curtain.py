@@ -57,10 +57,16 @@ class CurtainParams(eqx.Module):
     - `drop`: hanging length from the rail to the hem, cm.
     - `fabric`: the fabric width gathered onto the rail (cm), `> width`; every section,
       the top edge's sine and the Koch curves below it, is this long.
-    - `h`, `e1`: the Koch coefficients of every section below the top edge.
+    - `h`, `e1`: the Koch coefficients of every section below the top edge. Each section
+      is made as long as its fabric (`_cloth`: the departure from the paper), so they shape
+      the folds more than they set their depth, which the cloth gathered sets: with no
+      jitter the hem's depth (front to back) goes from 30.0 to 33.8 cm as `e1` goes from 0
+      to 0.9 (the length that `e1` takes back is put back), and from 33.9 to 27.3 cm as
+      `h` goes from 0.05 to 0.95. A free `buckling_curve`, not matched, is flattened by
+      `e1` (3.1 cm deep at 0.9) and shortened with it (203 cm of 400).
     - `k`, `f`: the hem's jitter; section `i` of `m` gets `i/m` of it. The defaults are
       large enough to see: fold widths at the hem range over `chord/n ± 2k` (8 to 32 cm
-      against 20), and each apex turns by up to `f` = 0.5 rad (29°), so neighbouring folds
+      against 20), and each apex turns by up to `f` = 0.6 rad (34°), so neighbouring folds
       differ in width, depth and lean.
     - `uneven`: how unevenly the hem's folds share the excess fabric, `0 <= uneven < 1`:
       fold `i` of the hem keeps `(L - l)/n·(1 + uneven·(ξ_i - ξ_{i-1})/2)`, `ξ` uniform in

@@ -81,7 +81,9 @@ class SkirtParams(eqx.Module):
     - `ease`: the fabric's excess over the base circle's girth at the hip (0.01 = 1 %);
       it grows from 0 at the waist.
     - `h`, `e1`, `k`, `f`: Koch coefficients; `k = f = 0` (the default) gives the regular
-      folds of Fig. 9, jitter growing to the hem as for the curtain otherwise.
+      folds of Fig. 9, jitter growing to the hem as for the curtain otherwise. Each
+      section is as long as its fabric, so `h` and `e1` shape the folds more than they set
+      their depth (`CurtainParams`).
     - `check`: the texture's check size on the cloth (cm).
     - `seam`: the height of the seams' ridge (cm).
     - `curves`, `rows`, `cols`: sections and the surface grid (`cols` a multiple of

@@ -97,24 +97,29 @@ def joined(folds):
 # * `n`, the **fold count**: how many half-waves (folds) lie between the two ends. At the
 #   top the hooks fix it.
 # * `h`, the **elasticity**: how fast the finer bends die away. Each finer level of
-#   triangles is flatter by the factor `h^(j−1)`, so a small `h` gives round, smooth folds.
+#   triangles is flatter by the factor `h^(j−1)`, so a small `h` leaves each fold close to
+#   its first triangle, peaked, and a large `h` pushes its sides out into a flat-topped,
+#   steep-sided fold.
 # * `e1`, the **bending stiffness**: stiff cloth springs back part of every bulge. The
 #   recovery `g = e1·v` is taken off every displacement `v`, so stiff cloth makes
-#   shallower folds.
+#   shallower folds, and a curve that holds less of the cloth. (The curtain of section 4
+#   makes each section as long as its cloth, so there `e1` changes the folds' shape more
+#   than their depth.)
 # * `k`, the **fold-size jitter** (cm): each place where the cloth crosses the rail line
 #   moves by up to `k`, so the folds come out of different widths.
 # * `f`, the **fold-angle jitter** (rad): each fold's tip leans by up to `f` away from
 #   straight out, so the folds tilt.
 #
 # The sketch below shows the cloth laid flat, then hung. The two curves are the library's:
-# regular folds made by the constrained rule of section 2 (`fk.fold_polylines`) for the
-# top edge, and `fk.buckling_curve` with a random key for the hem.
+# the top edge of `fk.curtain`, a regular sine as long as the cloth (`fk.sine_curve`), and
+# `fk.buckling_curve` with a random key for the hem. The hem comes out a little shorter
+# than the cloth: the paper's free curve takes back part of every fold (`e1`) and its
+# spline cuts the corners, an error the paper accepts (its section 3.3).
 
 # %%
 CHORD, FABRIC = 100.0, 150.0
-top_p = fk.KochParams(n=8, chord=CHORD, fabric=FABRIC, h=0.5, e1=0.1)
 hem_p = fk.KochParams(n=8, chord=CHORD, fabric=FABRIC, h=0.5, e1=0.1, k=2.0, f=0.4)
-top_edge = joined(fold(top_p, fk.StandardDraws.zeros(8, 4), 4, constrained=True)[0])
+top_edge = np.asarray(fk.sine_curve(8, CHORD, FABRIC, 400))
 hem = fk.buckling_curve(hem_p, key=jax.random.key(2), points=400)
 
 fig, axes = plt.subplots(2, 1, figsize=(9, 5.2), layout="constrained",
@@ -134,7 +139,10 @@ ax.plot(*(np.asarray(hem.points) - [0, 30]).T, color="C3", lw=1.5, label="hem (s
 ax.plot(np.linspace(0, CHORD, 9), np.zeros(9), "wo", ms=4, mec="k", label="hooks")
 ax.annotate("", (0, 14), (CHORD, 14), arrowprops=dict(arrowstyle="<->"))
 ax.text(CHORD / 2, 15, f"chord l = {CHORD:.0f} cm", ha="center", va="bottom")
-ax.text(CHORD + 3, -30, f"length along\nthe curve: L = {FABRIC:.0f} cm", va="center", fontsize="small")
+ax.text(CHORD + 3, -4, f"cloth along it:\n{fk.polyline_length(top_edge):.0f} cm = L", va="center",
+        fontsize="small")
+ax.text(CHORD + 3, -30, f"{fk.polyline_length(hem.points):.0f} cm", va="center",
+        fontsize="small")
 ax.set_aspect("equal")
 ax.set_xlim(-30, 130)
 ax.set_ylim(-42, 22)
@@ -374,12 +382,18 @@ plt.show()
 assert classic_dim[-1] > 1.18 and classic_len[-1] > 70          # growing without end
 assert all(abs(mod_dim[h][-1] - 1.0) < 0.05 for h in (0.3, 0.5, 0.7))
 assert abs(mod_len[0.5][-1] - mod_len[0.5][-2]) < 1e-3            # converged
+grows = np.diff(mod_len[0.9])
+assert 3.5 < grows[-1] < 5.5 and np.all(np.diff(grows[4:]) < 0)   # h = 0.9: slowing, not done
+assert 1.05 < mod_dim[0.9][-1] < 1.15
 
 # %% [markdown]
 # **Reading the plots.** The classic curve's length keeps growing by 4/3 per level, and
 # its dimension estimate climbs towards 1.26. The modified curves' lengths **level off**
-# (within a few levels for `h ≤ 0.5`, more slowly for `h = 0.9`), and their dimension
-# estimates settle at **1**, the dimension of an ordinary smooth line.
+# within a few levels for `h ≤ 0.7`, and their dimension estimates settle at **1**, the
+# dimension of an ordinary smooth line. For `h = 0.9` ten levels are too few to see the
+# end: the length still grows (by 4.4 cm at level 10, by less at every level since level
+# 5) and the estimate still reads about 1.1. The argument below holds for it too, only
+# slowly.
 #
 # **Why, in plain words.** At level `j` the new bumps are `(1 − e1)·h^(j−1)` times half
 # their segment, and the segments themselves halve (roughly) at every level. So the
@@ -574,8 +588,9 @@ display(png(draw(curtain_fig, **{**DEFAULTS, "curtain": True})))
 # project's website (`./dev site`) and in a notebook viewer. Each slider moves one knob
 # from the default values (`n = 8`, `h = 0.5`, `e1 = 0.2`, `k = 2`, `f = 0.3`, depth 4,
 # seed 0) and leaves the others there; a few lines of JavaScript only swap which
-# picture is shown. Compare: `n` adds folds, `h` keeps the finer bends (more jagged
-# polyline, rounder or sharper folds), `e1` makes the folds shallower.
+# picture is shown. Compare: `n` adds folds, `h` keeps the finer bends (a more jagged
+# polyline; peaked folds at a small `h`, flat-topped ones at a large `h`), `e1` makes the
+# folds shallower (and the curve shorter: it holds less of the cloth).
 
 # %%
 # NBVAL_IGNORE_OUTPUT

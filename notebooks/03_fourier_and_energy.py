@@ -103,8 +103,8 @@ print(f"sine top edge, n = {N}, L = 150: peak at k = {int(np.argmax(abs(b_top)))
 # ends of the B-spline, where the first and last folds differ from the others.
 #
 # Below, on a log scale: on the left `h` varies at `e1 = 0.1`, on the right `e1` varies at
-# `h = 0.5`. A larger `h` makes the level-2 triangles taller, which gives sharper crests and
-# stronger harmonics. A larger `e1` takes back more of every displacement, so the folds are
+# `h = 0.5`. A larger `h` makes the level-2 triangles taller, which gives flat-topped,
+# steep-sided folds, nearer a square wave, and stronger harmonics. A larger `e1` takes back more of every displacement, so the folds are
 # lower and every `b_k` shrinks.
 
 # %%

@@ -274,7 +274,7 @@ assert np.median(ratios["k"]) < 3 and np.median(ratios["f"]) < 3
 # the spread of fits over 12 noise draws of one hem.
 
 # %% [markdown]
-# ## 4.3 The loss landscape over `(h, e1)`
+# ## 4.3 The loss landscape over h and e1
 #
 # `fk.loss_landscape(target, n, h=..., e1=...)` evaluates the cost, the sum of squared
 # arc-length residuals, on a grid of `h` and `e1` with **regular** folds (the latent shifts
@@ -683,7 +683,7 @@ print(f"largest change of the length between neighbouring e1 (Δe1 = {float(e1s[
       f"tau = 0.03 {np.abs(np.diff(sweep[0.03])).max():.2f} cm")
 
 # %% [markdown]
-# ## 4.7 A prior whose scales are `k` and `f`
+# ## 4.7 A prior whose scales are k and f
 #
 # The latent shifts and turns have a Gaussian prior. By default its weight is fixed
 # (`prior=0.05`: a full-range shift costs as much as a residual of 0.05 cm), whatever the

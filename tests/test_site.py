@@ -161,6 +161,54 @@ def test_pages_link_to_each_other(site, browser):
         assert set(pages) <= hrefs, f"{page} does not link to {set(pages) - hrefs}"
 
 
+def test_every_link_within_the_site_finds_its_page_and_section(site):
+    """Every `<a href>` from one page of the site to another (or to itself) names a file
+    that is there and, with a `#section`, an element of that id on it: a notebook's link to
+    `00_lesson.ipynb` had led nowhere on the site, and headings with code in them had
+    table-of-contents links to ids their headings did not have. (The 404 page's links are
+    the server's root's, `/...`, and not checked.)"""
+    import html.parser
+    import posixpath
+    from urllib.parse import unquote, urlsplit
+
+    folder, _, _ = site
+
+    class Page(html.parser.HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.links, self.ids = [], set()
+
+        def handle_starttag(self, tag, attrs):
+            attrs = dict(attrs)
+            if attrs.get("id"):
+                self.ids.add(attrs["id"])
+            if tag == "a" and attrs.get("href"):
+                self.links.append(attrs["href"])
+
+    pages = {}
+    for path in folder.rglob("*.html"):
+        page = pages[path.relative_to(folder).as_posix()] = Page()
+        page.feed(path.read_text(encoding="utf-8"))
+    broken, checked = [], 0
+    for name, page in pages.items():
+        if name == "404.html":
+            continue
+        for href in page.links:
+            parts = urlsplit(href)
+            if parts.scheme or parts.netloc or href.startswith(("/", "mailto:")):
+                continue
+            target = (posixpath.normpath(posixpath.join(posixpath.dirname(name),
+                                                        unquote(parts.path)))
+                      if parts.path else name)
+            checked += 1
+            if not (folder / target).exists():
+                broken.append(f"{name}: {href} (no {target})")
+            elif parts.fragment and target in pages and unquote(parts.fragment) not in \
+                    pages[target].ids:
+                broken.append(f"{name}: {href} (no id {parts.fragment!r} on {target})")
+    assert checked > 100 and not broken, "\n".join(broken)
+
+
 def test_a_lesson_slider_changes_the_figure(site, browser):
     from selenium.webdriver.common.by import By
     from selenium.webdriver.common.keys import Keys

@@ -6,14 +6,16 @@ temporary folder first:
 
 - docs_site/ (the front page),
 - README.md as readme.md, with the pictures it shows (docs/*.png),
-- every notebooks/*.ipynb, in name order (the lesson, 00, first), with ipywidgets' saved
-  state left out: that state only works with the widget manager's JavaScript from a CDN,
-  which a reader without network (or a test browser) cannot load. The lesson's
-  kernel-free sliders are plain HTML in its kept output and stay.
+- every notebooks/*.ipynb, in name order (the lesson, 00, first), its links to other
+  notebooks made links to their pages (`site_links`), with ipywidgets' saved state left
+  out: that state only works with the widget manager's JavaScript from a CDN, which a
+  reader without network (or a test browser) cannot load. The lesson's kernel-free
+  sliders are plain HTML in its kept output and stay.
 """
 
 import json
 import logging
+import re
 import shutil
 import sys
 import tempfile
@@ -32,6 +34,21 @@ def without_widgets(nb: dict) -> dict:
     return nb
 
 
+# A link between notebooks, `[the lesson](00_lesson.ipynb)` or with a `#section`, as it
+# works in Jupyter: on the site the page is `00_lesson.html` (mkdocs rewrites the links of
+# its markdown pages, mkdocs-jupyter not those in a notebook's cells).
+NOTEBOOK_LINK = re.compile(r"\]\((\d\d_\w+)\.ipynb(#[^)\s]*)?\)")
+
+
+def site_links(nb: dict) -> dict:
+    """The notebook with its links to other notebooks pointing at their pages."""
+    for cell in nb["cells"]:
+        if cell["cell_type"] == "markdown":
+            text = "".join(cell["source"]) if isinstance(cell["source"], list) else cell["source"]
+            cell["source"] = NOTEBOOK_LINK.sub(lambda m: f"]({m[1]}.html{m[2] or ''})", text)
+    return nb
+
+
 def stage(docs: Path) -> list[str]:
     """Copy the site's sources into `docs`; the notebooks' file names, in order."""
     shutil.copytree(ROOT / "docs_site", docs, dirs_exist_ok=True)
@@ -41,7 +58,7 @@ def stage(docs: Path) -> list[str]:
         shutil.copy(picture, docs / "docs" / picture.name)
     names = []
     for path in sorted((ROOT / "notebooks").glob("*.ipynb")):
-        nb = without_widgets(json.loads(path.read_text(encoding="utf-8")))
+        nb = site_links(without_widgets(json.loads(path.read_text(encoding="utf-8"))))
         (docs / path.name).write_text(json.dumps(nb), encoding="utf-8")
         names.append(path.name)
     return names
