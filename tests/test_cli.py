@@ -510,7 +510,7 @@ def test_posterior_shows_in_text_rows_and_the_summary_not_for_unidentified(tmp_p
     monkeypatch.setattr(fk, "fit_hem", lambda points, **kw: _stub_fit(
         unidentified=("fabric", "e1", "h")))
     target = _stub_hem(tmp_path)
-    rc, out, _ = run(["fit", target, "--jobs", "1", "--posterior", "10",
+    rc, out, _ = run(["fit", target, "--jobs", "1", "--posterior", "40",
                       "--summary", tmp_path / "s.csv"], capsys)
     assert rc == 0
     line = out.splitlines()[1]
@@ -525,14 +525,14 @@ def test_posterior_shows_in_text_rows_and_the_summary_not_for_unidentified(tmp_p
     assert rows[1]["row"] == "folder mean" and rows[1]["k_lo"] == ""
     # nor a folder mean of what every row names unidentified (a ridge's points)
     assert rows[1]["h"] == rows[1]["e1"] == rows[1]["fabric"] == "" and rows[1]["k"] == "1.0"
-    rc, out, _ = run(["fit", target, "--jobs", "1", "--posterior", "10", "--json"], capsys)
+    rc, out, _ = run(["fit", target, "--jobs", "1", "--posterior", "40", "--json"], capsys)
     got = json.loads(out)["posterior"]["summary"]
     assert got["h"] is got["e1"] is got["fabric"] is None and got["k"] == summary["k"]
     # The fabric given: every quantity in both; a warned posterior says so on its line.
     monkeypatch.setattr(fk, "posterior", lambda result, **kw: post._replace(
         warnings=("ess: fewer than 100 effective draws for h (down to 12); draw more",)))
     monkeypatch.setattr(fk, "fit_hem", lambda points, **kw: _stub_fit())
-    rc, out, _ = run(["fit", target, "--jobs", "1", "--posterior", "10", "--fabric", "150",
+    rc, out, _ = run(["fit", target, "--jobs", "1", "--posterior", "40", "--fabric", "150",
                       "--summary", tmp_path / "s.csv"], capsys)
     line = out.splitlines()[1]
     assert line.startswith("  posterior, 90 % (see its warnings): h 0.52 [0.47, 0.58], ")
@@ -541,6 +541,28 @@ def test_posterior_shows_in_text_rows_and_the_summary_not_for_unidentified(tmp_p
     rc, out, _ = run(["fit", target, "--jobs", "1", "--summary", tmp_path / "s.csv"], capsys)
     assert len(out.splitlines()) == 1
     assert "h_lo" not in next(csv.DictReader(open(tmp_path / "s.csv")))
+    # A count given (one probability, 1.0 by construction) is said to be fixed: "P(n = 7)
+    # = 1.000" had read like a measurement.
+    monkeypatch.setattr(fk, "posterior", lambda result, **kw: post._replace(
+        n_probabilities={8: 1.0}))
+    rc, out, _ = run(["fit", target, "--jobs", "1", "--posterior", "40", "--n", "8"], capsys)
+    line = out.splitlines()[1]
+    assert line.endswith(", n = 8 fixed") and "P(n" not in line
+
+
+@pytest.mark.parametrize("draws, words", [
+    ("4", "4 draws: give 40 to 1000000 (10 or more for each of the 4 chains)"),
+    ("1000000000000", "give 40 to 1000000"),
+    ("{target}", "is a file, not a number of draws: give --posterior after the targets"),
+])
+def test_posterior_draws_out_of_range_are_refused_before_the_fit(draws, words, tmp_path,
+                                                                   capsys, monkeypatch):
+    """One draw a chain had ended every fit in an internal error row (exit 1), 10**12 in a
+    memory error after the fit; `--posterior hem.csv` took the file as the draws."""
+    target = _stub_hem(tmp_path)
+    monkeypatch.setattr(fk, "fit_hem", lambda points, **kw: pytest.fail("fitted"))
+    rc, out, err = run(["fit", "--posterior", draws.format(target=target), target], capsys)
+    assert rc == 2 and out == "" and words in err and len(err.strip().splitlines()) == 1
 
 
 # ------------------------------------------------- images (silhouettes) by the CLI

@@ -308,7 +308,7 @@ def clobbering():
     return {"summary_on_target": (["--summary", "{t}/w/h.csv"], "--summary would write"),
             "curve_out_into_targets": (["--curve-out", "{t}/w"], "--curve-out would write"),
             "plot_into_targets": (["--plot", "{t}/w"], "--plot would write"),
-            "posterior_into_targets": (["--posterior", "10", "--posterior-out", "{t}/w"],
+            "posterior_into_targets": (["--posterior", "40", "--posterior-out", "{t}/w"],
                                        "--posterior-out would write"),
             "summary_on_a_curve": (["--curve-out", "{t}/c", "--summary", "{t}/c/h.csv"],
                                    "which --summary writes too"),

@@ -105,6 +105,67 @@ def test_posterior_arguments_are_checked(fitted):
         fk.posterior(r, seed=jax.random.key(0))
     with pytest.raises(fk.ParameterError, match="no solution"):
         fk.posterior(np.zeros((4, 2)))          # not a fit's result
+    # One draw a chain had ended in blackjax's internal TypeError, 10**12 draws had aborted
+    # the process, seeds of -1 and 2**63 had raised numpy's and Python's errors, and
+    # hierarchical="no" had been taken as True.
+    with pytest.raises(fk.ParameterError, match=r"draws = 4 over 4 chains must be at least "
+                                                r"10 a chain \(40\) and at most 1000000"):
+        fk.posterior(r, draws=4)
+    with pytest.raises(fk.ParameterError, match="at most 1000000 in all"):
+        fk.posterior(r, draws=10**12)
+    for seed in (-1, 2**63):
+        with pytest.raises(fk.ParameterError, match=rf"^seed = {seed} must be from 0"):
+            fk.posterior(r, seed=seed)
+    with pytest.raises(fk.ParameterError, match="^hierarchical = 'no' must be True or False"):
+        fk.posterior(r, hierarchical="no")
+
+
+def test_one_chain_has_an_rhat_and_one_that_cannot_be_computed_is_warned():
+    """One chain had been given an R-hat of NaN (blackjax's split R-hat takes one chain:
+    a chain that drifts fails it), and an R-hat of NaN had passed as mixed (`NaN > 1.05` is
+    false); it is now warned."""
+    from types import SimpleNamespace
+
+    from fitkoch._fit.posterior import RHAT_LIMIT, _summarised
+
+    rng = np.random.default_rng(1)
+    steady = rng.normal(size=(1, 400))
+    drifting = steady + np.linspace(0.0, 3.0, 400)
+    result = SimpleNamespace(criterion={}, n=6)
+    spec = SimpleNamespace(fabric_free=False, closed=False)
+    post = _summarised({"h": steady, "k": drifting}, result, 0, 0.0, spec, {})
+    assert post.rhat["h"] < 1.02 and post.rhat["k"] > RHAT_LIMIT
+    assert [w.split(" (")[0] for w in post.warnings if w.startswith("rhat")] == [
+        "rhat: the chains have not mixed for k"]
+    broken = steady.copy()
+    broken[0, 7] = np.nan
+    post = _summarised({"h": broken}, result, 0, 0.0, spec, {})
+    (said,) = [w for w in post.warnings if w.startswith("rhat:")]
+    assert "split R-hat could not be computed for h" in said
+
+
+def test_a_count_the_criterion_all_but_rules_out_is_warned():
+    """A silhouette's node rule can choose a count that the BIC gives no weight (a real
+    photo: n = 14 fitted and sampled, P(n = 14) = 0.000, n = 16: 1.000), and nothing had
+    said that the intervals hold at that count alone; a count given is not warned."""
+    from types import SimpleNamespace
+
+    from fitkoch._fit.posterior import _summarised
+
+    v = np.random.default_rng(2).normal(size=(2, 200))
+    spec = SimpleNamespace(fabric_free=False, closed=True)
+    chosen = SimpleNamespace(criterion={14: 10.0, 16: 0.0}, n=14)
+    post = _summarised({"h": v}, chosen, 0, 0.0, spec, {})
+    (said,) = [w for w in post.warnings if w.startswith("count:")]
+    assert said.startswith("count: the criterion gives the fitted count n = 14 a probability "
+                           "of 0.007 (n = 16: 0.993)")
+    for ok in (SimpleNamespace(criterion={14: 0.0, 16: 10.0}, n=14),
+               SimpleNamespace(criterion={}, n=14)):
+        assert not [w for w in _summarised({"h": v}, ok, 0, 0.0, spec, {}).warnings
+                    if w.startswith("count:")]
+    text = repr(post)   # a few numbers, not the draws
+    assert text.startswith("Posterior(2 chains x 200 draws, 90 %: h ") and len(text) < 300
+    assert "warnings: count" in text
 
 
 @pytest.mark.slow

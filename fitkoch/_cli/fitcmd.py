@@ -195,8 +195,9 @@ _UNIT = {"k": "u", "fabric": "u", "radius": "u", "fold_height": "u", "f": "rad"}
 def _posterior_line(row: dict) -> str:
     """A text row's posterior (`--posterior`), on a line of its own: each quantity's median
     and 90 % interval, or its upper limit where the data bound an amplitude rather than
-    measure it, and the fitted fold count's probability. Nothing for the quantities the
-    row names unidentified (their summary is null), nor for the noise scale."""
+    measure it, and the fitted fold count's probability (`n = 8 fixed` where it was given or
+    the only count searched). Nothing for the quantities the row names unidentified (their
+    summary is null), nor for the noise scale."""
     post, u = row["posterior"], row.get("units", "cm")
     parts = []
     for name, s in post["summary"].items():
@@ -208,9 +209,11 @@ def _posterior_line(row: dict) -> str:
         else:
             parts.append(f"{name} {s['median']:.4g} [{s['lo']:.4g}, {s['hi']:.4g}]{unit}")
     p = post["n_probabilities"].get(str(row["n"]))
-    if p is not None:
+    if len(post["n_probabilities"]) == 1:   # given (or the one count searched): no measure
+        parts.append(f"n = {row['n']} fixed")
+    elif p is not None:
         parts.append(f"P(n = {row['n']}) = {p:.3f}")
-    trust = "" if not any(w.split(":", 1)[0] in ("rhat", "ess", "divergences")
+    trust = "" if not any(w.split(":", 1)[0] in ("rhat", "ess", "divergences", "count")
                           for w in row.get("warnings", ())) else " (see its warnings)"
     return f"  posterior, 90 %{trust}: " + ", ".join(parts)
 

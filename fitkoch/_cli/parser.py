@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from .._defaults import CURTAIN, SKIRT
+from .._defaults import CURTAIN, POSTERIOR, SKIRT
 from .common import _Parser
 from .fitcmd import _cmd_fit
 from .generate import _cmd_curtain, _cmd_curve, _cmd_demo, _cmd_skirt
@@ -30,6 +30,27 @@ def _seed(text):
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
     if not -2**63 <= v < 2**63:
         raise argparse.ArgumentTypeError(f"{text} is beyond a 64-bit seed (-2**63 to 2**63 - 1)")
+    return v
+
+
+def _draws(text):
+    """`--posterior`'s draws, from `POSTERIOR`'s least (its chains' `min_chain_draws` each)
+    to its most. A file name there is a target that the optional value took."""
+    import os
+
+    try:
+        v = int(text)
+    except ValueError:
+        if os.path.exists(text):
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is a file, not a number of draws: give --posterior after the "
+                "targets, or with its number (--posterior 1000)") from None
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    least = POSTERIOR["chains"] * POSTERIOR["min_chain_draws"]
+    if not least <= v <= POSTERIOR["max_draws"]:
+        raise argparse.ArgumentTypeError(f"{v} draws: give {least} to {POSTERIOR['max_draws']} "
+                                         f"({POSTERIOR['min_chain_draws']} or more for each of "
+                                         f"the {POSTERIOR['chains']} chains)")
     return v
 
 
@@ -189,7 +210,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="open hems: the target is the whole hem, its end points the hem's "
                     "ends (held); by default the target may be a piece of the hem (a tracing "
                     "that starts inside the ends, a cropped photo) and the ends are fitted")
-    ft.add_argument("--posterior", nargs="?", type=_positive_int, const=1000, metavar="DRAWS",
+    ft.add_argument("--posterior", nargs="?", type=_draws, const=1000, metavar="DRAWS",
                     help="also sample the posterior at the fitted fold count (NUTS, 4 chains; "
                     "default 1000 draws): each row gets its medians, 90%% intervals, fold-count "
                     "probabilities and diagnostics")

@@ -41,6 +41,7 @@ import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 
+from .._defaults import POSTERIOR
 from .batch import _require_x64
 from .coords import _unpack
 from .residuals import FIXED_PRIOR
@@ -58,6 +59,11 @@ ESS_LIMIT = 100     # ... nor one with fewer effective draws than this
 # on one, docs/benchmarks.md), so the warning says that more draws may not help.
 RHAT_APART = 1.2
 LEVEL = 0.9         # the central interval reported
+MIN_CHAIN_DRAWS = POSTERIOR["min_chain_draws"]   # the least draws a chain, and ...
+MAX_DRAWS = POSTERIOR["max_draws"]               # ... the most in all (`_defaults`)
+# A fitted count whose probability by the criterion is below this is warned `count` (the
+# node rule of a silhouette can choose a count that BIC all but rules out).
+COUNT_LIMIT = 0.05
 # NUTS trees of at most 2**7 leapfrog steps: with the Laplace metric a draw takes some 8, and
 # the cap keeps the adaptation's first, too long steps from costing a thousand each.
 MAX_DOUBLINGS = 7
@@ -72,12 +78,14 @@ class Posterior(NamedTuple):
       `fold_height`, `second_level`, `excess_cv` (closed), and `sigma`, the noise scale),
       `(chains, draws)`.
     - `summary`: per quantity `{"median", "lo", "hi"}`, the central `LEVEL` (90 %) interval.
-    - `rhat`, `ess`: split R-hat and effective sample size per quantity.
+    - `rhat`, `ess`: rank-normalised split R-hat (Vehtari et al. 2021, `blackjax.rhat`;
+      one chain has one too) and effective sample size per quantity.
     - `n_probabilities`: the fold count's probabilities from the search's BIC
       (`fold_probabilities`; `{n: 1.0}` when `n` was given).
     - `divergences`: divergent transitions; `seconds`: the sampling's time (compilation
       included); `warnings`: `"code: text"` where the draws are not to be trusted
-      (`rhat`, `ess`, `divergences`).
+      (`rhat`, `ess`, `divergences`; `count` where the criterion gives the fitted count
+      less than `COUNT_LIMIT`).
     - `modes`: per chain, its start's `log_density` and Laplace `log_evidence` (the chains
       share one start unless `spread` > 0).
     - `identified`: the quantities that the data determine (the fabric length free: the fold
@@ -104,6 +112,18 @@ class Posterior(NamedTuple):
     upper_limits: dict
     modes: tuple = ()
 
+    def __repr__(self) -> str:
+        """A few lines, not the draws (thousands of numbers): each quantity's median and
+        interval (or upper limit), the fold count's probabilities, the warnings' codes."""
+        shape = next(iter(self.draws.values())).shape if self.draws else (0, 0)
+        parts = [f"{name} < {s['hi']:.4g}" if name in self.upper_limits else
+                 f"{name} {s['median']:.4g} [{s['lo']:.4g}, {s['hi']:.4g}]"
+                 for name, s in self.summary.items()]
+        codes = ", ".join(w.split(":", 1)[0] for w in self.warnings) or "none"
+        n_prob = {n: round(p, 3) for n, p in self.n_probabilities.items()}
+        return (f"Posterior({shape[0]} chains x {shape[1]} draws, {100 * LEVEL:.0f} %: "
+                f"{', '.join(parts)}; n_probabilities {n_prob}; warnings: {codes})")
+
 
 def fold_probabilities(criterion: dict) -> dict:
     """The fold count's probabilities from BIC values `{n: bic}`: `exp(−BIC/2)` normalised
@@ -116,14 +136,16 @@ def fold_probabilities(criterion: dict) -> dict:
     return {m: v / total for m, v in sorted(w.items())}
 
 
-def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
-              seed: int = 0, prior: str = "natural", spread: float = 0.0,
+def posterior(result, *, draws: int = 1000, chains: int = POSTERIOR["chains"],
+              warmup: int = 200, seed: int = 0, prior: str = "natural", spread: float = 0.0,
               hierarchical: bool = True, turns: str = "marginal") -> Posterior:
     """Sample the posterior of a fit (`fit_hem` or `fit_closed`'s result) at its fold count.
 
-    **Arguments:** `result`, a `FitResult`; `draws` in all (rounded up to a multiple of
-    `chains`: each chain draws `ceil(draws / chains)`), over `chains` chains (started from
-    the least-squares solution, each with its own `warmup` adaptation steps); `seed`;
+    **Arguments:** `result`, a `FitResult`; `draws` in all, at most `MAX_DRAWS` (rounded up
+    to a multiple of `chains`: each chain draws `ceil(draws / chains)`, at least
+    `MIN_CHAIN_DRAWS`), over `chains` chains (started from the density's mode, which damped
+    Newton steps reach from the least-squares solution, each with its own `warmup`
+    adaptation steps); `seed`, an integer from 0 to 2**63 - 1;
     `prior`: `"natural"`, the prior a density of the model's quantities (`h`, `e1` and the
     bounded draws uniform, module docstring), or `"coordinates"`, flat in the fit's
     coordinates (the density before 2026-12-23, kept for comparison); `spread`: 0, every
@@ -144,6 +166,12 @@ def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
     for name, v, least in (("draws", draws, 1), ("chains", chains, 1), ("warmup", warmup, 10)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < least:
             raise ParameterError(f"{name} = {v!r} must be an integer >= {least}")
+    if -(-draws // chains) < MIN_CHAIN_DRAWS or draws > MAX_DRAWS:
+        raise ParameterError(f"draws = {draws} over {chains} chains must be at least "
+                             f"{MIN_CHAIN_DRAWS} a chain ({MIN_CHAIN_DRAWS * chains}) and at "
+                             f"most {MAX_DRAWS} in all")
+    if not isinstance(hierarchical, (bool, np.bool_)):
+        raise ParameterError(f"hierarchical = {hierarchical!r} must be True or False")
     if prior not in ("natural", "coordinates"):
         raise ParameterError(f"prior = {prior!r} must be 'natural' or 'coordinates'")
     if turns not in ("marginal", "held"):
@@ -154,6 +182,8 @@ def posterior(result, *, draws: int = 1000, chains: int = 4, warmup: int = 200,
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise ParameterError(f"seed must be an integer (a JAX key is made from it), not a "
                              f"{type(seed).__name__}")
+    if not 0 <= seed < 2**63:
+        raise ParameterError(f"seed = {seed} must be from 0 to 2**63 - 1")
     t0 = time.perf_counter()
     theta, args, spec = result.solution
     args = jax.tree_util.tree_map(jnp.asarray, args)   # the solve's data, as the programs see it
@@ -326,16 +356,15 @@ def _summarised(stacked: dict, result, divergent: int, seconds: float, spec,
                       "hi": float(np.quantile(v, hi))} for name, v in stacked.items()}
     for name, limit in limits.items():   # not detected: an upper limit (`upper_limits`)
         summary[name] = {"median": summary[name]["median"], "lo": 0.0, "hi": limit}
-    chains = next(iter(stacked.values())).shape[0]
     rhat, ess = {}, {}
     for name, v in stacked.items():
         if np.ptp(v) == 0:   # a quantity held (e.g. f with the turns held): nothing to mix
             rhat[name], ess[name] = 1.0, float(v.size)
             continue
         with jax.numpy_dtype_promotion("standard"):   # blackjax mixes int and float
-            rhat[name] = float(blackjax.rhat(jnp.asarray(v))) if chains > 1 else float("nan")
+            rhat[name] = float(blackjax.rhat(jnp.asarray(v)))   # one chain too: it is split
             ess[name] = float(blackjax.ess(jnp.asarray(v)))
-    warnings = []
+    warnings, said = [], []
     bad = [n for n, r in rhat.items() if r > RHAT_LIMIT]
     if bad:
         worst = max(rhat[n] for n in bad)
@@ -343,8 +372,14 @@ def _summarised(stacked: dict, result, divergent: int, seconds: float, spec,
                   "the chains stay apart (in different configurations of the latents, or "
                   "along a ridge the data do not close), which more draws may not join: the "
                   "intervals pool what the chains visited, not the whole posterior")
-        warnings.append(f"rhat: the chains have not mixed for {', '.join(bad)} (split R-hat "
-                        f"up to {worst:.3f} > {RHAT_LIMIT}); {advice}")
+        said.append(f"the chains have not mixed for {', '.join(bad)} (split R-hat up to "
+                    f"{worst:.3f} > {RHAT_LIMIT}); {advice}")
+    unknown = [n for n, r in rhat.items() if not math.isfinite(r)]
+    if unknown:   # NaN > RHAT_LIMIT is false: it had passed as mixed
+        said.append(f"split R-hat could not be computed for {', '.join(unknown)} (draws "
+                    "that are not finite, or too few): their mixing is unknown")
+    if said:
+        warnings.append("rhat: " + "; ".join(said))
     few = [n for n, e in ess.items() if e < ESS_LIMIT]
     if few:
         warnings.append(f"ess: fewer than {ESS_LIMIT} effective draws for {', '.join(few)} "
@@ -356,6 +391,13 @@ def _summarised(stacked: dict, result, divergent: int, seconds: float, spec,
                   + (("radius", "excess_cv") if spec.closed else ()) if spec.fabric_free
                   else tuple(name for name in summary if name != "sigma"))
     n_prob = fold_probabilities(result.criterion) or {result.n: 1.0}
+    own = n_prob.get(result.n, 0.0)
+    if own < COUNT_LIMIT:   # the count was chosen by another rule (a silhouette's nodes)
+        best = max(n_prob, key=n_prob.get)
+        warnings.append(f"count: the criterion gives the fitted count n = {result.n} a "
+                        f"probability of {own:.3f} (n = {best}: {n_prob[best]:.3f}); the count "
+                        "was chosen by another rule, and the intervals hold at n = "
+                        f"{result.n} alone")
     return Posterior(draws=stacked, summary=summary, rhat=rhat, ess=ess,
                      n_probabilities=n_prob, divergences=divergent, seconds=seconds,
                      warnings=tuple(warnings), identified=identified, upper_limits=limits,
