@@ -101,19 +101,35 @@ _UNIT = r"(mm|cm|dm|m|km|µm|um|in|inch|inches|ft|px|pixels?)"
 _COLUMN = re.compile(rf"([xy])\s*(?:[(\[]\s*{_UNIT}\s*[)\]]|[_/ ]\s*{_UNIT})?")
 
 
+_DECIMAL_COMMA = re.compile(r"[-+]?\d+,\d*(?:[eE][-+]?\d+)?")
+
+
 def _delimiter(line: str):
     """The delimiter of a CSV's rows, from its first: a tab, a semicolon (a spreadsheet's
-    where the decimal mark is a comma), a comma, else runs of white space (`None`)."""
-    for d in ("\t", ";", ","):
+    where the decimal mark is a comma), a comma, else runs of white space (`None`), and
+    whether the decimal mark is a comma. Numbers with decimal commas apart by spaces
+    (`11,560 0,914`) are white space's, with decimal commas."""
+    for d in ("\t", ";"):
         if d in line:
-            return d
-    return None
+            return d, True
+    cells = line.split()
+    if len(cells) >= 2 and all(_DECIMAL_COMMA.fullmatch(c) for c in cells):
+        return None, True
+    return ("," if "," in line else None), False
 
 
 def _cells(line: str, delimiter) -> list:
     # quotes around a cell ("x","y") are a spreadsheet's, not part of the name or number
     return [c.strip().strip('"\'').strip()
             for c in (line.split(delimiter) if delimiter else line.split())]
+
+
+def _filled(cells: list) -> list:
+    """The cells without the empty ones that a trailing delimiter leaves at a row's end."""
+    end = len(cells)
+    while end and cells[end - 1] == "":
+        end -= 1
+    return cells[:end]
 
 
 def _number(cell: str, decimal_comma: bool) -> float:
@@ -130,7 +146,8 @@ def _header_columns(path: Path, cells: list) -> tuple[int, int]:
             if unit not in (None, "cm"):
                 raise CurveFileError(f"{path}: column {cell!r} is in {unit}; fitkoch takes cm: "
                                      f"convert the values (and name the column {m.group(1)} or "
-                                     f"{m.group(1)} (cm))")
+                                     f"{m.group(1)} (cm)), or name it {m.group(1)} and give the "
+                                     f"command line's --scale (cm per {unit})")
             found[m.group(1)] = i
     if "x" not in found or "y" not in found:
         raise CurveFileError(f"{path}: expected a header with columns x,y, found "
@@ -161,8 +178,14 @@ def _from_csv(path: Path) -> np.ndarray:
         raise CurveFileError(f"{path}: the file is empty" if not any(ln.strip() for _, ln in
                                                                     numbered)
                              else f"{path}: no rows of numbers, only comments")
-    delimiter = _delimiter(lines[0][1])
-    comma = delimiter in (";", "\t")
+    sep = re.fullmatch(r"\s*sep=(.)\s*", lines[0][1])   # a spreadsheet's first line
+    if sep is not None:
+        lines = lines[1:]
+        if not lines:
+            raise CurveFileError(f"{path}: no rows after its 'sep=' line")
+    delimiter, comma = _delimiter(lines[0][1])
+    if sep is not None:
+        delimiter, comma = sep.group(1), sep.group(1) != ","
     first = _cells(lines[0][1], delimiter)
     try:
         [_number(c, comma) for c in first]
@@ -181,9 +204,15 @@ def _from_csv(path: Path) -> np.ndarray:
         else:
             raise CurveFileError(f"{path}: {len(first)} column(s) and no header: name the "
                                  f"columns x and y in a first row, or give two columns")
+    width = len(_filled(first))
     data = []
     for line, text in lines:
         r = _cells(text, delimiter)
+        if len(_filled(r)) > width:   # `1,5,2,5` read as x = 1, y = 5 had been fitted
+            raise CurveFileError(
+                f"{path}: line {line} has {len(_filled(r))} cells where the "
+                f"{'header' if headed else 'first row'} has {width}: numbers with decimal "
+                "commas in a comma-separated file? Save it with semicolons, or decimal points")
         try:
             data.append((_number(r[ix], comma), _number(r[iy], comma)))
         except (ValueError, IndexError):
@@ -228,8 +257,9 @@ def read_curve(path) -> np.ndarray:
             pts = np.load(path, allow_pickle=False)
         elif suffix == ".npz":
             with np.load(path, allow_pickle=False) as z:
-                if "x" in z and "y" in z:
-                    pts = np.stack([np.ravel(z["x"]), np.ravel(z["y"])], -1)
+                named = {name.lower(): name for name in z.files}
+                if "x" in named and "y" in named:   # x and y, or X and Y
+                    pts = np.stack([np.ravel(z[named["x"]]), np.ravel(z[named["y"]])], -1)
                 elif len(z.files) == 1:
                     pts = z[z.files[0]]
                 else:

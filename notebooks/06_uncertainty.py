@@ -79,13 +79,16 @@ def g2(x):
 #
 # Two 6-fold hems of `data_synthetic/`, their fabric lengths given: one with low jitter
 # and 0.05 cm of noise, one with high jitter and no noise. The truth for `k` and `f` is the
-# jitter each hem really has (as in notebook 4).
+# jitter each hem really has (as in notebook 4). They are fitted with `prior="fitted"` (the
+# latents' scales `k` and `f` estimated with the fit), under which the posterior's intervals
+# are calibrated (section 6.2); the posterior of a fit under the fits' default fixed prior
+# warns `prior`, and `fitkoch fit --posterior` fits with the fitted prior unless told.
 
 # %%
 HEMS = ["open_n06_low_noise005_even_rev.csv", "open_n06_high_noise000_even.csv"]
 fits, posts = {}, {}
 for name in HEMS:
-    fits[name] = fk.fit_hem(read(name), fabric=MANIFEST[name]["fabric"])
+    fits[name] = fk.fit_hem(read(name), fabric=MANIFEST[name]["fabric"], prior="fitted")
     posts[name] = fk.posterior(fits[name], **SAMPLING)
 
 # %% [markdown]
@@ -165,8 +168,12 @@ plt.show()
 # instead (the turns' scale that the data allow, linearised at the fit with the turns free).
 #
 # With 100 hems a coverage is known to about ±3 points (binomial), so all four posterior
-# figures are within the 85–95 % a calibrated 90 % interval should give. The same numbers
-# as bars, typed into the cell below from that table.
+# figures are within the 85–95 % a calibrated 90 % interval should give. They are the
+# fitted prior's. Under the fits' default fixed prior (weight 0.05) the first 40 of the
+# same hems gave `h` 90 %, `e1` 90 %, `k` 88 % and `f` **70 %** (against 85, 92.5, 92.5 and
+# 92.5 % fitted on those 40; `--prior 0.05`, docs/benchmarks.md "eleventh session"): a
+# fixed scale holds the jittered hems' turns too tight. The same numbers as bars, typed
+# into the cell below from those tables.
 
 # %%
 QUANTITIES = ["h", "e1", "k", "f"]
@@ -175,6 +182,7 @@ COVERAGE = {   # docs/benchmarks.md, 2026-12-23 (percent of hems whose interval 
     "posterior before (3bfe3a5)": [87, 87, 79, 87],
     "Gauss–Newton, held f = 0 ± 0": [95, 93, 92, 63],
     "Gauss–Newton, held f in [0, f_upper]": [95, 96, 94, 95],
+    "posterior, fits' fixed prior 0.05 (first 40)": [90, 90, 88, 70],
 }
 fig, ax = plt.subplots(figsize=(7, 3.2), layout="constrained")
 width = 0.8 / len(COVERAGE)
@@ -209,7 +217,7 @@ plt.show()
 # fabric length now free:
 
 # %%
-free_fit = fk.fit_hem(read(HEMS[0]))
+free_fit = fk.fit_hem(read(HEMS[0]))   # (the ridge, not calibration: the default prior)
 free = fk.posterior(free_fit, **SAMPLING)
 print("identified:", ", ".join(free.identified))
 
@@ -305,7 +313,7 @@ plt.show()
 # NBVAL_IGNORE_OUTPUT
 image = Path(DRAPE_REAL) / DRAPE_IMAGE
 if image.is_file():
-    drape = fk.fit_image(image, scale=DRAPE_SCALE)
+    drape = fk.fit_image(image, scale=DRAPE_SCALE, prior="fitted")
     real = fk.posterior(drape.result, draws=100, chains=2, warmup=50, seed=0)
     print(f"{image.name}: n = {drape.result.n}")
     for q in ("fold_height", "second_level", "k", "f", "excess_cv", "radius"):

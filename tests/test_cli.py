@@ -465,6 +465,41 @@ def test_whole_and_an_odd_count_on_a_silhouette_are_said_so(drape_png, capsys, m
     assert "--whole" not in err
 
 
+def test_a_closed_outline_file_searches_to_its_nodes_and_gives_its_drape_test(
+        tmp_path, capsys, monkeypatch):
+    """A closed outline exported by another tool: the fold search reaches two nodes past the
+    outline's own (a 20-node outline had been searched to 24 folds and fitted with 2 nodes);
+    with a drape test's diameters given, the row has the drape metrics and their warnings
+    (the diameters had been passed over, and a pixel export without --scale fitted as a
+    drape 1.8 m across with no word); open point files say the diameters are unused."""
+    import json
+
+    seen = []
+    monkeypatch.setattr(fk, "fit_closed", lambda points, **kw: seen.append(kw) or _stub_fit(
+        n=40, radius=12.0))
+    ang = np.linspace(0, 2 * np.pi, 2000, endpoint=False)
+    r = 12 + 1.5 * np.cos(20 * ang)                      # 20 nodes, 12 cm round: in cm
+    target = fk.write_curve(tmp_path / "t40.csv", np.c_[r * np.cos(ang), r * np.sin(ang)])
+    rc, out, err = run(["fit", target, "--closed", "--json", "--jobs", "1"], capsys)
+    row = json.loads(out)
+    assert rc == 0 and seen[0]["n_range"] == (4, 44) and "drape_coefficient" not in row
+    rc, out, err = run(["fit", target, "--closed", "--json", "--jobs", "1",
+                        "--specimen-diameter", "30"], capsys)
+    row = json.loads(out)
+    assert row["outline_nodes"] == 20 and 0 < row["drape_coefficient"] < 1
+    assert not any(w.startswith("drape_scale") for w in row["warnings"])
+    rc, out, err = run(["fit", target, "--closed", "--json", "--jobs", "1", "--scale", "7.3",
+                        "--specimen-diameter", "30"], capsys)   # pixels taken for mm, say
+    row = json.loads(out)
+    assert row["drape_coefficient"] > 1 and row["ok"] is False
+    assert any(w.startswith("drape_scale") for w in row["warnings"])
+    monkeypatch.setattr(fk, "fit_hem", lambda points, **kw: _stub_fit())
+    rc, out, err = run(["fit", _stub_hem(tmp_path), "--jobs", "1", "--disc-diameter", "18"],
+                       capsys)
+    assert "fitkoch: --disc-diameter unused: the drape coefficient is for silhouettes and " \
+           "--closed outlines" in err
+
+
 def test_json_rows_are_strict_json_without_nan(tmp_path, capsys, monkeypatch):
     """A value that is not a number (a drape test with fewer than two nodes has no
     `node_spacing_cv`) is `null` in a JSON row and empty in the summary: Python had
@@ -548,6 +583,28 @@ def test_posterior_shows_in_text_rows_and_the_summary_not_for_unidentified(tmp_p
     rc, out, _ = run(["fit", target, "--jobs", "1", "--posterior", "40", "--n", "8"], capsys)
     line = out.splitlines()[1]
     assert line.endswith(", n = 8 fixed") and "P(n" not in line
+
+
+def test_posterior_fits_with_the_fitted_prior_unless_told(tmp_path, capsys, monkeypatch):
+    """`--posterior` with the fixed prior gave intervals of `f` that held the truth in 70 %
+    of 40 synthetic hems; it now fits with `--prior fitted` (92 %), said once, unless
+    `--prior` is given. Without `--posterior` the default stays 0.05."""
+    from fitkoch._fit.posterior import Posterior
+
+    post = Posterior(draws={"h": np.zeros((4, 10))}, summary={}, rhat={}, ess={},
+                     n_probabilities={8: 1.0}, divergences=0, seconds=1.0, warnings=(),
+                     identified=(), upper_limits={})
+    monkeypatch.setattr(fk, "posterior", lambda result, **kw: post)
+    priors = []
+    monkeypatch.setattr(fk, "fit_hem", lambda points, **kw: priors.append(kw["prior"]) or
+                        _stub_fit())
+    target = _stub_hem(tmp_path)
+    rc, out, err = run(["fit", target, "--jobs", "1", "--posterior", "40"], capsys)
+    assert rc == 0 and priors == ["fitted"]
+    assert err.count("fitkoch: note: --posterior fits with --prior fitted") == 1
+    for flags, prior in ((["--posterior", "40", "--prior", "0.05"], 0.05), ([], 0.05)):
+        rc, out, err = run(["fit", target, "--jobs", "1", *flags], capsys)
+        assert priors[-1] == prior and "note" not in err
 
 
 @pytest.mark.parametrize("draws, words", [

@@ -63,6 +63,11 @@ CSV_AS_USERS_WRITE_THEM = [
     ("comment lines", "# traced 2026-12-24\nx,y\n1,2\n# a gap here\n3,4\n5,6\n# end\n"),
     ("a commented header, numpy.savetxt's", "# x,y\n1,2\n3,4\n5,6\n# the footer\n"),
     ("a commented header naming the columns", "# a note\n# y x\n2 1\n4 3\n6 5\n"),
+    # a spreadsheet's "sep=" first line (Excel's); it had been taken for the header
+    ("Excel's sep= line", "sep=;\nx;y\n1;2\n3,0;4\n5;6\n"),
+    # decimal commas apart by spaces: "expected a header ... found 1,0 2,0"
+    ("spaces and decimal commas", "1,0 2,0\n3,0 4,0\n5 6,0\n"),
+    ("a trailing delimiter", "x,y,\n1,2,\n3,4,\n5,6\n"),
 ]
 
 
@@ -97,7 +102,7 @@ def test_curve_csv_errors_name_the_line_of_the_file(tmp_path):
         fk.read_curve(path)
 
 
-@pytest.mark.parametrize("kind", ["npy", "npz_xy", "npz_single"])
+@pytest.mark.parametrize("kind", ["npy", "npz_xy", "npz_XY", "npz_single"])
 def test_read_curve_numpy_files(tmp_path, rng, kind):
     pts = rng.normal(size=(20, 2))
     if kind == "npy":
@@ -106,6 +111,9 @@ def test_read_curve_numpy_files(tmp_path, rng, kind):
     elif kind == "npz_xy":
         path = tmp_path / "c.npz"
         np.savez(path, x=pts[:, 0], y=pts[:, 1])
+    elif kind == "npz_XY":   # had been refused: "expected arrays x and y"
+        path = tmp_path / "c.npz"
+        np.savez(path, X=pts[:, 0], Y=pts[:, 1])
     else:
         path = tmp_path / "c.npz"
         np.savez(path, curve=pts)
@@ -137,6 +145,12 @@ BAD_FILES = [
     ("header.csv", "x,y\n", "0 points"),
     ("wide_noheader.csv", "1,2,3\n4,5,6\n7,8,9\n", "3 column(s) and no header"),
     ("in_mm.csv", "x_mm,y_mm\n1,2\n3,4\n5,6\n", "column 'x_mm' is in mm; fitkoch takes cm"),
+    ("in_px.csv", "x (px),y (px)\n1,2\n3,4\n5,6\n", "or name it x and give the command "
+                                                   "line's --scale (cm per px)"),
+    # decimal commas in a comma-separated file (quoted or not): 1,5 read as x = 1, y = 5
+    ("decimal_commas.csv", 'x,y\n"1,5","2,5"\n"3,5","4,5"\n"5,5","6,5"\n',
+     "line 2 has 4 cells where the header has 2: numbers with decimal commas"),
+    ("decimal_commas_bare.csv", "1,5,2,5\n3,5,4,5\n", "4 column(s) and no header"),
     ("in_m.csv", "x [m];y [m]\n1;2\n3;4\n5;6\n", "is in m;"),
     ("malformed.csv", "x,y\n1,2\n3,abc\n5,6\n", "line 3"),
     ("short_row.csv", "x,y\n1,2\n3\n5,6\n", "line 3"),

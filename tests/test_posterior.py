@@ -144,6 +144,27 @@ def test_one_chain_has_an_rhat_and_one_that_cannot_be_computed_is_warned():
     assert "split R-hat could not be computed for h" in said
 
 
+def test_a_posterior_under_the_fixed_prior_says_its_intervals_are_too_narrow(fitted,
+                                                                             monkeypatch):
+    """Under the fits' default fixed prior the 90 % intervals of `f` held the truth in 70 %
+    of 40 synthetic hems (92 % with the fitted prior), and nothing had said so: such a
+    posterior warns `prior`, one of a fitted-prior fit does not. (The chains stubbed: the
+    warning depends on the fit's prior alone.)"""
+    P = importlib.import_module("fitkoch._fit.posterior")
+
+    pts, fixed = fitted
+
+    def chains(theta, args, spec, result, *, keys, draws, **kw):
+        values = np.random.default_rng(0).normal(1.0, 0.01, (len(keys), draws, 11))
+        return values, 0, [dict(log_density=0.0, log_evidence=0.0)] * len(keys)
+
+    monkeypatch.setattr(P, "_sampled", chains)
+    codes = lambda post: [w.split(":")[0] for w in post.warnings]   # noqa: E731
+    assert "prior" in codes(fk.posterior(fixed, draws=40))
+    own = fk.fit_hem(pts, n=6, fabric=150.0, prior="fitted")
+    assert "prior" not in codes(fk.posterior(own, draws=40))
+
+
 def test_a_count_the_criterion_all_but_rules_out_is_warned():
     """A silhouette's node rule can choose a count that the BIC gives no weight (a real
     photo: n = 14 fitted and sampled, P(n = 14) = 0.000, n = 16: 1.000), and nothing had

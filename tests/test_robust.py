@@ -177,6 +177,21 @@ def test_a_closed_outline_traced_in_strokes_out_of_order():
     assert t.order is not None and ref.order is None
 
 
+def test_an_outline_that_goes_round_twice_is_refused():
+    """Two contours in one file (a tracing tool's two passes, an OpenCV dump of every
+    contour) had been fitted as one outline without a word (rms six times a single one's);
+    one outline, in either direction, from any start, goes round once."""
+    ang = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    ring = np.stack([(20 + 2 * np.cos(8 * ang)) * np.cos(ang),
+                     (20 + 2 * np.cos(8 * ang)) * np.sin(ang)], 1)
+    with pytest.raises(fk.ParameterError, match="goes round its centre 2 times, where one "
+                                                "outline goes round once"):
+        fk.prepare_closed_target(np.vstack([ring, 1.03 * ring]))
+    for once in (ring, ring[::-1], np.roll(ring, 77, axis=0), np.vstack([ring, ring[:1]])):
+        assert targets._turns_round(once - once.mean(0)) in (1, -1)
+        fk.prepare_closed_target(once)
+
+
 def _round_hem(points=300):
     p = fk.KochParams.round_circle(12, radius=12.0, fabric=110.0, h=0.5, e1=0.2)
     pts = np.asarray(fk.buckling_curve(p, key=jax.random.key(2), points=points,

@@ -17,6 +17,13 @@ def _cmd_fit(args) -> int:
     # written, a summary that is a folder): the fits' time is not spent for nothing.
     if args.posterior_out and not args.posterior:
         raise ValueError("--posterior-out needs --posterior")
+    if args.prior is None:
+        # The posterior of a fit under the fixed prior has too narrow intervals of the
+        # amplitudes (`f`'s held the truth in 70 % of 40 synthetic hems, 92 % fitted).
+        args.prior = "fitted" if args.posterior else 0.05
+        chosen = bool(args.posterior)   # said once every check has passed
+    else:
+        chosen = False
     for flag, folder in (("--curve-out", args.curve_out), ("--plot", args.plot),
                          ("--posterior-out", args.posterior_out)):
         if folder:
@@ -31,6 +38,7 @@ def _cmd_fit(args) -> int:
                          "point file)")
     diameters = [flag for flag, v in (("--specimen-diameter", args.specimen_diameter),
                                       ("--disc-diameter", args.disc_diameter)) if v is not None]
+    args.diameters_given = bool(diameters)
     args.specimen_diameter = 30.0 if args.specimen_diameter is None else args.specimen_diameter
     args.disc_diameter = 18.0 if args.disc_diameter is None else args.disc_diameter
     if args.threshold is not None and not 0 < args.threshold < 1:
@@ -64,6 +72,9 @@ def _cmd_fit(args) -> int:
     if args.curve_out or args.plot or args.posterior_out:
         args.output_stems = _output_stems(args.targets)
     _check_clobbering(args, summary)
+    if chosen:
+        print("fitkoch: note: --posterior fits with --prior fitted, under which its "
+              "intervals are calibrated (give --prior to choose)", file=sys.stderr)
     summary = _Summary(summary, bool(args.posterior)) if summary is not None else None
     progress = _Progress(len(args.targets), args.progress or (sys.stderr.isatty() and
                                                               len(args.targets) > 1))
@@ -87,8 +98,11 @@ def _say_what_is_unused(args, images: int, diameters) -> None:
     """One line on stderr for each flag given that these targets (`images` of them images)
     do not use: `--closed` (point files'; an image's outline is a silhouette or a line by
     its shape, or by `--silhouette` and `--line`), the drape test's diameters without
-    `--scale` (no drape coefficient without it). They had been passed over without a
-    word."""
+    `--scale` (no drape coefficient without it) or with open point files only. They had
+    been passed over without a word."""
+    if diameters and not images and not args.closed:
+        print(f"fitkoch: {' and '.join(diameters)} unused: the drape coefficient is for "
+              "silhouettes and --closed outlines", file=sys.stderr)
     if not images:
         return
     if args.closed:
@@ -213,7 +227,8 @@ def _posterior_line(row: dict) -> str:
         parts.append(f"n = {row['n']} fixed")
     elif p is not None:
         parts.append(f"P(n = {row['n']}) = {p:.3f}")
-    trust = "" if not any(w.split(":", 1)[0] in ("rhat", "ess", "divergences", "count")
+    doubt = ("rhat", "ess", "divergences", "count", "prior")   # the posterior's own codes
+    trust = "" if not any(w.split(":", 1)[0] in doubt
                           for w in row.get("warnings", ())) else " (see its warnings)"
     return f"  posterior, 90 %{trust}: " + ", ".join(parts)
 

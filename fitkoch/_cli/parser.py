@@ -223,10 +223,11 @@ def _parser() -> argparse.ArgumentParser:
                     help="residuals: arc-length (ordered points) or chamfer (unordered)")
     ft.add_argument("--solver", choices=("lm", "dogleg", "bfgs"), default="lm",
                     help="optimistix solver: Levenberg-Marquardt (default), Dogleg or BFGS")
-    ft.add_argument("--prior", type=_prior, default=0.05,
+    ft.add_argument("--prior", type=_prior,
                     help="the latent shifts' and turns' prior: its weight (default 0.05: a "
                     "full-range shift costs a residual of 0.05 cm), or 'fitted': scales "
-                    "k and f, estimated with the fit (empirical Bayes; about twice the time)")
+                    "k and f, estimated with the fit (empirical Bayes; about twice the time; "
+                    "the default with --posterior, whose intervals it calibrates)")
     ft.add_argument("--json", action="store_true", help="one JSON object per target per line")
     ft.add_argument("--curve-out", help="folder for the fitted curves (<stem>.csv; a later "
                     "target of a stem already taken, as b/x.csv after a/x.csv: <stem>-2.csv)")

@@ -28,13 +28,32 @@ def _fit_one(path: Path, args) -> dict:
         points = points * scale
     n_min = args.n_min or 2
     n_max = args.n_max or max(24, n_min)
+    extra = ()   # warnings of the drape test's own (a closed outline's, diameters given)
     if args.closed:
+        # The outline's own drape-test nodes: the search reaches two past them (a 20-node
+        # outline had been searched up to 24 folds, 12 nodes, and fitted with 2), and with
+        # a drape test's diameters given, its drape metrics (as a photo's, in cm).
+        try:
+            metrics = fk.drape_metrics(points, scale=1.0,
+                                       specimen_diameter=args.specimen_diameter,
+                                       disc_diameter=args.disc_diameter)
+        except ValueError:   # too few points: the fit says so in its own words
+            metrics = None
+        if metrics is not None:
+            n_max = args.n_max or max(n_max, 2 * metrics.nodes + 4)
         result = fk.fit_closed(points, n=args.n, fabric=args.fabric,
                                n_range=(max(4, n_min), n_max), solver=args.solver,
                                count=args.count or "bic", prior=args.prior,
                                robust=not args.keep_all)
         size = dict(radius=result.radius, chord=result.chord)
         nodes = result.n // 2
+        if args.diameters_given and metrics is not None:
+            m = metrics.as_dict()
+            size.update(outline_nodes=metrics.nodes, drape_coefficient=m["drape_coefficient"],
+                        node_angles=m["node_angles"], node_amplitudes=m["node_amplitudes"],
+                        node_spacing_cv=m["node_spacing_cv"], area=m["area"])
+            extra = fk.drape_warnings(metrics, specimen_diameter=args.specimen_diameter,
+                                      disc_diameter=args.disc_diameter)
     else:
         result = fk.fit_hem(points, n=args.n, fabric=args.fabric,
                             n_range=(n_min, n_max), loss=args.loss,
@@ -45,6 +64,8 @@ def _fit_one(path: Path, args) -> dict:
                nodes=nodes, **size,
                **_fit_fields(result, args, kept), points=len(given), points_fitted=len(points),
                seconds=round(time.perf_counter() - t0, 3), stderr=_stderr_field(result))
+    if extra:
+        row.update(warnings=row["warnings"] + list(extra), ok=False)
     stem = _output_stem(path, args)
     _add_posterior(row, result, args, stem)
     if args.curve_out:   # in the file's own units, as an image's curve is in its pixels

@@ -61,6 +61,13 @@ RHAT_APART = 1.2
 LEVEL = 0.9         # the central interval reported
 MIN_CHAIN_DRAWS = POSTERIOR["min_chain_draws"]   # the least draws a chain, and ...
 MAX_DRAWS = POSTERIOR["max_draws"]               # ... the most in all (`_defaults`)
+# The posterior of a fit under the fixed prior (the fits' default): its intervals of the
+# amplitudes are narrower than the data allow (`benchmarks/posterior.py`, docs/benchmarks.md
+# "eleventh session": the first 40 hems).
+FIXED_PRIOR_WARNING = (
+    "prior: the fit's latents had the fixed prior (weight 0.05), under which the 90 % "
+    "intervals held the truth of f in 70 % of 40 synthetic hems (k 88 %, h and e1 90 %); "
+    "fit with prior='fitted' (--prior fitted) for intervals that held it in 92 % (k 92 %)")
 # A fitted count whose probability by the criterion is below this is warned `count` (the
 # node rule of a silhouette can choose a count that BIC all but rules out).
 COUNT_LIMIT = 0.05
@@ -85,7 +92,8 @@ class Posterior(NamedTuple):
     - `divergences`: divergent transitions; `seconds`: the sampling's time (compilation
       included); `warnings`: `"code: text"` where the draws are not to be trusted
       (`rhat`, `ess`, `divergences`; `count` where the criterion gives the fitted count
-      less than `COUNT_LIMIT`).
+      less than `COUNT_LIMIT`; `prior` where the fit had the fixed prior, under which the
+      amplitudes' intervals are too narrow: fit with `prior="fitted"`).
     - `modes`: per chain, its start's `log_density` and Laplace `log_evidence` (the chains
       share one start unless `spread` > 0).
     - `identified`: the quantities that the data determine (the fabric length free: the fold
@@ -221,8 +229,10 @@ def posterior(result, *, draws: int = 1000, chains: int = POSTERIOR["chains"],
         # The same for the shifts, which the fit always frees: where the criterion would
         # not keep them (Wald's approximation of the BIC difference), `k` is bounded.
         limits["k"] = float(np.quantile(stacked["k"], LEVEL))
+    weights = np.asarray(args["prior"], np.float64)
+    fixed = bool(np.all(np.abs(weights - FIXED_PRIOR) <= 1e-9 * FIXED_PRIOR))
     return _summarised(stacked, result, divergent, time.perf_counter() - t0, spec, limits,
-                       modes)
+                       modes, extra=(FIXED_PRIOR_WARNING,) if fixed else ())
 
 
 def _shifts_detected(theta, args, spec, result) -> bool:
@@ -343,8 +353,9 @@ def _chains(keys, starts, metrics, theta, args, setup: dict, *, spec, warmup: in
 
 
 def _summarised(stacked: dict, result, divergent: int, seconds: float, spec,
-                limits: dict, modes=()) -> Posterior:
-    """Medians, intervals and diagnostics of the draws `{name: (chains, draws)}`."""
+                limits: dict, modes=(), extra=()) -> Posterior:
+    """Medians, intervals and diagnostics of the draws `{name: (chains, draws)}`; `extra`:
+    warnings of the caller's, first."""
     import blackjax
 
     keep = [name for name in stacked
@@ -364,7 +375,7 @@ def _summarised(stacked: dict, result, divergent: int, seconds: float, spec,
         with jax.numpy_dtype_promotion("standard"):   # blackjax mixes int and float
             rhat[name] = float(blackjax.rhat(jnp.asarray(v)))   # one chain too: it is split
             ess[name] = float(blackjax.ess(jnp.asarray(v)))
-    warnings, said = [], []
+    warnings, said = list(extra), []
     bad = [n for n, r in rhat.items() if r > RHAT_LIMIT]
     if bad:
         worst = max(rhat[n] for n in bad)

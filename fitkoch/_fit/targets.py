@@ -390,6 +390,14 @@ def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLE
                      dropped=tuple(int(i) for i in dropped), reversed=bool(flip), order=joined)
 
 
+def _turns_round(loop) -> int:
+    """How many times the closed polyline `loop` (about the origin) goes round the origin:
+    its winding number, from the angles of its points, the closing step included."""
+    a = np.unwrap(np.arctan2(loop[:, 1], loop[:, 0]))
+    last = (a[0] - a[-1] + np.pi) % (2 * np.pi) - np.pi   # the step from the last point back
+    return int(round((a[-1] - a[0] + last) / (2 * np.pi)))
+
+
 def prepare_closed_target(points, *, ordered: bool | None = None,
                           samples: int = SAMPLES, drop=None) -> ClosedTarget:
     """Centre a closed hem target (the centroid of its outline) and resample it by arc length
@@ -418,6 +426,11 @@ def prepare_closed_target(points, *, ordered: bool | None = None,
     centre = np.array([((x + np.roll(x, -1)) * cross).sum(),
                        ((y + np.roll(y, -1)) * cross).sum()]) / (6 * area)
     local = loop - centre
+    turns = _turns_round(local)
+    if abs(turns) >= 2:   # had been fitted without a word (rms six times a single one's)
+        raise ParameterError(f"the closed hem target goes round its centre {abs(turns)} "
+                             "times, where one outline goes round once: two outlines in one "
+                             "file, or one traced twice?")
     res = resample_arclength(local, samples, closed=True, xp=np)
     gaps = _gaps(local, closed=True) if ordered else np.zeros((0, 2))
     live = _live(gaps, len(res), bool, closed=True)
