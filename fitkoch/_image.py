@@ -422,7 +422,9 @@ def drape_metrics(points, *, scale: float | None = None, specimen_diameter: floa
       is known, else `None`.
 
     **Arguments:** `points` `(N, 2)`; `scale`, cm per unit of `points` (pixels, say), or
-    `None`; the specimen's and the support disc's diameters (cm)."""
+    `None`; the specimen's and the support disc's diameters (cm). A coefficient outside
+    [0, 1] (a wrong scale or diameter, half an outline) is returned as it is:
+    `drape_warnings` says so."""
     p = np.asarray(points, dtype=float)
     if p.ndim != 2 or p.shape[1] != 2 or len(p) < 8 or not np.all(np.isfinite(p)):
         raise ValueError("drape metrics need a closed outline of at least 8 finite points (N, 2)")
