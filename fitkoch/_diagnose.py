@@ -342,7 +342,7 @@ def _warn_misfit(result, s: _Stats | None, closed: bool) -> list:
     return []
 
 
-def fit_warnings(result, points, *, closed: bool | None = None, outliers=(),
+def fit_warnings(result, points, *, closed: bool | None = None, outliers=None,
                  ordered: bool | None = None, gaps=None) -> tuple[str, ...]:
     """Why a fit is not to be taken as a measurement of the cloth.
 
@@ -356,7 +356,9 @@ def fit_warnings(result, points, *, closed: bool | None = None, outliers=(),
     - `closed`: whether the fit is of a closed curve; `None` (the default): as the result
       says (a closed fit has a finite `radius`).
     - `outliers`: indices into `points` of the points the fit left out; they are left out
-      of the residual statistics too.
+      of the residual statistics too. `None` (the default): the result's own `outliers`
+      where it has them (a `FitResult` does), else none (`()` had been the default, and a
+      fit's own points gave a list without its `outliers` warning).
     - `ordered`: whether `points` run in order along the curve, as the fit took them
       (`looks_closed`, `looks_open` look only at ordered points); `None`: decided from
       their spacing, as the fits decide it.
@@ -372,6 +374,8 @@ def fit_warnings(result, points, *, closed: bool | None = None, outliers=(),
     from ._params import points_array
 
     points = points_array(points, "fit_warnings")
+    if outliers is None:
+        outliers = getattr(result, "outliers", ())
     closed = bool(np.isfinite(float(result.radius))) if closed is None else bool(closed)
     outliers = _checked_outliers(outliers, len(points))
     stats = _inlier_stats(result, points, closed, outliers)

@@ -10,9 +10,8 @@ One code path for the geometry. `fold_polylines` builds the folds level by level
 - relaxed (`tau > 0`): the same gates are sigmoids of the fold's relative shortfall
   `(L_i - length) / (tau·L_i)`, a smooth surrogate whose `tau -> 0` limit is the hard rule.
 
-The random parts of the model are the standard draws `ξ ∈ [-1, 1]` (`StandardDraws`): one
-per interior division point (shift `k·ξ`) and one per apex (turn `f·ξ`). They come from a JAX
-PRNG key or are passed in, so a fit can treat them as latent parameters.
+The random parts are the standard draws `ξ ∈ [-1, 1]` (`StandardDraws`), one per interior
+division point (shift `k·ξ`) and one per apex (turn `f·ξ`), from a key or given (a fit's latents).
 """
 
 from __future__ import annotations
@@ -25,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._params import KochParams, ParameterError, _require_key_for_jitter
+from ._params import KochParams, ParameterError, _require_key_for_jitter, validate_koch
 from ._spline import bspline_curve, resample_arclength
 
 __all__ = [
@@ -423,8 +422,8 @@ SAMPLES_PER_FOLD = 4   # `buckling_curve`'s fewest samples a fold (a fold is 4 s
 
 
 def _require_one_curve(params, draws) -> None:
-    """`buckling_curve`'s checks of what it was given: a `KochParams` of one curve (scalar
-    values, not traced) and `StandardDraws` or None; a one-line error where not."""
+    """`buckling_curve`'s checks: a valid `KochParams` of one curve (scalar, not traced;
+    `eqx.tree_at` builds one unchecked), `StandardDraws` or None; one line where not."""
     if not isinstance(params, KochParams):
         raise TypeError(f"buckling_curve needs a KochParams; got {type(params).__name__}")
     leaves = (params.chord, params.fabric, params.h, params.e1, params.k, params.f)
@@ -438,6 +437,7 @@ def _require_one_curve(params, draws) -> None:
                                  "generate_curve over a batch")
     if draws is not None and not isinstance(draws, StandardDraws):
         raise TypeError(f"draws must be StandardDraws (or None); got {type(draws).__name__}")
+    validate_koch(params.n, *leaves, params.closed)
 
 
 def buckling_curve(params: KochParams, *, key=None, draws=None, mode: str = "free",

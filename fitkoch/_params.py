@@ -165,12 +165,36 @@ class KochParams(eqx.Module):
         (self.chord, self.fabric, self.h, self.e1, self.k, self.f) = (
             x.astype(dtype) for x in leaves)
         self.n = n if isinstance(n, bool) else (int(n) if _integral(n) else n)
+        if not isinstance(closed, (bool, np.bool_)):
+            # `closed="no"` had been taken as True
+            raise ParameterError(f"closed = {closed!r} must be True or False")
         self.closed = bool(closed)
 
     def __check_init__(self):
         leaves = (self.chord, self.fabric, self.h, self.e1, self.k, self.f)
+        names = ("chord", "fabric", "h", "e1", "k", "f")
+        try:
+            np.broadcast_shapes(*(np.shape(x) for x in leaves))
+        except ValueError:
+            # A batch of 2 h's with 3 e1's had failed 13 frames inside JAX, at generation.
+            shaped = ", ".join(f"{a} {tuple(np.shape(x))}" for a, x in zip(names, leaves)
+                               if np.ndim(x))
+            raise ParameterError(f"the parameters' shapes do not broadcast together ({shaped}):"
+                                 " give a batch one shape") from None
         if _concrete(*leaves):
             validate_koch(self.n, *leaves, self.closed)
+
+    def __repr__(self) -> str:
+        # Equinox's repr showed `h=f32[]`: the values are what a reader wants to see.
+        def value(x):
+            if isinstance(x, jax.core.Tracer) or np.ndim(x):
+                return f"{jnp.dtype(x.dtype).name}{list(np.shape(x))}"
+            return f"{float(x):.6g}"
+
+        fields = ", ".join(f"{a}={value(getattr(self, a))}"
+                           for a in ("chord", "fabric", "h", "e1", "k", "f"))
+        return (f"KochParams(n={self.n}, {fields}"
+                f"{', closed=True' if self.closed else ''})")
 
     @classmethod
     def round_circle(cls, n: int, radius, fabric, h, e1, k=0.0, f=0.0) -> "KochParams":

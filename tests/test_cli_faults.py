@@ -268,6 +268,23 @@ def test_equal_stems_keep_their_outputs_apart(tmp_path, capsys, stub_fit):
     assert sorted(p.name for p in plots.iterdir()) == ["x-2.png", "x.png"]
 
 
+def test_missing_output_folders_are_made_once_every_check_has_passed(tmp_path, capsys,
+                                                                     stub_fit):
+    """The README's `--plot annotated/` had been refused until the user made the folder."""
+    target = hem(tmp_path / "hem.csv")
+    plots, draws = tmp_path / "annotated", tmp_path / "out" / "draws"
+    flags = ["--plot", plots, "--curve-out", tmp_path / "curves"]
+    rc, _, err = run(["fit", target, "--jobs", "1", "--fabric", "-1", *flags], capsys)
+    assert rc == 2 and not plots.exists() and not (tmp_path / "curves").exists()
+    rc, _, err = run(["fit", target, "--jobs", "1", *flags], capsys)
+    assert rc == 0, err
+    assert [p.name for p in plots.iterdir()] == ["hem.png"]
+    assert [p.name for p in (tmp_path / "curves").iterdir()] == ["hem.csv"]
+    rc, _, err = run(["fit", target, "--jobs", "1", "--posterior", "40", "--posterior-out",
+                      draws, "--n", "0"], capsys)   # refused: nothing made
+    assert rc == 2 and not (tmp_path / "out").exists(), err
+
+
 def test_output_stems():
     stems = targets._output_stems(["a/x.csv", "b/x.csv", "./a/x.csv", "c/x-2.csv", "x.png",
                                 "d/y.npz"])
@@ -278,7 +295,7 @@ def test_output_stems():
 def fit_outputs():
     cases = {"summary_folder": lambda t: ["--summary", _mkdir(t / "s.csv")],
              "summary_no_folder": lambda t: ["--summary", t / "no" / "s.csv"],
-             "curve_out_missing": lambda t: ["--curve-out", t / "no"],
+             "curve_out_under_a_file": lambda t: ["--curve-out", t / "hem.csv" / "no"],
              "plot_file": lambda t: ["--plot", t / "hem.csv"]}
     if Path("/proc/self").is_dir():
         cases["curve_out_proc"] = lambda t: ["--curve-out", "/proc"]

@@ -412,6 +412,10 @@ def test_outliers_are_counted_and_left_out_of_the_residuals(rng):
     assert codes(fk.fit_warnings(stub, points, closed=False)) == ["misfit"]
     (w,) = fk.fit_warnings(stub, points, closed=False, outliers=tuple(range(100, 140)))
     assert w == "outliers: 40 points (10.0 %) were treated as outliers and left out."
+    # by default, the result's own outliers (a FitResult's; `()` had been the default)
+    own = dataclasses.replace(stub, outliers=tuple(range(100, 140)))
+    assert fk.fit_warnings(own, points, closed=False) == (w,)
+    assert codes(fk.fit_warnings(own, points, closed=False, outliers=())) == ["misfit"]
     # an index given twice is one outlier; one that is not a point's is refused (it was
     # counted: 3 "outliers" of 400 points where two existed)
     (w,) = fk.fit_warnings(stub, points, closed=False,

@@ -1,5 +1,6 @@
 """Fitting hem curves (issue: fitting; in progress): recovery on synthetic open hems."""
 
+import dataclasses
 import re
 
 import jax
@@ -600,3 +601,23 @@ def test_standard_errors_match_the_spread_over_noise_draws(noise_draws):
         rmse = np.sqrt(np.mean([(getattr(r, name) - truth) ** 2 for r in fits]))
         se = np.median([r.stderr[name] for r in fits])
         assert 1 / limit <= rmse / se <= limit, (name, rmse, se)
+
+
+def test_generator_params_draw_new_hems_of_the_fitted_amplitudes(noise_draws):
+    """`params` holds the scales of the fit's `draws` (a researcher's parametric bootstrap
+    from it drew folds three to four times as irregular as the fitted hem's); new hems
+    like the fitted one come from `generator_params()`."""
+    truth, _, fits = noise_draws
+    for r in (fits["fixed"][0], fits["fitted"][0]):
+        g = r.generator_params()
+        assert (float(g.k), float(g.f)) == pytest.approx((r.k, r.f), rel=1e-12)
+        assert (g.n, float(g.h), float(g.e1), float(g.fabric)) == (
+            r.params.n, float(r.params.h), float(r.params.e1), float(r.params.fabric))
+        drawn = [_realised(g, fk.buckling_curve(g, key=jax.random.key(s), points=300))
+                 for s in range(20)]
+        for name in ("k", "f"):
+            mean = np.mean([d[name] for d in drawn])
+            assert mean == pytest.approx(getattr(r, name), rel=0.25), (name, mean)
+    big = fits["fixed"][0]
+    with pytest.raises(fk.ParameterError, match="f = "):
+        dataclasses.replace(big, f=2.0).generator_params()

@@ -1,6 +1,7 @@
 """Parameter pytrees: validation names the bad parameter; valid values build array leaves."""
 
 import math
+import re
 
 import jax
 import jax.numpy as jnp
@@ -102,6 +103,39 @@ def test_batched_params_are_validated():
         koch(fabric=fabric, h=np.array([0.5, 1.2, 0.5]))
     with pytest.raises(fk.ParameterError, match=r"^fabric = "):
         koch(fabric=np.array([150.0, 90.0, 170.0]))
+    # leaves that do not broadcast are refused at construction, naming them (a batch of
+    # 2 h's with 3 e1's had failed inside JAX, at generation, 13 frames deep)
+    with pytest.raises(fk.ParameterError, match=re.escape(
+            "the parameters' shapes do not broadcast together (h (2,), e1 (3,))")):
+        koch(h=np.array([0.4, 0.5]), e1=np.array([0.1, 0.2, 0.3]))
+
+
+def test_closed_is_true_or_false():
+    """`closed="no"` had been taken as True."""
+    assert koch(closed=np.bool_(False)).closed is False
+    for bad in ("no", 1, None):
+        with pytest.raises(fk.ParameterError, match=r"^closed = .* must be True or False"):
+            koch(closed=bad)
+
+
+def test_repr_shows_the_values():
+    """Equinox's repr had shown `h=f64[]`, hiding the numbers."""
+    assert repr(koch()) == "KochParams(n=8, chord=100, fabric=150, h=0.5, e1=0.2, k=2, f=0.3)"
+    assert repr(fk.KochParams.round_circle(n=6, radius=10, fabric=90.0, h=0.5, e1=0.1)) == (
+        "KochParams(n=6, chord=62.8319, fabric=90, h=0.5, e1=0.1, k=0, f=0, closed=True)")
+    assert "fabric=float64[3]" in repr(koch(fabric=np.array([150.0, 160.0, 170.0])))
+
+
+def test_buckling_curve_checks_params_that_skipped_their_checks():
+    """`eqx.tree_at`, Equinox's way to change a field, builds a module without its checks:
+    `buckling_curve` drew a curve of `h = 2` and of a fabric below the chord."""
+    import equinox as eqx
+
+    for field, value, says in (("h", 2.0, "h = 2 is out of range"),
+                               ("fabric", 90.0, "fabric = 90 is out of range")):
+        bad = eqx.tree_at(lambda m: getattr(m, field), koch(), jnp.asarray(value))
+        with pytest.raises(fk.ParameterError, match=re.escape(says)):
+            fk.buckling_curve(bad, key=jax.random.key(0))
 
 
 # ------------------------------------------------------------------ curtain / skirt

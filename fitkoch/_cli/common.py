@@ -59,6 +59,31 @@ def _writable_folder(folder, what: str) -> Path:
     return folder
 
 
+def _output_folder(folder, what: str) -> Path | None:
+    """An output folder of per-target files (`--plot DIR`), checked before any work: where
+    it exists, that a file can be made in it (`_writable_folder`); where it does not, that
+    its nearest existing parent is a folder that one can be made in. **Returns:** the folder
+    to make (`_make_folders`, once every check has passed), or None where it exists: the
+    README's `--plot annotated/` had been refused until the user made the folder."""
+    folder = Path(folder)
+    if folder.exists():
+        _writable_folder(folder, what)
+        return None
+    parent = folder.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise NotADirectoryError(f"{parent}: is a file, not a folder to make {folder} in "
+                                 f"for {what}")
+    _writable_folder(parent, f"{what} (to make {folder})")
+    return folder
+
+
+def _make_folders(folders) -> None:
+    for folder in folders:
+        folder.mkdir(parents=True, exist_ok=True)
+
+
 def _one_line(err: BaseException) -> str:
     return " ".join(str(err).split()) or type(err).__name__
 

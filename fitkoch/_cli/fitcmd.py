@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import _one_line, _out_path, _strict, _writable_folder
+from .common import _make_folders, _one_line, _out_path, _output_folder, _strict
 from .outputs import _Progress, _Summary
 from .targets import _output_stem, _output_stems
 from .workers import _fit_rows
@@ -24,10 +24,9 @@ def _cmd_fit(args) -> int:
         chosen = bool(args.posterior)   # said once every check has passed
     else:
         chosen = False
-    for flag, folder in (("--curve-out", args.curve_out), ("--plot", args.plot),
-                         ("--posterior-out", args.posterior_out)):
-        if folder:
-            _writable_folder(folder, f"{flag} files")
+    to_make = [_output_folder(folder, f"{flag} files")
+               for flag, folder in (("--curve-out", args.curve_out), ("--plot", args.plot),
+                                    ("--posterior-out", args.posterior_out)) if folder]
     summary = _out_path(args.summary, (".csv",)) if args.summary else None
     if args.closed and args.n is not None and (args.n < 4 or args.n % 2):
         raise ValueError(f"--n {args.n}: a closed curve has an even fold count of 4 or more")
@@ -72,6 +71,7 @@ def _cmd_fit(args) -> int:
     if args.curve_out or args.plot or args.posterior_out:
         args.output_stems = _output_stems(args.targets)
     _check_clobbering(args, summary)
+    _make_folders(f for f in to_make if f is not None)   # every check has passed
     if chosen:
         print("fitkoch: note: --posterior fits with --prior fitted, under which its "
               "intervals are calibrated (give --prior to choose)", file=sys.stderr)

@@ -37,9 +37,12 @@ class FitResult(eqx.Module):
     bias of an amplitude added, see `_stderr`); `criterion`: the BIC of each candidate
     fold count the search fitted, when it was searched (an open hem's search stops once a
     count is decisive, see `fold_search`); `params`, `draws`: the fitted model as the generator
-    takes it (`k` and `f` above are the amplitudes `sqrt(3)·rms` of the fitted folds' actual
-    shifts and turns, which may exceed `params`' scales and, where a fit warns
-    `large_turns`, the generator's range `f < π/2`: build a model from `params`); `curve`:
+    takes it, to rebuild this hem (`generate_curve(params, draws=draws)`). `k` and `f` above
+    are the amplitudes `sqrt(3)·rms` of the fitted folds' actual shifts and turns (the
+    generator's `k`, `f` draw folds of these amplitudes on average), not `params`' scales
+    of `draws`, which may be several times larger: new hems like this one are drawn from
+    `generator_params()`, not from `params`; where a fit warns `large_turns`, `f` may
+    exceed the generator's range `f < π/2`. `curve`:
     the fitted curve in the target's coordinates (an open one running as the target's
     points run; `params`, `draws` from its end towards −x); `sign`: the side of
     fold 1 (open curves, `+1` or `-1` in the model frame); `turns_fitted`: whether the
@@ -100,6 +103,20 @@ class FitResult(eqx.Module):
     rss: float = eqx.field(static=True, default=float("nan"))
     points_count: int = eqx.field(static=True, default=0)
     solution: tuple | None = eqx.field(default=None, repr=False)
+
+    def generator_params(self) -> KochParams:
+        """The fitted cloth as the generator's parameters, to draw new hems like this one
+        (a parametric bootstrap, a simulation): `params` with `k` and `f` the fitted
+        amplitudes. (`params.k`, `params.f` are the scales of `draws`: a hem drawn from
+        them with a fresh key had folds three to four times as irregular as the fitted
+        one's.) A closed fit's new hems share the excess fabric evenly, as the paper's
+        model does. Raises `ParameterError` where the amplitudes lie outside the
+        generator's range (`f ≥ π/2`, which the fit warns `large_turns`)."""
+        import dataclasses
+
+        p = self.params
+        return dataclasses.replace(p, k=jnp.asarray(self.k, p.dtype),
+                                   f=jnp.asarray(self.f, p.dtype))
 
 
 # The quantities `_reported` computes, in order (and whose standard errors `_stderr` gives).
