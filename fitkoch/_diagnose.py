@@ -108,6 +108,18 @@ The codes and their thresholds (module constants, never reassigned):
   outside [0, 1], the outline's area below the support disc's or above the flat
   specimen's, which no drape test gives: the scale (cm per pixel) or the diameters are
   wrong (a scale ten times too large gave a coefficient of 97, ten times too small -0.55).
+  Or the outline's length lies outside `HEM_LENGTH` of the specimen's circumference `π·D`:
+  the hem seen from above is shorter than it is (its folds rise and fall), never longer,
+  and the real drape tests of `../shared/drape_real` measure 0.917-0.966 of it (samples
+  1-9, on which the range was chosen; 0.903-0.959 on the hold-out samples 10-12), from a
+  fabric of drape coefficient 0.12 to one of 0.76. A scale 10 % off had moved a drape
+  test's coefficient from 0.46 to 0.26 or 0.68, a 36 cm specimen given for 30 to 0.27,
+  and a camera tilted to foreshorten the drape by 10 % to 0.36, each without a warning;
+  the length (0.847, 1.040, 0.786 and 0.90 of `π·D`) warns the first three. (A scale 10 %
+  too large is caught on drapes of a ratio over 0.93, most of those measured; 10 % too
+  small below 0.94, about half; a tilt under some 15 % is not.) A point file's
+  outline is checked where it is dense enough to measure its length (`LENGTH_POINTS` a
+  node).
 """
 
 from __future__ import annotations
@@ -141,6 +153,8 @@ GAP_FOLDS_OPEN = 3.0      # gaps: an open hem's gap wider than this many fold wi
 SHARP_EDGE = 2.0          # blur: a sharp photo's edge width (px; real drape tests: 1.75-2) ...
 BLUR_SHARE = 0.1          # ... and the share of a fold's width that the blur beyond it may take
 SHADOW_SHARE = 0.02       # shadow: a silhouette's second tone over this share of its inside
+HEM_LENGTH = (0.85, 1.02)  # drape_scale: an outline's length over the specimen's circumference
+LENGTH_POINTS = 30        # ... measured on outlines of this many points a node or more
 CLOSED_GAP = 0.2          # looks_closed: ordered points ending this share of their extent away
 OPEN_GAP = 0.92           # looks_open: ... or more than this share (closed fits)
 
@@ -450,18 +464,35 @@ def _checked_outliers(outliers, count: int) -> tuple:
 
 
 def drape_warnings(metrics, *, specimen_diameter: float = 30.0,
-                   disc_diameter: float = 18.0) -> tuple[str, ...]:
+                   disc_diameter: float = 18.0, points: int | None = None) -> tuple[str, ...]:
     """A silhouette's `drape_scale` warning (see the module's documentation): its drape
-    coefficient (`metrics`, a `DrapeMetrics`) outside [0, 1]. `()` without a scale (no
-    coefficient) or where it lies inside."""
+    coefficient (`metrics`, a `DrapeMetrics`) outside [0, 1], or its outline's length
+    outside `HEM_LENGTH` of the specimen's circumference. `()` without a scale (no
+    coefficient) or where both lie inside. `points`: the outline's number of points,
+    where it may be too sparse to measure its length (a point file's; `None`: a traced
+    outline, dense)."""
     dc = metrics.drape_coefficient
-    if dc is None or 0 <= dc <= 1:
+    if dc is None:
         return ()
-    which, d = ("disc", disc_diameter) if dc < 0 else ("flat specimen", specimen_diameter)
-    return (f"drape_scale: the outline's area {metrics.area:.4g} cm² is "
-            f"{'below' if dc < 0 else 'above'} the {which}'s ({math.pi * d * d / 4:.4g} cm², "
-            f"{d:g} cm across), so its drape coefficient {dc:.3g} lies outside [0, 1]: the "
-            "scale (cm per pixel) or the diameters are wrong.",)
+    if not 0 <= dc <= 1:
+        which, d = ("disc", disc_diameter) if dc < 0 else ("flat specimen", specimen_diameter)
+        return (f"drape_scale: the outline's area {metrics.area:.4g} cm² is "
+                f"{'below' if dc < 0 else 'above'} the {which}'s ({math.pi * d * d / 4:.4g} "
+                f"cm², {d:g} cm across), so its drape coefficient {dc:.3g} lies outside "
+                "[0, 1]: the scale (cm per pixel) or the diameters are wrong.",)
+    circumference = math.pi * specimen_diameter
+    ratio = metrics.perimeter / circumference
+    dense = points is None or points >= LENGTH_POINTS * max(metrics.nodes, 1)
+    if not dense or HEM_LENGTH[0] <= ratio <= HEM_LENGTH[1]:
+        return ()
+    why = ("longer than the hem itself, which its outline seen from above cannot be"
+           if ratio > 1 else "a hem seen from above is shorter than itself, but by 3-10 % on "
+           "the drape tests measured")
+    return (f"drape_scale: the outline is {metrics.perimeter:.3g} cm long, {ratio:.3f} of the "
+            f"specimen's circumference ({circumference:.3g} cm, {specimen_diameter:g} cm "
+            f"across): {why}. The scale (cm per pixel) or the specimen's diameter is wrong, "
+            "or the camera was not square above the drape (its drape coefficient "
+            f"{dc:.3f} would be wrong with them).",)
 
 
 def blur_warnings(edge: float, points, n: int) -> tuple[str, ...]:

@@ -25,8 +25,8 @@ class ImageError(ValueError):
 
 def read_image(path) -> np.ndarray:
     """An image file (PNG, JPEG, TIFF, BMP, GIF or WebP: grey, colour, either with alpha,
-    8 or 16 bits, CMYK; of an animated image its first frame) as grey levels in [0, 1], float64
-    `(rows, cols)`; an image with alpha is composited on white, and a colour image whose
+    8 or 16 bits, CMYK; of an animated image its first frame; turned upright by its EXIF
+    orientation) as grey levels in [0, 1], float64 `(rows, cols)`; an image with alpha is composited on white, and a colour image whose
     object differs from its background more in colour than in brightness is read along
     its colours' first principal axis (`_pixels.colour_axis`). A clear `ImageError` for a
     missing, empty or unreadable file, a folder or a symbolic link loop."""
@@ -42,13 +42,23 @@ def read_image(path) -> np.ndarray:
     try:
         with warnings.catch_warnings():  # the readers warn as they try one plugin after another
             warnings.simplefilter("ignore")
-            img = iio.imread(p, index=0)   # the first frame of an animated PNG or GIF
+            img = _upright(iio, p)   # the first frame of an animated PNG or GIF
             if img.ndim == 3 and img.shape[-1] == 4 and _mode(iio, p) == "CMYK":
                 # a print shop's JPEG: its four channels are ink, not colour and alpha
-                img = iio.imread(p, index=0, mode="RGB")
+                img = _upright(iio, p, mode="RGB")
     except Exception as err:  # the imaging plugins raise many kinds  # noqa: BLE001
         raise ImageError(f"{p}: not a readable image ({type(err).__name__})") from None
     return grey_levels(img, str(p))
+
+
+def _upright(iio, path, **kw) -> np.ndarray:
+    """The image's first frame as a viewer shows it: turned by its EXIF orientation, where
+    it has one (a phone's photo, stored on its side, had been fitted on its side: its
+    node angles off by 90° and its overlay turned)."""
+    try:
+        return iio.imread(path, index=0, rotate=True, **kw)
+    except TypeError:   # a reader without orientations (TIFF's)
+        return iio.imread(path, index=0, **kw)
 
 
 def _mode(iio, path) -> str | None:

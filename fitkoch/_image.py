@@ -186,13 +186,18 @@ def _solid(mask, filled=None) -> bool:
 
 def _require_inside(mask, name: str) -> None:
     """An `ImageError` where the object `mask` touches the image border (it is cut), naming
-    the edges it reaches: a rod or a stand that crosses the photo reaches two."""
+    the edges it reaches: a rod or a stand that crosses the photo reaches two. Three or four
+    are more often a background that fell below the threshold (a photo lit from one side
+    had been called cut), and the message says so."""
     edges = [side for side, row in (("top", mask[0]), ("bottom", mask[-1]),
                                     ("left", mask[:, 0]), ("right", mask[:, -1])) if row.any()]
     if edges:
         where = " and ".join([", ".join(edges[:-1]), edges[-1]] if len(edges) > 1 else edges)
+        dim = ("; or part of the background is as dark as the object (uneven light): light "
+               "it evenly, or give a --threshold (0..1) between the two" if len(edges) > 2
+               else "")
         raise ImageError(f"{name}: the object is cut by the image border (it reaches the "
-                         f"{where} edge{'s' if len(edges) > 1 else ''})")
+                         f"{where} edge{'s' if len(edges) > 1 else ''}){dim}")
 
 
 def image_outline(path, *, kind: str = "auto", threshold: float | None = None) -> Outline:
@@ -302,6 +307,7 @@ class DrapeMetrics(NamedTuple):
     area: float
     drape_coefficient: float | None
     units: str
+    perimeter: float = float("nan")
 
     def as_dict(self) -> dict:
         d = self._asdict()
@@ -417,6 +423,8 @@ def drape_metrics(points, *, scale: float | None = None, specimen_diameter: floa
     - `node_amplitudes`: each node's radius minus the mean of its two troughs;
     - `node_spacing_cv`: the coefficient of variation of the angles between neighbouring
       nodes (0: evenly spaced);
+    - `perimeter`: the outline's length (the hem seen from above: 0.90-0.97 of the
+      specimen's circumference on real drape tests, `drape_warnings`);
     - `area`: the area inside the outline; `drape_coefficient`
       `DC = (A_shadow − A_disc) / (A_specimen − A_disc)` when `scale` (cm per outline unit)
       is known, else `None`.
@@ -467,4 +475,6 @@ def drape_metrics(points, *, scale: float | None = None, specimen_diameter: floa
     return DrapeMetrics(nodes=int(peaks.size), node_angles=[float(a) for a in angles],
                         node_amplitudes=[a * unit for a in amps], node_spacing_cv=cv,
                         mean_radius=float(prof.mean()) * unit, area=area * unit**2,
-                        drape_coefficient=dc, units="cm" if scale is not None else "px")
+                        drape_coefficient=dc, units="cm" if scale is not None else "px",
+                        perimeter=float(np.linalg.norm(np.roll(p, -1, 0) - p, axis=1).sum())
+                        * unit)

@@ -478,7 +478,7 @@ def test_a_closed_outline_file_searches_to_its_nodes_and_gives_its_drape_test(
     monkeypatch.setattr(fk, "fit_closed", lambda points, **kw: seen.append(kw) or _stub_fit(
         n=40, radius=12.0))
     ang = np.linspace(0, 2 * np.pi, 2000, endpoint=False)
-    r = 12 + 1.5 * np.cos(20 * ang)                      # 20 nodes, 12 cm round: in cm
+    r = 12 + 0.5 * np.cos(20 * ang)       # 20 nodes, 12 cm round, 87 cm long: in cm
     target = fk.write_curve(tmp_path / "t40.csv", np.c_[r * np.cos(ang), r * np.sin(ang)])
     rc, out, err = run(["fit", target, "--closed", "--json", "--jobs", "1"], capsys)
     row = json.loads(out)
@@ -716,10 +716,16 @@ def test_cli_image_errors_and_options(drape_png, tmp_path, capsys):
 
 def test_cli_error_line_names_the_file_once(tmp_path, capsys):
     blank = _save(tmp_path / "blank.png", np.ones((64, 64)))
-    rc = main(["fit", str(blank)])
+    rc = main(["fit", str(blank), "--scale", "0.1"])
     out, err = capsys.readouterr()
     assert rc == 1 and out == ""
     assert err == f"{blank}: error: no object: the image is uniform\n"
+    # without a scale, first a note that the image is fitted in pixels (its prior a length)
+    rc = main(["fit", str(blank)])
+    out, err = capsys.readouterr()
+    note, error = err.splitlines()
+    assert note.startswith("fitkoch: note: no --scale: the 1 image(s) are fitted in pixels")
+    assert error == f"{blank}: error: no object: the image is uniform"
 
 
 

@@ -472,17 +472,47 @@ def test_a_clean_hem_fits_without_warnings_and_a_cut_one_warns():
 
 
 def test_drape_warnings_flag_a_coefficient_outside_0_1():
-    """`drape_scale`: a circle of 12 cm radius at its own scale has a drape coefficient in
-    [0, 1] (no warning); read at a tenth of the scale it lies inside the disc (below 0),
-    at twice it covers more than the flat specimen (above 1); without a scale, nothing."""
+    """`drape_scale`: a circle of 12 cm radius at its own scale, the hem of a 25.5 cm
+    specimen (0.94 of its circumference), has a drape coefficient in [0, 1] (no warning);
+    read at a tenth of the scale it lies inside the disc (below 0), at twice it covers more
+    than the flat specimen (above 1); without a scale, nothing."""
     t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
     circle = 120 * np.c_[np.cos(t), np.sin(t)]             # pixels, 0.1 cm each: 12 cm
     for scale, words in ((0.1, None), (0.01, "below the disc's"),
                          (0.2, "above the flat specimen's"), (None, None)):
-        m = fk.drape_metrics(circle, scale=scale)
-        out = fk.drape_warnings(m)
+        m = fk.drape_metrics(circle, scale=scale, specimen_diameter=25.5)
+        out = fk.drape_warnings(m, specimen_diameter=25.5)
         if words is None:
             assert out == ()
         else:
             assert len(out) == 1 and out[0].startswith("drape_scale: ") and words in out[0]
             assert not 0 <= m.drape_coefficient <= 1
+
+
+def test_drape_warnings_flag_an_outline_of_another_length_than_its_hem():
+    """`drape_scale` by the outline's length: a hem seen from above is shorter than the
+    specimen's circumference, but not by more than 15 % (real drape tests: 3-10 %). A scale
+    10 % off, a 36 cm specimen given for a 30 cm one, moved a drape coefficient by 0.2
+    without a warning (its area alone stays inside the disc's and the specimen's)."""
+    t = np.linspace(0, 2 * np.pi, 2000, endpoint=False)
+    r = 12 + 0.8 * np.cos(14 * t)                          # 14 nodes, 12 cm round
+    outline = np.c_[r * np.cos(t), r * np.sin(t)]
+    length = float(fk.drape_metrics(outline, scale=1.0).perimeter)
+    assert 88 < length < 91                                # 0.93-0.97 of π·30
+    for scale, diameter, words in ((1.0, 30.0, None), (1.1, 30.0, "1.0"),
+                                   (0.88, 30.0, "0.8"), (1.0, 36.0, "0.7")):
+        m = fk.drape_metrics(outline, scale=scale, specimen_diameter=diameter)
+        assert 0 <= m.drape_coefficient <= 1
+        out = fk.drape_warnings(m, specimen_diameter=diameter)
+        if words is None:
+            assert out == ()
+            continue
+        (w,) = out
+        ratio = length * scale / (np.pi * diameter)
+        assert w.startswith(f"drape_scale: the outline is {length * scale:.3g} cm long, "
+                            f"{ratio:.3f} of the specimen's circumference")
+        assert ("longer than the hem itself" in w) == (ratio > 1), w
+        assert "not square above the drape" in w
+    # a sparse outline's polygon is shorter than its curve: not measured (a point file's)
+    m = fk.drape_metrics(outline, scale=0.88)
+    assert fk.drape_warnings(m, points=400) == () and fk.drape_warnings(m, points=420)

@@ -295,6 +295,26 @@ def test_tiff_and_bmp_read_as_the_png_does(drape_png, tmp_path):
                                    err_msg=name)
 
 
+@pytest.mark.parametrize("orientation, quarter_turns", [(6, 1), (8, -1), (3, 2)])
+def test_a_phone_photo_is_read_upright_by_its_exif_orientation(drape_png, tmp_path,
+                                                               orientation, quarter_turns):
+    """A phone stores a photo on its side with an EXIF orientation: read as stored, its
+    drape's node angles came out 90° off and its overlay turned. Turned by the tag, the
+    grey levels are the upright photo's to the bit (JPEG's and PNG's tags alike)."""
+    from PIL import Image
+
+    path, _ = drape_png
+    upright = skimage.io.imread(path)
+    stored = Image.fromarray(np.ascontiguousarray(np.rot90(upright, quarter_turns)))
+    exif = Image.Exif()
+    exif[0x0112] = orientation
+    stored.save(tmp_path / "phone.png", exif=exif)
+    stored.save(tmp_path / "phone.jpg", exif=exif, quality=100)
+    np.testing.assert_array_equal(fk.read_image(tmp_path / "phone.png"), fk.read_image(path))
+    jpeg = fk.read_image(tmp_path / "phone.jpg")
+    assert jpeg.shape == upright.shape and np.abs(jpeg - fk.read_image(path)).max() < 0.1
+
+
 def test_folders_and_link_loops_are_not_called_missing(tmp_path):
     import os
 
@@ -429,7 +449,10 @@ def test_a_hem_line_broken_by_gaps_is_traced_in_one_piece(tmp_path, gaps):
     ("specks", "no object"),
     ("two", "two or more comparable objects"),
     ("cut", r"cut by the image border \(it reaches the left edge\)"),
-    ("rod", r"cut by the image border \(it reaches the left and right edges\)"),
+    ("rod", r"cut by the image border \(it reaches the left and right edges\)$"),
+    # lit from one side: the dim background falls below the threshold, reaching 3 edges
+    ("side_light", r"reaches the top, bottom and right edges\); or part of the background "
+                   r"is as dark as the object \(uneven light\).*--threshold"),
     ("cross", "branches"),
     ("ring", "closes on itself"),     # a hem line drawn round: had been called branching
     ("empty", "empty"),
@@ -457,6 +480,10 @@ def test_bad_images_say_why(case, message, tmp_path):
         t = np.linspace(0, 2 * np.pi, 400)
         r = 40 + 5 * np.cos(8 * t)
         grey = _raster(np.c_[64 + r * np.cos(t), 64 + r * np.sin(t)], (128, 128), 3.0)
+    elif case == "side_light":   # a drape at grey 0.2, the light falling off to 0.35
+        rr, cc = skimage.draw.disk((64, 64), 30)
+        grey[rr, cc] = 0.2
+        grey = grey * (1 - 0.65 * np.linspace(0, 1, 128))[None, :]
     elif case == "cross":
         grey = _raster(np.array([[20.0, 64], [108, 64]]), (128, 128), 3.0)
         grey = np.minimum(grey, _raster(np.array([[64.0, 20], [64, 108]]), (128, 128), 3.0))

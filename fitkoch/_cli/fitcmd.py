@@ -72,6 +72,13 @@ def _cmd_fit(args) -> int:
         args.output_stems = _output_stems(args.targets)
     _check_clobbering(args, summary)
     _make_folders(f for f in to_make if f is not None)   # every check has passed
+    if images and args.scale is None and args.prior != "fitted":
+        # A drape test fitted in pixels had warned large_turns and latents_at_cap, the same
+        # photo in cm neither: the prior's weight is a length, some 7 px to the cm there.
+        print(f"fitkoch: note: no --scale: the {images} image(s) are fitted in pixels "
+              f"(lengths in px, no drape coefficient), where the jitter's prior (weight "
+              f"{args.prior:g}, a length) holds less than in cm and the warnings can differ: "
+              "give --scale (cm per pixel)", file=sys.stderr)
     if chosen:
         print("fitkoch: note: --posterior fits with --prior fitted, under which its "
               "intervals are calibrated (give --prior to choose)", file=sys.stderr)

@@ -51,9 +51,10 @@ def _fit_one(path: Path, args) -> dict:
             m = metrics.as_dict()
             size.update(outline_nodes=metrics.nodes, drape_coefficient=m["drape_coefficient"],
                         node_angles=m["node_angles"], node_amplitudes=m["node_amplitudes"],
-                        node_spacing_cv=m["node_spacing_cv"], area=m["area"])
+                        node_spacing_cv=m["node_spacing_cv"], area=m["area"],
+                        perimeter=m["perimeter"])
             extra = fk.drape_warnings(metrics, specimen_diameter=args.specimen_diameter,
-                                      disc_diameter=args.disc_diameter)
+                                      disc_diameter=args.disc_diameter, points=len(points))
     else:
         result = fk.fit_hem(points, n=args.n, fabric=args.fabric,
                             n_range=(n_min, n_max), loss=args.loss,
@@ -225,7 +226,7 @@ def _fit_image(path: Path, args, t0) -> dict:
         m = fit.metrics.as_dict()
         row.update(drape_coefficient=m["drape_coefficient"], node_angles=m["node_angles"],
                    node_amplitudes=m["node_amplitudes"], node_spacing_cv=m["node_spacing_cv"],
-                   area=m["area"])
+                   area=m["area"], perimeter=m["perimeter"])
     row.update(seconds=round(time.perf_counter() - t0, 3), stderr=_stderr_field(result))
     stem = _output_stem(path, args)
     _add_posterior(row, result, args, stem)
