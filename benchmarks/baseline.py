@@ -1,7 +1,7 @@
 """A plain numpy/scipy version of fitkoch's free-mode hem generator (no JAX): the baseline
 that `benchmarks/run.py` measures fitkoch against.
 
-Same model, same standard draws (MODEL.md, "One buckling curve"; fitkoch/_koch.py):
+Same model, same standard draws (docs/model.md, "One buckling curve"; fitkoch/_koch.py):
 
 1. division points `a_i = i·l/n + k·ξ_i`, `b_i = i·L/n + k·ξ_i` (`ξ_0 = ξ_n = 0`);
 2. level 1: apex at the base's midpoint + `(1 - e1)·v0·ν`, `v0 = ½·sqrt(L_i² - s_i²)`, `ν` the

@@ -1,7 +1,7 @@
 """The dress form of Fig. 7: a surface of revolution through a few measured girths.
 
 Fig. 7 gives the form's waist girth 60 cm (radius `WR` 9.5) and hip girth 85 cm (`HR` 13.5),
-15 cm from waist to hip and 11 cm of form below the hip (MODEL.md reads the OCR's "15" and
+15 cm from waist to hip and 11 cm of form below the hip (docs/model.md reads the OCR's "15" and
 "11.0" so). The figure shows no torso above the waist; the one here is sized from the
 Japanese women's size standard JIS L 4005, in which size 7YR has bust 80 cm and hip 85 cm
 (the A body type's hip is 4 cm larger, size 9AR being bust 83, waist 64, hip 91; bust steps

@@ -11,7 +11,7 @@ measures how much of a curve folds back (runs towards smaller `x`), which no sum
 eq. 1 wrapped round its centre: `polar_fourier_fit` fits its radius as a Fourier series of
 the angle, `r(θ) = a_0 + Σ_k (a_k·cos kθ + b_k·sin kθ)`.
 
-Eq. 2 comes in the two readings of MODEL.md: `"ocr"`, as printed, which only grows with `n`,
+Eq. 2 comes in the two readings of docs/model.md: `"ocr"`, as printed, which only grows with `n`,
 and `"classical"`, the strut on an elastic foundation it derives from, minimised at
 `n* = (L/π)·(β/EI)^(1/4)`; `preferred_ratio` reads it backwards, the `β/EI` whose `n*` is a
 given fold count.

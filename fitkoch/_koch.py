@@ -1,4 +1,4 @@
-"""The modified Koch buckling curve (MODEL.md, sections "One buckling curve").
+"""The modified Koch buckling curve (docs/model.md, "One buckling curve").
 
 One code path for the geometry. `fold_polylines` builds the folds level by level; each level
 `j >= 2` is multiplied by a gate in [0, 1]:
@@ -357,7 +357,7 @@ def generate_curve(params: KochParams, *, key=None, draws=None, mode: str = "fre
     - `mode`: `"free"` (two levels, interference check, B-spline) or `"constrained"`
       (subdivide each fold until it is as long as its fabric, at most `max_depth` levels;
       the polyline is the curve). The free curve is shorter than its fabric, as the paper
-      accepts (MODEL.md, step 7): two levels of triangles fall short (`e1 > 0`) and the
+      accepts (docs/model.md, step 7): two levels of triangles fall short (`e1 > 0`) and the
       B-spline cuts their corners: 137 cm for 150 over 100 (8 folds, h 0.5, e1 0.2).
     - `points`: number of samples of the curve.
     - `max_tries`: free mode: redraws allowed before giving up (`ok` is then false).

@@ -129,7 +129,7 @@ def _leaf(name: str, value):
 
 
 class KochParams(eqx.Module):
-    """Parameters of one buckling curve made by the modified Koch curve (MODEL.md).
+    """Parameters of one buckling curve made by the modified Koch curve (docs/model.md).
 
     **Arguments:**
 

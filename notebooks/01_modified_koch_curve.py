@@ -24,7 +24,7 @@
 #
 # This notebook walks through section 3 of the paper, one figure at a time, using
 # `fitkoch` for every step. The paper's text came to us through OCR, so some formulas are
-# garbled. `MODEL.md` (in the project's shared folder) says how the project reads each one,
+# garbled. `docs/model.md` says how the project reads each one,
 # and where that reading departs from the OCR the notebook says so.
 #
 # | symbol | meaning |
@@ -90,7 +90,7 @@ regular = fk.StandardDraws.zeros  # all-zero standard draws: no jitter (regular 
 # root of a square), so the project reads them from the geometry. Each new base is one
 # leg of the previous triangle, and the displacement is `r(j)` times half that base. The
 # OCR prints `r(j) = (j-1)·h`, which *grows* with `j`.
-# The text says `r` decays with each division, so `MODEL.md` reads it as a power,
+# The text says `r` decays with each division, so `docs/model.md` reads it as a power,
 # **`r(j) = h^(j-1)`**. At level `j ≥ 2`, every segment of length `s` gets an apex
 # displaced by `v(j) = (1 - e1)·h^(j-1)·s/2`, outward on the fold's side. Level 1 is the
 # triangle whose legs are half the fold's fabric length (section 1.2 below). Each level
@@ -199,7 +199,7 @@ for h in (0.3, 0.5, 0.7, 0.9):
 #
 # The OCR's eq. 8 reads `v(0) = sqrt(L² - l²/n²)`, without the halves. That would be the
 # height of a triangle whose legs are the whole fold length, and its polyline would be
-# twice too long, so `MODEL.md` puts the halves back. Bending stiffness then takes back
+# twice too long, so `docs/model.md` puts the halves back. Bending stiffness then takes back
 # the recovery `g = e1·v` (eq. 9), which puts the apex `p1` at `(1 - e1)·v0`. Both legs
 # `p1–i` and `p1–(i+1)` are subdivided next (Fig. 3), and this repeats until the fold is
 # as long as `L_i`. Folds alternate sides: fold 1 bulges to `+y`, fold 2 to `-y`, and so on.

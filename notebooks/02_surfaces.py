@@ -25,7 +25,7 @@
 # The paper gives two physical reasons for this construction. A fold, once formed, is
 # fairly stable down the cloth, and the shape loses its regularity bit by bit from the
 # regular top edge (fixed by hooks) to the irregular hem. `fitkoch` reads these as
-# follows (see `MODEL.md` and the docs of `fitkoch._cloth`):
+# follows (see `docs/model.md` and the docs of `fitkoch._cloth`):
 #
 # * the top edge is the regular sine `y = a·sin(nπx/l)` of eq. 1, with `a` solved so that
 #   its arc length is the fabric length;
@@ -211,7 +211,7 @@ plt.show()
 #
 # The skirt hangs on a dress form, a dummy set up in 3-D space. Fig. 7 gives the waist
 # girth as 60 (radius `WR` 9.5) and the hip girth as 85 (radius `HR` 13.5). It also reads
-# "15" and "11.0", which `MODEL.md` takes as 15 cm from waist to hip and 11 cm of form
+# "15" and "11.0", which `docs/model.md` takes as 15 cm from waist to hip and 11 cm of form
 # below the hip (the OCR is unclear here). The figure shows no torso; `fk.dress_form()`
 # gives it one from the Japanese women's size standard JIS L 4005, whose size 7YR has the
 # paper's hip, 85 cm, and a bust of 80 cm. The heights above the waist (bust 18 cm,

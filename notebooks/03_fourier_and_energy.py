@@ -32,7 +32,7 @@
 # predict, in both of its readings, and how does that compare with the fold counts fitted
 # to generated hems?
 #
-# **How the project reads the equations** (`MODEL.md`). The OCR prints `L` in eq. 1's sine,
+# **How the project reads the equations** (`docs/model.md`). The OCR prints `L` in eq. 1's sine,
 # but over the chord `[0, l]` the sine must vanish at `x = l`, so the sines are read as
 # `sin(kπx/l)`. For eq. 2 the OCR gives `B = (π²EI/L²)·(n² + βL²/(π⁴EI))`, which only grows
 # with `n`. The classical strut on an elastic foundation it comes from is
@@ -351,7 +351,7 @@ plt.show()
 # %% [markdown]
 # As printed, `B(n)` is lowest at `n = 1` for every `β`. The `β` term only shifts the curve
 # up: it is `βL²/(π⁴EI)` times the prefactor, the same for all `n`. That reading cannot
-# choose a fold count, which is why `MODEL.md` takes the classical one to predict `n`. The
+# choose a fold count, which is why `docs/model.md` takes the classical one to predict `n`. The
 # classical minimum is shallow. Near `n*`, one fold more or fewer costs a few per cent of
 # `B`, which fits a cloth that makes 7 or 9 folds where 8 are "preferred".
 #

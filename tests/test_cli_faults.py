@@ -503,3 +503,16 @@ def test_text_rows_give_no_standard_error_where_it_says_nothing(tmp_path, capsys
         stub_fit.behave = lambda points, fields=fields: fields
         rc, out, err = run(["fit", target, "--jobs", "1"], capsys)
         assert rc == 0 and "h = 0.5000, e1 = 0.2000, k = 1.000" in out and "±" not in out, out
+
+
+def test_a_text_row_names_its_warnings(tmp_path, capsys, stub_fit):
+    """The warnings went to stderr alone: a text row read `..., converged (6.6 s)` with
+    `large_turns`, and `fitkoch fit x.csv > out.txt` kept no word of them."""
+    target = hem(tmp_path / "hem.csv")
+    rc, out, err = run(["fit", target, "--jobs", "1"], capsys)
+    assert rc == 0 and ", converged (" in out and "warning" not in out, out
+    stub_fit.behave = lambda points: dict(warnings=("large_turns: f = 1.4 rad", "misfit: x"))
+    rc, out, err = run(["fit", target, "--jobs", "1"], capsys)
+    assert rc == 0 and ", converged, 2 warnings (large_turns, misfit): not a measurement (" \
+        in out, out
+    assert "warning: large_turns: f = 1.4 rad" in err

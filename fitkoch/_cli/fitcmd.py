@@ -267,6 +267,12 @@ def _print_rows(args, progress, summary) -> int:
             u = row.get("units", "cm")
             extra = (f", IoU = {row['iou']:.4f}, {row['outline_nodes']} outline nodes"
                      if row.get("iou") is not None else "")
+            if row.get("drape_coefficient") is not None:
+                extra += f", drape coefficient = {row['drape_coefficient']:.3f}"
+            # the warnings' codes in the row itself: on stderr alone, `> out.txt` lost them
+            codes = [w.split(":", 1)[0] for w in row.get("warnings", ())]
+            said = (f", {len(codes)} warning{'s' if len(codes) > 1 else ''} "
+                    f"({', '.join(codes)}): not a measurement" if codes else "")
             print(f"{path}: n = {row['n']}, h = {row['h']:.4f}{_error(row, 'h')}, "
                   f"e1 = {row['e1']:.4f}{_error(row, 'e1')}, k = {row['k']:.3f} {u}, "
                   f"f = {row['f']:.3f} rad{_turns(row)}, fabric = {row['fabric']:.2f} {u}, "
@@ -274,7 +280,7 @@ def _print_rows(args, progress, summary) -> int:
                   + (f"fabric free: {', '.join(row['unidentified'])} trade off (fold height "
                      f"{row['fold_height']:.3f} {u}, (1-e1)·h {row['second_level']:.4f}), "
                      if row.get("unidentified") else "")
-                  + f"{'converged' if row['converged'] else 'NOT converged'}"
+                  + f"{'converged' if row['converged'] else 'NOT converged'}{said}"
                   f" ({row['seconds']:.1f} s)")
             if "posterior" in row:
                 print(_posterior_line(row))

@@ -111,7 +111,8 @@ class FitResult(eqx.Module):
         them with a fresh key had folds three to four times as irregular as the fitted
         one's.) A closed fit's new hems share the excess fabric evenly, as the paper's
         model does. Raises `ParameterError` where the amplitudes lie outside the
-        generator's range (`f ≥ π/2`, which the fit warns `large_turns`)."""
+        generator's range: `f ≥ π/2` (which the fit warns `large_turns`), or `k ≥
+        chord/(2n)` (a closed fit's free fold widths may reach past it)."""
         import dataclasses
 
         p = self.params
