@@ -54,7 +54,8 @@ _EXPORTS = {
         "RenderError", "check_texture", "plot_curves", "plot_fit", "render_curtain",
         "render_mesh", "render_skirt", "save_figure",
     ),
-    "_diagnose": ("fit_warnings", "drape_warnings", "blur_warnings", "shadow_warnings"),
+    "_diagnose": ("fit_warnings",),
+    "_photo_warnings": ("drape_warnings", "blur_warnings", "shadow_warnings"),
     "_along": ("residuals_along",),
 }
 _HOME = {name: module for module, names in _EXPORTS.items() for name in names}

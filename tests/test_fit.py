@@ -279,6 +279,18 @@ def test_options_that_cannot_be_are_refused_before_any_fit():
         fk.fit_closed(ring, fabric=np.nan, n=8)
     with pytest.raises(fk.ParameterError, match=r"n_range = \(2.5, 10\) must be two whole"):
         fk.fit_hem(pts, n_range=(2.5, 10))
+    # from a researcher's probe: each refused in one line naming it (they had been
+    # float()'s TypeError, "'int' object is not iterable", or "150" taken as 150)
+    for kw, says in ((dict(fabric="150", n=4), r"^fabric = '150' must be a number \(cm\)"),
+                     (dict(fabric=[150.0], n=4), r"^fabric = \[150.0\] must be a number"),
+                     (dict(fabric=np.array([150.0, 150.0]), n=4), r"^fabric = array"),
+                     (dict(n_range=8), r"^n_range = 8 must be a pair \(low, high\)")):
+        with pytest.raises(fk.ParameterError, match=says):
+            fk.fit_hem(pts, **kw)
+    with pytest.raises(fk.ParameterError, match=r"^fabric = True must be a number"):
+        fk.fit_closed(ring, fabric=True, n=8)
+    with pytest.raises(TypeError, match=r"^fit_hem cannot be traced \(jit, vmap, grad\)"):
+        jax.jit(lambda fabric: fk.fit_hem(pts, n=4, fabric=fabric).h)(150.0)
     with pytest.raises(fk.ParameterError, match="fold_search needs a prepared target, not "
                                                 "ndarray: prepare_target"):
         fk.fold_search(pts)
@@ -287,6 +299,12 @@ def test_options_that_cannot_be_are_refused_before_any_fit():
     for scale, word in (("0.137", "must be a number"), (-1.0, "must be finite and > 0")):
         with pytest.raises(fk.ParameterError, match=f"^scale = .* {word}"):
             fk.fit_image(grey, scale=scale)
+
+
+def test_a_count_and_a_fabric_as_0d_arrays_are_a_count_and_a_fabric(target):
+    """`n=jnp.array(8)`, which `KochParams` takes, had been refused by the fits."""
+    r = fk.fit_hem(target, n=jnp.array(8), fabric=np.float32(150.0))
+    assert r.n == 8 and r.fabric == 150.0
 
 
 def test_an_image_s_fold_range_with_one_end_given():

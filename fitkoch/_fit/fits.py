@@ -88,6 +88,7 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
     and 21 GB); `outliers` are indices into the points given. **Returns:** a `FitResult`,
     with its `warnings` (`fitkoch._diagnose`)."""
     _require_x64("fit_hem")
+    fabric = _check_fabric(fabric, "fit_hem")
     _check_decisive(decisive)
     max_steps, samples, settle = _check_steps(max_steps, samples, settle)
     if loss not in ("arclength", "chamfer"):
@@ -105,6 +106,24 @@ def fit_hem(points, *, n: int | None = None, fabric=None, n_range=(2, 24),
                                             samples=samples),
                      functools.partial(_fit_hem_target, **opts), robust=robust, closed=False)
     return _indices_as_given(result, kept)
+
+
+def _check_fabric(fabric, what: str) -> float | None:
+    """A given fabric length as a float (a number, a numpy scalar, a 0-d array), or None (to
+    fit it); a one-line error naming it where it is neither: `fabric="150"` had been taken
+    as 150, `[150.0]` had been `float()`'s TypeError, a traced one JAX's own error."""
+    if fabric is None:
+        return None
+    import jax
+
+    if isinstance(fabric, jax.core.Tracer):
+        raise TypeError(f"{what} cannot be traced (jit, vmap, grad): its fits run in Python "
+                        "between the solves; give the fabric as a number")
+    if isinstance(fabric, (str, bytes, bool, np.bool_)) or np.ndim(fabric) != 0 or not (
+            np.issubdtype(np.asarray(fabric).dtype, np.integer)
+            or np.issubdtype(np.asarray(fabric).dtype, np.floating)):
+        raise ParameterError(f"fabric = {fabric!r} must be a number (cm), or None to fit it")
+    return float(fabric)
 
 
 def _fit_hem_target(target: HemTarget, *, n, fabric, n_range, loss, prior, fitted,
@@ -172,6 +191,7 @@ def fit_closed(points, *, n: int | None = None, fabric=None, n_range=(4, 24),
     (stray points and points far off the fit left out); a dense target is thinned as
     there."""
     _require_x64("fit_closed")
+    fabric = _check_fabric(fabric, "fit_closed")
     max_steps, samples, settle = _check_steps(max_steps, samples, settle)
     _check_solver(solver)
     prior, fitted = _check_prior(prior)

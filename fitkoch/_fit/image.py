@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._diagnose import blur_warnings, drape_warnings, shadow_warnings
+from .._photo_warnings import blur_warnings, drape_warnings, shadow_warnings
 from .._image import DrapeMetrics, Outline, drape_metrics, outline_from_image, outline_iou
 from .._params import ParameterError
 from .batch import _require_x64

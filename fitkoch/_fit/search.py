@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+import jax
 import numpy as np
 
 from .. import _traced
@@ -72,6 +73,11 @@ def _counted(shared, spec: _Spec, distinct: int) -> float:
 
 def _candidates(closed: bool, n_range) -> list[int]:
     """The fold counts of `n_range` (inclusive; even ones for a closed curve), checked."""
+    if isinstance(n_range, (str, bytes)) or not hasattr(n_range, "__len__") or len(
+            n_range) != 2:
+        # `n_range=8` had been "TypeError: 'int' object is not iterable"
+        raise ParameterError(f"n_range = {n_range!r} must be a pair (low, high) of fold "
+                             "counts; give n for one count")
     if any(isinstance(v, bool) or not (isinstance(v, (int, np.integer)) or
                                        (isinstance(v, float) and v.is_integer()))
            for v in n_range):
@@ -92,7 +98,11 @@ def _candidates(closed: bool, n_range) -> list[int]:
 
 
 def _check_n(n, closed: bool) -> int:
-    """A given fold count, checked (an even one >= 4 for a closed curve)."""
+    """A given fold count, checked (an even one >= 4 for a closed curve); a 0-d integer
+    array is a count (`jnp.array(8)`, which `KochParams` takes, had been refused)."""
+    if isinstance(n, (np.ndarray, jax.Array)) and not isinstance(n, jax.core.Tracer) and (
+            n.ndim == 0 and np.issubdtype(n.dtype, np.integer)):
+        n = int(n)
     if closed:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 4 or n % 2:
             raise ParameterError(f"n = {n!r} must be an even integer >= 4 for a closed curve")
