@@ -639,3 +639,22 @@ def test_generator_params_draw_new_hems_of_the_fitted_amplitudes(noise_draws):
     big = fits["fixed"][0]
     with pytest.raises(fk.ParameterError, match="f = "):
         dataclasses.replace(big, f=2.0).generator_params()
+
+
+def test_a_fit_as_a_json_row(noise_draws):
+    """`FitResult.as_dict()`: the fit's fields of a `--json` row, strict JSON (there had
+    been no way from the library: `json.dumps(fit)` refused, `fit.stderr` wrote `NaN`)."""
+    import json
+
+    _, _, fits = noise_draws
+    r = fits["fixed"][0]
+    d = r.as_dict()
+    back = json.loads(json.dumps(d, allow_nan=False))
+    assert back["n"] == 8 and back["nodes"] == 4 and back["h"] == pytest.approx(r.h)
+    assert back["ok"] == (r.converged and not r.warnings)
+    assert back["outliers"] == {"count": len(r.outliers), "indices": list(r.outliers)}
+    assert set(back["stderr"]) == set(r.stderr) and "radius" not in back
+    held = dataclasses.replace(r, turns_fitted=False, f_upper=0.12, at_bound=("e1",),
+                               stderr={**r.stderr, "f": float("nan")})
+    d = held.as_dict()
+    assert d["f_upper"] == 0.12 and d["stderr"]["f"] is None and d["stderr"]["e1"] is None

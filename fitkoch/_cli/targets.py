@@ -147,23 +147,25 @@ def _search(args) -> dict:
 
 
 def _fit_fields(result, args, kept=None) -> dict:
-    """The fields of a fit's JSON row that every kind of target has. `warnings`: the fit's
+    """The fields of a fit's JSON row that every kind of target has (`FitResult.as_dict`,
+    in the rows' order, with `fabric_given` and `prior`). `warnings`: the fit's
     (`fitkoch._diagnose`); `ok`: converged, and no warnings; `outliers`: indices into the
     points given (`kept`: the indices of the points fitted, where `dense_thinned` thinned them);
     `f_upper`: where the turns were held, the 90 % upper limit of `f` (`FitResult`)."""
-    outliers, warnings = [int(i) for i in result.outliers], list(result.warnings)
+    from fitkoch._fit.report import _row_fields
+
+    d = _row_fields(result)
+    outliers = d["outliers"]["indices"]
     if kept is not None:
         outliers = [int(kept[i]) for i in outliers]
-    return dict(h=result.h, e1=result.e1, k=result.k, f=result.f,
-                f_upper=None if result.turns_fitted else _finite(result.f_upper),
-                fabric=result.fabric,
-                fabric_given=args.fabric is not None, rms=result.rms,
-                fold_height=result.fold_height, second_level=result.second_level,
-                unidentified=list(result.unidentified), at_bound=list(result.at_bound),
-                turns_fitted=result.turns_fitted, prior=args.prior,
-                converged=result.converged, steps=result.steps,
-                ok=bool(result.converged) and not warnings, warnings=list(warnings),
-                outliers=dict(count=len(outliers), indices=outliers))
+    row = {name: d[name] for name in ("h", "e1", "k", "f", "f_upper", "fabric")}
+    row.update(fabric_given=args.fabric is not None)
+    row.update({name: d[name] for name in ("rms", "fold_height", "second_level", "unidentified",
+                                           "at_bound", "turns_fitted")})
+    row.update(prior=args.prior)
+    row.update({name: d[name] for name in ("converged", "steps", "ok", "warnings")})
+    row.update(outliers=dict(count=len(outliers), indices=outliers))
+    return row
 
 
 def _stderr_field(result) -> dict:
@@ -172,15 +174,9 @@ def _stderr_field(result) -> dict:
     free: `h` read as 0.996 ± 0.000006 where any `h` along a line fits as well) or
     `at_bound` (where the Gauss–Newton error collapses towards zero). The text row leaves
     those out for the same reason (`fitcmd._error`)."""
-    void = set(result.unidentified) | set(result.at_bound)
-    return {name: None if name in void else _finite(v) for name, v in result.stderr.items()}
+    from fitkoch._fit.report import _row_fields
 
-
-def _finite(value):
-    """A number for a JSON row: `None` (`null`) for NaN, which strict JSON has not."""
-    import math
-
-    return float(value) if math.isfinite(value) else None
+    return _row_fields(result)["stderr"]
 
 
 def _fit_image(path: Path, args, t0) -> dict:

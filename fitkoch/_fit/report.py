@@ -104,6 +104,13 @@ class FitResult(eqx.Module):
     points_count: int = eqx.field(static=True, default=0)
     solution: tuple | None = eqx.field(default=None, repr=False)
 
+    def as_dict(self) -> dict:
+        """The fit as a `fitkoch fit --json` row has it, in numbers, strings and lists
+        (NaN as None, which strict JSON takes): `json.dumps(fit.as_dict())` is a row's fit.
+        See `_row_fields`; the command line adds what only it knows (the file, the units,
+        `fabric_given`, `prior`, the points, the time)."""
+        return _row_fields(self)
+
     def generator_params(self) -> KochParams:
         """The fitted cloth as the generator's parameters, to draw new hems like this one
         (a parametric bootstrap, a simulation): `params` with `k` and `f` the fitted
@@ -118,6 +125,42 @@ class FitResult(eqx.Module):
         p = self.params
         return dataclasses.replace(p, k=jnp.asarray(self.k, p.dtype),
                                    f=jnp.asarray(self.f, p.dtype))
+
+
+def _row_fields(result) -> dict:
+    """A fit's fields of a JSON row (`FitResult.as_dict`, the command line's rows): `n`,
+    `nodes` (its outward folds: `n/2` closed, `(n+1)/2` open), `radius` and `excess_cv`
+    (closed fits), `chord`, `h`, `e1`, `k`, `f`, `f_upper` (where the turns were held,
+    else None), `fabric`, `rms`, `fold_height`, `second_level`, `unidentified`, `at_bound`,
+    `turns_fitted`, `converged`, `steps`, `ok` (converged, and no warnings), `warnings`,
+    `outliers` (`count`, `indices` into the points fitted) and `stderr` (None for what
+    `unidentified` or `at_bound` names, where the Gauss–Newton error says nothing, and for
+    one the fit does not give). Any object with `FitResult`'s fields will do."""
+    def num(v):
+        v = float(v)
+        return v if math.isfinite(v) else None
+
+    nan = float("nan")
+    closed = math.isfinite(float(getattr(result, "radius", nan)))
+    n = int(result.n)
+    warnings = [str(w) for w in result.warnings]
+    outliers = [int(i) for i in result.outliers]
+    void = set(result.unidentified) | set(result.at_bound)
+    out = dict(n=n, nodes=n // 2 if closed else (n + 1) // 2)
+    if closed:
+        out.update(radius=num(result.radius), excess_cv=num(getattr(result, "excess_cv", nan)))
+    out.update(chord=num(result.chord), h=num(result.h), e1=num(result.e1), k=num(result.k),
+               f=num(result.f),
+               f_upper=None if result.turns_fitted else num(getattr(result, "f_upper", nan)),
+               fabric=num(result.fabric), rms=num(result.rms),
+               fold_height=num(result.fold_height), second_level=num(result.second_level),
+               unidentified=list(result.unidentified), at_bound=list(result.at_bound),
+               turns_fitted=bool(result.turns_fitted), converged=bool(result.converged),
+               steps=int(result.steps), ok=bool(result.converged) and not warnings,
+               warnings=warnings, outliers=dict(count=len(outliers), indices=outliers),
+               stderr={name: None if name in void else num(v)
+                       for name, v in result.stderr.items()})
+    return out
 
 
 # The quantities `_reported` computes, in order (and whose standard errors `_stderr` gives).
