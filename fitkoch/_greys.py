@@ -28,8 +28,9 @@ def read_image(path) -> np.ndarray:
     8 or 16 bits, CMYK; of an animated image its first frame; turned upright by its EXIF
     orientation) as grey levels in [0, 1], float64 `(rows, cols)`; an image with alpha is
     composited on white, and a colour image whose object differs from its background more
-    in colour than in brightness is read along its colours' first principal axis (`_pixels.colour_axis`). A clear `ImageError` for a
-    missing, empty or unreadable file, a folder or a symbolic link loop."""
+    in colour than in brightness is read along its colours' first principal axis
+    (`_pixels.colour_axis`). A clear `ImageError` for a missing, empty or unreadable file,
+    a folder or a symbolic link loop."""
     import imageio.v3 as iio
 
     from ._io import not_a_file

@@ -864,3 +864,30 @@ def test_the_help_says_jobs_are_at_most_one_per_cpu(capsys):
     assert main(["fit", "--help"]) == 0
     out = " ".join(capsys.readouterr().out.split())
     assert "at most one per usable CPU" in out
+
+
+def test_the_readme_names_every_field_of_a_row_and_no_other(drape_png, tmp_path, capsys,
+                                                             monkeypatch):
+    """The README's table of a row's fields against the rows a photo, a hem and a closed
+    outline get: a field it does not name, or one it names that no row has, is drift (a
+    newcomer's check had found `node_angles` documented as radians and a dozen fields
+    undocumented)."""
+    import re
+
+    table = (Path(__file__).parents[1] / "README.md").read_text().split(
+        "## What a row holds", 1)[1].split("\n## ", 1)[0]
+    named = set()
+    for line in table.splitlines():
+        if line.startswith("| `"):
+            named |= set(re.findall(r"`(\w+)`", line.split("|")[1]))
+    path, _ = drape_png
+    rows = []
+    rc, out, err = run(["fit", path, "--scale", SCALE, "--jobs", "1", "--json"], capsys)
+    rows.append(json.loads(out))
+    monkeypatch.setattr(fk, "fit_hem", lambda points, **kw: _stub_fit())
+    rc, out, err = run(["fit", _stub_hem(tmp_path), "--jobs", "1", "--json"], capsys)
+    rows.append(json.loads(out))
+    fields = set().union(*rows)
+    assert fields - named == set(), f"fields the README does not name: {fields - named}"
+    # the posterior's: named in the table, not in these rows
+    assert named - fields <= {"posterior"}, f"named but in no row: {named - fields - {'posterior'}}"
