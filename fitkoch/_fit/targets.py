@@ -375,7 +375,8 @@ def prepare_target(points, *, ordered: bool | None = None, samples: int = SAMPLE
         raise ParameterError(
             f"the hem target's end points {'coincide' if chord == 0 else 'nearly coincide'} "
             f"(chord {chord:.3g} for a curve {length:.3g} long): an open hem needs its ends "
-            "apart; fit a closed curve as closed (fit_closed, fitkoch fit --closed)")
+            "apart; fit a closed curve as closed (fit_closed, fitkoch fit --closed), and "
+            "give a tracing that runs there and back (two passes joined) one pass")
     angle = math.atan2(b[1] - a[1], b[0] - a[0])
     c, s = math.cos(angle), math.sin(angle)
     local = (p - a) @ np.array([[c, -s], [s, c]])
