@@ -466,6 +466,7 @@ def drape_metrics(points, *, scale: float | None = None, specimen_diameter: floa
     else:
         cv = float("nan")
     area = abs(_shoelace(p[:, 0], p[:, 1]))
+    from ._spline import _seg_lengths
     dc = None
     unit = 1.0 if scale is None else float(scale)
     if scale is not None:
@@ -476,5 +477,4 @@ def drape_metrics(points, *, scale: float | None = None, specimen_diameter: floa
                         node_amplitudes=[a * unit for a in amps], node_spacing_cv=cv,
                         mean_radius=float(prof.mean()) * unit, area=area * unit**2,
                         drape_coefficient=dc, units="cm" if scale is not None else "px",
-                        perimeter=float(np.linalg.norm(np.roll(p, -1, 0) - p, axis=1).sum())
-                        * unit)
+                        perimeter=float(_seg_lengths(p, True, np).sum()) * unit)

@@ -72,10 +72,7 @@ def _output_folder(folder, what: str) -> Path | None:
     parent = folder.parent
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent
-    if not parent.is_dir():
-        raise NotADirectoryError(f"{parent}: is a file, not a folder to make {folder} in "
-                                 f"for {what}")
-    _writable_folder(parent, f"{what} (to make {folder})")
+    _writable_folder(parent, f"{what} (to make {folder})")   # a file there is refused
     return folder
 
 

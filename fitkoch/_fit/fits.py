@@ -119,9 +119,8 @@ def _check_fabric(fabric, what: str) -> float | None:
     if isinstance(fabric, jax.core.Tracer):
         raise TypeError(f"{what} cannot be traced (jit, vmap, grad): its fits run in Python "
                         "between the solves; give the fabric as a number")
-    if isinstance(fabric, (str, bytes, bool, np.bool_)) or np.ndim(fabric) != 0 or not (
-            np.issubdtype(np.asarray(fabric).dtype, np.integer)
-            or np.issubdtype(np.asarray(fabric).dtype, np.floating)):
+    if isinstance(fabric, (str, bytes, bool, np.bool_)) or np.ndim(fabric) != 0 or (
+            np.asarray(fabric).dtype.kind not in "iuf"):
         raise ParameterError(f"fabric = {fabric!r} must be a number (cm), or None to fit it")
     return float(fabric)
 

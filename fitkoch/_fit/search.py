@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import math
 
-import jax
 import numpy as np
 
 from .. import _traced
-from .._params import ParameterError
+from .._params import ParameterError, _integral
 from .batch import FitError, _finite, _require_x64, _solve, _solve_call, _start_costs
 from .coords import _Spec, _folds, _free_params, _thetas
 from .options import FitOptions, _checked
@@ -100,8 +99,7 @@ def _candidates(closed: bool, n_range) -> list[int]:
 def _check_n(n, closed: bool) -> int:
     """A given fold count, checked (an even one >= 4 for a closed curve); a 0-d integer
     array is a count (`jnp.array(8)`, which `KochParams` takes, had been refused)."""
-    if isinstance(n, (np.ndarray, jax.Array)) and not isinstance(n, jax.core.Tracer) and (
-            n.ndim == 0 and np.issubdtype(n.dtype, np.integer)):
+    if _integral(n):
         n = int(n)
     if closed:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 4 or n % 2:
